@@ -1,0 +1,41 @@
+"""The ``loci-ecs`` command: one subcommand per demo or tool, each in its own module.
+
+Each subcommand module defines ``add_arguments(parser)`` and ``run(args) -> int``; it is imported
+only when chosen, so ``loci-ecs info`` never pays for numba or OpenGL start-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> (module, one-line help)
+COMMANDS = {
+    "info": ("demos.info", "print a BVH or ASF/AMC file's skeleton, frames, rate, channel orders and warnings"),
+    "play": ("demos.play", "play a BVH file (window, or PNG frames when headless)"),
+    "crowd": ("demos.crowd", "run the crowd demo (procedural humanoids blending idle/walk/run/turns)"),
+    "bench": ("demos.bench", "run the B1 crowd-frame benchmark through the real Simulation"),
+    "script": ("demos.script", "run an XML animation script"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="loci-ecs", description="Human-figure animation as an ECS.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        args = parser.parse_args(argv)  # prints help / errors for unknown commands
+        parser.print_help()
+        return 2
+    module = importlib.import_module(COMMANDS[argv[0]][0])
+    sub_parser = argparse.ArgumentParser(prog=f"loci-ecs {argv[0]}", description=COMMANDS[argv[0]][1])
+    module.add_arguments(sub_parser)
+    args = sub_parser.parse_args(argv[1:])
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,7 @@
+"""Motions: the Motion protocol, sampled clips, keyed motions, markers and the clip library."""
+
+from __future__ import annotations
+
+from loci_ecs.motion.sampled import SampledClip
+
+__all__ = ["SampledClip"]

@@ -1,0 +1,54 @@
+"""Shared fixtures: the real test data (skipped when absent) and a clean esper world per test."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _find_shared_data() -> Path | None:
+    env = os.environ.get("LOCI_SHARED_DATA")
+    candidates = [Path(env)] if env else []
+    candidates += [REPO.parent / "shared" / "data", REPO / ".." / "shared" / "data"]
+    for c in candidates:
+        if c.is_dir():
+            return c.resolve()
+    return None
+
+
+SHARED_DATA = _find_shared_data()
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """``../shared/data`` (BVH and ASF/AMC test corpus); skips the test when it is not there."""
+    if SHARED_DATA is None:
+        pytest.skip("../shared/data not found (set LOCI_SHARED_DATA to point at it)")
+    return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def bvh_dir(shared_data: Path) -> Path:
+    d = shared_data / "bvh"
+    if not d.is_dir():
+        pytest.skip(f"{d} not found")
+    return d
+
+
+@pytest.fixture(autouse=True)
+def _reset_esper():
+    """Each test starts and ends with an empty default esper world."""
+    import esper
+
+    esper.switch_world("default")
+    esper.clear_database()
+    yield
+    esper.switch_world("default")
+    esper.clear_database()
+    for name in list(esper.list_worlds()):
+        if name != "default":
+            esper.delete_world(name)
