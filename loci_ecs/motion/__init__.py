@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from loci_ecs.motion.markers import Marker
 from loci_ecs.motion.sampled import SampledClip
 
-__all__ = ["SampledClip"]
+__all__ = ["Marker", "SampledClip"]
