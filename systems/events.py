@@ -1,0 +1,118 @@
+"""AnimEventSystem: detect crossed clip markers for every bank and dispatch them in batches.
+
+Detection is one kernel call per bank (:func:`loci_ecs.events.find_crossings`, whose docstring
+states the exact firing rules). Delivery is one :class:`EventBatch` per event name per step,
+through esper's own event registry (``esper.set_handler(name, fn)`` works, and so does
+``sim.on_event``). Batches carry entity ids, not rows, so a handler may despawn actors freely.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterator
+
+import esper
+import numpy as np
+
+from loci_ecs.events import find_crossings
+
+__all__ = ["AnimEventSystem", "Event", "EventBatch"]
+
+
+@dataclass(frozen=True)
+class Event:
+    """One fired marker, for per-actor handling."""
+
+    entity: int
+    name: str
+    time: float
+    bone: str | None
+    payload: Any
+    clip: str
+
+
+class EventBatch:
+    """All firings of one event name in one step.
+
+    entity : ndarray (m,) int64; marker : ndarray (m,) int64 (library marker index);
+    time : ndarray (m,) float64 (unwrapped playhead time of the crossing); bank : the actor bank.
+    Iterating yields :class:`Event` records; ``for_entity(e)`` filters one actor.
+    """
+
+    def __init__(self, name: str, bank, entity: np.ndarray, marker: np.ndarray, time: np.ndarray):
+        self.name = name
+        self.bank = bank
+        self.entity = entity
+        self.marker = marker
+        self.time = time
+
+    def __len__(self) -> int:
+        return int(self.entity.size)
+
+    def _event(self, k: int) -> Event:
+        lib = self.bank.library
+        m = int(self.marker[k])
+        bone = int(lib.marker_bone[m])
+        return Event(int(self.entity[k]), self.name, float(self.time[k]),
+                     None if bone < 0 else self.bank.skeleton.names[bone],
+                     lib.marker_payload[m], lib.clip_names[int(lib.marker_clip[m])])
+
+    def __iter__(self) -> Iterator[Event]:
+        return (self._event(k) for k in range(len(self)))
+
+    def for_entity(self, entity: int) -> list[Event]:
+        return [self._event(int(k)) for k in np.nonzero(self.entity == entity)[0]]
+
+    def counts(self) -> dict[int, int]:
+        """Firings per entity."""
+        ids, c = np.unique(self.entity, return_counts=True)
+        return dict(zip(ids.tolist(), c.tolist()))
+
+
+class AnimEventSystem(esper.Processor):
+    """Finds markers crossed in each leaf's (previous, current] window and dispatches them."""
+
+    def __init__(self, sim, capacity: int = 1024):
+        self.sim = sim
+        self._alloc(capacity)
+        self.dropped = 0
+        self.fired = 0
+
+    def _alloc(self, capacity: int) -> None:
+        self.out_row = np.empty(capacity, np.int64)
+        self.out_leaf = np.empty(capacity, np.int64)
+        self.out_marker = np.empty(capacity, np.int64)
+        self.out_time = np.empty(capacity, np.float64)
+
+    def _detect(self, bank):
+        t, s, m = bank.template, bank.state, bank.markers
+        args = (m.start, m.time, m.marker_id, m.duration, t.leaf_clip, t.leaf_loop, s.prev_time, s.time,
+                s.weight, float(self.sim.event_weight_threshold), bank.n)
+        found, dropped = find_crossings(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+        if found > self.out_row.size:
+            self._alloc(max(found, 2 * self.out_row.size))
+            found, dropped = find_crossings(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+        self.dropped += dropped
+        return found
+
+    def process(self, dt: float) -> None:
+        batches: list[EventBatch] = []
+        for bank in self.sim.banks:
+            if not bank.n or bank.markers.time.size == 0:
+                continue
+            found = self._detect(bank)
+            if not found:
+                continue
+            self.fired += found
+            rows = self.out_row[:found]
+            marker = self.out_marker[:found].copy()
+            entity = bank.entity[rows]
+            time = self.out_time[:found].copy()
+            name_id = bank.library.marker_name_id[marker]
+            for nid in np.unique(name_id):
+                sel = name_id == nid
+                batches.append(EventBatch(bank.library.marker_names[int(nid)], bank, entity[sel], marker[sel], time[sel]))
+        # Deliver after detection for every bank, so handlers that spawn/despawn cannot disturb it.
+        for batch in batches:
+            esper.dispatch_event(batch.name, batch)
+            esper.dispatch_event("anim_event", batch)

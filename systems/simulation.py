@@ -1,0 +1,219 @@
+"""Simulation: the front door. Spawn actors, set parameters, step, subscribe to anim events.
+
+    import loci_ecs as loci
+    sim = loci.Simulation()
+    a = sim.spawn_actor(skeleton, tree, position=(0, 0), heading=0.0, params={"speed": 1.0}, clips=clips)
+    sim.on_event("foot_down", lambda batch: print(len(batch), "steps"))
+    sim.step(1 / 60)
+
+Each simulation owns a named esper world (so two simulations never collide) holding one entity
+per actor with the components Actor, Pose, Velocity, AnimTree and Transform. Numbers live in
+actor banks (components/bank.py), one bank per anim-tree template; the processors of
+systems/pipeline.py run over the banks in the declared order.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator, Mapping
+
+import esper
+import numpy as np
+
+from components import Actor, ActorBank, AnimTree, Pose, Transform, Velocity
+from loci_ecs.animtree import Tree, compile_tree
+from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
+from loci_ecs.motion import ClipLibrary
+from loci_ecs.skeleton import Skeleton
+from systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
+
+__all__ = ["Simulation"]
+
+_world_ids = itertools.count(1)
+_DEFAULT_TINTS = np.array([[0.85, 0.55, 0.35], [0.35, 0.6, 0.85], [0.5, 0.8, 0.45], [0.85, 0.75, 0.35],
+                           [0.7, 0.45, 0.8], [0.4, 0.75, 0.75]], dtype=np.float32)
+
+
+class Simulation:
+    """A world of animated actors. See the module docstring for a tour.
+
+    event_weight_threshold : float
+        A leaf's markers fire only while its blend weight is at least this (default 0.25).
+    """
+
+    def __init__(self, name: str | None = None, *, event_weight_threshold: float = DEFAULT_WEIGHT_THRESHOLD):
+        self.world = name or f"loci-sim-{next(_world_ids)}"
+        if self.world in esper.list_worlds() and name is not None:
+            raise ValueError(f"An esper world named {name!r} already exists; pick another simulation name.")
+        self.event_weight_threshold = float(event_weight_threshold)
+        self.banks: list[ActorBank] = []
+        self._bank_of_template: dict[int, ActorBank] = {}
+        self._libraries: dict[int, ClipLibrary] = {}
+        self._templates: dict[tuple[int, int], Any] = {}
+        self._handlers: list[tuple[str, Callable]] = []  # strong refs: esper keeps weak ones
+        self.time = 0.0
+        self.frame = 0
+        with self._world():
+            for stage in PIPELINE:
+                esper.add_processor(stage(self), priority=priority_of(stage))
+
+    # -- world plumbing ---------------------------------------------------------------------
+    @contextmanager
+    def _world(self) -> Iterator[None]:
+        previous = esper.current_world
+        esper.switch_world(self.world)
+        try:
+            yield
+        finally:
+            esper.switch_world(previous)
+
+    def close(self) -> None:
+        """Delete this simulation's esper world."""
+        if self.world in esper.list_worlds():
+            if esper.current_world == self.world:
+                esper.switch_world("default")
+            esper.delete_world(self.world)
+
+    def add_system(self, processor: esper.Processor, priority: int = RENDER_PRIORITY) -> None:
+        """Attach an extra processor (e.g. the RenderSystem); by default it runs after PoseSystem."""
+        with self._world():
+            esper.add_processor(processor, priority=priority)
+
+    def get_system(self, kind: type):
+        with self._world():
+            return esper.get_processor(kind)
+
+    # -- content ------------------------------------------------------------------------------
+    def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True) -> ClipLibrary:
+        """Register the clips that trees for ``skeleton`` may name; returns the packed library."""
+        lib = ClipLibrary(skeleton, clips, root_motion=root_motion)
+        self._libraries[id(skeleton)] = lib
+        return lib
+
+    def template(self, skeleton: Skeleton, tree: Any, clips: Mapping[str, Any] | None = None):
+        """The shared compiled template for ``tree`` (compiled once, reused by every actor)."""
+        if not isinstance(tree, Tree):
+            return tree  # already a compiled template
+        if clips is not None:
+            lib = self._libraries.get(id(skeleton))
+            if lib is None or set(clips) - set(lib.clip_names):
+                lib = self.add_clips(skeleton, clips)
+        else:
+            lib = self._libraries.get(id(skeleton))
+            if lib is None:
+                raise ValueError("No clips registered for this skeleton: pass clips=... or call sim.add_clips first.")
+        key = (id(tree), id(lib))
+        if key not in self._templates:
+            self._templates[key] = (compile_tree(tree, lib), tree)  # keep tree alive so ids stay unique
+        return self._templates[key][0]
+
+    # -- actors --------------------------------------------------------------------------------
+    def spawn_actor(self, skeleton: Skeleton, tree: Any, *, position=(0.0, 0.0, 0.0), heading: float = 0.0,
+                    params: Mapping[str, Any] | None = None, tint=None, clips: Mapping[str, Any] | None = None) -> int:
+        """Create an actor and return its entity id.
+
+        skeleton : Skeleton the tree's clips belong to.
+        tree : a :class:`~loci_ecs.animtree.Tree` spec (compiled once per simulation) or a compiled template.
+        position : (x, z) or (x, y, z) world position; heading : radians about +Y.
+        params : initial parameter values (others take the tree's defaults).
+        """
+        template = self.template(skeleton, tree, clips)
+        if template.library.skeleton is not skeleton and not template.library.skeleton.same_topology(skeleton):
+            raise ValueError("The tree's clips belong to a different skeleton.")
+        p = np.asarray(position, dtype=np.float64).reshape(-1)
+        if p.size == 2:
+            p = np.array([p[0], 0.0, p[1]])
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"Expected a finite position of shape (2,) or (3,), got {position!r}.")
+        if not math.isfinite(float(heading)):
+            raise ValueError(f"Expected a finite heading, got {heading!r}.")
+        bank = self._bank_of_template.get(id(template))
+        if bank is None:
+            bank = ActorBank(template)
+            self._bank_of_template[id(template)] = bank
+            self.banks.append(bank)
+        with self._world():
+            entity = esper.create_entity()
+            if tint is None:
+                tint = _DEFAULT_TINTS[entity % len(_DEFAULT_TINTS)]
+            try:
+                row = bank.add(entity, p, float(heading), tint, dict(params or {}))
+            except Exception:
+                esper.delete_entity(entity, immediate=True)
+                raise
+            for kind in (Actor, Pose, Velocity, AnimTree, Transform):
+                esper.add_component(entity, kind(bank, row))
+        return entity
+
+    def despawn(self, entity: int) -> None:
+        """Remove an actor now (safe at any time, including inside an event handler)."""
+        with self._world():
+            actor = esper.try_component(entity, Actor)
+            if actor is None:
+                raise KeyError(f"No live actor with entity id {entity}.")
+            actor.bank.remove(actor.row)
+            esper.delete_entity(entity, immediate=True)
+
+    def exists(self, entity: int) -> bool:
+        with self._world():
+            return esper.entity_exists(entity) and esper.has_component(entity, Actor)
+
+    def _component(self, entity: int, kind: type):
+        with self._world():
+            c = esper.try_component(entity, kind)
+        if c is None:
+            raise KeyError(f"No live actor with entity id {entity}.")
+        return c
+
+    def actor(self, entity: int) -> Actor:
+        return self._component(entity, Actor)
+
+    def pose(self, entity: int) -> Pose:
+        return self._component(entity, Pose)
+
+    def transform(self, entity: int) -> Transform:
+        return self._component(entity, Transform)
+
+    def velocity(self, entity: int) -> Velocity:
+        return self._component(entity, Velocity)
+
+    def anim(self, entity: int) -> AnimTree:
+        return self._component(entity, AnimTree)
+
+    def set_param(self, entity: int, name: str, value: Any) -> None:
+        """Set a per-actor anim-tree parameter (a float, or a vector for n-ary blend weights)."""
+        self.anim(entity).set_param(name, value)
+
+    @property
+    def n_actors(self) -> int:
+        return sum(b.n for b in self.banks)
+
+    def entities(self) -> list[int]:
+        return [int(e) for b in self.banks for e in b.entity[: b.n]]
+
+    # -- events ------------------------------------------------------------------------------
+    def on_event(self, name: str, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+        """Call ``callback(batch)`` with an :class:`~systems.events.EventBatch` whenever markers named
+        ``name`` fire ("anim_event" receives every batch). Returns the callback (usable as a decorator)."""
+        self._handlers.append((name, callback))
+        with self._world():
+            esper.set_handler(name, callback)
+        return callback
+
+    def off_event(self, name: str, callback: Callable[[Any], None]) -> None:
+        with self._world():
+            esper.remove_handler(name, callback)
+        self._handlers = [(n, c) for n, c in self._handlers if not (n == name and c is callback)]
+
+    # -- stepping --------------------------------------------------------------------------------
+    def step(self, dt: float) -> None:
+        """Advance every actor by ``dt`` seconds through the whole pipeline."""
+        dt = float(dt)
+        if not math.isfinite(dt):
+            raise ValueError(f"Expected a finite dt, got {dt!r}.")
+        with self._world():
+            esper.process(dt)
+        self.time += dt
+        self.frame += 1
