@@ -121,19 +121,28 @@ def quat_normalize(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
 
 def quat_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Four-component dot product, shape (...)."""
-    return np.sum(np.asarray(a) * np.asarray(b), axis=-1)
+    a = np.asarray(a)
+    b = np.asarray(b)
+    _check_last("a", a, 4)
+    _check_last("b", b, 4)
+    return np.sum(a * b, axis=-1)
 
 
 def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rotation angle in radians between unit quaternions, in [0, pi], sign-independent."""
-    d = np.clip(np.abs(quat_dot(a, b)), 0.0, 1.0)
-    return 2.0 * np.arccos(d)
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    b = np.where(quat_dot(a, b)[..., None] < 0.0, -b, b)
+    # 4*atan2(|a-b|, |a+b|) rather than 2*acos(|a.b|): acos loses ~1e-8 rad near zero.
+    return 4.0 * np.arctan2(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
 
 
 def quat_nlerp(a: np.ndarray, b: np.ndarray, t, shortest: bool = True) -> np.ndarray:
     """Normalised linear interpolation; ``t`` broadcasts against the leading axes."""
     a = np.asarray(a)
     b = np.asarray(b)
+    _check_last("a", a, 4)
+    _check_last("b", b, 4)
     t = np.asarray(t)[..., None]
     if shortest:
         b = np.where(quat_dot(a, b)[..., None] < 0.0, -b, b)
@@ -144,6 +153,8 @@ def quat_slerp(a: np.ndarray, b: np.ndarray, t, shortest: bool = True) -> np.nda
     """Spherical linear interpolation (constant angular speed in ``t``)."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
+    _check_last("a", a, 4)
+    _check_last("b", b, 4)
     t = np.asarray(t, dtype=np.float64)[..., None]
     d = quat_dot(a, b)[..., None]
     if shortest:
@@ -254,24 +265,44 @@ def euler_to_quat(angles_deg: np.ndarray, order: str) -> np.ndarray:
 def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
     """Unit quaternions (..., 4) -> intrinsic Euler angles in degrees (..., 3), as ``euler_to_quat``.
 
-    The middle angle is in [-90, 90]; at gimbal lock the third angle is set to 0.
+    The middle angle is in [-90, 90], the others in [-180, 180]. Within about 1e-9 rad of gimbal
+    lock (middle angle +-90) the third angle is set to 0 and the first carries the whole turn.
+
+    Works on the quaternion directly (Bernardes & Viollet 2022, the method scipy uses) rather
+    than on a matrix: the matrix route needs a lock threshold near ``sin(b) = 1`` that loses up
+    to ~2*cos(b) rad (3.5e-5 rad at 1e-9) just outside it, whereas here the half-sum and
+    half-difference angles stay accurate right up to the lock.
     """
     o = _check_order(order)
-    m = quat_to_matrix(np.asarray(q, dtype=np.float64))
+    q = np.asarray(q, dtype=np.float64)
+    _check_last("q", q, 4)
+    q = quat_normalize(q)
     i, j, k = (_AXIS_INDEX[c] for c in o)
-    # sign of the permutation (i, j, k): +1 for cyclic orders XYZ, YZX, ZXY
-    sign = 1.0 if (j - i) % 3 == 1 else -1.0
-    # For R = Ri(a) Rj(b) Rk(c): R[i, k] = sign * sin(b)
-    sb = np.clip(sign * m[..., i, k], -1.0, 1.0)
-    b = np.arcsin(sb)
-    lock = np.abs(sb) > 1.0 - 1e-9
-    a = np.arctan2(-sign * m[..., j, k], m[..., k, k])
-    c = np.arctan2(-sign * m[..., i, j], m[..., i, i])
-    # gimbal lock: c := 0, recover a from the remaining block
-    a_lock = np.arctan2(sign * m[..., k, j], m[..., j, j])
-    a = np.where(lock, a_lock, a)
-    c = np.where(lock, 0.0, c)
-    return np.rad2deg(np.stack([a, b, c], axis=-1))
+    # Intrinsic (i, j, k) is extrinsic (k, j, i); `sign` is the Levi-Civita symbol of that sequence.
+    sign = float((k - j) * (j - i) * (i - k) // 2)
+    w = q[..., 3]
+    qa = w - q[..., j]
+    qb = q[..., k] + q[..., i] * sign
+    qc = q[..., j] + w
+    qd = q[..., i] * sign - q[..., k]
+    b = 2.0 * np.arctan2(np.hypot(qc, qd), np.hypot(qa, qb)) - 0.5 * np.pi
+    half_sum = np.arctan2(qb, qa)
+    half_diff = np.arctan2(qd, qc)
+    c = half_sum - half_diff
+    a = (half_sum + half_diff) * sign
+    lock = np.abs(b) > 0.5 * np.pi - 1e-9
+    if np.any(lock):
+        # third angle := 0; the first is then the twist about axis i of q * Rj(b)^-1
+        hb = 0.5 * b
+        qj = np.zeros(q.shape)
+        qj[..., j] = -np.sin(hb)
+        qj[..., 3] = np.cos(hb)
+        r = quat_multiply(q, qj)
+        a = np.where(lock, 2.0 * np.arctan2(r[..., i], r[..., 3]), a)
+        c = np.where(lock, 0.0, c)
+    ang = np.stack([a, b, c], axis=-1)
+    ang[..., 0::2] = (ang[..., 0::2] + np.pi) % (2.0 * np.pi) - np.pi
+    return np.rad2deg(ang)
 
 
 def swing_twist(q: np.ndarray, axis: np.ndarray = UP) -> tuple[np.ndarray, np.ndarray]:
@@ -284,6 +315,7 @@ def swing_twist(q: np.ndarray, axis: np.ndarray = UP) -> tuple[np.ndarray, np.nd
     q = np.asarray(q, dtype=np.float64)
     _check_last("q", q, 4)
     axis = np.asarray(axis, dtype=np.float64)
+    _check_last("axis", axis, 3)
     axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
     proj = np.sum(q[..., :3] * axis, axis=-1, keepdims=True) * axis
     twist = np.concatenate([np.broadcast_to(proj, q.shape[:-1] + (3,)), q[..., 3:4]], axis=-1)
@@ -297,5 +329,8 @@ def heading_angle(q: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
     """Signed angle (radians, (-pi, pi]) of the twist of ``q`` about ``up``."""
     _, twist = swing_twist(q, up)
     up = np.asarray(up, dtype=np.float64)
+    up = up / np.linalg.norm(up, axis=-1, keepdims=True)
     s = np.sum(twist[..., :3] * up, axis=-1)
-    return 2.0 * np.arctan2(s, twist[..., 3])
+    ang = 2.0 * np.arctan2(s, twist[..., 3])
+    # a half-turn twist has w == 0 and either sign of s; keep the documented (-pi, pi]
+    return np.where(ang <= -np.pi, ang + 2.0 * np.pi, ang)
