@@ -22,7 +22,9 @@ __all__ = ["Hierarchy", "Cursor", "BonePose", "SkeletonBuilder", "Skeleton", "tr
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a)
+    # Always a private copy: freezing the caller's own array (or a view whose base stays
+    # writeable) would either surprise the caller or leave the skeleton mutable through it.
+    a = np.array(a, order="C", copy=True)
     a.setflags(write=False)
     return a
 
