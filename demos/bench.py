@@ -1,0 +1,116 @@
+"""``loci-ecs bench``: the B1 crowd-frame benchmark through the real Simulation.
+
+B1 (../shared/BENCHMARKS.md): a 31-joint humanoid, two looping 120-frame 30 fps clips, every actor
+at its own phase in each, a 2-way blend with a per-actor weight, root-motion integration,
+anim-event detection and local-to-model; dt = 1/60 with playheads advancing inside the timed
+region. All five pipeline stages run (``sim.step``), so the figure is the whole frame.
+
+Reports, per N: median ms/frame, ns per joint (ms / (N * 31)), actors that fit in 16.7 ms, bytes of
+per-actor state; for 1 thread and for all cores (numba threads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["build_b1", "measure", "add_arguments", "run"]
+
+FRAME_BUDGET_MS = 1000.0 / 60.0
+
+
+def build_b1(n_actors: int, seed: int = 0):
+    """A Simulation holding the B1 workload with ``n_actors`` actors."""
+    from loci_ecs.animtree import Blend, Clip, Tree
+    from loci_ecs.procedural import humanoid, make_cycle
+    from systems.simulation import Simulation
+
+    skel = humanoid()
+    clips = {
+        "walk": make_cycle("walk", skel, frame_rate=30.0, n_frames=121),
+        "run": make_cycle("run", skel, frame_rate=30.0, n_frames=121),
+    }
+    tree = Tree(
+        Blend((Clip("walk", start="phase_walk"), Clip("run", start="phase_run")), weights="mix"),
+        params={"phase_walk": 0.0, "phase_run": 0.0, "mix": (0.5, 0.5)},
+    )
+    sim = Simulation()
+    sim.add_clips(skel, clips)
+    rng = np.random.default_rng(seed)
+    duration = clips["walk"].duration
+    side = max(1.0, np.sqrt(n_actors)) * 2.0
+    for _ in range(n_actors):
+        x = float(rng.uniform())
+        sim.spawn_actor(skel, tree, position=tuple(rng.uniform(-side, side, 2)), heading=float(rng.uniform(-np.pi, np.pi)),
+                        params={"phase_walk": rng.uniform(0, duration), "phase_run": rng.uniform(0, duration),
+                                "mix": (1.0 - x, x)})
+    steps = {"n": 0}
+    sim.on_event("foot_down", lambda batch: steps.__setitem__("n", steps["n"] + len(batch)))
+    return sim, skel, steps
+
+
+def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    sim, skel, steps = build_b1(n_actors)
+    dt = 1.0 / 60.0
+    for _ in range(warmup):
+        sim.step(dt)
+    times = np.empty(frames)
+    for k in range(frames):
+        t0 = time.perf_counter()
+        sim.step(dt)
+        times[k] = time.perf_counter() - t0
+    med_ms = float(np.median(times) * 1e3)
+    bank = sim.banks[0]
+    result = {
+        "actors": n_actors,
+        "threads": numba.get_num_threads(),
+        "frames": frames,
+        "median_ms": med_ms,
+        "p90_ms": float(np.percentile(times, 90) * 1e3),
+        "ns_per_joint": med_ms * 1e6 / (n_actors * skel.n_bones),
+        "actors_in_16_7ms": int(n_actors * FRAME_BUDGET_MS / med_ms) if med_ms > 0 else 0,
+        "bytes_per_actor": bank.bytes_per_actor(),
+        "footsteps": steps["n"],
+    }
+    sim.close()
+    return result
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--actors", type=int, nargs="+", default=[1000, 10000, 100000], help="crowd sizes (default: 1k 10k 100k)")
+    p.add_argument("--frames", type=int, default=60, help="timed frames per run (median is reported)")
+    p.add_argument("--threads", type=int, nargs="+", default=None,
+                   help="numba thread counts to run (default: 1 and all cores)")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of a table")
+
+
+def run(args: argparse.Namespace) -> int:
+    threads = args.threads or sorted({1, os.cpu_count() or 1})
+    rows = []
+    for n in args.actors:
+        if n < 1:
+            print("--actors must be positive", file=sys.stderr)
+            return 2
+        for th in threads:
+            frames = args.frames if n <= 20000 else max(10, args.frames // 4)
+            rows.append(measure(n, frames, th))
+            if not args.json:
+                r = rows[-1]
+                print(f"  measured N={n} threads={r['threads']}: {r['median_ms']:.2f} ms", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"benchmark": "B1", "joints": 31, "dt": 1 / 60, "results": rows}, indent=2))
+        return 0
+    print("B1 crowd frame (all five stages via Simulation.step; median over timed frames)")
+    print(f"{'actors':>8} {'threads':>7} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8}")
+    for r in rows:
+        print(f"{r['actors']:>8} {r['threads']:>7} {r['median_ms']:>9.2f} {r['ns_per_joint']:>9.1f} "
+              f"{r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8}")
+    return 0
