@@ -265,7 +265,7 @@ def euler_to_quat(angles_deg: np.ndarray, order: str) -> np.ndarray:
 def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
     """Unit quaternions (..., 4) -> intrinsic Euler angles in degrees (..., 3), as ``euler_to_quat``.
 
-    The middle angle is in [-90, 90], the others in [-180, 180]. Within about 1e-9 rad of gimbal
+    The middle angle is in [-90, 90], the others in (-180, 180]. Within about 1e-9 rad of gimbal
     lock (middle angle +-90) the third angle is set to 0 and the first carries the whole turn.
 
     Works on the quaternion directly (Bernardes & Viollet 2022, the method scipy uses) rather
@@ -301,7 +301,7 @@ def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
         a = np.where(lock, 2.0 * np.arctan2(r[..., i], r[..., 3]), a)
         c = np.where(lock, 0.0, c)
     ang = np.stack([a, b, c], axis=-1)
-    ang[..., 0::2] = (ang[..., 0::2] + np.pi) % (2.0 * np.pi) - np.pi
+    ang[..., 0::2] = np.pi - (np.pi - ang[..., 0::2]) % (2.0 * np.pi)  # into (-pi, pi], as atan2 gives
     return np.rad2deg(ang)
 
 

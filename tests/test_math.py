@@ -319,7 +319,7 @@ def test_quat_to_euler_round_trip_and_matches_scipy(order, seed):
     rng = np.random.default_rng(seed)
     q = random_quats(rng, 30)
     ang = quat_to_euler(q, order)
-    assert np.all(np.abs(ang[:, 1]) <= 90.0) and np.all(np.abs(ang) <= 180.0)
+    assert np.all(np.abs(ang[:, 1]) <= 90.0) and np.all((ang > -180.0) & (ang <= 180.0))
     assert_same_rotation(euler_to_quat(ang, order), q, atol=1e-12)
     # away from gimbal lock the angles are unique, so they must equal scipy's
     ok = np.abs(np.abs(ang[:, 1]) - 90.0) > 1e-3
@@ -344,6 +344,13 @@ def test_euler_at_and_near_gimbal_lock_compares_rotations(order, middle):
     np.testing.assert_allclose(back[:, 1], middle, atol=1e-6)
     if abs(middle) == 90.0:
         np.testing.assert_array_equal(back[:, 2], 0.0)  # documented: third angle 0 at lock
+
+
+def test_euler_half_turns_come_back_as_plus_180():
+    ang = np.array([[180.0, 0.0, 0.0], [0.0, 0.0, 180.0], [-180.0, 30.0, -180.0]])
+    back = quat_to_euler(euler_to_quat(ang, "ZXY"), "ZXY")
+    assert np.all(back > -180.0)
+    assert_same_rotation(euler_to_quat(back, "ZXY"), euler_to_quat(ang, "ZXY"), atol=1e-12)
 
 
 def test_euler_batched_shape():
