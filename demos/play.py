@@ -1,0 +1,120 @@
+"""``loci-ecs play FILE.bvh``: play a BVH take in a window, or write PNG frames when headless.
+
+The take's world poses are computed once (local-to-model over all frames); each shown frame
+submits one pose to the renderer. The camera is framed from the take's own extent, so files in
+centimetres, inches or metres all fit, and the floor sits under the lowest joint of the take.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from loci_ecs.fk import local_to_model
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="BVH file to play")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--headless", action="store_true", help="render offscreen (EGL) and write PNG frames")
+    mode.add_argument("--window", action="store_true", help="force a window even without DISPLAY")
+    parser.add_argument("--frames", type=int, default=None, help="frames to write headless (default: the whole take)")
+    parser.add_argument("--out", default="play_frames", help="folder for headless PNG frames (default: play_frames)")
+    parser.add_argument("--video", default=None, help="also encode the frames to this .mp4 (ffmpeg) or .gif (Pillow)")
+    parser.add_argument("--size", default="1280x720", help="image or window size WxH (default 1280x720)")
+    parser.add_argument("--speed", type=float, default=1.0, help="playback speed in the window (default 1)")
+    parser.add_argument("--joints", action="store_true", help="draw joint spheres")
+    parser.add_argument("--no-reflection", action="store_true", help="do not draw the mirrored figure")
+    parser.add_argument("--no-floor", action="store_true", help="do not draw the checker floor")
+    parser.add_argument("--follow", action="store_true",
+                        help="keep the camera on the root joint (automatic when the take travels far)")
+
+
+def _load(path: str):
+    try:
+        from loci_ecs.io import load_bvh
+    except ImportError:  # the io package front door not there yet: use the BVH module itself
+        from loci_ecs.io.bvh import load_bvh
+    return load_bvh(path)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"loci-ecs play: expected --size WxH like 1280x720, got {text!r}") from None
+    return w, h
+
+
+def run(args: argparse.Namespace) -> int:
+    from systems.render import Renderer, RenderError, Viewer
+
+    if not Path(args.file).is_file():
+        print(f"loci-ecs play: no such file: {args.file}", file=sys.stderr)
+        return 2
+    try:
+        mocap = _load(args.file)
+    except ValueError as err:  # the loaders' own errors say file, line and column
+        print(f"loci-ecs play: {err}", file=sys.stderr)
+        return 2
+    skel, clip = mocap.skeleton, mocap.clip
+    rot, pos = local_to_model(skel, clip.rotations, clip.translations, clip.root_positions)
+    rot = np.ascontiguousarray(rot, dtype=np.float32)
+    pos = np.ascontiguousarray(pos, dtype=np.float32)
+    n_frames = rot.shape[0]
+    tint = np.array([[0.85, 0.55, 0.35]], dtype=np.float32)
+    mode = "headless" if args.headless else "window" if args.window else "auto"
+    width, height = _size(args.size)
+    try:
+        renderer = Renderer(width, height, mode, reflection=not args.no_reflection, floor=not args.no_floor,
+                            joints=args.joints, title=f"loci-ecs play {Path(args.file).name}")
+    except RenderError as err:
+        print(f"loci-ecs play: {err}", file=sys.stderr)
+        return 1
+
+    def show(frame: int) -> None:
+        f = frame % n_frames
+        renderer.clear()
+        renderer.submit(skel, rot[f:f + 1], pos[f:f + 1], tint)
+        if args.follow:
+            target = pos[f, 0].astype(np.float64)
+            target[1] = renderer.camera.target[1]  # follow over the ground, not the hips' bob
+            renderer.camera.target = target
+
+    # Frame the whole take (not just frame 0), so a walk stays in view.
+    renderer.submit(skel, rot, pos, np.repeat(tint, n_frames, axis=0))
+    renderer.frame_scene()
+    # A take that travels far (a walk) is followed; one that stays put (a dance) is framed whole.
+    body = float(np.max(pos[0].max(axis=0) - pos[0].min(axis=0)))
+    travel = float(np.max(np.ptp(pos[:, 0, [0, 2]], axis=0)))
+    args.follow = args.follow or travel > 1.5 * body
+    if args.follow:
+        lo, hi = pos[0].min(axis=0), pos[0].max(axis=0)
+        lo[1] = renderer.floor_height
+        renderer.camera.frame(lo, hi, aspect=width / height, margin=1.6)
+    print(f"{Path(args.file).name}: {skel.n_bones} joints, {n_frames} frames at {1.0 / clip.frame_time:.1f} fps, "
+          f"{renderer.mode} mode", file=sys.stderr)
+    try:
+        if renderer.mode == "headless":
+            frames = n_frames if args.frames is None else int(args.frames)
+            out = Path(args.out)
+            paths = renderer.record(str(out / "frame_%05d.png"), frames, update=show, video=args.video,
+                                    fps=1.0 / clip.frame_time)
+            print(f"wrote {len(paths)} frames to {out}/" + (f" and {args.video}" if args.video else ""),
+                  file=sys.stderr)
+        else:
+            state = {"t": 0.0}
+
+            def step(dt: float) -> None:
+                state["t"] += dt * args.speed
+                show(int(state["t"] / clip.frame_time))
+
+            show(0)
+            Viewer(renderer, step, follow=lambda a: pos[int(state["t"] / clip.frame_time) % n_frames, 0],
+                   fixed_dt=clip.frame_time).run()
+    finally:
+        renderer.close()
+    return 0

@@ -1,0 +1,145 @@
+"""GLSL 330 core sources: ray-cast ellipsoid impostors (bones and joints) and the checker floor.
+
+Impostors: each instance is ONE quad (a 4-vertex triangle strip). The vertex shader places it in
+the plane perpendicular to the view ray through the ellipsoid's front support plane, sized by the
+ellipsoid's support function along the quad's two axes. Projecting from the eye onto a plane in
+front of every point of the ellipsoid only shrinks lateral offsets, so the quad always covers the
+silhouette (conservative) while staying tight for long thin bones. The fragment shader intersects
+the view ray with the ellipsoid in unit-sphere space, discards misses, writes the true depth and
+lights the analytic normal. Two triangles per bone, whatever the screen size, is what keeps a
+10,000-actor crowd cheap on a CPU rasteriser (llvmpipe), where triangle setup dominates.
+
+The reflection pass reuses the same program with ``u_mirror`` = reflection about the floor plane
+and discards points that the mirror carries above the floor (parts of the body below it).
+"""
+
+from __future__ import annotations
+
+__all__ = ["IMPOSTOR_VS", "IMPOSTOR_FS", "FLOOR_VS", "FLOOR_FS"]
+
+IMPOSTOR_VS = """
+#version 330 core
+layout(location = 0) in vec2 corner;
+layout(location = 1) in vec4 row0;
+layout(location = 2) in vec4 row1;
+layout(location = 3) in vec4 row2;
+layout(location = 4) in vec4 color;
+
+uniform mat4 u_view;
+uniform mat4 u_proj;
+uniform mat4 u_mirror;
+
+out vec3 v_ray;            // view-space point on the quad (= ray direction from the eye)
+flat out vec3 v_origin;    // eye in unit-sphere space
+flat out mat3 v_inv;       // view -> unit-sphere linear map
+flat out vec4 v_color;
+
+void main() {
+    mat3 a_world = transpose(mat3(row0.xyz, row1.xyz, row2.xyz));
+    vec3 c_world = vec3(row0.w, row1.w, row2.w);
+    mat3 mirror3 = mat3(u_mirror);
+    vec3 c_m = (u_mirror * vec4(c_world, 1.0)).xyz;
+    mat3 a = mat3(u_view) * mirror3 * a_world;
+    vec3 c = (u_view * vec4(c_m, 1.0)).xyz;
+    mat3 inv = inverse(a);
+
+    float dist = length(c);
+    vec3 w = c / max(dist, 1e-20);
+    // Quad axes: u along the projected long axis (column 0), v completing the frame.
+    vec3 ax = a[0];
+    vec3 u = ax - dot(ax, w) * w;
+    if (dot(u, u) < 1e-12 * dot(ax, ax)) {
+        u = abs(w.x) < 0.9 ? cross(w, vec3(1.0, 0.0, 0.0)) : cross(w, vec3(0.0, 1.0, 0.0));
+    }
+    u = normalize(u);
+    vec3 v = cross(w, u);
+    mat3 at = transpose(a);
+    float hu = length(at * u);   // support function: half-extent of the ellipsoid along u
+    float hv = length(at * v);
+    float hw = length(at * w);
+    float d_front = max(dist - hw, 1e-4 * dist);
+    vec3 p = w * d_front + (corner.x * hu * 1.02) * u + (corner.y * hv * 1.02) * v;
+
+    v_ray = p;
+    v_origin = -(inv * c);
+    v_inv = inv;
+    v_color = color;
+    gl_Position = u_proj * vec4(p, 1.0);
+}
+"""
+
+IMPOSTOR_FS = """
+#version 330 core
+in vec3 v_ray;
+flat in vec3 v_origin;
+flat in mat3 v_inv;
+flat in vec4 v_color;
+
+uniform mat4 u_proj;
+uniform vec3 u_light_dir;     // view space, unit, pointing TOWARDS the light
+uniform float u_ambient;
+uniform float u_dim;          // 1 for actors, < 1 for the reflection
+uniform vec4 u_clip_plane;    // view space; fragments with dot(plane, p) > 0 are discarded
+uniform int u_clip;
+
+out vec4 frag_color;
+
+void main() {
+    vec3 d = v_inv * v_ray;
+    vec3 o = v_origin;
+    float qa = dot(d, d);
+    float qb = dot(o, d);
+    float qc = dot(o, o) - 1.0;
+    float disc = qb * qb - qa * qc;
+    if (disc < 0.0) discard;
+    float t = (-qb - sqrt(disc)) / qa;
+    if (t <= 0.0) discard;
+    vec3 hit = t * v_ray;                       // view space
+    if (u_clip != 0 && dot(u_clip_plane, vec4(hit, 1.0)) > 0.0) discard;
+    vec3 s = o + t * d;                         // on the unit sphere: its own normal
+    vec3 n = normalize(transpose(v_inv) * s);   // inverse-transpose carries normals to view space
+    if (dot(n, hit) > 0.0) n = -n;              // mirrored instances flip handedness
+    float diffuse = max(dot(n, u_light_dir), 0.0);
+    vec3 h = normalize(u_light_dir - normalize(hit));
+    float spec = pow(max(dot(n, h), 0.0), 32.0) * 0.25;
+    vec3 rgb = v_color.rgb * (u_ambient + (1.0 - u_ambient) * diffuse) + vec3(spec);
+    frag_color = vec4(rgb * u_dim, 1.0);
+    vec4 clip = u_proj * vec4(hit, 1.0);
+    gl_FragDepth = clamp(0.5 * (clip.z / clip.w) + 0.5, 0.0, 1.0);
+}
+"""
+
+FLOOR_VS = """
+#version 330 core
+layout(location = 0) in vec2 corner;
+uniform mat4 u_view;
+uniform mat4 u_proj;
+uniform vec3 u_center;   // floor centre (world), y = floor height
+uniform float u_half;    // half size of the floor quad
+out vec3 v_world;
+void main() {
+    vec3 p = u_center + vec3(corner.x * u_half, 0.0, corner.y * u_half);
+    v_world = p;
+    gl_Position = u_proj * u_view * vec4(p, 1.0);
+}
+"""
+
+FLOOR_FS = """
+#version 330 core
+in vec3 v_world;
+uniform vec3 u_center;
+uniform float u_half;
+uniform float u_tile;
+uniform vec3 u_color_a;
+uniform vec3 u_color_b;
+uniform float u_alpha;
+out vec4 frag_color;
+void main() {
+    vec2 cell = floor(v_world.xz / u_tile);
+    float parity = mod(cell.x + cell.y, 2.0);
+    vec3 rgb = mix(u_color_a, u_color_b, parity);
+    float r = length(v_world.xz - u_center.xz) / u_half;
+    float fade = 1.0 - smoothstep(0.6, 1.0, r);   // soft edge instead of a hard horizon
+    frag_color = vec4(rgb, u_alpha * fade);
+}
+"""
