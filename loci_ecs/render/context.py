@@ -65,8 +65,10 @@ def create_window(width: int, height: int, mode: str = "auto", title: str = "loc
     try:
         pyglet = _pyglet(headless)
         gl = pyglet.gl
-        configs = [gl.Config(double_buffer=True, depth_size=24, major_version=3, minor_version=3,
-                             forward_compatible=True), None]
+        # Ask for 8 bits per channel explicitly: without it EGL may hand out an RGB565 surface.
+        configs = [gl.Config(double_buffer=True, depth_size=24, red_size=8, green_size=8, blue_size=8,
+                             alpha_size=8, major_version=3, minor_version=3, forward_compatible=True),
+                   gl.Config(double_buffer=True, depth_size=24, red_size=8, green_size=8, blue_size=8), None]
         last: Exception | None = None
         for config in configs:
             try:

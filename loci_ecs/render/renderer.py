@@ -227,6 +227,7 @@ class Renderer:
         self.window.switch_to()
         w, h = self.size
         gl.glViewport(0, 0, w, h)
+        gl.glDisable(gl.GL_DITHER)  # exact colours, so reads back match the clear colour and tints
         gl.glClearColor(*self.background, 1.0)
         gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
         n_inst = self._fill_instances()
