@@ -1,0 +1,51 @@
+"""``loci-ecs info FILE``: print a BVH or ASF/AMC file's skeleton tree, frames, rate, channel orders and warnings."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+
+from loci_ecs.io import MocapFileError, load_asf_amc, load_bvh
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="a .bvh file, or an .asf skeleton (with --amc for its motion)")
+    parser.add_argument("--amc", help="AMC motion for an .asf skeleton")
+    parser.add_argument("--bind-first-frame", action="store_true", help="BVH: use frame 0 as the bind pose")
+
+
+def describe(mocap) -> list[str]:
+    """The report lines for a loaded Mocap (also used by tests)."""
+    sk, clip = mocap.skeleton, mocap.clip
+    orders = Counter(o or "-" for o in mocap.rotation_orders())
+    n_pos = sum(1 for c in mocap.channels[1:] if any(ch.lower().endswith("position") for ch in c))
+    lines = [f"file: {mocap.source}",
+             f"bones: {sk.n_bones} (+{len(mocap.end_sites)} End Sites), depth {len(sk.levels)}",
+             f"frames: {clip.n_frames}, frame time {clip.frame_time:g} s ({clip.frame_rate:.3f} fps), "
+             f"duration {clip.duration:.3f} s",
+             "rotation orders: " + ", ".join(f"{o} x{n}" for o, n in orders.most_common()),
+             f"non-root joints with position channels: {n_pos}",
+             "skeleton:"]
+    lines += ["  " + s for s in sk.tree_lines()]
+    lines.append(f"warnings: {len(mocap.warnings)}")
+    lines += ["  " + w for w in mocap.warnings]
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        if args.file.lower().endswith(".asf"):
+            if not args.amc:
+                from loci_ecs.io.asfamc import parse_asf
+                asf = parse_asf(args.file)
+                print(f"file: {args.file}\nASF skeleton: {len(asf.bones)} bones (give --amc for the motion)")
+                return 0
+            mocap = load_asf_amc(args.file, args.amc)
+        else:
+            mocap = load_bvh(args.file, first_frame_as_bind_pose=args.bind_first_frame)
+    except MocapFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print("\n".join(describe(mocap)))
+    return 0
