@@ -133,6 +133,7 @@ def parse_script(text: str | bytes, *, base_dir: str | Path, search_paths: Seque
 # --- implementation ----------------------------------------------------------------------------------
 
 _POSITION_SUFFIX = re.compile(r",? line \d+, column \d+\s*$")
+_PREMATURE_END = re.compile(r"Premature end of data in tag (\S+) line (\d+)")
 
 
 class _Compiler:
@@ -204,10 +205,24 @@ class _Compiler:
         except etree.XMLSyntaxError as exc:
             line, col = exc.position if exc.position else (exc.lineno, None)
             msg = _POSITION_SUFFIX.sub("", exc.msg or str(exc)).strip()
-            raise ScriptSyntaxError(f"Malformed XML: {msg}.", self.path, line or 1, col) from None
+            m = _PREMATURE_END.match(msg)
+            if m:
+                msg = f"the script ends before <{m.group(1)}> (opened on line {m.group(2)}) is closed"
+            line, col = self._clamp_to_content(line or 1, col)
+            raise ScriptSyntaxError(f"Malformed XML: {msg}.", self.path, line, col) from None
         if root.getroottree().docinfo.doctype:
             raise ScriptSyntaxError("A DOCTYPE is not allowed in actor scripts.", self.path, 1, 1)
         return root
+
+    def _clamp_to_content(self, line: int, col: int | None) -> tuple[int, int | None]:
+        """Positions past the last non-blank character (end of data) move back onto it."""
+        text = self.data.decode("utf-8", errors="replace")
+        body = text.rstrip()
+        last_line = body.count("\n") + 1
+        last_col = len(body) - (body.rfind("\n") + 1) + 1  # just after the last character
+        if line > last_line or (line == last_line and col is not None and col > last_col):
+            return last_line, last_col
+        return line, col
 
     # params and ids ---------------------------------------------------------------------------
 

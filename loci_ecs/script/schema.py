@@ -53,6 +53,9 @@ class _Elem:
     name: str
     attributes: dict[str, _Attr] = field(default_factory=dict)
     children: dict[str, "_Elem"] = field(default_factory=dict)
+    required: set[str] = field(default_factory=set)  # child elements that must appear (not in a choice)
+    repeatable: set[str] = field(default_factory=set)  # child elements allowed more than once
+    single_node: bool = False  # content holds exactly one anim-tree node (ref "node" outside repetition)
     text: bool = False
 
 
@@ -82,29 +85,35 @@ class _Tables:
         for child in pattern:
             self._collect(child, info.children, info.attributes, optional=False, seen=set(), owner=info)
 
-    def _collect(self, p, elems, attrs, optional, seen, owner=None):
+    def _collect(self, p, elems, attrs, optional, seen, owner=None, repeated=False):
         tag = p.tag.replace(_RNG, "") if isinstance(p.tag, str) else ""
         if tag == "element":
             elems.setdefault(p.get("name"), self._elem(p))
+            if owner is not None and not optional:
+                owner.required.add(p.get("name"))
+            if owner is not None and repeated:
+                owner.repeatable.add(p.get("name"))
         elif tag == "attribute":
             value = next((c for c in p if isinstance(c.tag, str)), None)
             prev = attrs.get(p.get("name"))
             attrs[p.get("name")] = _Attr(required=(not optional) and (prev is None or prev.required), pattern=value)
         elif tag == "ref":
             name = p.get("name")
+            if name == "node" and owner is not None and not repeated and not optional:
+                owner.single_node = True
             if name not in seen:
                 for c in self.defines[name]:
-                    self._collect(c, elems, attrs, optional, seen | {name}, owner)
+                    self._collect(c, elems, attrs, optional, seen | {name}, owner, repeated)
         elif tag in ("text", "mixed") and owner is not None:
             owner.text = True
             for c in p:
-                self._collect(c, elems, attrs, optional, seen, owner)
+                self._collect(c, elems, attrs, optional, seen, owner, repeated)
         elif tag in ("optional", "zeroOrMore", "choice"):
             for c in p:
-                self._collect(c, elems, attrs, True, seen, owner)
+                self._collect(c, elems, attrs, True, seen, owner, repeated or tag == "zeroOrMore")
         elif tag in ("group", "interleave", "oneOrMore", "start"):
             for c in p:
-                self._collect(c, elems, attrs, optional, seen, owner)
+                self._collect(c, elems, attrs, optional, seen, owner, repeated or tag == "oneOrMore")
 
     # value patterns: check and describe
 
@@ -236,6 +245,7 @@ def _visit(el, info: _Elem, tables: _Tables, smap: SourceMap, path) -> ScriptSch
         line, col = smap.element(el)
         return ScriptSchemaError(f"Unexpected text {el.text.strip()[:40]!r} inside <{el.tag}>; it takes only elements.",
                                  path, line, col)
+    first_seen: dict[str, object] = {}
     for child in el:
         if not info.text and (child.tail or "").strip():
             line, col = smap.element(child)
@@ -248,9 +258,31 @@ def _visit(el, info: _Elem, tables: _Tables, smap: SourceMap, path) -> ScriptSch
             line, col = smap.element(child)
             return ScriptSchemaError(f"Unknown element <{child.tag}> inside <{el.tag}>; allowed here: "
                                      f"{_names(info.children)}.", path, line, col)
+        once = child.tag not in info.repeatable and not (info.single_node and child.tag in tables.node_names)
+        if once and child.tag in first_seen:
+            line, col = smap.element(child)
+            first_line, _ = smap.element(first_seen[child.tag])
+            return ScriptSchemaError(f"<{child.tag}> may appear only once inside <{el.tag}> (the first is on line "
+                                     f"{first_line}).", path, line, col)
+        first_seen.setdefault(child.tag, child)
         err = _visit(child, sub, tables, smap, path)
         if err is not None:
             return err
+    if info.single_node:
+        nodes = [c for c in el if is_element(c) and c.tag in tables.node_names]
+        if not nodes:
+            line, col = smap.element(el)
+            return ScriptSchemaError(f"<{el.tag}> needs a child node element, one of {_names(tables.node_names)}.",
+                                     path, line, col)
+        if len(nodes) > 1:
+            line, col = smap.element(nodes[1])
+            return ScriptSchemaError(f"<{el.tag}> takes one node element, and this <{nodes[1].tag}> is a second one"
+                                     f" (combine several with <blend>, <blendspace> or <sequence>).", path, line, col)
+    present = {c.tag for c in el if is_element(c)}
+    missing = sorted(info.required - present)
+    if missing:
+        line, col = smap.element(el)
+        return ScriptSchemaError(f"<{el.tag}> is missing its <{missing[0]}> element.", path, line, col)
     return None
 
 
@@ -266,7 +298,8 @@ def _translate(log, root, smap: SourceMap, path) -> ScriptSchemaError:
     if not log:
         return ScriptSchemaError("The script does not follow the schema (no detail from the validator).", path, 1)
     rank = {t: i for i, t in enumerate(_PRIORITY)}
-    entry = min(log, key=lambda e: (rank.get(e.type_name, len(rank)), e.line))
+    # libxml2 also logs the parents' knock-on failures: prefer the most telling kind, then the deepest node
+    entry = min(log, key=lambda e: (rank.get(e.type_name, len(rank)), -(e.path or "").count("/"), e.line))
     el = _node_at(root, entry.path)
     line, col = smap.element(el) if el is not None else (entry.line or None, None)
     tag = el.tag if el is not None else "?"
