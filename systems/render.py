@@ -11,9 +11,13 @@ re-exports what demos need from the renderer, since demos may not import ``loci_
 
 from __future__ import annotations
 
-from typing import Any
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
 
 import esper
+import numpy as np
 
 from loci_ecs.render import (
     OrbitCamera, RenderError, build_bone_geometry, display_available, encoders, project_points, resolve_mode,
@@ -22,7 +26,8 @@ from loci_ecs.render.renderer import Renderer, RenderStats
 from loci_ecs.render.viewer import Viewer
 
 __all__ = ["RenderSystem", "Renderer", "RenderStats", "Viewer", "OrbitCamera", "RenderError", "display_available",
-           "resolve_mode", "encoders", "project_points", "build_bone_geometry", "submit_banks"]
+           "resolve_mode", "encoders", "project_points", "build_bone_geometry", "submit_banks", "actor_root",
+           "run_scene"]
 
 
 def submit_banks(renderer: Renderer, banks: Any) -> int:
@@ -57,3 +62,66 @@ class RenderSystem(esper.Processor):
             self.renderer.frame_scene()
             self._framed = True
         self.renderer.draw()
+
+
+def actor_root(banks: Any, actor: int) -> np.ndarray | None:
+    """World root position (3,) of the ``actor``-th live actor counting across banks, or None."""
+    for bank in banks:
+        n = int(bank.n)
+        if actor < n:
+            return np.asarray(bank.model_positions[actor, 0], dtype=np.float64)
+        actor -= n
+    return None
+
+
+def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int = 600, dt: float = 1 / 60,
+              headless: bool | None = None, out_dir: str | Path | None = None, every: int = 0,
+              size: tuple[int, int] = (1280, 720), title: str = "loci-ecs",
+              on_finish: Callable[[list[float]], None] | None = None, **renderer_options: Any) -> int:
+    """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
+    headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
+    one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
+    ``on_finish`` gets the per-frame step+draw times in ms. Returns a process exit code.
+    """
+    mode = "auto" if headless is None else ("headless" if headless else "window")
+    try:
+        renderer = Renderer(int(size[0]), int(size[1]), mode, title=title, **renderer_options)
+    except RenderError as err:
+        print(f"{title}: {err}", file=sys.stderr)
+        return 1
+    step = step or sim.step
+    sim.add_system(RenderSystem(renderer, sim))
+    frame_ms: list[float] = []
+    try:
+        if renderer.mode == "window":
+            def timed(_: float) -> None:
+                t0 = time.perf_counter()
+                step(dt)
+                frame_ms.append((time.perf_counter() - t0) * 1e3)
+
+            Viewer(renderer, timed, follow=lambda a: actor_root(sim.banks, a), fixed_dt=dt).run()
+        else:
+            from loci_ecs.render.output import frame_path, save_png
+
+            out = Path(out_dir if out_dir is not None else "out")
+            shown = max(frames // 10, 1)
+            for i in range(int(frames)):
+                t0 = time.perf_counter()
+                before = renderer.frames_drawn
+                step(dt)
+                if renderer.frames_drawn == before:  # a step that bypassed the processors
+                    submit_banks(renderer, sim.banks)
+                    renderer.draw()
+                renderer.finish()
+                frame_ms.append((time.perf_counter() - t0) * 1e3)
+                last = i == frames - 1
+                if (every > 0 and i % every == 0) or last:
+                    save_png(frame_path(str(out / "frame_%05d.png"), i), renderer.read_pixels())
+                if frames >= 30 and ((i + 1) % shown == 0 or last):
+                    print(f"{title}: {i + 1}/{frames} frames", file=sys.stderr, flush=True)
+            print(f"{title}: wrote PNG frames to {out}/", file=sys.stderr)
+    finally:
+        renderer.close()
+    if on_finish is not None:
+        on_finish(frame_ms)
+    return 0

@@ -135,8 +135,12 @@ uniform vec3 u_color_b;
 uniform float u_alpha;
 out vec4 frag_color;
 void main() {
-    vec2 cell = floor(v_world.xz / u_tile);
-    float parity = mod(cell.x + cell.y, 2.0);
+    // Box-filtered checker (analytic integral over the pixel footprint): crisp up close, a flat
+    // average far away instead of moire.
+    vec2 p = v_world.xz / u_tile;
+    vec2 w = fwidth(p) + 1e-5;
+    vec2 i = 2.0 * (abs(fract((p - 0.5 * w) * 0.5) - 0.5) - abs(fract((p + 0.5 * w) * 0.5) - 0.5)) / w;
+    float parity = 0.5 - 0.5 * i.x * i.y;
     vec3 rgb = mix(u_color_a, u_color_b, parity);
     float r = length(v_world.xz - u_center.xz) / u_half;
     float fade = 1.0 - smoothstep(0.6, 1.0, r);   // soft edge instead of a hard horizon
