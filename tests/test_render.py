@@ -318,3 +318,29 @@ def test_play_demo_writes_frames(renderer, bvh_dir, tmp_path):
     img = np.asarray(Image.open(pngs[0]).convert("RGB")).astype(int)
     orange = (img[..., 0] > img[..., 2] + 60)  # the default tint is orange; the floor is grey
     assert orange.sum() > 30
+
+
+def test_run_scene_headless_writes_frames(_session_renderer, tmp_path):
+    from systems.render import run_scene
+
+    skel = _figure()
+
+    class Sim:
+        def __init__(self):
+            self.banks = [_FakeBank(skel, [[0.0, 1.0, 0.0]], 2, np.array([[0.1, 1.0, 0.1]], np.float32))]
+            self.systems = []
+
+        def add_system(self, processor):
+            self.systems.append(processor)
+
+        def step(self, dt):
+            self.banks[0].model_positions[0, :, 0] += 0.05
+            for p in self.systems:
+                p.process(dt)
+
+    sim = Sim()
+    times = []
+    rc = run_scene(sim, frames=4, dt=0.1, headless=True, out_dir=tmp_path, every=2, size=(96, 64),
+                   on_finish=times.extend)
+    assert rc == 0 and len(times) == 4
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == ["frame_00000.png", "frame_00002.png", "frame_00003.png"]

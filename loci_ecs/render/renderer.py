@@ -323,6 +323,7 @@ class Renderer:
     def read_pixels(self) -> np.ndarray:
         """The current surface as ndarray, shape (height, width, 4), uint8, first row at the TOP."""
         gl = self.gl
+        self.window.switch_to()  # another renderer may have made its context current since
         w, h = self.size
         buf = np.empty((h, w, 4), dtype=np.uint8)
         gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
