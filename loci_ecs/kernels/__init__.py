@@ -1,0 +1,34 @@
+"""Hot loops of the animation frame, compiled with numba (``@njit(cache=True)``).
+
+One implementation each; every kernel writes into caller-owned buffers and is tested against a
+plain numpy/scipy reference (the references live in the tests only).
+
+* :mod:`~loci_ecs.kernels.sampling` — gather + interpolate packed clip frames.
+* :mod:`~loci_ecs.kernels.blending` — weighted accumulation with smooth hemisphere alignment,
+  per-bone weights, zero-weight skipping, normalisation with a rest-pose fill, additive layers,
+  and the fused per-group blend the anim-tree templates run.
+* :mod:`~loci_ecs.kernels.animtree` — playhead advance and weight propagation of a compiled
+  anim-tree program, batched over actors.
+* :mod:`~loci_ecs.kernels.fk` — batched local-to-model with the actor's world transform.
+"""
+
+from __future__ import annotations
+
+from loci_ecs.kernels.blending import (
+    HEMISPHERE_EPS,
+    REST_FILL_WEIGHT,
+    WEIGHT_EPS,
+    accumulate_weighted,
+    additive_combine,
+    blend_group,
+    normalize_accumulated,
+    smooth_sign,
+)
+from loci_ecs.kernels.fk import local_to_model_kernel
+from loci_ecs.kernels.sampling import sample_clips, wrap_time
+
+__all__ = [
+    "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
+    "accumulate_weighted", "additive_combine", "blend_group", "normalize_accumulated", "smooth_sign",
+    "local_to_model_kernel", "sample_clips", "wrap_time",
+]

@@ -1,0 +1,274 @@
+"""Anim-tree program kernels: playhead advance and weight propagation, batched over actor rows.
+
+The program is a compiled template's flat post-order node table (see
+:mod:`loci_ecs.animtree.template`): the root is the last node and every parent comes after its
+children, so walking the table backwards visits parents first. The per-actor walk is inside the
+kernels; Python never loops over actors. Scratch arrays sized by the template (never by the actor
+count) are passed in by the caller.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from loci_ecs.kernels.blending import WEIGHT_EPS
+
+__all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KIND_SEQ", "KIND_SCALE",
+           "advance_rows", "weights_rows", "stage_weights", "active_time"]
+
+KIND_CLIP, KIND_BLEND, KIND_SPACE, KIND_MASK, KIND_ADD, KIND_SEQ, KIND_SCALE = range(7)
+
+
+@njit(cache=True)
+def _value(params, a, col, const):
+    if col < 0:
+        return const
+    return np.float64(params[a, col])
+
+
+@njit(cache=True)
+def active_time(tau, loop, period, start, length):
+    """Unwrapped time a stage has played at sequence clock ``tau`` (monotonic in ``tau``).
+
+    Non-looping: ``clip(tau - start, 0, length)``. Looping with period T: the stage has played
+    ``c`` whole activations plus the current one, ``c * length + clip(tau - c T - start, 0, length)``
+    with ``c = floor((tau - start) / T)``.
+    """
+    if not loop:
+        x = tau - start
+        return 0.0 if x < 0.0 else (length if x > length else x)
+    c = np.floor((tau - start) / period)
+    x = tau - c * period - start
+    x = 0.0 if x < 0.0 else (length if x > length else x)
+    return c * length + x
+
+
+@njit(cache=True)
+def stage_weights(tau, loop, period, total, starts, lengths, overlaps, out):
+    """Crossfade weights of a sequence's stages at clock ``tau`` into ``out (S,)`` (sum 1).
+
+    Stage i plays on ``[start_i, start_i + length_i)`` and fades in linearly over its overlap
+    ``o_i`` (the previous stage fades out over the same span). Looping: the first stage's overlap
+    crossfades the end of the last stage into the next cycle's start; in the very first cycle
+    (``0 <= tau < T``) the first stage starts at full weight (nothing played before it).
+    """
+    s = starts.shape[0]
+    if not loop:
+        t = 0.0 if tau < 0.0 else (total if tau > total else tau)
+        for i in range(s):
+            x = t - starts[i]
+            if x < 0.0 or (x >= lengths[i] and i != s - 1):
+                out[i] = 0.0
+                continue
+            fin = 1.0
+            if i > 0 and overlaps[i] > 0.0:
+                fin = min(1.0, x / overlaps[i])
+            fout = 1.0
+            if i < s - 1 and overlaps[i + 1] > 0.0:
+                fout = min(1.0, (lengths[i] - x) / overlaps[i + 1])
+            out[i] = fin * fout
+        return out
+    for i in range(s):
+        c = np.floor((tau - starts[i]) / period)
+        x = tau - c * period - starts[i]
+        if x >= lengths[i] or x < 0.0:
+            out[i] = 0.0
+            continue
+        o_in = overlaps[i]
+        o_out = overlaps[(i + 1) % s]
+        fin = 1.0
+        if o_in > 0.0 and not (i == 0 and c == 0.0):
+            fin = min(1.0, x / o_in)
+        fout = 1.0
+        if o_out > 0.0:
+            fout = min(1.0, (lengths[i] - x) / o_out)
+        if i == s - 1 and c == -1.0 and tau >= 0.0:
+            fout = 0.0  # the "previous cycle" before the first one never played
+        out[i] = fin * fout
+    return out
+
+
+@njit(cache=True)
+def advance_rows(rows, m, dt, params, time, prev_time, seq_time,
+                 kind, child_start, child_count, children, pcol, pconst, scol, sconst,
+                 node_leaf, node_seq, encl_seq, encl_stage,
+                 seq_loop, seq_period, seq_total, seq_stage_off, stage_start, stage_len, rate):
+    """Advance the playheads of actor rows ``rows[:m]`` by ``dt`` seconds.
+
+    Leaves outside sequences: ``prev = time; time += dt * rate`` where rate is the product of the
+    clip speed and every TimeScale above it (negative plays backwards). Sequence clocks advance
+    the same way (non-looping ones clamp to [0, total]); a leaf or sequence inside a stage derives
+    its playhead from the enclosing sequence's clock: ``start + rate_inside * active_time``.
+    rate : (n_nodes,) f64 scratch.
+    """
+    nn = kind.shape[0]
+    for j in range(m):
+        a = rows[j]
+        rate[nn - 1] = 1.0
+        for idx in range(nn - 1, -1, -1):
+            r = rate[idx]
+            k = kind[idx]
+            cs = child_start[idx]
+            cc = child_count[idx]
+            if k == KIND_CLIP:
+                lr = r * _value(params, a, pcol[idx], pconst[idx])
+                leaf = node_leaf[idx]
+                prev_time[a, leaf] = time[a, leaf]
+                es = encl_seq[idx]
+                if es < 0:
+                    time[a, leaf] = time[a, leaf] + dt * lr
+                else:
+                    st = seq_stage_off[es] + encl_stage[idx]
+                    at = active_time(seq_time[a, es], seq_loop[es], seq_period[es], stage_start[st], stage_len[st])
+                    time[a, leaf] = _value(params, a, scol[idx], sconst[idx]) + lr * at
+            elif k == KIND_SEQ:
+                sq = node_seq[idx]
+                es = encl_seq[idx]
+                if es < 0:
+                    tau = seq_time[a, sq] + dt * r
+                else:
+                    st = seq_stage_off[es] + encl_stage[idx]
+                    tau = r * active_time(seq_time[a, es], seq_loop[es], seq_period[es], stage_start[st],
+                                          stage_len[st])
+                if not seq_loop[sq]:
+                    tau = 0.0 if tau < 0.0 else (seq_total[sq] if tau > seq_total[sq] else tau)
+                seq_time[a, sq] = tau
+                for c in range(cc):
+                    rate[children[cs + c]] = 1.0
+            elif k == KIND_SCALE:
+                rate[children[cs]] = r * _value(params, a, pcol[idx], pconst[idx])
+            else:
+                for c in range(cc):
+                    rate[children[cs + c]] = r
+
+
+@njit(cache=True)
+def _give(child, wgv, gwv, pslot, node_slot, wg, gw, fb):
+    wg[child] = wgv
+    gw[child] = gwv
+    cslot = node_slot[child]
+    if cslot >= 0:
+        nb = fb.shape[1]
+        for b in range(nb):
+            fb[cslot, b] = 1.0 if pslot < 0 else fb[pslot, b]
+
+
+@njit(cache=True)
+def _write_term(a, t, w, pslot, term_mslot, fb, term_w, term_on, term_bw):
+    term_w[a, t] = w
+    if pslot < 0:
+        term_on[a, t] = 1 if w > WEIGHT_EPS else 0
+        return 1.0
+    ms = term_mslot[t]
+    nb = fb.shape[1]
+    mx = 0.0
+    tot = 0.0
+    for b in range(nb):
+        v = w * fb[pslot, b]
+        term_bw[a, ms, b] = v
+        if v > mx:
+            mx = v
+        tot += fb[pslot, b]
+    term_on[a, t] = 1 if mx > WEIGHT_EPS else 0
+    return tot / nb
+
+
+@njit(cache=True)
+def weights_rows(rows, m, params, seq_time, weight, term_w, term_on, term_bw, group_on, add_alpha,
+                 kind, child_start, child_count, children, pcol, pconst, vstart, values,
+                 node_leaf, node_term, node_slot, node_mask, node_seq, node_add, node_group,
+                 term_mslot, masks, add_base_group, add_delta_group,
+                 seq_loop, seq_period, seq_total, seq_stage_off, seq_n_stages, stage_start, stage_len, stage_overlap,
+                 wg, gw, fb, kbuf):
+    """Propagate weights top-down for actor rows ``rows[:m]``.
+
+    Writes, per row: ``term_w`` (scalar weight of each term inside its accumulation group),
+    ``term_bw`` (per-bone weights of masked terms), ``term_on`` (skip flags, weight <= WEIGHT_EPS on
+    every bone -> 0), ``group_on``, ``add_alpha`` and ``weight`` (each leaf's global scalar weight:
+    the product of the path weights, masked stretches counted by their mean over bones, additive
+    deltas scaled by their additive weight). Scratch: wg, gw (n_nodes,), fb (n_slots, B), kbuf.
+    """
+    nn = kind.shape[0]
+    nb = fb.shape[1]
+    for j in range(m):
+        a = rows[j]
+        wg[nn - 1] = 1.0
+        gw[nn - 1] = 1.0
+        group_on[a, 0] = 1
+        for idx in range(nn - 1, -1, -1):
+            k = kind[idx]
+            cs = child_start[idx]
+            cc = child_count[idx]
+            w = wg[idx]
+            g = gw[idx]
+            ps = node_slot[idx]
+            if k == KIND_CLIP:
+                meanf = _write_term(a, node_term[idx], w, ps, term_mslot, fb, term_w, term_on, term_bw)
+                weight[a, node_leaf[idx]] = g * meanf
+            elif k == KIND_BLEND:
+                tot = 0.0
+                for c in range(cc):
+                    v = _value(params, a, pcol[idx] + c if pcol[idx] >= 0 else -1, values[vstart[idx] + c] if pcol[idx] < 0 else 0.0)
+                    v = v if v > 0.0 else 0.0
+                    kbuf[c] = v
+                    tot += v
+                for c in range(cc):
+                    v = kbuf[c] / tot if tot > 1e-12 else 1.0 / cc
+                    _give(children[cs + c], w * v, g * v, ps, node_slot, wg, gw, fb)
+            elif k == KIND_SPACE:
+                x = _value(params, a, pcol[idx], pconst[idx])
+                v0 = vstart[idx]
+                for c in range(cc):
+                    kbuf[c] = 0.0
+                if cc == 1 or x <= values[v0]:
+                    kbuf[0] = 1.0
+                elif x >= values[v0 + cc - 1]:
+                    kbuf[cc - 1] = 1.0
+                else:
+                    i = 0
+                    while i < cc - 2 and x >= values[v0 + i + 1]:
+                        i += 1
+                    u = (x - values[v0 + i]) / (values[v0 + i + 1] - values[v0 + i])
+                    kbuf[i] = 1.0 - u
+                    kbuf[i + 1] = u
+                for c in range(cc):
+                    _give(children[cs + c], w * kbuf[c], g * kbuf[c], ps, node_slot, wg, gw, fb)
+            elif k == KIND_MASK:
+                mw = _value(params, a, pcol[idx], pconst[idx])
+                mw = 0.0 if mw < 0.0 else (1.0 if mw > 1.0 else mw)
+                base = children[cs]
+                layer = children[cs + 1]
+                mk = node_mask[idx]
+                wg[base] = w
+                gw[base] = g
+                wg[layer] = w
+                gw[layer] = g
+                sb = node_slot[base]
+                sl = node_slot[layer]
+                for b in range(nb):
+                    pf = 1.0 if ps < 0 else fb[ps, b]
+                    lw = mw * masks[mk, b]
+                    fb[sb, b] = pf * (1.0 - lw)
+                    fb[sl, b] = pf * lw
+            elif k == KIND_ADD:
+                t = node_term[idx]
+                meanf = _write_term(a, t, w, ps, term_mslot, fb, term_w, term_on, term_bw)
+                ad = node_add[idx]
+                al = _value(params, a, pcol[idx], pconst[idx])
+                add_alpha[a, ad] = al
+                on = 1 if (term_on[a, t] == 1 and group_on[a, node_group[idx]] == 1) else 0
+                group_on[a, add_base_group[ad]] = on
+                group_on[a, add_delta_group[ad]] = 1 if (on == 1 and abs(al) > WEIGHT_EPS) else 0
+                _give(children[cs], 1.0, g * meanf, -1, node_slot, wg, gw, fb)
+                _give(children[cs + 1], 1.0, g * meanf * al, -1, node_slot, wg, gw, fb)
+            elif k == KIND_SEQ:
+                sq = node_seq[idx]
+                o = seq_stage_off[sq]
+                ns = seq_n_stages[sq]
+                stage_weights(seq_time[a, sq], seq_loop[sq], seq_period[sq], seq_total[sq],
+                              stage_start[o:o + ns], stage_len[o:o + ns], stage_overlap[o:o + ns], kbuf[:ns])
+                for c in range(cc):
+                    _give(children[cs + c], w * kbuf[c], g * kbuf[c], ps, node_slot, wg, gw, fb)
+            else:  # time scale: weights pass through
+                _give(children[cs], w, g, ps, node_slot, wg, gw, fb)

@@ -1,0 +1,312 @@
+"""Weighted quaternion accumulation, normalisation, additive layers and the fused group blend.
+
+Blending follows the seed's design: every contribution adds ``w * sign * q`` into ONE accumulator
+per (actor, bone), and the sum is normalised at the end (weights sum to 1; per-bone weights allowed).
+
+Smooth hemisphere alignment. ``q`` and ``-q`` are the same rotation, so each contribution is
+aligned to the accumulator's hemisphere. A hard ``sign(dot)`` flips the whole contribution when
+``dot`` crosses 0 and the blended bone jumps. Here the sign is ``s = clip(d / eps, -1, 1)`` with
+``d = dot(acc / |acc|, q)`` the *normalised* dot and ``eps =`` :data:`HEMISPHERE_EPS`: outside
+``|d| < eps`` it is the hard sign, inside it fades linearly through 0, so a contribution that is
+crossing the hemisphere boundary fades out and back in instead of flipping. ``eps = 0.1`` touches
+only contributions more than ~168.5 degrees away from the accumulated pose. The first
+contribution (empty accumulator) always enters with ``s = 1``.
+
+Rest fill. Where a bone's total weight ``W`` is below :data:`REST_FILL_WEIGHT`, the rest rotation
+is added with weight ``REST_FILL_WEIGHT - W`` (and the rest root position likewise), so a pose
+whose weights vanish fades continuously into the rest pose instead of normalising noise; an
+accumulator that cancels to ~0 also becomes the rest rotation.
+
+Skipping. Contributions whose weight is ``<= 0`` for a bone are not sampled for it; terms whose
+weight is ``<= WEIGHT_EPS`` for an actor are skipped by the template (see ``term_on``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from loci_ecs.kernels.sampling import frame_pair
+
+__all__ = [
+    "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
+    "smooth_sign", "accumulate_weighted", "normalize_accumulated", "blend_group", "additive_combine",
+]
+
+HEMISPHERE_EPS = 0.1
+REST_FILL_WEIGHT = 1e-3
+WEIGHT_EPS = 1e-6
+
+
+@njit(cache=True)
+def smooth_sign(d, n2, eps):
+    """Continuous sign of ``d = dot(acc, q)`` given ``n2 = |acc|^2``: ``clip(d / (eps |acc|), -1, 1)``.
+
+    An empty accumulator (``n2 ~ 0``) gives 1.
+    """
+    if n2 <= 1e-30:
+        return 1.0
+    if d * d >= eps * eps * n2:
+        return 1.0 if d > 0.0 else -1.0
+    return d / (eps * np.sqrt(n2))
+
+
+@njit(cache=True)
+def accumulate_weighted(samples, samples_root, weights, n, eps, acc, acc_root, weight_sum):
+    """Add one weighted contribution per actor into the accumulators.
+
+    samples : (>=n, B, 4) f32 unit quaternions; samples_root : (>=n, 3) f32
+    weights : (>=n, B) f32 per-bone weights (bone 0's weight also weighs the root position);
+        bones with weight <= 0 are skipped.
+    acc : (>=n, B, 4) f32, acc_root : (>=n, 3) f32, weight_sum : (>=n, B) f32 — in/out.
+    """
+    nb = samples.shape[1]
+    for a in range(n):
+        for b in range(nb):
+            w = weights[a, b]
+            if w <= 0.0:
+                continue
+            qx = samples[a, b, 0]
+            qy = samples[a, b, 1]
+            qz = samples[a, b, 2]
+            qw = samples[a, b, 3]
+            ax = acc[a, b, 0]
+            ay = acc[a, b, 1]
+            az = acc[a, b, 2]
+            aw = acc[a, b, 3]
+            s = w * smooth_sign(ax * qx + ay * qy + az * qz + aw * qw, ax * ax + ay * ay + az * az + aw * aw, eps)
+            acc[a, b, 0] = ax + s * qx
+            acc[a, b, 1] = ay + s * qy
+            acc[a, b, 2] = az + s * qz
+            acc[a, b, 3] = aw + s * qw
+            weight_sum[a, b] += w
+        w0 = weights[a, 0]
+        if w0 > 0.0:
+            for k in range(3):
+                acc_root[a, k] += w0 * samples_root[a, k]
+    return acc
+
+
+@njit(cache=True)
+def _finish_actor(out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
+    """Rest fill + normalise the accumulated row ``a`` of ``out_rot`` in place; root from its sums."""
+    nb = out_rot.shape[1]
+    for b in range(nb):
+        ax = out_rot[a, b, 0]
+        ay = out_rot[a, b, 1]
+        az = out_rot[a, b, 2]
+        aw = out_rot[a, b, 3]
+        f = fill - wsum[b]
+        if f > 0.0:
+            rx = rest_rot[b, 0]
+            ry = rest_rot[b, 1]
+            rz = rest_rot[b, 2]
+            rw = rest_rot[b, 3]
+            s = f * smooth_sign(ax * rx + ay * ry + az * rz + aw * rw, ax * ax + ay * ay + az * az + aw * aw, eps)
+            ax += s * rx
+            ay += s * ry
+            az += s * rz
+            aw += s * rw
+        n2 = ax * ax + ay * ay + az * az + aw * aw
+        if n2 < 1e-20:
+            out_rot[a, b, 0] = rest_rot[b, 0]
+            out_rot[a, b, 1] = rest_rot[b, 1]
+            out_rot[a, b, 2] = rest_rot[b, 2]
+            out_rot[a, b, 3] = rest_rot[b, 3]
+        else:
+            inv = 1.0 / np.sqrt(n2)
+            out_rot[a, b, 0] = ax * inv
+            out_rot[a, b, 1] = ay * inv
+            out_rot[a, b, 2] = az * inv
+            out_rot[a, b, 3] = aw * inv
+    w0 = wsum[0]
+    f0 = fill - w0
+    if f0 > 0.0:
+        acc_root0 += f0 * rest_root[0]
+        acc_root1 += f0 * rest_root[1]
+        acc_root2 += f0 * rest_root[2]
+        w0 = fill
+    out_root[a, 0] = acc_root0 / w0
+    out_root[a, 1] = acc_root1 / w0
+    out_root[a, 2] = acc_root2 / w0
+
+
+@njit(cache=True)
+def normalize_accumulated(acc, acc_root, weight_sum, rest_rotations, rest_root, n, fill, eps, out_rotations, out_root):
+    """Finish accumulated poses: rest fill below ``fill`` total weight, normalise, divide the root.
+
+    acc : (>=n, B, 4) f32 accumulated rotations; acc_root : (>=n, 3) f32 weighted root sums
+    weight_sum : (>=n, B) f32 total weight per bone; rest_rotations : (B, 4) f32; rest_root : (3,) f32
+    out_rotations : (>=n, B, 4) f32 (may be ``acc``), out_root : (>=n, 3) f32 (may be ``acc_root``)
+    """
+    nb = acc.shape[1]
+    ws = np.empty(nb, dtype=np.float64)
+    for a in range(n):
+        for b in range(nb):
+            ws[b] = weight_sum[a, b]
+            for k in range(4):
+                out_rotations[a, b, k] = acc[a, b, k]
+        _finish_actor(out_rotations, out_root, a, acc_root[a, 0], acc_root[a, 1], acc_root[a, 2], ws,
+                      rest_rotations, rest_root, fill, eps)
+    return out_rotations
+
+
+@njit(cache=True)
+def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
+                leaf_clip, leaf_loop, time,
+                term_kind, term_ref, term_index, term_mslot,
+                term_w, term_on, term_bw, group_on,
+                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum,
+                out_rot, out_root):
+    """Sample + accumulate + normalise one accumulation group of a template, rows [0, n).
+
+    The group's terms (in post-order) are clip leaves (``term_kind 0``, ``term_ref`` = leaf) or
+    the outputs of additive sub-groups (``term_kind 1``, ``term_ref`` = buffer index into ``bufs``).
+    term_index : (K,) global term ids; term_mslot : (K,) row of ``term_bw`` for masked terms, -1 else.
+    term_w : (cap, T) f32 scalar weights; term_on : (cap, T) u1; term_bw : (cap, M, B) f32
+    group_on : (cap, G) u1 — rows whose group is inactive are left untouched.
+    time : (cap, L) f64 unwrapped playheads. bufs : (nbuf, cap, B, 4) f32; buf_root : (nbuf, cap, 3) f32
+    wsum : (B,) f64 scratch. out_rot : (>=n, B, 4) f32, out_root : (>=n, 3) f32.
+    """
+    nb = lib_rot.shape[1]
+    nterms = term_kind.shape[0]
+    for a in range(n):
+        if group_on[a, g] == 0:
+            continue
+        for b in range(nb):
+            wsum[b] = 0.0
+            out_rot[a, b, 0] = 0.0
+            out_rot[a, b, 1] = 0.0
+            out_rot[a, b, 2] = 0.0
+            out_rot[a, b, 3] = 0.0
+        r0x = 0.0
+        r0y = 0.0
+        r0z = 0.0
+        for k in range(nterms):
+            ti = term_index[k]
+            if term_on[a, ti] == 0:
+                continue
+            ws = term_w[a, ti]
+            ms = term_mslot[k]
+            if term_kind[k] == 0:
+                leaf = term_ref[k]
+                c = leaf_clip[leaf]
+                i0, i1, u = frame_pair(time[a, leaf], clip_duration[c], leaf_loop[leaf], clip_n_frames[c],
+                                       clip_frame_time[c])
+                f0 = clip_offset[c] + i0
+                f1 = clip_offset[c] + i1
+                v = 1.0 - u
+                for b in range(nb):
+                    w = ws if ms < 0 else term_bw[a, ms, b]
+                    if w <= 0.0:
+                        continue
+                    qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
+                    qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
+                    qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
+                    qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
+                    inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+                    ax = out_rot[a, b, 0]
+                    ay = out_rot[a, b, 1]
+                    az = out_rot[a, b, 2]
+                    aw = out_rot[a, b, 3]
+                    d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+                    s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
+                    out_rot[a, b, 0] = ax + s * qx
+                    out_rot[a, b, 1] = ay + s * qy
+                    out_rot[a, b, 2] = az + s * qz
+                    out_rot[a, b, 3] = aw + s * qw
+                    wsum[b] += w
+                w0 = ws if ms < 0 else term_bw[a, ms, 0]
+                if w0 > 0.0:
+                    r0x += w0 * (v * lib_root[f0, 0] + u * lib_root[f1, 0])
+                    r0y += w0 * (v * lib_root[f0, 1] + u * lib_root[f1, 1])
+                    r0z += w0 * (v * lib_root[f0, 2] + u * lib_root[f1, 2])
+            else:
+                src = term_ref[k]
+                for b in range(nb):
+                    w = ws if ms < 0 else term_bw[a, ms, b]
+                    if w <= 0.0:
+                        continue
+                    qx = bufs[src, a, b, 0]
+                    qy = bufs[src, a, b, 1]
+                    qz = bufs[src, a, b, 2]
+                    qw = bufs[src, a, b, 3]
+                    ax = out_rot[a, b, 0]
+                    ay = out_rot[a, b, 1]
+                    az = out_rot[a, b, 2]
+                    aw = out_rot[a, b, 3]
+                    s = w * smooth_sign(ax * qx + ay * qy + az * qz + aw * qw, ax * ax + ay * ay + az * az + aw * aw, eps)
+                    out_rot[a, b, 0] = ax + s * qx
+                    out_rot[a, b, 1] = ay + s * qy
+                    out_rot[a, b, 2] = az + s * qz
+                    out_rot[a, b, 3] = aw + s * qw
+                    wsum[b] += w
+                w0 = ws if ms < 0 else term_bw[a, ms, 0]
+                if w0 > 0.0:
+                    r0x += w0 * buf_root[src, a, 0]
+                    r0y += w0 * buf_root[src, a, 1]
+                    r0z += w0 * buf_root[src, a, 2]
+        _finish_actor(out_rot, out_root, a, r0x, r0y, r0z, wsum, rest_rot, rest_root, fill, eps)
+
+
+@njit(cache=True)
+def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_root, base_rot, base_root,
+                     delta_rot, delta_root):
+    """``base = base * (ref^-1 * delta)^alpha`` per bone and ``root += alpha (delta_root - ref_root)``.
+
+    alpha : (>=n,) f32 additive weight per actor; ref_rot : (B, 4) f32 and ref_root : (3,) f32, the
+    reference clip's first frame; base_rot/delta_rot : (>=n, B, 4) f32; base_root/delta_root : (>=n, 3).
+    The power is exact (axis-angle scaled by alpha); rows whose delta group is off keep the base.
+    """
+    nb = base_rot.shape[1]
+    for a in range(n):
+        if group_on[a, base_group] == 0 or group_on[a, delta_group] == 0:
+            continue
+        al = alpha[a]
+        for b in range(nb):
+            # delta = conj(ref) * d
+            rx = -ref_rot[b, 0]
+            ry = -ref_rot[b, 1]
+            rz = -ref_rot[b, 2]
+            rw = ref_rot[b, 3]
+            dx = delta_rot[a, b, 0]
+            dy = delta_rot[a, b, 1]
+            dz = delta_rot[a, b, 2]
+            dw = delta_rot[a, b, 3]
+            x = rw * dx + rx * dw + ry * dz - rz * dy
+            y = rw * dy - rx * dz + ry * dw + rz * dx
+            z = rw * dz + rx * dy - ry * dx + rz * dw
+            w = rw * dw - rx * dx - ry * dy - rz * dz
+            if w < 0.0:
+                x = -x
+                y = -y
+                z = -z
+                w = -w
+            sn = np.sqrt(x * x + y * y + z * z)
+            half = np.arctan2(sn, w)
+            if sn > 1e-12:
+                k = np.sin(al * half) / sn
+                x *= k
+                y *= k
+                z *= k
+                w = np.cos(al * half)
+            else:
+                x *= al
+                y *= al
+                z *= al
+                w = 1.0
+            bx = base_rot[a, b, 0]
+            by = base_rot[a, b, 1]
+            bz = base_rot[a, b, 2]
+            bw = base_rot[a, b, 3]
+            ox = bw * x + bx * w + by * z - bz * y
+            oy = bw * y - bx * z + by * w + bz * x
+            oz = bw * z + bx * y - by * x + bz * w
+            ow = bw * w - bx * x - by * y - bz * z
+            inv = 1.0 / np.sqrt(ox * ox + oy * oy + oz * oz + ow * ow)
+            base_rot[a, b, 0] = ox * inv
+            base_rot[a, b, 1] = oy * inv
+            base_rot[a, b, 2] = oz * inv
+            base_rot[a, b, 3] = ow * inv
+        for k in range(3):
+            base_root[a, k] += al * (delta_root[a, k] - ref_root[k])

@@ -1,0 +1,76 @@
+"""Batched local-to-model with the actor's world transform, for the renderer.
+
+Bones are processed in index order; ``parents[i] < i`` (depth-first skeletons) guarantees every
+parent is finished first. Each actor's world transform is a yaw about +Y followed by a
+translation (``world = T(world_pos) * R_y(world_yaw) * model``), applied at the root.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["local_to_model_kernel"]
+
+
+@njit(cache=True)
+def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw,
+                          out_model_rot, out_model_pos):
+    """World-space joint rotations and positions of n actors.
+
+    parents : (B,) int32, parents[0] = -1, parents[i] < i
+    rest_offsets : (B, 3) f32 — joint offsets from the parent, in the parent's frame
+    local_rot : (n, B, 4) f32 — local rotations (x, y, z, w); bone 0 is the root's model rotation
+    root_pos : (n, 3) f32 — model-space root joint position (in place: height only with root motion)
+    world_pos : (n, 3) f32 — actor translation; world_yaw : (n,) f32 — actor heading (radians about +Y,
+        +Z turns towards +X)
+    out_model_rot : (n, B, 4) f32, out_model_pos : (n, B, 3) f32 — written and returned (rotations).
+    """
+    n = local_rot.shape[0]
+    nb = local_rot.shape[1]
+    for a in range(n):
+        h = 0.5 * world_yaw[a]
+        sy = np.sin(h)
+        cy = np.cos(h)
+        # root: yaw (0, sy, 0, cy) * local_rot[0]
+        lx = local_rot[a, 0, 0]
+        ly = local_rot[a, 0, 1]
+        lz = local_rot[a, 0, 2]
+        lw = local_rot[a, 0, 3]
+        out_model_rot[a, 0, 0] = cy * lx + sy * lz
+        out_model_rot[a, 0, 1] = cy * ly + sy * lw
+        out_model_rot[a, 0, 2] = cy * lz - sy * lx
+        out_model_rot[a, 0, 3] = cy * lw - sy * ly
+        # root position: world_pos + R_y(yaw) root_pos
+        c = cy * cy - sy * sy
+        s = 2.0 * sy * cy
+        px = root_pos[a, 0]
+        pz = root_pos[a, 2]
+        out_model_pos[a, 0, 0] = world_pos[a, 0] + c * px + s * pz
+        out_model_pos[a, 0, 1] = world_pos[a, 1] + root_pos[a, 1]
+        out_model_pos[a, 0, 2] = world_pos[a, 2] - s * px + c * pz
+        for b in range(1, nb):
+            p = parents[b]
+            qx = out_model_rot[a, p, 0]
+            qy = out_model_rot[a, p, 1]
+            qz = out_model_rot[a, p, 2]
+            qw = out_model_rot[a, p, 3]
+            bx = local_rot[a, b, 0]
+            by = local_rot[a, b, 1]
+            bz = local_rot[a, b, 2]
+            bw = local_rot[a, b, 3]
+            out_model_rot[a, b, 0] = qw * bx + qx * bw + qy * bz - qz * by
+            out_model_rot[a, b, 1] = qw * by - qx * bz + qy * bw + qz * bx
+            out_model_rot[a, b, 2] = qw * bz + qx * by - qy * bx + qz * bw
+            out_model_rot[a, b, 3] = qw * bw - qx * bx - qy * by - qz * bz
+            vx = rest_offsets[b, 0]
+            vy = rest_offsets[b, 1]
+            vz = rest_offsets[b, 2]
+            # v + 2w (u x v) + 2 u x (u x v)
+            tx = 2.0 * (qy * vz - qz * vy)
+            ty = 2.0 * (qz * vx - qx * vz)
+            tz = 2.0 * (qx * vy - qy * vx)
+            out_model_pos[a, b, 0] = out_model_pos[a, p, 0] + vx + qw * tx + (qy * tz - qz * ty)
+            out_model_pos[a, b, 1] = out_model_pos[a, p, 1] + vy + qw * ty + (qz * tx - qx * tz)
+            out_model_pos[a, b, 2] = out_model_pos[a, p, 2] + vz + qw * tz + (qx * ty - qy * tx)
+    return out_model_rot
