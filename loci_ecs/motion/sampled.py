@@ -8,9 +8,16 @@ for run time.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from loci_ecs.math import quat_normalize
+from loci_ecs.motion.interpolate import CubicTable, make_continuous
+from loci_ecs.motion.protocol import check_interpolation, check_sample_buffers
+
+if TYPE_CHECKING:
+    from loci_ecs.motion.lookahead import LookAhead
 
 __all__ = ["SampledClip"]
 
@@ -72,3 +79,56 @@ class SampledClip:
     @property
     def frame_rate(self) -> float:
         return 1.0 / self.frame_time
+
+    @property
+    def key_times(self) -> np.ndarray:
+        """Frame times, shape (n_frames,): ``k * frame_time``."""
+        return np.arange(self.n_frames) * self.frame_time
+
+    def sample(self, time: float, out_rotations: np.ndarray, out_root: np.ndarray,
+               interpolation: str = "nlerp") -> None:
+        """Pose at ``time`` (clamped to [0, duration]) into ``out_rotations (B, 4)``, ``out_root (3,)``.
+
+        interpolation : "nlerp" (shortest path between the two frames), "slerp" or "cubic" (the C1
+        quaternion cubic through the frames, see :mod:`loci_ecs.motion.interpolate`).
+        """
+        check_sample_buffers(self.n_bones, out_rotations, out_root)
+        kind = check_interpolation(interpolation)
+        f = self.n_frames
+        t = min(max(float(time), 0.0), self.duration)
+        if f == 1:
+            out_rotations[...] = self.rotations[0]
+            out_root[...] = self.root_positions[0]
+            return
+        x = t / self.frame_time
+        i = min(int(np.floor(x)), f - 2)
+        u = min(max(x - i, 0.0), 1.0)
+        if kind == "cubic":
+            q, p = self._cubic_table().evaluate(i, u)
+            out_rotations[...] = q
+            out_root[...] = p
+            return
+        a = self.rotations[i]
+        b = self.rotations[i + 1]
+        b = np.where(np.sum(a * b, axis=-1, keepdims=True) < 0.0, -b, b)
+        if kind == "slerp":
+            from loci_ecs.math import quat_slerp
+
+            out_rotations[...] = quat_slerp(a, b, np.full(a.shape[:-1], u))
+        else:
+            out_rotations[...] = quat_normalize((1.0 - u) * a + u * b)
+        out_root[...] = (1.0 - u) * self.root_positions[i] + u * self.root_positions[i + 1]
+
+    def _cubic_table(self) -> CubicTable:
+        cache = self.__dict__.get("_cubic_cache")
+        if cache is None or cache[0] is not self.rotations or cache[1] is not self.root_positions:
+            table = CubicTable(self.key_times, make_continuous(quat_normalize(self.rotations)), self.root_positions)
+            cache = (self.rotations, self.root_positions, table)
+            self.__dict__["_cubic_cache"] = cache
+        return cache[2]
+
+    def look_ahead(self, time: float, k: int, interval: float, loop: bool = False) -> "LookAhead":
+        """k samples at ``time + interval * (1..k)`` and the root velocity, see :func:`look_ahead`."""
+        from loci_ecs.motion.lookahead import look_ahead
+
+        return look_ahead(self, time, k, interval, loop)
