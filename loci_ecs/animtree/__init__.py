@@ -3,5 +3,7 @@
 from __future__ import annotations
 
 from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Node, Sequence, Stage, TimeScale, Tree
+from loci_ecs.animtree.template import AnimState, Template, TreeError, compile_tree, evaluate
 
-__all__ = ["Additive", "Blend", "BlendSpace1D", "Clip", "Mask", "Node", "Sequence", "Stage", "TimeScale", "Tree"]
+__all__ = ["Additive", "AnimState", "Blend", "BlendSpace1D", "Clip", "Mask", "Node", "Sequence", "Stage", "Template",
+           "TimeScale", "Tree", "TreeError", "compile_tree", "evaluate"]

@@ -79,10 +79,14 @@ class Stage:
     """One sequence stage; ``overlap_ms`` is the crossfade into this stage from the previous one.
 
     The first stage's overlap also blends the loop back to the start (the seed's semantics).
+    A stage plays for ``duration`` seconds, by default its node's nominal length (a clip's length
+    divided by its constant or default speed; the longest child of a blend; the base of a mask or
+    additive; a time scale divides by its scale).
     """
 
     node: "Node"
     overlap_ms: float = 0.0
+    duration: float | None = None  # seconds this stage plays; None: its node's nominal length
 
 
 @dataclass(frozen=True)
