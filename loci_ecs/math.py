@@ -250,15 +250,21 @@ def euler_to_quat(angles_deg: np.ndarray, order: str) -> np.ndarray:
     half = np.deg2rad(a) * 0.5
     c = np.cos(half)
     s = np.sin(half)
-    # Accumulate q = q0 * q1 * q2, where q_k is an elementary rotation about order[k].
-    q = np.zeros(a.shape[:-1] + (4,))
-    q[..., _AXIS_INDEX[o[0]]] = s[..., 0]
-    q[..., 3] = c[..., 0]
-    for k in (1, 2):
-        e = np.zeros_like(q)
-        e[..., _AXIS_INDEX[o[k]]] = s[..., k]
-        e[..., 3] = c[..., k]
-        q = quat_multiply(q, e)
+    c0, c1, c2 = c[..., 0], c[..., 1], c[..., 2]
+    s0, s1, s2 = s[..., 0], s[..., 1], s[..., 2]
+    i, j, k = (_AXIS_INDEX[ch] for ch in o)
+    sigma = 1.0 if (j - i) % 3 == 1 else -1.0  # e_i x e_j = sigma * e_k
+    # Closed form of q = q_i(a0) * q_j(a1) * q_k(a2) for elementary quaternions (BVH loading is
+    # dominated by this, so no general products and no temporaries beyond these few).
+    w01 = c0 * c1
+    vi = s0 * c1
+    vj = c0 * s1
+    vk = sigma * s0 * s1
+    q = np.empty(a.shape[:-1] + (4,))
+    q[..., 3] = w01 * c2 - vk * s2
+    q[..., i] = c2 * vi + sigma * s2 * vj
+    q[..., j] = c2 * vj - sigma * s2 * vi
+    q[..., k] = w01 * s2 + c2 * vk
     return q
 
 
