@@ -1,0 +1,17 @@
+"""Procedural content that needs no data files: a parametric humanoid and looping locomotion cycles.
+
+``humanoid(height)`` builds the 31-bone skeleton; ``locomotion_clips()`` / ``make_cycle()`` make
+idle, walk, run and turn cycles as SampledClips with root motion and foot-contact markers;
+``CYCLE_INFO`` / ``cycle_info()`` give each cycle's exact displacement and turn.
+"""
+
+from __future__ import annotations
+
+from loci_ecs.procedural.gait import CYCLE_INFO, KINDS, CycleInfo, cycle_info, locomotion_clips, make_cycle
+from loci_ecs.procedural.humanoid import DEFAULT_HEIGHT, HUMANOID_BONES, ankle_height, hips_height, humanoid
+from loci_ecs.procedural.ik import two_bone_ik
+
+__all__ = [
+    "CYCLE_INFO", "CycleInfo", "DEFAULT_HEIGHT", "HUMANOID_BONES", "KINDS", "ankle_height", "cycle_info",
+    "hips_height", "humanoid", "locomotion_clips", "make_cycle", "two_bone_ik",
+]
