@@ -9,10 +9,11 @@
     <param name="speed" default="1.4"/>   <!-- m/s: picks the point in the blend space -->
     <param name="rate" default="1"/>      <!-- playback-rate multiplier -->
     <param name="wave" default="0"/>      <!-- 0..1: how much the right arm follows the idle layer -->
+    <param name="turn" default="0"/>      <!-- -1 (left) .. 1 (right) -->
   </params>
 
   <events>
-    <event name="foot_down" clip="procedural:run" time="0" bone="LeftFoot" payload="run"/>
+    <event name="breathe" clip="procedural:idle" time="2.0" bone="Spine2" payload="inhale"/>
   </events>
 
   <define id="locomotion">
@@ -39,6 +40,14 @@
         <base><use ref="locomotion"/></base>
         <layer><clip name="procedural:idle"/></layer>
       </mask>
+    </activity>
+
+    <activity id="steer">
+      <blendspace param="turn" thresholds="-1 0 1">
+        <clip name="procedural:turn_left"/>
+        <clip name="procedural:walk"/>
+        <clip name="procedural:turn_right"/>
+      </blendspace>
     </activity>
 
     <activity id="tour" fade="500">
