@@ -40,7 +40,7 @@ class Loader:
     def __call__(self, name, dirs):
         self.calls.append((name, dirs))
         if name not in self.clips:
-            self.clips[name] = make_clip(16 + 7 * len(self.clips), seed=len(self.clips))
+            self.clips[name] = make_clip(61 + 7 * len(self.clips), seed=len(self.clips))  # 2 s and longer
         return SKEL, self.clips[name]
 
 
@@ -87,7 +87,7 @@ RICH = """<actor name="hero">
       <sequence id="seq" loop="true">
         <stage><clip name="walk.bvh"/></stage>
         <stage overlap="250"><speed scale="1.5"><clip name="run.bvh"/></speed></stage>
-        <stage overlap="125.5"><clip name="idle.bvh" loop="true"/></stage>
+        <stage overlap="125.5" duration="1500"><clip name="idle.bvh" loop="true"/></stage>
       </sequence>
     </activity>
     <activity id="slow"><timescale scale="rate"><use ref="move"/></timescale></activity>
@@ -113,7 +113,7 @@ def test_every_element_compiles_to_the_spec_written_by_hand():
         "tour": Sequence(name="seq", loop=True, stages=(
             Stage(Clip("walk.bvh", loop=False), 0.0),
             Stage(TimeScale(child=Clip("run.bvh"), scale=1.5), 250.0),
-            Stage(Clip("idle.bvh", loop=True), 125.5))),
+            Stage(Clip("idle.bvh", loop=True), 125.5, duration=1.5))),
         "slow": TimeScale(child=loco, scale="rate"),
     }
     assert s.activities == {k: Tree(root=v, params=params) for k, v in expected.items()}
@@ -204,7 +204,7 @@ def test_schema_ships_in_the_package_and_names_the_vocabulary():
     from importlib import resources
     assert resources.files("loci_ecs.script").joinpath(SCHEMA_FILE).is_file()
     assert allowed_children("actor") == ["activities", "define", "events", "params"]
-    assert allowed_attributes("actor", "activities", "activity", "sequence", "stage") == {"overlap": False}
+    assert allowed_attributes("actor", "activities", "activity", "sequence", "stage") == {"duration": False, "overlap": False}
     assert allowed_attributes("actor", "events", "event")["clip"] is True
     assert "clip" not in allowed_attributes("actor", "activities", "activity", "clip", "event")
 
@@ -289,7 +289,7 @@ def test_watcher_survives_a_missing_file_and_reloads_when_a_clip_file_changes(tm
 
     def loader(name, dirs):
         calls.append(name)
-        return LoadedClip(SKEL, make_clip(20, len(calls)), str(clip_file) if name == "x.bvh" else name)
+        return LoadedClip(SKEL, make_clip(61, len(calls)), str(clip_file) if name == "x.bvh" else name)
 
     w = ScriptWatcher(path, clip_loader=loader, stream=None)
     assert w.poll() is None and w.last_error is not None and w.current is None  # no file yet

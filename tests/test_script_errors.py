@@ -45,14 +45,14 @@ SEED_LINES = SEED.splitlines()
 STAGE_LINES = [5, 6, 7, 8, 9]  # 1-based lines holding <stage><clip/></stage>
 
 
-def _clip(frames: int = 31) -> SampledClip:
+def _clip(frames: int = 61) -> SampledClip:  # 2 s
     q = np.zeros((frames, len(BONES), 4))
     q[..., 3] = 1.0
     return SampledClip(1 / 30, q, np.zeros((frames, 3)))
 
 
 def loader(name, dirs):
-    """Any name resolves (1 s long clips), except names with 'missing'; 'other' has another skeleton."""
+    """Any name resolves (2 s long clips), except names with 'missing'; 'other' has another skeleton."""
     if "missing" in name:
         raise ClipNotFoundError(name, [str(d / name) for d in dirs])
     if "explode" in name:
@@ -102,6 +102,9 @@ CASES = [
     ("missing-activities", "<actor><!--HERE-->\n<params/>\n</actor>", ScriptSchemaError, "missing its <activities>"),
     ("bad-overlap", A.format("<sequence>\n<stage overlap='fast'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
      ScriptSchemaError, "expected a number, got 'fast'"),
+    # libxml2 takes "1e" as a double; the compiler's own check does not
+    ("lax-double", A.format("<sequence>\n<stage overlap='1e'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
+     ScriptValueError, "Bad number for 'overlap'"),
     ("negative-overlap", A.format("<sequence>\n<stage overlap='-20'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
      ScriptValueError, ">= 0 ms"),
     ("nan-fade", "<actor>\n<activities fade='NaN'><!--HERE-->\n<activity id='a'><clip name='x'/></activity></activities></actor>",
@@ -148,8 +151,8 @@ CASES = [
     ("event-bone", "<actor>\n<events>\n<event name='hit' clip='x' time='0.5' bone='Tail'/><!--HERE-->\n</events>\n"
                    "<activities><activity id='a'><clip name='x'/></activity></activities></actor>",
      ScriptValueError, "No bone named 'Tail'"),
-    ("event-time", A.format("\n<clip name='x'><event name='hit' time='2.5'/><!--HERE-->\n</clip>"), ScriptValueError,
-     "between 0 and 1 s"),
+    ("event-time", A.format("\n<clip name='x'><event name='hit' time='4.5'/><!--HERE-->\n</clip>"), ScriptValueError,
+     "between 0 and 2 s"),
     ("event-unplayed-clip", "<actor>\n<events>\n<event name='hit' clip='y' time='0.5'/><!--HERE-->\n</events>\n"
                             "<activities><activity id='a'><clip name='x'/></activity></activities></actor>",
      ScriptValueError, "which no <clip> in this script plays"),
@@ -171,8 +174,16 @@ CASES = [
                                "<layer><clip name='y'/></layer></mask>"), ScriptSchemaError, "<base> may appear only once"),
     ("empty-sequence", A.format("\n<sequence loop='true'></sequence><!--HERE-->\n"), ScriptSchemaError,
      "missing its <stage>"),
+    ("zero-duration", A.format("<sequence>\n<stage duration='0'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
+     ScriptValueError, "> 0 ms"),
+    # what only the anim-tree compiler knows is reported at the node its path names
+    ("overlaps-longer-than-stage", A.format("\n<sequence loop='true'><!--HERE-->\n<stage overlap='1500'><clip name='x'/>"
+                                            "</stage><stage overlap='1500'><clip name='y'/></stage></sequence>"),
+     ScriptValueError, "Activity 'a' cannot run"),
+    ("zero-speed-stage", A.format("<sequence>\n<stage><speed scale='2'>\n<clip name='x' speed='0'/><!--HERE-->\n"
+                                  "</speed></stage></sequence>"), ScriptValueError, "non-zero speed"),
     ("start-beyond-clip", A.format("\n<clip name='x' loop='false' start='3'/><!--HERE-->\n"), ScriptValueError,
-     "between 0 and 1 s"),
+     "between 0 and 2 s"),
 ]
 
 
@@ -424,6 +435,14 @@ def test_walk_matches_relaxng_on_structural_mutations(data):
     valid = relaxng().validate(etree.ElementTree(root))
     walked = _diagnose(root, SourceMap(text, root), None)
     event(f"schema-valid={valid}")
+    if valid and walked is not None:
+        # libxml2 is laxer than XSD about number spelling (it takes "1e"); the walk is not, and the
+        # compiler's own number check rejects it: the script still fails (at that attribute, or
+        # at an earlier problem the mutations made).
+        assert "expected a number" in walked.message, str(walked)
+        with pytest.raises(ScriptError):
+            parse(text)
+        return
     assert valid == (walked is None), f"relaxng valid={valid}, walk says {walked}\n{text}"
     try:  # and the public entry point raises only ScriptError
         parse(text)

@@ -21,7 +21,10 @@ Parsing is: well-formedness (lxml) -> schema (RelaxNG, with precise messages) ->
 in range, declared parameters, known bones; ``<use>`` cycles) -> markers attached to clips.
 Every problem raises a :class:`~loci_ecs.script.errors.ScriptError` at its line and column.
 
-Units: ``overlap`` and ``fade`` are milliseconds; event ``time`` and clip ``start`` are seconds.
+Units: ``overlap``, stage ``duration`` and ``fade`` are milliseconds (``Stage.duration`` holds
+seconds); event ``time`` and clip ``start`` are seconds. Finally every activity goes through the
+anim-tree compiler (:func:`loci_ecs.animtree.template.compile_tree`) so that what the run time
+would reject (e.g. overlaps longer than a stage) is reported here, at the offending element.
 Defaults: a clip loops (``loop="true"``) except when it is directly a ``<stage>``'s node, where it
 plays once; a sequence does not loop; ``speed``, ``scale`` and ``weight`` are 1; ``overlap`` and
 ``fade`` are 0; the default activity is the first one.
@@ -168,6 +171,7 @@ class _Compiler:
         for el, attr in self._clip_refs():
             self._load(el.get(attr), el, attr)
         self.compiled: dict[str, Node] = {}
+        self.elements: dict[int, Any] = {}  # id(spec object) -> the element it came from
         activities_el = root.find("activities")
         activities = {}
         fades = {}
@@ -193,6 +197,7 @@ class _Compiler:
         for name, lc in self.loaded.items():
             extra = events.get(name, ())
             clips[name] = dataclasses.replace(lc.clip, markers=[*lc.clip.markers, *extra]) if extra else lc.clip
+        self._check_with_the_tree_compiler(activities, clips, activities_el)
         return ActorScript(
             activities=activities, fade_ms=fades, default_activity=default, params=dict(self.params), clips=clips,
             skeleton=self.skeleton, events={k: tuple(v) for k, v in events.items()},
@@ -302,6 +307,11 @@ class _Compiler:
         return node
 
     def _node(self, el, stack: tuple, loop_default: bool = True) -> Node:
+        node = self._build(el, stack, loop_default)
+        self.elements.setdefault(id(node), el)
+        return node
+
+    def _build(self, el, stack: tuple, loop_default: bool) -> Node:
         tag = el.tag
         nid = el.get("id")
         if tag == "clip":
@@ -363,11 +373,18 @@ class _Compiler:
             return Additive(base=base, delta=delta, reference=el.get("reference"),
                             weight=self._number_or_param(el, "weight", 1.0), name=nid)
         if tag == "sequence":
-            # A clip that is a stage's whole node plays once (loop="false" unless written otherwise).
-            stages = tuple(Stage(node=self._node(_only_node_child(s), stack, loop_default=False),
-                                 overlap_ms=self._number(s, "overlap", 0.0, lo=0.0, unit=" ms"))
-                           for s in el.findall("stage"))
-            return SequenceNode(stages=stages, loop=self._flag(el, "loop", False), name=nid)
+            stages = []
+            for s in el.findall("stage"):
+                duration = self._number(s, "duration", None, lo=0.0, unit=" ms")
+                if duration == 0.0:
+                    raise self.fail(ScriptValueError, "Expected 'duration' on <stage> to be > 0 ms.", s, "duration")
+                # A clip that is a stage's whole node plays once (loop="false" unless written otherwise).
+                stage = Stage(node=self._node(_only_node_child(s), stack, loop_default=False),
+                              overlap_ms=self._number(s, "overlap", 0.0, lo=0.0, unit=" ms"),
+                              duration=None if duration is None else duration / 1000.0)
+                self.elements[id(stage)] = s
+                stages.append(stage)
+            return SequenceNode(stages=tuple(stages), loop=self._flag(el, "loop", False), name=nid)
         if tag in ("speed", "timescale"):
             return TimeScale(child=self._node(_only_node_child(el), stack),
                              scale=self._number_or_param(el, "scale", 1.0), name=nid)
@@ -386,6 +403,42 @@ class _Compiler:
 
     def _children(self, el, stack) -> tuple[Node, ...]:
         return tuple(self._node(c, stack) for c in el if is_element(c))
+
+    def _check_with_the_tree_compiler(self, activities: dict[str, Tree], clips: dict[str, SampledClip],
+                                      activities_el) -> None:
+        try:
+            from loci_ecs.animtree.template import TreeError, compile_tree
+            from loci_ecs.motion.library import ClipLibrary
+        except ImportError:  # the run-time compiler is optional for parsing
+            return
+        try:
+            library = ClipLibrary(self.skeleton, clips)
+        except ValueError as exc:
+            raise self.fail(ScriptValueError, f"The clips cannot be packed into one library: {exc}",
+                            activities_el) from None
+        by_id = {a.get("id"): a for a in activities_el.findall("activity")}
+        for key, tree in activities.items():
+            try:
+                compile_tree(tree, library)
+            except TreeError as exc:
+                el = self._element_for_path(tree, str(exc))
+                el = by_id[key] if el is None else el
+                raise self.fail(ScriptValueError, f"Activity {key!r} cannot run: {exc}", el) from None
+
+    def _element_for_path(self, tree: Tree, message: str):
+        """The element of the deepest node named by a TreeError path such as ``root.stages[1].node``."""
+        m = re.search(r"\broot((?:\.\w+(?:\[\d+\])?)*)", message)
+        if m is None:
+            return None
+        obj, found = tree.root, self.elements.get(id(tree.root))
+        for name, index in re.findall(r"\.(\w+)(?:\[(\d+)\])?", m.group(1)):
+            obj = getattr(obj, name, None)
+            if index and obj is not None:
+                obj = obj[int(index)] if int(index) < len(obj) else None
+            if obj is None:
+                break
+            found = self.elements.get(id(obj), found)
+        return found
 
     # events -----------------------------------------------------------------------------------
 
