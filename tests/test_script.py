@@ -214,6 +214,9 @@ def test_text_and_bytes_and_comments_and_utf8():
             "<activity id='a'><!-- c --><clip name='x'/></activity></activities></actor>")
     assert parse(text).name == "Zoë"
     assert parse(text.encode("utf-8")).name == "Zoë"
+    latin = text.replace("UTF-8", "ISO-8859-1")
+    assert parse(latin).name == "Zoë"  # a str is text already: its declaration cannot re-decode it
+    assert parse(latin.encode("latin-1")).name == "Zoë"  # bytes follow their declaration
 
 
 # --- hot reload -----------------------------------------------------------------------------------

@@ -141,6 +141,8 @@ _PREMATURE_END = re.compile(r"Premature end of data in tag (\S+) line (\d+)")
 
 class _Compiler:
     def __init__(self, text, dirs: tuple[Path, ...], loader: ClipLoader, source):
+        # str input is encoded here as UTF-8, whatever its XML declaration says
+        self.encoding = "utf-8" if isinstance(text, str) else None
         self.data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
         self.dirs = dirs
         self.loader = loader
@@ -204,7 +206,8 @@ class _Compiler:
             clip_sources={k: v.source for k, v in self.loaded.items()}, source=self.source, name=root.get("name"))
 
     def _parse_xml(self):
-        parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False)
+        parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False,
+                                 encoding=self.encoding)
         try:
             root = etree.fromstring(self.data, parser)
         except etree.XMLSyntaxError as exc:
