@@ -112,10 +112,14 @@ class ActorBank:
             self._alloc(self.capacity * 2)
         i = self.n
         self.n += 1
-        self.state.reset_rows(np.array([i]))
-        if params:
-            for name, value in params.items():
+        self.state.reset_rows(i)
+        try:
+            for name, value in (params or {}).items():
                 self.set_param(i, name, value)
+        except (KeyError, ValueError):
+            self.n -= 1
+            raise
+        self.state.restart_rows(i)  # start offsets may be per-actor parameters
         self.position[i] = position
         self.heading[i] = heading
         self.tints[i] = tint
