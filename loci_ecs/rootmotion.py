@@ -54,8 +54,8 @@ class RootTracks:
             raise ValueError(f"Expected `root_xz` to have shape ({total}, 2), got {self.root_xz.shape}.")
         self.cycle = np.zeros((c, 3))
         for k in range(c):
-            _segment(self.offset[k], self.n_frames[k], self.frame_time[k], self.root_xz, self.root_yaw,
-                     0.0, self.duration[k], self.cycle[k])
+            self.cycle[k] = _segment(self.offset[k], self.n_frames[k], self.frame_time[k], self.root_xz,
+                                     self.root_yaw, 0.0, float(self.duration[k]))
 
     @classmethod
     def from_library(cls, library) -> "RootTracks":
@@ -72,15 +72,13 @@ def rotate_xz(angle, x, z):
     return x * c + z * s, -x * s + z * c
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sample_track(off, nf, ft, xz, yaw, t):
     """Linear interpolation of (x, z, yaw) at clip-local time t in [0, duration]."""
     if nf == 1:
         return xz[off, 0], xz[off, 1], yaw[off]
     u = t / ft
-    i = int(np.floor(u))
-    if i < 0:
-        i = 0
+    i = int(u)  # t >= 0 here, so truncation is floor
     if i > nf - 2:
         i = nf - 2
     a = u - i
@@ -91,15 +89,13 @@ def _sample_track(off, nf, ft, xz, yaw, t):
     return x, z, y
 
 
-@njit(cache=True)
-def _segment(off, nf, ft, xz, yaw, t0, t1, out):
-    """Delta from t0 to t1 inside one cycle (no wrap), in the frame at t0."""
+@njit(cache=True, inline="always")
+def _segment(off, nf, ft, xz, yaw, t0, t1):
+    """Delta (dx, dz, dyaw) from t0 to t1 inside one cycle (no wrap), in the frame at t0."""
     x0, z0, y0 = _sample_track(off, nf, ft, xz, yaw, t0)
     x1, z1, y1 = _sample_track(off, nf, ft, xz, yaw, t1)
     dx, dz = rotate_xz(-y0, x1 - x0, z1 - z0)
-    out[0] = dx
-    out[1] = dz
-    out[2] = y1 - y0
+    return dx, dz, y1 - y0
 
 
 @njit(cache=True, inline="always")
@@ -122,28 +118,26 @@ def _power(cx, cz, cy, k):
     return rx, rz, ry
 
 
-@njit(cache=True)
-def _forward_delta(off, nf, ft, dur, cyc, xz, yaw, loop, t0, t1, tmp):
+@njit(cache=True, inline="always")
+def _forward_delta(off, nf, ft, dur, cx, cz, cy, xz, yaw, loop, t0, t1):
     """Delta for a forward move t0 <= t1 (unwrapped times)."""
     if not loop or dur <= 0.0:
         a = min(max(t0, 0.0), dur)
         b = min(max(t1, 0.0), dur)
-        _segment(off, nf, ft, xz, yaw, a, b, tmp)
-        return tmp[0], tmp[1], tmp[2]
+        return _segment(off, nf, ft, xz, yaw, a, b)
     c0 = np.floor(t0 / dur)
     c1 = np.floor(t1 / dur)
-    a = t0 - c0 * dur
-    b = t1 - c1 * dur
+    a = min(max(t0 - c0 * dur, 0.0), dur)
+    b = min(max(t1 - c1 * dur, 0.0), dur)
     k = int(c1 - c0)
     if k == 0:
-        _segment(off, nf, ft, xz, yaw, a, b, tmp)
-        return tmp[0], tmp[1], tmp[2]
-    _segment(off, nf, ft, xz, yaw, a, dur, tmp)
-    rx, rz, ry = tmp[0], tmp[1], tmp[2]
-    px, pz, py = _power(cyc[0], cyc[1], cyc[2], k - 1)
-    rx, rz, ry = _compose(rx, rz, ry, px, pz, py)
-    _segment(off, nf, ft, xz, yaw, 0.0, b, tmp)
-    return _compose(rx, rz, ry, tmp[0], tmp[1], tmp[2])
+        return _segment(off, nf, ft, xz, yaw, a, b)
+    rx, rz, ry = _segment(off, nf, ft, xz, yaw, a, dur)
+    if k > 1:
+        px, pz, py = _power(cx, cz, cy, k - 1)
+        rx, rz, ry = _compose(rx, rz, ry, px, pz, py)
+    bx, bz, by = _segment(off, nf, ft, xz, yaw, 0.0, b)
+    return _compose(rx, rz, ry, bx, bz, by)
 
 
 @njit(cache=True)
@@ -156,7 +150,6 @@ def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw
     weight : (cap, n_leaves) float32 — effective leaf weights (summing to 1 per actor)
     out : (cap, 3) float64 — written for rows [0, n): (dx, dz, dyaw) in each actor's heading frame
     """
-    tmp = np.empty(3)
     n_leaves = leaf_clip.shape[0]
     for r in range(n):
         sx = 0.0
@@ -170,11 +163,11 @@ def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw
             t0 = prev_time[r, l]
             t1 = time[r, l]
             if t1 >= t0:
-                dx, dz, dy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c],
-                                            root_xz, root_yaw, leaf_loop[l], t0, t1, tmp)
+                dx, dz, dy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t0, t1)
             else:
-                fx, fz, fy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c],
-                                            root_xz, root_yaw, leaf_loop[l], t1, t0, tmp)
+                fx, fz, fy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t1, t0)
                 # inverse of (f, fy): (-R(-fy) f, -fy)
                 ix, iz = rotate_xz(-fy, fx, fz)
                 dx, dz, dy = -ix, -iz, -fy
