@@ -83,7 +83,10 @@ class ActorBank:
         self.parents32 = np.ascontiguousarray(self.skeleton.parents, dtype=np.int32)
         self.rest_offsets32 = np.ascontiguousarray(self.skeleton.rest_offsets, dtype=np.float32)
         self.root_tracks = RootTracks.from_library(self.library)
+        self.leaf_moves = ~np.asarray(template.leaf_is_delta, dtype=np.bool_)  # additive deltas don't move the root
         self.markers = MarkerTable.from_library(self.library)
+        self.activity_names: tuple[str, ...] = ()  # set by Simulation.spawn_script
+        self.activity_cols = None
 
     # -- storage -------------------------------------------------------------------------
     def _alloc(self, capacity: int) -> None:

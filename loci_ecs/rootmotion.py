@@ -142,10 +142,12 @@ def _forward_delta(off, nf, ft, dur, cx, cz, cy, xz, yaw, loop, t0, t1):
 
 @njit(cache=True)
 def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw,
-                leaf_clip, leaf_loop, prev_time, time, weight, n, out):
+                leaf_clip, leaf_loop, leaf_moves, prev_time, time, weight, n, out):
     """Blended root deltas for rows [0, n).
 
     leaf_clip : (n_leaves,) int32; leaf_loop : (n_leaves,) bool
+    leaf_moves : (n_leaves,) bool — False for leaves that must not move the root (additive deltas:
+        their pose is layered on top, their weight is not part of the sum-to-1 blend)
     prev_time, time : (cap, n_leaves) float64 — unwrapped playheads before / after the step
     weight : (cap, n_leaves) float32 — effective leaf weights (summing to 1 per actor)
     out : (cap, 3) float64 — written for rows [0, n): (dx, dz, dyaw) in each actor's heading frame
@@ -157,7 +159,7 @@ def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw
         sy = 0.0
         for l in range(n_leaves):
             w = weight[r, l]
-            if w <= 1e-6:
+            if w <= 1e-6 or not leaf_moves[l]:
                 continue
             c = leaf_clip[l]
             t0 = prev_time[r, l]

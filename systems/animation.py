@@ -50,7 +50,7 @@ class RootMotionSystem(_BankSystem):
             t = bank.template
             s = bank.state
             root_deltas(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
-                        t.leaf_clip, t.leaf_loop, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
+                        t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
             integrate_root_motion(bank.root_delta, float(dt), bank.n, bank.position, bank.heading,
                                   bank.linear_velocity, bank.yaw_rate)
 

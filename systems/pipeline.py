@@ -1,6 +1,7 @@
 """The ONE place that declares the frame pipeline order.
 
-    dt -> SamplingSystem     advance playheads, update leaf weights (blend params x masks)
+    dt -> ActivitySystem     advance activity crossfades (per-actor blend weights over activities)
+       -> SamplingSystem     advance playheads, update leaf weights (blend params x masks)
        -> BlendingSystem     sample active leaves, accumulate w * q into one pose, normalise
        -> RootMotionSystem   blend leaf root deltas with the same weights, integrate Transform
        -> AnimEventSystem    markers crossed in (previous, current] -> batched dispatch
@@ -12,12 +13,13 @@ esper runs processors by descending priority; priorities are derived from this o
 
 from __future__ import annotations
 
+from systems.activity import ActivitySystem
 from systems.animation import BlendingSystem, PoseSystem, RootMotionSystem, SamplingSystem
 from systems.events import AnimEventSystem
 
 __all__ = ["PIPELINE", "priority_of"]
 
-PIPELINE = (SamplingSystem, BlendingSystem, RootMotionSystem, AnimEventSystem, PoseSystem)
+PIPELINE = (ActivitySystem, SamplingSystem, BlendingSystem, RootMotionSystem, AnimEventSystem, PoseSystem)
 RENDER_PRIORITY = 0  # the renderer, when attached, always runs last
 
 

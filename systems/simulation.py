@@ -23,10 +23,12 @@ import esper
 import numpy as np
 
 from components import Actor, ActorBank, AnimTree, Pose, Transform, Velocity
+from loci_ecs.activity import ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, activity_tree
 from loci_ecs.animtree import Tree, compile_tree
 from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
 from loci_ecs.motion import ClipLibrary
 from loci_ecs.skeleton import Skeleton
+from systems.activity import activity_columns
 from systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
 
 __all__ = ["Simulation"]
@@ -53,6 +55,7 @@ class Simulation:
         self._libraries: dict[int, ClipLibrary] = {}
         self._templates: dict[tuple[int, int], Any] = {}
         self._handlers: list[tuple[str, Callable]] = []  # strong refs: esper keeps weak ones
+        self._scripts: dict[int, tuple[Any, Tree, tuple[str, ...]]] = {}
         self.time = 0.0
         self.frame = 0
         with self._world():
@@ -146,6 +149,87 @@ class Simulation:
             for kind in (Actor, Pose, Velocity, AnimTree, Transform):
                 esper.add_component(entity, kind(bank, row))
         return entity
+
+    def spawn_script(self, script: Any, *, activity: str | None = None, position=(0.0, 0.0, 0.0),
+                     heading: float = 0.0, params: Mapping[str, Any] | None = None, tint=None) -> int:
+        """Spawn an actor from a loaded XML script (:func:`loci_ecs.script.load_script`).
+
+        All its activities are compiled into one template (shared by every actor of the script);
+        ``activity`` picks the starting one (default: the script's default).
+        """
+        entry = self._scripts.get(id(script))
+        if entry is None:
+            tree, names = activity_tree(script.activities, script.default_activity)
+            entry = (script, tree, names)
+            self._scripts[id(script)] = entry
+        _, tree, names = entry
+        entity = self.spawn_actor(script.skeleton, tree, position=position, heading=heading, params=params,
+                                  tint=tint, clips=script.clips)
+        bank = self.actor(entity).bank
+        if not bank.activity_names:
+            bank.activity_names = names
+            bank.activity_cols = activity_columns(bank.template)
+            bank.script = script
+        if activity is not None:
+            self.set_activity(entity, activity, fade_ms=0.0)
+        return entity
+
+    def set_activity(self, entity: int, name: str, fade_ms: float | None = None) -> None:
+        """Crossfade an actor spawned from a script into activity ``name`` over ``fade_ms``
+        (default: the script's fade for that activity). The target activity keeps its playheads:
+        it continues where its clock is rather than restarting."""
+        actor = self.actor(entity)
+        bank = actor.bank
+        names = bank.activity_names
+        if name not in names:
+            raise KeyError(f"Unknown activity {name!r}; this actor has {list(names)}.")
+        if fade_ms is None:
+            fade_ms = getattr(bank, "script", None).fade_ms.get(name, 0.0) if hasattr(bank, "script") else 0.0
+        fade_ms = float(fade_ms)
+        if not (math.isfinite(fade_ms) and fade_ms >= 0.0):
+            raise ValueError(f"Expected fade_ms >= 0, got {fade_ms!r}.")
+        if bank.activity_cols is None:  # a one-activity script: nothing to switch
+            return
+        row = actor.index
+        t = bank.template
+        current = bank.state.params[row, t.param_slice(ACTIVITY_WEIGHTS)].copy()
+        target = np.array([1.0 if n == name else 0.0 for n in names], dtype=np.float32)
+        bank.set_param(row, ACTIVITY_FROM, current)
+        bank.set_param(row, ACTIVITY_TO, target)
+        bank.set_param(row, ACTIVITY_CLOCK, 0.0)
+        bank.set_param(row, ACTIVITY_FADE, fade_ms / 1000.0)
+
+    def activity(self, entity: int) -> str | None:
+        """The activity an actor is in or fading into (None when not spawned from a script)."""
+        actor = self.actor(entity)
+        bank = actor.bank
+        if not bank.activity_names:
+            return None
+        if bank.activity_cols is None:
+            return bank.activity_names[0]
+        target = bank.state.params[actor.index, bank.template.param_slice(ACTIVITY_TO)]
+        return bank.activity_names[int(np.argmax(target))]
+
+    def seek(self, entity: int, time: float, clip: str | None = None) -> None:
+        """Move the playheads of an actor's free leaves (those not inside a sequence) to ``time``.
+
+        clip : only leaves playing this clip (default: every free leaf). A seek is a jump, not a
+        crossing: ``prev_time`` moves too, so no marker fires for it (and none at ``time`` itself
+        until the playhead moves past it again)."""
+        actor = self.actor(entity)
+        bank = actor.bank
+        t = bank.template
+        lib = bank.library
+        leaves = np.arange(t.n_leaves)
+        if clip is not None:
+            leaves = leaves[np.asarray(t.leaf_clip) == lib.clip_id(clip)]
+        free = np.asarray(t.node_encl_seq)[np.asarray(t.leaf_node)] < 0  # sequence leaves follow their clock
+        leaves = leaves[free[leaves]]
+        if not math.isfinite(float(time)):
+            raise ValueError(f"Expected a finite time, got {time!r}.")
+        row = actor.index
+        bank.state.time[row, leaves] = float(time)
+        bank.state.prev_time[row, leaves] = float(time)
 
     def despawn(self, entity: int) -> None:
         """Remove an actor now (safe at any time, including inside an event handler)."""

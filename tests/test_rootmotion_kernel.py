@@ -48,7 +48,8 @@ def simulate(tracks, leaf_clip, leaf_loop, dts, weights=None, speed=1.0):
         prev[:] = time
         time += dt * speed
         root_deltas(tracks.offset, tracks.n_frames, tracks.frame_time, tracks.duration, tracks.cycle, tracks.root_xz,
-                    tracks.root_yaw, np.asarray(leaf_clip, np.int32), np.asarray(leaf_loop), prev, time, w, 1, out)
+                    tracks.root_yaw, np.asarray(leaf_clip, np.int32), np.asarray(leaf_loop),
+                    np.ones(len(leaf_clip), np.bool_), prev, time, w, 1, out)
         integrate_root_motion(out, dt, 1, pos, heading, lin, yr)
     return pos[0], heading[0]
 
