@@ -77,11 +77,15 @@ def actor_root(banks: Any, actor: int) -> np.ndarray | None:
 def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int = 600, dt: float = 1 / 60,
               headless: bool | None = None, out_dir: str | Path | None = None, every: int = 0,
               size: tuple[int, int] = (1280, 720), title: str = "loci-ecs",
-              on_finish: Callable[[list[float]], None] | None = None, **renderer_options: Any) -> int:
+              on_finish: Callable[[list[float]], None] | None = None, follow: int | None = None,
+              setup: Callable[[Renderer], None] | None = None, **renderer_options: Any) -> int:
     """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
     headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
     one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
-    ``on_finish`` gets the per-frame step+draw times in ms. Returns a process exit code.
+    ``on_finish`` gets the per-frame step+draw times in ms. ``follow``: the camera tracks that live
+    actor (counted across banks) from the start. ``setup(renderer)`` runs once the renderer (and, in
+    window mode, the viewer with its key handlers) exists, e.g. to push a demo's own key handlers.
+    Returns a process exit code.
     """
     mode = "auto" if headless is None else ("headless" if headless else "window")
     try:
@@ -99,15 +103,25 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
                 step(dt)
                 frame_ms.append((time.perf_counter() - t0) * 1e3)
 
-            Viewer(renderer, timed, follow=lambda a: actor_root(sim.banks, a), fixed_dt=dt).run()
+            viewer = Viewer(renderer, timed, follow=lambda a: actor_root(sim.banks, a), fixed_dt=dt)
+            viewer.follow_actor = follow
+            if setup is not None:
+                setup(renderer)
+            viewer.run()
         else:
             from loci_ecs.render.output import frame_path, save_png
 
             out = Path(out_dir if out_dir is not None else "out")
             shown = max(frames // 10, 1)
+            if setup is not None:
+                setup(renderer)
             for i in range(int(frames)):
                 t0 = time.perf_counter()
                 before = renderer.frames_drawn
+                if follow is not None and i > 0:  # aim before the step draws (frame 0 frames the scene)
+                    root = actor_root(sim.banks, follow)
+                    if root is not None:
+                        renderer.camera.target = root.copy()
                 step(dt)
                 if renderer.frames_drawn == before:  # a step that bypassed the processors
                     submit_banks(renderer, sim.banks)

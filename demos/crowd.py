@@ -1,0 +1,145 @@
+"""Crowd demo: N procedural humanoids wander a plane, blending idle/walk/run by speed and
+turning with root motion; footstep events drive a counter.
+
+``loci-ecs crowd --actors N --seconds S`` runs it. It renders in a window when a display exists,
+headless through EGL otherwise (``--headless`` / ``--window`` force either; ``--no-render`` only
+simulates), writes ``--out`` PNGs when headless, and prints a per-frame timing summary.
+Pass ``--clips DIR`` to use a folder of BVH clips instead (see README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Crowd", "build_crowd", "add_arguments", "run"]
+
+SPEED_THRESHOLDS = (0.0, 1.4, 3.5)  # idle, walk, run (m/s of the procedural cycles)
+
+
+def crowd_tree():
+    """Speed picks idle/walk/run (1-D blend space); ``turn`` weights straight / left / right."""
+    from loci_ecs.animtree import Blend, BlendSpace1D, Clip, Tree
+
+    loco = BlendSpace1D("speed", (Clip("idle", start="phase"), Clip("walk", start="phase"), Clip("run", start="phase")),
+                        thresholds=SPEED_THRESHOLDS)
+    return Tree(Blend((loco, Clip("turn_left", start="phase"), Clip("turn_right", start="phase")), weights="turn"),
+                params={"speed": 1.4, "phase": 0.0, "turn": (1.0, 0.0, 0.0)})
+
+
+class Crowd:
+    """The crowd's simulation plus its wandering behaviour (vectorised over the bank)."""
+
+    def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None):
+        from loci_ecs.procedural import humanoid, locomotion_clips
+        from systems.simulation import Simulation
+
+        self.rng = np.random.default_rng(seed)
+        self.skeleton = humanoid()
+        self.clips = locomotion_clips(self.skeleton)
+        self.sim = Simulation()
+        self.sim.add_clips(self.skeleton, self.clips)
+        tree = crowd_tree()
+        self.radius = radius or max(5.0, 1.5 * np.sqrt(n_actors))
+        dur = self.clips["walk"].duration
+        for _ in range(n_actors):
+            r = self.radius * np.sqrt(self.rng.uniform())
+            a = self.rng.uniform(-np.pi, np.pi)
+            self.sim.spawn_actor(self.skeleton, tree, position=(r * np.cos(a), r * np.sin(a)),
+                                 heading=float(self.rng.uniform(-np.pi, np.pi)),
+                                 params={"speed": float(self.rng.uniform(0.0, 3.5)), "phase": float(self.rng.uniform(0, dur))})
+        self.footsteps = 0
+        self.sim.on_event("foot_down", self._on_footstep)
+        self._next_change = np.zeros(0)
+        self.time = 0.0
+
+    def _on_footstep(self, batch) -> None:
+        self.footsteps += len(batch)
+
+    def steer(self, dt: float) -> None:
+        """Every few seconds an actor picks a new speed and turn; actors far out turn back home."""
+        for bank in self.sim.banks:
+            n = bank.n
+            if self._next_change.size != n:
+                self._next_change = self.rng.uniform(0, 4, n)
+            self._next_change -= dt
+            due = np.nonzero(self._next_change <= 0)[0]
+            params = bank.state.params
+            if due.size:
+                params[due, bank.template.param_slice("speed")] = self.rng.choice(
+                    [0.0, 1.0, 1.4, 1.4, 2.2, 3.5], size=(due.size, 1))
+                self._next_change[due] = self.rng.uniform(2, 6, due.size)
+                x = self.rng.uniform(-1, 1, due.size) * (self.rng.uniform(size=due.size) < 0.6)
+                params[due, bank.template.param_slice("turn")] = np.stack(
+                    [1 - np.abs(x), np.maximum(x, 0), np.maximum(-x, 0)], 1)
+            # homing: actors outside the radius turn towards the centre
+            pos = bank.position[:n]
+            far = np.nonzero(pos[:, 0] ** 2 + pos[:, 2] ** 2 > self.radius**2)[0]
+            if far.size:
+                want = np.arctan2(-pos[far, 0], -pos[far, 2])
+                err = (want - bank.heading[far] + np.pi) % (2 * np.pi) - np.pi
+                x = np.clip(err, -1, 1)
+                params[far, bank.template.param_slice("turn")] = np.stack(
+                    [1 - np.abs(x), np.maximum(x, 0), np.maximum(-x, 0)], 1)
+
+    def step(self, dt: float) -> None:
+        self.steer(dt)
+        self.sim.step(dt)
+        self.time += dt
+
+
+def build_crowd(n_actors: int, seed: int = 0) -> Crowd:
+    return Crowd(n_actors, seed)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--actors", type=int, default=200, help="number of actors (default 200)")
+    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds (default 10)")
+    p.add_argument("--fps", type=float, default=60.0, help="simulation rate (default 60)")
+    p.add_argument("--seed", type=int, default=0)
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--headless", action="store_true", help="force headless EGL rendering")
+    mode.add_argument("--window", action="store_true", help="force a window")
+    mode.add_argument("--no-render", action="store_true", help="simulate only, print timings")
+    p.add_argument("--out", type=Path, default=Path("out/crowd"), help="headless: folder for PNG frames")
+    p.add_argument("--every", type=int, default=0, help="headless: save every k-th frame (default: last only)")
+    p.add_argument("--width", type=int, default=1280)
+    p.add_argument("--height", type=int, default=720)
+
+
+def _summary(frame_ms: list[float], crowd: Crowd, label: str) -> None:
+    a = np.asarray(frame_ms)
+    print(f"{label}: {len(a)} frames, {crowd.sim.n_actors} actors, sim time {crowd.time:.2f} s")
+    if a.size:
+        print(f"  frame ms: median {np.median(a):.3f}  p90 {np.percentile(a, 90):.3f}  max {a.max():.3f}")
+    print(f"  footsteps: {crowd.footsteps}")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.actors < 1 or args.seconds <= 0 or args.fps <= 0:
+        print("crowd: --actors, --seconds and --fps must be positive", file=sys.stderr)
+        return 2
+    crowd = build_crowd(args.actors, args.seed)
+    dt = 1.0 / args.fps
+    frames = max(1, int(round(args.seconds * args.fps)))
+    if not args.no_render:
+        try:
+            from systems.viewer import run_scene
+        except ImportError as exc:  # renderer not available in this install
+            print(f"crowd: rendering unavailable ({exc}); simulating only", file=sys.stderr)
+        else:
+            return run_scene(crowd.sim, step=crowd.step, frames=frames, dt=dt, headless=args.headless or None
+                             if not args.window else False, out_dir=args.out, every=args.every,
+                             size=(args.width, args.height), title="loci-ecs crowd",
+                             on_finish=lambda ms: _summary(ms, crowd, "crowd"))
+    frame_ms = []
+    for _ in range(frames):
+        t0 = time.perf_counter()
+        crowd.step(dt)
+        frame_ms.append((time.perf_counter() - t0) * 1e3)
+    _summary(frame_ms, crowd, "crowd (simulation only)")
+    return 0
