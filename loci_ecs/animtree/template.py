@@ -416,6 +416,7 @@ class Template:
         self._fb = np.zeros((max(self.n_slots, 1), b))
         self._kbuf = np.zeros(self.max_children)
         self._wsum = np.zeros(b)
+        self._acc = np.zeros((b, 4))
 
     def __repr__(self) -> str:
         return (f"Template({self.n_nodes} nodes, {self.n_leaves} leaves, {self.n_groups} groups, "
@@ -494,7 +495,7 @@ class Template:
                             lib.duration, self.leaf_clip, self.leaf_loop, state.time, tk, tr, ti, tm,
                             state.term_w, state.term_on, state.term_bw, state.group_on, state.bufs, state.buf_root,
                             self.rest_rotations, self.rest_root, self.rest_fill_weight, self.hemisphere_eps,
-                            self._wsum, o_rot, o_root)
+                            self._wsum, self._acc, o_rot, o_root)
             else:
                 gb = int(self.add_base_group[i])
                 gd = int(self.add_delta_group[i])

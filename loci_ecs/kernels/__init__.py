@@ -1,4 +1,4 @@
-"""Hot loops of the animation frame, compiled with numba (``@njit(cache=True)``).
+"""Hot loops of the animation frame, compiled with numba (``@njit(cache=True, error_model="numpy")``).
 
 One implementation each; every kernel writes into caller-owned buffers and is tested against a
 plain numpy/scipy reference (the references live in the tests only).

@@ -20,14 +20,14 @@ __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KI
 KIND_CLIP, KIND_BLEND, KIND_SPACE, KIND_MASK, KIND_ADD, KIND_SEQ, KIND_SCALE = range(7)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _value(params, a, col, const):
     if col < 0:
         return const
     return np.float64(params[a, col])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def active_time(tau, loop, period, start, length):
     """Unwrapped time a stage has played at sequence clock ``tau`` (monotonic in ``tau``).
 
@@ -44,7 +44,7 @@ def active_time(tau, loop, period, start, length):
     return c * length + x
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stage_weights(tau, loop, period, total, starts, lengths, overlaps, out):
     """Crossfade weights of a sequence's stages at clock ``tau`` into ``out (S,)`` (sum 1).
 
@@ -89,7 +89,7 @@ def stage_weights(tau, loop, period, total, starts, lengths, overlaps, out):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance_rows(rows, m, dt, params, time, prev_time, seq_time,
                  kind, child_start, child_count, children, pcol, pconst, scol, sconst,
                  node_leaf, node_seq, encl_seq, encl_stage,
@@ -143,7 +143,7 @@ def advance_rows(rows, m, dt, params, time, prev_time, seq_time,
                     rate[children[cs + c]] = r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _give(child, wgv, gwv, pslot, node_slot, wg, gw, fb):
     wg[child] = wgv
     gw[child] = gwv
@@ -154,7 +154,7 @@ def _give(child, wgv, gwv, pslot, node_slot, wg, gw, fb):
             fb[cslot, b] = 1.0 if pslot < 0 else fb[pslot, b]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _write_term(a, t, w, pslot, term_mslot, fb, term_w, term_on, term_bw):
     term_w[a, t] = w
     if pslot < 0:
@@ -174,7 +174,7 @@ def _write_term(a, t, w, pslot, term_mslot, fb, term_w, term_on, term_bw):
     return tot / nb
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def weights_rows(rows, m, params, seq_time, weight, term_w, term_on, term_bw, group_on, add_alpha,
                  kind, child_start, child_count, children, pcol, pconst, vstart, values,
                  node_leaf, node_term, node_slot, node_mask, node_seq, node_add, node_group,

@@ -26,6 +26,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# fast-math without nnan/ninf: the NaN/zero guards below must stay real
+_FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
+
 from loci_ecs.kernels.sampling import frame_pair
 
 __all__ = [
@@ -38,7 +41,7 @@ REST_FILL_WEIGHT = 1e-3
 WEIGHT_EPS = 1e-6
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def smooth_sign(d, n2, eps):
     """Continuous sign of ``d = dot(acc, q)`` given ``n2 = |acc|^2``: ``clip(d / (eps |acc|), -1, 1)``.
 
@@ -51,7 +54,7 @@ def smooth_sign(d, n2, eps):
     return d / (eps * np.sqrt(n2))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def accumulate_weighted(samples, samples_root, weights, n, eps, acc, acc_root, weight_sum):
     """Add one weighted contribution per actor into the accumulators.
 
@@ -87,15 +90,15 @@ def accumulate_weighted(samples, samples_root, weights, n, eps, acc, acc_root, w
     return acc
 
 
-@njit(cache=True)
-def _finish_actor(out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
-    """Rest fill + normalise the accumulated row ``a`` of ``out_rot`` in place; root from its sums."""
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
+    """Rest fill + normalise the accumulator ``acc (B, 4)`` f64 into row ``a`` of ``out_rot``; root from its sums."""
     nb = out_rot.shape[1]
     for b in range(nb):
-        ax = out_rot[a, b, 0]
-        ay = out_rot[a, b, 1]
-        az = out_rot[a, b, 2]
-        aw = out_rot[a, b, 3]
+        ax = acc[b, 0]
+        ay = acc[b, 1]
+        az = acc[b, 2]
+        aw = acc[b, 3]
         f = fill - wsum[b]
         if f > 0.0:
             rx = rest_rot[b, 0]
@@ -131,7 +134,7 @@ def _finish_actor(out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, r
     out_root[a, 2] = acc_root2 / w0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def normalize_accumulated(acc, acc_root, weight_sum, rest_rotations, rest_root, n, fill, eps, out_rotations, out_root):
     """Finish accumulated poses: rest fill below ``fill`` total weight, normalise, divide the root.
 
@@ -141,22 +144,23 @@ def normalize_accumulated(acc, acc_root, weight_sum, rest_rotations, rest_root, 
     """
     nb = acc.shape[1]
     ws = np.empty(nb, dtype=np.float64)
+    row = np.empty((nb, 4), dtype=np.float64)
     for a in range(n):
         for b in range(nb):
             ws[b] = weight_sum[a, b]
             for k in range(4):
-                out_rotations[a, b, k] = acc[a, b, k]
-        _finish_actor(out_rotations, out_root, a, acc_root[a, 0], acc_root[a, 1], acc_root[a, 2], ws,
+                row[b, k] = acc[a, b, k]
+        _finish_actor(row, out_rotations, out_root, a, acc_root[a, 0], acc_root[a, 1], acc_root[a, 2], ws,
                       rest_rotations, rest_root, fill, eps)
     return out_rotations
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
                 leaf_clip, leaf_loop, time,
                 term_kind, term_ref, term_index, term_mslot,
                 term_w, term_on, term_bw, group_on,
-                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum,
+                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc,
                 out_rot, out_root):
     """Sample + accumulate + normalise one accumulation group of a template, rows [0, n).
 
@@ -166,7 +170,8 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
     term_w : (cap, T) f32 scalar weights; term_on : (cap, T) u1; term_bw : (cap, M, B) f32
     group_on : (cap, G) u1 — rows whose group is inactive are left untouched.
     time : (cap, L) f64 unwrapped playheads. bufs : (nbuf, cap, B, 4) f32; buf_root : (nbuf, cap, 3) f32
-    wsum : (B,) f64 scratch. out_rot : (>=n, B, 4) f32, out_root : (>=n, 3) f32.
+    wsum : (B,) f64 and acc : (B, 4) f64 scratch (one actor's accumulator, kept in float64).
+    out_rot : (>=n, B, 4) f32, out_root : (>=n, 3) f32.
     """
     nb = lib_rot.shape[1]
     nterms = term_kind.shape[0]
@@ -175,10 +180,10 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
             continue
         for b in range(nb):
             wsum[b] = 0.0
-            out_rot[a, b, 0] = 0.0
-            out_rot[a, b, 1] = 0.0
-            out_rot[a, b, 2] = 0.0
-            out_rot[a, b, 3] = 0.0
+            acc[b, 0] = 0.0
+            acc[b, 1] = 0.0
+            acc[b, 2] = 0.0
+            acc[b, 3] = 0.0
         r0x = 0.0
         r0y = 0.0
         r0z = 0.0
@@ -205,16 +210,16 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
                     qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
                     qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
                     inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                    ax = out_rot[a, b, 0]
-                    ay = out_rot[a, b, 1]
-                    az = out_rot[a, b, 2]
-                    aw = out_rot[a, b, 3]
+                    ax = acc[b, 0]
+                    ay = acc[b, 1]
+                    az = acc[b, 2]
+                    aw = acc[b, 3]
                     d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
                     s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-                    out_rot[a, b, 0] = ax + s * qx
-                    out_rot[a, b, 1] = ay + s * qy
-                    out_rot[a, b, 2] = az + s * qz
-                    out_rot[a, b, 3] = aw + s * qw
+                    acc[b, 0] = ax + s * qx
+                    acc[b, 1] = ay + s * qy
+                    acc[b, 2] = az + s * qz
+                    acc[b, 3] = aw + s * qw
                     wsum[b] += w
                 w0 = ws if ms < 0 else term_bw[a, ms, 0]
                 if w0 > 0.0:
@@ -231,25 +236,25 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
                     qy = bufs[src, a, b, 1]
                     qz = bufs[src, a, b, 2]
                     qw = bufs[src, a, b, 3]
-                    ax = out_rot[a, b, 0]
-                    ay = out_rot[a, b, 1]
-                    az = out_rot[a, b, 2]
-                    aw = out_rot[a, b, 3]
+                    ax = acc[b, 0]
+                    ay = acc[b, 1]
+                    az = acc[b, 2]
+                    aw = acc[b, 3]
                     s = w * smooth_sign(ax * qx + ay * qy + az * qz + aw * qw, ax * ax + ay * ay + az * az + aw * aw, eps)
-                    out_rot[a, b, 0] = ax + s * qx
-                    out_rot[a, b, 1] = ay + s * qy
-                    out_rot[a, b, 2] = az + s * qz
-                    out_rot[a, b, 3] = aw + s * qw
+                    acc[b, 0] = ax + s * qx
+                    acc[b, 1] = ay + s * qy
+                    acc[b, 2] = az + s * qz
+                    acc[b, 3] = aw + s * qw
                     wsum[b] += w
                 w0 = ws if ms < 0 else term_bw[a, ms, 0]
                 if w0 > 0.0:
                     r0x += w0 * buf_root[src, a, 0]
                     r0y += w0 * buf_root[src, a, 1]
                     r0z += w0 * buf_root[src, a, 2]
-        _finish_actor(out_rot, out_root, a, r0x, r0y, r0z, wsum, rest_rot, rest_root, fill, eps)
+        _finish_actor(acc, out_rot, out_root, a, r0x, r0y, r0z, wsum, rest_rot, rest_root, fill, eps)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_root, base_rot, base_root,
                      delta_rot, delta_root):
     """``base = base * (ref^-1 * delta)^alpha`` per bone and ``root += alpha (delta_root - ref_root)``.

@@ -10,10 +10,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# fast-math without nnan/ninf: the NaN/zero guards below must stay real
+_FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
+
 __all__ = ["local_to_model_kernel"]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw,
                           out_model_rot, out_model_pos):
     """World-space joint rotations and positions of n actors.

@@ -11,10 +11,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# fast-math without nnan/ninf: the NaN/zero guards below must stay real
+_FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
+
 __all__ = ["wrap_time", "frame_pair", "sample_clips"]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def wrap_time(t, duration, loop):
     """Clip-local time actually sampled: ``t mod duration`` (loop) or ``clip(t, 0, duration)``."""
     if duration <= 0.0:
@@ -31,7 +34,7 @@ def wrap_time(t, duration, loop):
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def frame_pair(t, duration, loop, n_frames, frame_time):
     """(i0, i1, u): the two frames around playhead ``t`` and the lerp fraction, as in :func:`wrap_time`."""
     lt = wrap_time(t, duration, loop)
@@ -53,7 +56,7 @@ def frame_pair(t, duration, loop, n_frames, frame_time):
     return i0, i1, u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def sample_clips(lib_rotations, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
                  clip, time, loop, n, out_rotations, out_root):
     """Sample one clip per actor.

@@ -1,0 +1,198 @@
+"""Numba kernels vs plain numpy/scipy references written here (per actor, per bone loops)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from loci_ecs.kernels import (
+    HEMISPHERE_EPS, accumulate_weighted, additive_combine, local_to_model_kernel, normalize_accumulated,
+    sample_clips, smooth_sign, wrap_time,
+)
+
+
+def unit(rng, shape):
+    q = rng.normal(size=shape + (4,))
+    return (q / np.linalg.norm(q, axis=-1, keepdims=True))
+
+
+def packed(rng, frames=(9, 5, 1), b=4):
+    rot = np.concatenate([unit(rng, (f, b)) for f in frames]).astype(np.float32)
+    root = rng.normal(size=(rot.shape[0], 3)).astype(np.float32)
+    n_frames = np.array(frames, dtype=np.int64)
+    offset = np.concatenate([[0], np.cumsum(frames)[:-1]]).astype(np.int64)
+    ft = np.array([0.1, 0.25, 0.05])
+    return rot, root, offset, n_frames, ft, (n_frames - 1) * ft
+
+
+def test_wrap_time_loops_and_clamps():
+    assert wrap_time(2.5, 1.0, True) == pytest.approx(0.5)
+    assert wrap_time(-0.25, 1.0, True) == pytest.approx(0.75)
+    assert wrap_time(3.0, 1.0, True) == 0.0
+    assert wrap_time(-3.0, 1.0, False) == 0.0
+    assert wrap_time(7.0, 1.0, False) == 1.0
+    assert wrap_time(5.0, 0.0, True) == 0.0
+
+
+def test_sample_clips_matches_reference():
+    rng = np.random.default_rng(0)
+    rot, root, offset, n_frames, ft, dur = packed(rng)
+    n = 300
+    clip = rng.integers(0, 3, n).astype(np.int32)
+    time = rng.uniform(-3, 5, n)
+    loop = rng.random(n) < 0.5
+    out = np.zeros((n, 4, 4), np.float32)
+    out_root = np.zeros((n, 3), np.float32)
+    sample_clips(rot, root, offset, n_frames, ft, dur, clip, time, loop, n, out, out_root)
+    for a in range(n):
+        c = clip[a]
+        d = dur[c]
+        lt = 0.0 if d == 0 else (math.fmod(math.fmod(time[a], d) + d, d) if loop[a] else min(max(time[a], 0), d))
+        x = lt / ft[c]
+        i0 = min(int(x), n_frames[c] - 1)
+        i1 = min(i0 + 1, n_frames[c] - 1)
+        u = x - i0 if i1 > i0 else 0.0
+        q = (1 - u) * rot[offset[c] + i0].astype(float) + u * rot[offset[c] + i1].astype(float)
+        q /= np.linalg.norm(q, axis=-1, keepdims=True)
+        np.testing.assert_allclose(out[a], q, atol=2e-6)
+        np.testing.assert_allclose(out_root[a], (1 - u) * root[offset[c] + i0] + u * root[offset[c] + i1], atol=2e-6)
+
+
+def test_smooth_sign_is_continuous_and_hard_outside_eps():
+    d = np.linspace(-1, 1, 20001)
+    s = np.array([smooth_sign(x, 1.0, HEMISPHERE_EPS) for x in d])
+    assert np.abs(np.diff(s)).max() <= (d[1] - d[0]) / HEMISPHERE_EPS + 1e-12
+    assert np.all(s[d >= HEMISPHERE_EPS] == 1) and np.all(s[d <= -HEMISPHERE_EPS] == -1)
+    assert smooth_sign(0.0, 0.0, HEMISPHERE_EPS) == 1.0  # empty accumulator
+    assert smooth_sign(0.05, 4.0, 0.1) == pytest.approx(0.25)  # uses the normalised dot (|acc| = 2)
+
+
+def ref_blend(samples, roots, weights, rest, rest_root, fill, eps):
+    """Per actor, per bone loops: smooth sign, per-bone weights, skip <= 0, rest fill, normalise."""
+    k, n, b, _ = samples.shape
+    out = np.zeros((n, b, 4))
+    out_root = np.zeros((n, 3))
+    for a in range(n):
+        racc = np.zeros(3)
+        for j in range(b):
+            acc = np.zeros(4)
+            ws = 0.0
+            for t in range(k):
+                w = float(weights[t, a, j])
+                if w <= 0:
+                    continue
+                q = samples[t, a, j].astype(float)
+                n2 = acc @ acc
+                s = 1.0 if n2 <= 1e-30 else float(np.clip((acc @ q) / (eps * math.sqrt(n2)), -1, 1))
+                acc = acc + w * s * q
+                ws += w
+                if j == 0:
+                    racc += w * roots[t, a]
+            if ws < fill:
+                n2 = acc @ acc
+                s = 1.0 if n2 <= 1e-30 else float(np.clip((acc @ rest[j]) / (eps * math.sqrt(n2)), -1, 1))
+                acc = acc + (fill - ws) * s * rest[j]
+            out[a, j] = acc / np.linalg.norm(acc)
+            if j == 0:
+                w0 = max(ws, fill)
+                out_root[a] = (racc + max(fill - ws, 0.0) * rest_root) / w0
+    return out, out_root
+
+
+@pytest.mark.parametrize("case", ["random", "tiny", "zero"])
+def test_accumulate_and_normalize_match_reference(case):
+    rng = np.random.default_rng({"random": 1, "tiny": 2, "zero": 3}[case])
+    k, n, b = 3, 200, 5
+    samples = unit(rng, (k, n, b)).astype(np.float32)
+    roots = rng.normal(size=(k, n, 3)).astype(np.float32)
+    weights = rng.random((k, n, b)).astype(np.float32)
+    weights[rng.random((k, n, b)) < 0.3] = 0.0  # per-bone zeros are skipped
+    if case == "tiny":
+        weights *= 1e-4  # total below the rest-fill threshold: fades towards rest
+    if case == "zero":
+        weights[:] = 0.0
+    rest = unit(rng, (b,)).astype(np.float32)
+    rest_root = rng.normal(size=3).astype(np.float32)
+    acc = np.zeros((n, b, 4), np.float32)
+    acc_root = np.zeros((n, 3), np.float32)
+    wsum = np.zeros((n, b), np.float32)
+    for t in range(k):
+        accumulate_weighted(samples[t], roots[t], weights[t], n, HEMISPHERE_EPS, acc, acc_root, wsum)
+    out = np.zeros((n, b, 4), np.float32)
+    out_root = np.zeros((n, 3), np.float32)
+    normalize_accumulated(acc, acc_root, wsum, rest, rest_root, n, 1e-3, HEMISPHERE_EPS, out, out_root)
+    ref, ref_root = ref_blend(samples, roots, weights, rest.astype(float), rest_root.astype(float), 1e-3,
+                              HEMISPHERE_EPS)
+    np.testing.assert_allclose(out, ref, atol=2e-5)
+    np.testing.assert_allclose(out_root, ref_root, atol=2e-5)
+    if case == "zero":
+        np.testing.assert_allclose(out, np.broadcast_to(rest, out.shape), atol=1e-7)
+
+
+def test_local_to_model_kernel_matches_scipy_per_actor():
+    rng = np.random.default_rng(4)
+    parents = np.array([-1, 0, 1, 2, 1, 4, 0], dtype=np.int32)
+    b = parents.size
+    n = 50
+    offsets = rng.normal(size=(b, 3)).astype(np.float32)
+    local = unit(rng, (n, b)).astype(np.float32)
+    root = rng.normal(size=(n, 3)).astype(np.float32)
+    wpos = rng.normal(size=(n, 3)).astype(np.float32) * 5
+    wyaw = rng.uniform(-4, 4, n).astype(np.float32)
+    mrot = np.zeros((n, b, 4), np.float32)
+    mpos = np.zeros((n, b, 3), np.float32)
+    local_to_model_kernel(parents, offsets, local, root, wpos, wyaw, mrot, mpos)
+    for a in range(n):
+        world = Rotation.from_rotvec([0.0, float(wyaw[a]), 0.0])
+        rots = [None] * b
+        pos = np.zeros((b, 3))
+        for j in range(b):
+            r = Rotation.from_quat(local[a, j].astype(float))
+            if parents[j] < 0:
+                rots[j] = world * r
+                pos[j] = wpos[a] + world.apply(root[a].astype(float))
+            else:
+                p = parents[j]
+                rots[j] = rots[p] * r
+                pos[j] = pos[p] + rots[p].apply(offsets[j].astype(float))
+            q = rots[j].as_quat()
+            assert min(np.abs(mrot[a, j] - q).max(), np.abs(mrot[a, j] + q).max()) < 2e-5
+        np.testing.assert_allclose(mpos[a], pos, atol=5e-5)
+    # +Z turns towards +X under a positive yaw
+    z = np.zeros((1, 1, 3), np.float32)
+    one = np.array([[[0, 0, 0, 1]]], np.float32)
+    p = np.zeros((1, 1, 3), np.float32)
+    local_to_model_kernel(np.array([-1], np.int32), np.zeros((1, 3), np.float32), one,
+                          np.array([[0, 0, 1]], np.float32), np.zeros((1, 3), np.float32),
+                          np.array([np.pi / 2], np.float32), np.zeros((1, 1, 4), np.float32), p)
+    np.testing.assert_allclose(p[0, 0], [1, 0, 0], atol=1e-6)
+    del z
+
+
+def test_additive_combine_matches_scipy():
+    rng = np.random.default_rng(5)
+    n, b = 40, 6
+    base = unit(rng, (n, b)).astype(np.float32)
+    delta = unit(rng, (n, b)).astype(np.float32)
+    ref = unit(rng, (b,)).astype(np.float32)
+    base_root = rng.normal(size=(n, 3)).astype(np.float32)
+    delta_root = rng.normal(size=(n, 3)).astype(np.float32)
+    ref_root = rng.normal(size=3).astype(np.float32)
+    alpha = rng.uniform(0, 1.5, n).astype(np.float32)
+    group_on = np.ones((n, 3), np.uint8)
+    group_on[3, 2] = 0  # delta off: base untouched
+    out = base.copy()
+    out_root = base_root.copy()
+    additive_combine(n, 1, 2, group_on, alpha, ref, ref_root, out, out_root, delta, delta_root)
+    for a in range(n):
+        if a == 3:
+            assert np.array_equal(out[a], base[a])
+            continue
+        d = (Rotation.from_quat(ref.astype(float)).inv() * Rotation.from_quat(delta[a].astype(float))).as_rotvec()
+        want = (Rotation.from_quat(base[a].astype(float)) * Rotation.from_rotvec(alpha[a] * d)).as_quat()
+        err = np.minimum(np.abs(out[a] - want).max(-1), np.abs(out[a] + want).max(-1))
+        assert err.max() < 2e-5
+        np.testing.assert_allclose(out_root[a], base_root[a] + alpha[a] * (delta_root[a] - ref_root), atol=2e-5)
