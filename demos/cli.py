@@ -16,7 +16,10 @@ COMMANDS = {
     "play": ("demos.play", "play a BVH file (window, or PNG frames when headless)"),
     "crowd": ("demos.crowd", "run the crowd demo (procedural humanoids blending idle/walk/run/turns)"),
     "bench": ("demos.bench", "run the B1 crowd-frame benchmark through the real Simulation"),
-    "script": ("demos.script", "run an XML animation script"),
+    "script": ("demos.script", "run an XML animation script (hot reload)"),
+    "montage": ("demos.montage", "the seed's XML montage (procedural clips, or --clips DIR for the seed files)"),
+    "prototype": ("demos.prototype", "a keyboard-controlled character (WASD, Shift, Space to jump)"),
+    "events": ("demos.events", "the minimal anim-event subscriber"),
 }
 
 

@@ -18,40 +18,43 @@ import numpy as np
 
 __all__ = ["Crowd", "build_crowd", "add_arguments", "run"]
 
-SPEED_THRESHOLDS = (0.0, 1.4, 3.5)  # idle, walk, run (m/s of the procedural cycles)
+GAITS = (0.0, 1.0, 2.0)  # the "speed" parameter's blend-space points: idle, walk, run
 
 
 def crowd_tree():
-    """Speed picks idle/walk/run (1-D blend space); ``turn`` weights straight / left / right."""
+    """``speed`` (0 idle, 1 walk, 2 run) picks the gait in a 1-D blend space; ``turn`` weights
+    straight / left / right. Gait levels rather than m/s, so BVH folders in any unit work."""
     from loci_ecs.animtree import Blend, BlendSpace1D, Clip, Tree
 
     loco = BlendSpace1D("speed", (Clip("idle", start="phase"), Clip("walk", start="phase"), Clip("run", start="phase")),
-                        thresholds=SPEED_THRESHOLDS)
+                        thresholds=GAITS)
     return Tree(Blend((loco, Clip("turn_left", start="phase"), Clip("turn_right", start="phase")), weights="turn"),
-                params={"speed": 1.4, "phase": 0.0, "turn": (1.0, 0.0, 0.0)})
+                params={"speed": 1.0, "phase": 0.0, "turn": (1.0, 0.0, 0.0)})
 
 
 class Crowd:
     """The crowd's simulation plus its wandering behaviour (vectorised over the bank)."""
 
-    def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None):
-        from loci_ecs.procedural import humanoid, locomotion_clips
+    def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None, clips_dir=None):
+        from demos.content import locomotion
         from systems.simulation import Simulation
 
         self.rng = np.random.default_rng(seed)
-        self.skeleton = humanoid()
-        self.clips = locomotion_clips(self.skeleton)
+        content = locomotion(clips_dir)
+        self.skeleton = content.skeleton
+        self.clips = content.clips
+        self.sources = content.sources
         self.sim = Simulation()
         self.sim.add_clips(self.skeleton, self.clips)
         tree = crowd_tree()
-        self.radius = radius or max(5.0, 1.5 * np.sqrt(n_actors))
+        self.radius = radius or max(4.0, 0.9 * np.sqrt(n_actors)) * content.scale
         dur = self.clips["walk"].duration
         for _ in range(n_actors):
             r = self.radius * np.sqrt(self.rng.uniform())
             a = self.rng.uniform(-np.pi, np.pi)
             self.sim.spawn_actor(self.skeleton, tree, position=(r * np.cos(a), r * np.sin(a)),
                                  heading=float(self.rng.uniform(-np.pi, np.pi)),
-                                 params={"speed": float(self.rng.uniform(0.0, 3.5)), "phase": float(self.rng.uniform(0, dur))})
+                                 params={"speed": float(self.rng.uniform(0.0, 2.0)), "phase": float(self.rng.uniform(0, dur))})
         self.footsteps = 0
         self.sim.on_event("foot_down", self._on_footstep)
         self._next_change = np.zeros(0)
@@ -71,7 +74,7 @@ class Crowd:
             params = bank.state.params
             if due.size:
                 params[due, bank.template.param_slice("speed")] = self.rng.choice(
-                    [0.0, 1.0, 1.4, 1.4, 2.2, 3.5], size=(due.size, 1))
+                    [0.0, 0.7, 1.0, 1.0, 1.5, 2.0], size=(due.size, 1))
                 self._next_change[due] = self.rng.uniform(2, 6, due.size)
                 x = self.rng.uniform(-1, 1, due.size) * (self.rng.uniform(size=due.size) < 0.6)
                 params[due, bank.template.param_slice("turn")] = np.stack(
@@ -92,8 +95,8 @@ class Crowd:
         self.time += dt
 
 
-def build_crowd(n_actors: int, seed: int = 0) -> Crowd:
-    return Crowd(n_actors, seed)
+def build_crowd(n_actors: int, seed: int = 0, clips_dir=None) -> Crowd:
+    return Crowd(n_actors, seed, clips_dir=clips_dir)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -101,6 +104,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds (default 10)")
     p.add_argument("--fps", type=float, default=60.0, help="simulation rate (default 60)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--clips", type=Path, default=None,
+                   help="folder of BVH clips (idle/walk/run/turn by file name) instead of the procedural set")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--headless", action="store_true", help="force headless EGL rendering")
     mode.add_argument("--window", action="store_true", help="force a window")
@@ -123,7 +128,14 @@ def run(args: argparse.Namespace) -> int:
     if args.actors < 1 or args.seconds <= 0 or args.fps <= 0:
         print("crowd: --actors, --seconds and --fps must be positive", file=sys.stderr)
         return 2
-    crowd = build_crowd(args.actors, args.seed)
+    try:
+        crowd = build_crowd(args.actors, args.seed, args.clips)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"crowd: {err}", file=sys.stderr)
+        return 1
+    if args.clips:
+        for role, src in crowd.sources.items():
+            print(f"crowd: {role:10s} <- {src}")
     dt = 1.0 / args.fps
     frames = max(1, int(round(args.seconds * args.fps)))
     if not args.no_render:

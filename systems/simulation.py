@@ -278,9 +278,14 @@ class Simulation:
         return [int(e) for b in self.banks for e in b.entity[: b.n]]
 
     # -- events ------------------------------------------------------------------------------
-    def on_event(self, name: str, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+    def on_event(self, name: str, callback: Callable[[Any], None] | None = None):
         """Call ``callback(batch)`` with an :class:`~systems.events.EventBatch` whenever markers named
-        ``name`` fire ("anim_event" receives every batch). Returns the callback (usable as a decorator)."""
+        ``name`` fire ("anim_event" receives every batch). Returns the callback; without one it
+        returns a decorator: ``@sim.on_event("foot_down")``."""
+        if callback is None:
+            return lambda fn: self.on_event(name, fn)
+        if not callable(callback):
+            raise TypeError(f"Expected a callable event handler, got {type(callback).__name__}.")
         self._handlers.append((name, callback))
         with self._world():
             esper.set_handler(name, callback)

@@ -1,0 +1,108 @@
+"""Where demos get their clips: the built-in procedural set, or a folder of real BVH files.
+
+``locomotion(clips_dir=None)`` returns a skeleton and a dict with the roles the demos use
+(``idle``, ``walk``, ``run``, ``turn_left``, ``turn_right``). From a folder, the BVH files of the
+most common skeleton are loaded and given roles by their file names (``Stand``/``Idle`` -> idle,
+``Walk`` -> walk, ``Run`` -> run, ``TurnLeft``/``turn-left`` -> turn_left, ...; transitions such
+as ``WalkToRun`` are skipped); a missing role falls back to the closest one present (no idle:
+the slowest clip). Clips with no markers get ``foot_down``/``foot_up`` from foot-contact
+detection, so footstep events work on mocap with no authoring.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+from pathlib import Path
+
+__all__ = ["ROLES", "Locomotion", "locomotion", "role_of"]
+
+ROLES = ("idle", "walk", "run", "turn_left", "turn_right")
+_PATTERNS = {
+    "turn_left": re.compile(r"turn[\W_]*left|left[\W_]*turn", re.I),
+    "turn_right": re.compile(r"turn[\W_]*right|right[\W_]*turn", re.I),
+    "run": re.compile(r"run|jog|dash", re.I),
+    "walk": re.compile(r"walk", re.I),
+    "idle": re.compile(r"idle|stand", re.I),
+}
+
+
+def role_of(name: str) -> str | None:
+    """The locomotion role a file name suggests, or None (transitions and others)."""
+    stem = Path(name).stem
+    if re.search(r"[a-z0-9]To[A-Z]|[_\-]to[_\-]", stem) or re.search(r"back|jump|leap|strafe|side|around", stem, re.I):
+        return None
+    for role in ("turn_left", "turn_right", "run", "walk", "idle"):
+        if _PATTERNS[role].search(stem):
+            return role
+    return None
+
+
+class Locomotion:
+    """skeleton, clips (role -> SampledClip), sources (role -> file or 'procedural'), scale
+    (skeleton height / 1.75 m: 1 for metres, ~100 for centimetres)."""
+
+    def __init__(self, skeleton, clips, sources, scale):
+        self.skeleton = skeleton
+        self.clips = clips
+        self.sources = sources
+        self.scale = scale
+
+
+def _height(skeleton) -> float:
+    from loci_ecs.fk import local_to_model
+
+    _, pos = local_to_model(skeleton, skeleton.bind_rotations)
+    return float(pos[:, 1].max() - pos[:, 1].min()) or 1.0
+
+
+def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
+    if clips_dir is None:
+        from loci_ecs.procedural import humanoid, locomotion_clips
+
+        skel = humanoid()
+        return Locomotion(skel, dict(locomotion_clips(skel)), {r: "procedural" for r in ROLES}, 1.0)
+    from loci_ecs.contacts import detect_foot_contacts
+    from loci_ecs.io import BvhError, load_bvh
+
+    folder = Path(clips_dir)
+    files = sorted(p for p in folder.rglob("*") if p.suffix.lower() == ".bvh")
+    if not files:
+        raise FileNotFoundError(f"No .bvh files under {folder}.")
+    loaded = []
+    for path in files:
+        role = role_of(path.name)
+        if role is None:
+            continue
+        try:
+            loaded.append((role, path, load_bvh(path)))
+        except BvhError as err:
+            print(f"skipping {path}: {err}")
+    if not loaded:
+        raise FileNotFoundError(f"No idle/walk/run/turn BVH files (by name) under {folder}.")
+    topo = Counter((m.skeleton.names, tuple(m.skeleton.parents)) for _, _, m in loaded).most_common(1)[0][0]
+    chosen = [(r, p, m) for r, p, m in loaded if (m.skeleton.names, tuple(m.skeleton.parents)) == topo]
+    skeleton = chosen[0][2].skeleton
+    clips, sources = {}, {}
+    for role, path, mocap in chosen:
+        if role in clips:
+            continue
+        clip = mocap.clip
+        if not clip.markers:
+            clip.markers = detect_foot_contacts(mocap.skeleton, clip)
+        clips[role] = clip
+        sources[role] = str(path)
+    fallback = {"idle": ("walk", "run"), "walk": ("run", "idle"), "run": ("walk", "idle"),
+                "turn_left": ("walk", "run"), "turn_right": ("walk", "run")}
+    for role in ROLES:
+        if role not in clips:
+            for alt in fallback[role]:
+                if alt in clips:
+                    clips[role], sources[role] = clips[alt], sources[alt] + f" (as {role})"
+                    break
+    missing = [r for r in ROLES if r not in clips]
+    if missing:
+        only = next(iter(clips))
+        for r in missing:
+            clips[r], sources[r] = clips[only], sources[only] + f" (as {r})"
+    return Locomotion(skeleton, clips, sources, _height(skeleton) / 1.75)
