@@ -10,6 +10,7 @@ Pass ``--clips DIR`` to use a folder of BVH clips instead (see README).
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -112,6 +113,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     mode.add_argument("--no-render", action="store_true", help="simulate only, print timings")
     p.add_argument("--out", type=Path, default=Path("out/crowd"), help="headless: folder for PNG frames")
     p.add_argument("--every", type=int, default=0, help="headless: save every k-th frame (default: last only)")
+    p.add_argument("--screenshot", type=Path, default=None, help="headless: also save the last frame to this PNG")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
 
@@ -144,10 +146,16 @@ def run(args: argparse.Namespace) -> int:
         except ImportError as exc:  # renderer not available in this install
             print(f"crowd: rendering unavailable ({exc}); simulating only", file=sys.stderr)
         else:
-            return run_scene(crowd.sim, step=crowd.step, frames=frames, dt=dt, headless=args.headless or None
-                             if not args.window else False, out_dir=args.out, every=args.every,
-                             size=(args.width, args.height), title="loci-ecs crowd",
-                             on_finish=lambda ms: _summary(ms, crowd, "crowd"))
+            rc = run_scene(crowd.sim, step=crowd.step, frames=frames, dt=dt, headless=args.headless or None
+                           if not args.window else False, out_dir=args.out, every=args.every,
+                           size=(args.width, args.height), title="loci-ecs crowd",
+                           on_finish=lambda ms: _summary(ms, crowd, "crowd"), zoom=0.6)
+            pngs = sorted(Path(args.out).glob("frame_*.png"))
+            if rc == 0 and args.screenshot is not None and pngs:
+                args.screenshot.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(pngs[-1], args.screenshot)
+                print(f"crowd: screenshot {args.screenshot}")
+            return rc
     frame_ms = []
     for _ in range(frames):
         t0 = time.perf_counter()

@@ -6,7 +6,7 @@ rows ``[:n]`` (views, no copies) of its world-space joint rotations, positions a
 re-exports what demos need from the renderer, since demos may not import ``loci_ecs.render``.
 
     renderer = Renderer(1280, 720, mode="auto")
-    sim.add_system(RenderSystem(renderer, sim))
+    sim.add_system(RenderSystem(renderer, sim, zoom=zoom))
 """
 
 from __future__ import annotations
@@ -49,17 +49,20 @@ class RenderSystem(esper.Processor):
     frame_on_first : aim the camera at the actors the first time there are any.
     """
 
-    def __init__(self, renderer: Renderer, sim: Any, frame_on_first: bool = True):
+    def __init__(self, renderer: Renderer, sim: Any, frame_on_first: bool = True, zoom: float = 1.0):
         super().__init__()
         self.renderer = renderer
         self.sim = sim
         self.frame_on_first = bool(frame_on_first)
+        self.zoom = float(zoom)  # applied after the first framing (<1 moves in)
         self._framed = False
 
     def process(self, *args: Any, **kwargs: Any) -> None:
         n = submit_banks(self.renderer, self.sim.banks)
         if n and self.frame_on_first and not self._framed:
             self.renderer.frame_scene()
+            if self.zoom != 1.0:
+                self.renderer.camera.zoom(self.zoom)
             self._framed = True
         self.renderer.draw()
 
@@ -78,13 +81,15 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
               headless: bool | None = None, out_dir: str | Path | None = None, every: int = 0,
               size: tuple[int, int] = (1280, 720), title: str = "loci-ecs",
               on_finish: Callable[[list[float]], None] | None = None, follow: int | None = None,
-              setup: Callable[[Renderer], None] | None = None, **renderer_options: Any) -> int:
+              setup: Callable[[Renderer], None] | None = None, zoom: float = 1.0,
+              **renderer_options: Any) -> int:
     """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
     headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
     one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
     ``on_finish`` gets the per-frame step+draw times in ms. ``follow``: the camera tracks that live
     actor (counted across banks) from the start. ``setup(renderer)`` runs once the renderer (and, in
     window mode, the viewer with its key handlers) exists, e.g. to push a demo's own key handlers.
+    ``zoom`` scales the camera distance after the first automatic framing.
     Returns a process exit code.
     """
     mode = "auto" if headless is None else ("headless" if headless else "window")
@@ -94,7 +99,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
         print(f"{title}: {err}", file=sys.stderr)
         return 1
     step = step or sim.step
-    sim.add_system(RenderSystem(renderer, sim))
+    sim.add_system(RenderSystem(renderer, sim, zoom=zoom))
     frame_ms: list[float] = []
     try:
         if renderer.mode == "window":
