@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from demos.sound import beeper
+
 __all__ = ["Crowd", "build_crowd", "add_arguments", "run"]
 
 GAITS = (0.0, 1.0, 2.0)  # the "speed" parameter's blend-space points: idle, walk, run
@@ -36,7 +38,8 @@ def crowd_tree():
 class Crowd:
     """The crowd's simulation plus its wandering behaviour (vectorised over the bank)."""
 
-    def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None, clips_dir=None):
+    def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None, clips_dir=None,
+                 sound: bool = False):
         from demos.content import locomotion
         from systems.simulation import Simulation
 
@@ -57,12 +60,15 @@ class Crowd:
                                  heading=float(self.rng.uniform(-np.pi, np.pi)),
                                  params={"speed": float(self.rng.uniform(0.0, 2.0)), "phase": float(self.rng.uniform(0, dur))})
         self.footsteps = 0
+        self.beep = beeper() if sound else None
         self.sim.on_event("foot_down", self._on_footstep)
         self._next_change = np.zeros(0)
         self.time = 0.0
 
     def _on_footstep(self, batch) -> None:
         self.footsteps += len(batch)
+        if self.beep is not None and len(batch):
+            self.beep("foot_down")  # one tick per step (frame), not one per foot: crowds are loud
 
     def steer(self, dt: float) -> None:
         """Every few seconds an actor picks a new speed and turn; actors far out turn back home."""
@@ -96,8 +102,8 @@ class Crowd:
         self.time += dt
 
 
-def build_crowd(n_actors: int, seed: int = 0, clips_dir=None) -> Crowd:
-    return Crowd(n_actors, seed, clips_dir=clips_dir)
+def build_crowd(n_actors: int, seed: int = 0, clips_dir=None, sound: bool = False) -> Crowd:
+    return Crowd(n_actors, seed, clips_dir=clips_dir, sound=sound)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -113,6 +119,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     mode.add_argument("--no-render", action="store_true", help="simulate only, print timings")
     p.add_argument("--out", type=Path, default=Path("out/crowd"), help="headless: folder for PNG frames")
     p.add_argument("--every", type=int, default=0, help="headless: save every k-th frame (default: last only)")
+    p.add_argument("--sound", action="store_true", help="tick on footsteps when audio is available")
     p.add_argument("--screenshot", type=Path, default=None, help="headless: also save the last frame to this PNG")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
@@ -131,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         print("crowd: --actors, --seconds and --fps must be positive", file=sys.stderr)
         return 2
     try:
-        crowd = build_crowd(args.actors, args.seed, args.clips)
+        crowd = build_crowd(args.actors, args.seed, args.clips, sound=args.sound)
     except (FileNotFoundError, ValueError) as err:
         print(f"crowd: {err}", file=sys.stderr)
         return 1

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from demos.sound import beeper
+
 __all__ = ["Prototype", "jump_clip", "add_arguments", "run", "main"]
 
 JUMP_SECONDS = 0.9
@@ -84,7 +86,7 @@ class Prototype:
         self.time = 0.0
         self.log: list[str] = []
         self.verbose = verbose
-        self.beep = _beeper() if sound else None
+        self.beep = beeper() if sound else None
         self.sim.on_event("anim_event", self._on_event)
 
     def _on_event(self, batch) -> None:
@@ -120,25 +122,6 @@ class Prototype:
         if any(self.time <= j < self.time + dt for j in JUMPS_AT):
             self.jump()
         self.step(dt)
-
-
-def _beeper():
-    """A tiny synthesised beep per event when pyglet has an audio driver; None when it has not."""
-    try:
-        import pyglet.media as media
-        from pyglet.media.synthesis import Sine
-
-        if media.get_audio_driver() is None:
-            return None
-        tones = {"foot_down": Sine(0.04, 180), "jump": Sine(0.08, 440), "land": Sine(0.08, 260)}
-
-        def beep(name: str) -> None:
-            if name in tones:
-                tones[name].play()
-
-        return beep
-    except Exception:  # no audio backend here: stay silent
-        return None
 
 
 def _install_keys(proto: Prototype):
