@@ -267,17 +267,17 @@ def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_r
     for a in range(n):
         if group_on[a, base_group] == 0 or group_on[a, delta_group] == 0:
             continue
-        al = alpha[a]
+        al = np.float64(alpha[a])  # float64 maths: float32 here was amplified by later smooth-sign blends
         for b in range(nb):
             # delta = conj(ref) * d
-            rx = -ref_rot[b, 0]
-            ry = -ref_rot[b, 1]
-            rz = -ref_rot[b, 2]
-            rw = ref_rot[b, 3]
-            dx = delta_rot[a, b, 0]
-            dy = delta_rot[a, b, 1]
-            dz = delta_rot[a, b, 2]
-            dw = delta_rot[a, b, 3]
+            rx = -np.float64(ref_rot[b, 0])
+            ry = -np.float64(ref_rot[b, 1])
+            rz = -np.float64(ref_rot[b, 2])
+            rw = np.float64(ref_rot[b, 3])
+            dx = np.float64(delta_rot[a, b, 0])
+            dy = np.float64(delta_rot[a, b, 1])
+            dz = np.float64(delta_rot[a, b, 2])
+            dw = np.float64(delta_rot[a, b, 3])
             x = rw * dx + rx * dw + ry * dz - rz * dy
             y = rw * dy - rx * dz + ry * dw + rz * dx
             z = rw * dz + rx * dy - ry * dx + rz * dw
@@ -300,10 +300,10 @@ def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_r
                 y *= al
                 z *= al
                 w = 1.0
-            bx = base_rot[a, b, 0]
-            by = base_rot[a, b, 1]
-            bz = base_rot[a, b, 2]
-            bw = base_rot[a, b, 3]
+            bx = np.float64(base_rot[a, b, 0])
+            by = np.float64(base_rot[a, b, 1])
+            bz = np.float64(base_rot[a, b, 2])
+            bw = np.float64(base_rot[a, b, 3])
             ox = bw * x + bx * w + by * z - bz * y
             oy = bw * y - bx * z + by * w + bz * x
             oz = bw * z + bx * y - by * x + bz * w
@@ -314,4 +314,4 @@ def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_r
             base_rot[a, b, 2] = oz * inv
             base_rot[a, b, 3] = ow * inv
         for k in range(3):
-            base_root[a, k] += al * (delta_root[a, k] - ref_root[k])
+            base_root[a, k] = np.float64(base_root[a, k]) + al * (np.float64(delta_root[a, k]) - np.float64(ref_root[k]))
