@@ -368,7 +368,7 @@ def random_trees(draw, max_depth=3):
         loop = draw(st.booleans())
         durs = [fl(0.3, 1.0) for _ in range(n)]
         omax = 0.25 * min(durs) * 1000.0
-        ovs = [0.0 if (n == 1 and loop) else fl(0.0, omax) for _ in range(n)]
+        ovs = [0.0 if (n == 1 and loop) else round(fl(0.0, omax), 3) for _ in range(n)]  # whole microseconds
         return Sequence(tuple(Stage(node(depth + 1), o, d) for o, d in zip(ovs, durs)), loop=loop)
 
     root = node(0)

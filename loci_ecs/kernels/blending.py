@@ -187,6 +187,7 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
         r0x = 0.0
         r0y = 0.0
         r0z = 0.0
+        empty = True
         for k in range(nterms):
             ti = term_index[k]
             if term_on[a, ti] == 0:
@@ -201,31 +202,64 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
                 f0 = clip_offset[c] + i0
                 f1 = clip_offset[c] + i1
                 v = 1.0 - u
-                for b in range(nb):
-                    w = ws if ms < 0 else term_bw[a, ms, b]
-                    if w <= 0.0:
-                        continue
-                    qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
-                    qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
-                    qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
-                    qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
-                    inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                    ax = acc[b, 0]
-                    ay = acc[b, 1]
-                    az = acc[b, 2]
-                    aw = acc[b, 3]
-                    d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
-                    s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-                    acc[b, 0] = ax + s * qx
-                    acc[b, 1] = ay + s * qy
-                    acc[b, 2] = az + s * qz
-                    acc[b, 3] = aw + s * qw
-                    wsum[b] += w
+                if ms < 0 and empty:
+                    # first contribution of this actor: the accumulator is 0, so s = 1 on every bone
+                    for b in range(nb):
+                        qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
+                        qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
+                        qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
+                        qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
+                        s = ws / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+                        acc[b, 0] = s * qx
+                        acc[b, 1] = s * qy
+                        acc[b, 2] = s * qz
+                        acc[b, 3] = s * qw
+                        wsum[b] = ws
+                elif ms < 0:
+                    for b in range(nb):
+                        qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
+                        qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
+                        qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
+                        qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
+                        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+                        ax = acc[b, 0]
+                        ay = acc[b, 1]
+                        az = acc[b, 2]
+                        aw = acc[b, 3]
+                        d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+                        s = ws * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
+                        acc[b, 0] = ax + s * qx
+                        acc[b, 1] = ay + s * qy
+                        acc[b, 2] = az + s * qz
+                        acc[b, 3] = aw + s * qw
+                        wsum[b] += ws
+                else:
+                    for b in range(nb):
+                        w = term_bw[a, ms, b]
+                        if w <= 0.0:
+                            continue
+                        qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
+                        qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
+                        qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
+                        qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
+                        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+                        ax = acc[b, 0]
+                        ay = acc[b, 1]
+                        az = acc[b, 2]
+                        aw = acc[b, 3]
+                        d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+                        s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
+                        acc[b, 0] = ax + s * qx
+                        acc[b, 1] = ay + s * qy
+                        acc[b, 2] = az + s * qz
+                        acc[b, 3] = aw + s * qw
+                        wsum[b] += w
                 w0 = ws if ms < 0 else term_bw[a, ms, 0]
                 if w0 > 0.0:
                     r0x += w0 * (v * lib_root[f0, 0] + u * lib_root[f1, 0])
                     r0y += w0 * (v * lib_root[f0, 1] + u * lib_root[f1, 1])
                     r0z += w0 * (v * lib_root[f0, 2] + u * lib_root[f1, 2])
+                empty = False
             else:
                 src = term_ref[k]
                 for b in range(nb):
@@ -251,6 +285,7 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
                     r0x += w0 * buf_root[src, a, 0]
                     r0y += w0 * buf_root[src, a, 1]
                     r0z += w0 * buf_root[src, a, 2]
+                empty = False
         _finish_actor(acc, out_rot, out_root, a, r0x, r0y, r0z, wsum, rest_rot, rest_root, fill, eps)
 
 

@@ -31,10 +31,11 @@ def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos,
     """
     n = local_rot.shape[0]
     nb = local_rot.shape[1]
+    two = np.float32(2.0)  # float32 throughout: a float64 literal would promote every joint's maths
     for a in range(n):
-        h = 0.5 * world_yaw[a]
-        sy = np.sin(h)
-        cy = np.cos(h)
+        h = 0.5 * np.float64(world_yaw[a])
+        sy = np.float32(np.sin(h))
+        cy = np.float32(np.cos(h))
         # root: yaw (0, sy, 0, cy) * local_rot[0]
         lx = local_rot[a, 0, 0]
         ly = local_rot[a, 0, 1]
@@ -46,7 +47,7 @@ def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos,
         out_model_rot[a, 0, 3] = cy * lw - sy * ly
         # root position: world_pos + R_y(yaw) root_pos
         c = cy * cy - sy * sy
-        s = 2.0 * sy * cy
+        s = two * sy * cy
         px = root_pos[a, 0]
         pz = root_pos[a, 2]
         out_model_pos[a, 0, 0] = world_pos[a, 0] + c * px + s * pz
@@ -70,9 +71,9 @@ def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos,
             vy = rest_offsets[b, 1]
             vz = rest_offsets[b, 2]
             # v + 2w (u x v) + 2 u x (u x v)
-            tx = 2.0 * (qy * vz - qz * vy)
-            ty = 2.0 * (qz * vx - qx * vz)
-            tz = 2.0 * (qx * vy - qy * vx)
+            tx = two * (qy * vz - qz * vy)
+            ty = two * (qz * vx - qx * vz)
+            tz = two * (qx * vy - qy * vx)
             out_model_pos[a, b, 0] = out_model_pos[a, p, 0] + vx + qw * tx + (qy * tz - qz * ty)
             out_model_pos[a, b, 1] = out_model_pos[a, p, 1] + vy + qw * ty + (qz * tx - qx * tz)
             out_model_pos[a, b, 2] = out_model_pos[a, p, 2] + vz + qw * tz + (qx * ty - qy * tx)
