@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from demos.options import add_render_options, headless_choice
 from demos.sound import beeper
 
 __all__ = ["Crowd", "build_crowd", "add_arguments", "run"]
@@ -113,12 +114,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--clips", type=Path, default=None,
                    help="folder of BVH clips (idle/walk/run/turn by file name) instead of the procedural set")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--headless", action="store_true", help="force headless EGL rendering")
-    mode.add_argument("--window", action="store_true", help="force a window")
-    mode.add_argument("--no-render", action="store_true", help="simulate only, print timings")
-    p.add_argument("--out", type=Path, default=Path("out/crowd"), help="headless: folder for PNG frames")
-    p.add_argument("--every", type=int, default=0, help="headless: save every k-th frame (default: last only)")
+    add_render_options(p, "crowd")
     p.add_argument("--sound", action="store_true", help="tick on footsteps when audio is available")
     p.add_argument("--screenshot", type=Path, default=None, help="headless: also save the last frame to this PNG")
     p.add_argument("--width", type=int, default=1280)
@@ -153,8 +149,8 @@ def run(args: argparse.Namespace) -> int:
         except ImportError as exc:  # renderer not available in this install
             print(f"crowd: rendering unavailable ({exc}); simulating only", file=sys.stderr)
         else:
-            rc = run_scene(crowd.sim, step=crowd.step, frames=frames, dt=dt, headless=args.headless or None
-                           if not args.window else False, out_dir=args.out, every=args.every,
+            rc = run_scene(crowd.sim, step=crowd.step, frames=frames, dt=dt, headless=headless_choice(args),
+                           out_dir=args.out, every=args.every,
                            size=(args.width, args.height), title="loci-ecs crowd",
                            on_finish=lambda ms: _summary(ms, crowd, "crowd"), zoom=0.6)
             pngs = sorted(Path(args.out).glob("frame_*.png"))

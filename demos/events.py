@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import loci_ecs as loci
+from demos.options import add_render_options, headless_choice
 from loci_ecs.animtree import Clip, Tree
 
 __all__ = ["build", "add_arguments", "run", "main"]
@@ -53,11 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clip", type=Path, default=None, help="a BVH file to play instead of the procedural walk")
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--fps", type=float, default=30.0)
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--headless", action="store_true")
-    mode.add_argument("--window", action="store_true")
-    mode.add_argument("--no-render", action="store_true")
-    p.add_argument("--out", type=Path, default=Path("out/events"))
+    add_render_options(p, "events")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,8 +72,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         from systems.viewer import run_scene
 
-        headless = True if args.headless else (False if args.window else None)
-        rc = run_scene(sim, frames=frames, dt=dt, headless=headless, out_dir=args.out, title="events", follow=0)
+        rc = run_scene(sim, frames=frames, dt=dt, headless=headless_choice(args), out_dir=args.out,
+                       every=args.every, title="events", follow=0)
     print(f"footsteps per foot: {counts}")
     return rc
 

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
+from demos.options import add_render_options
 from demos.sound import beeper
 
 __all__ = ["Prototype", "jump_clip", "add_arguments", "run", "main"]
@@ -156,13 +156,8 @@ def _install_keys(proto: Prototype):
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=6.0, help="headless: seconds of the scripted run")
     p.add_argument("--fps", type=float, default=30.0)
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--headless", action="store_true")
-    mode.add_argument("--window", action="store_true")
-    mode.add_argument("--no-render", action="store_true")
+    add_render_options(p, "prototype")
     p.add_argument("--sound", action="store_true", help="beep on events when audio is available")
-    p.add_argument("--out", type=Path, default=Path("out/prototype"))
-    p.add_argument("--every", type=int, default=0)
     p.add_argument("--quiet", action="store_true", help="do not print events")
 
 

@@ -12,6 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from demos.options import add_render_options, headless_choice
+
 __all__ = ["ScriptRunner", "add_arguments", "run"]
 
 
@@ -79,12 +81,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cycle", type=float, default=0.0, help="switch to the next activity every SECONDS")
     p.add_argument("--seconds", type=float, default=10.0, help="headless: seconds to run")
     p.add_argument("--fps", type=float, default=30.0)
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--headless", action="store_true")
-    mode.add_argument("--window", action="store_true")
-    mode.add_argument("--no-render", action="store_true")
-    p.add_argument("--out", type=Path, default=Path("out/script"), help="headless: folder for PNG frames")
-    p.add_argument("--every", type=int, default=0, help="headless: save every k-th frame (default: last only)")
+    add_render_options(p, "script")
 
 
 def run(args: argparse.Namespace, title: str = "loci-ecs script") -> int:
@@ -104,8 +101,8 @@ def run(args: argparse.Namespace, title: str = "loci-ecs script") -> int:
     if not args.no_render:
         from systems.viewer import run_scene
 
-        headless = True if args.headless else (False if args.window else None)
-        return run_scene(runner.sim, step=runner.step, frames=frames, dt=dt, headless=headless, out_dir=args.out,
+        return run_scene(runner.sim, step=runner.step, frames=frames, dt=dt, headless=headless_choice(args),
+                         out_dir=args.out,
                          every=args.every, title=title, on_finish=summary, follow=0 if args.actors == 1 else None)
     for _ in range(frames):
         runner.step(dt)

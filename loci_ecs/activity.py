@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from typing import Mapping
 
-import numpy as np
 from numba import njit
 
 from loci_ecs.animtree.spec import Blend, Tree

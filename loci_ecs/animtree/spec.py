@@ -10,7 +10,7 @@ default value (a float, or a tuple of floats for vector parameters such as n-ary
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence, Union
+from typing import Mapping, Union
 
 __all__ = ["Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
 

@@ -285,7 +285,6 @@ class BvhDocument:
         motion bit for bit.
         """
         out: list[str] = ["HIERARCHY"]
-        fmt = repr if precision is None else (lambda v, _p=int(precision): f"{v:.{_p}f}")
         stack: list[tuple[object, int]] = [(self.root, 0)]
         while stack:
             node, depth = stack.pop()

@@ -12,7 +12,6 @@ The same code draws into a window or a headless EGL surface (see :mod:`loci_ecs.
 from __future__ import annotations
 
 import ctypes
-import math
 from dataclasses import dataclass
 from typing import Any
 

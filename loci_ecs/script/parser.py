@@ -38,7 +38,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence, Union
+from typing import Any, Sequence, Union
 
 from lxml import etree
 
@@ -47,7 +47,7 @@ from loci_ecs.animtree.spec import Stage, TimeScale, Tree
 from loci_ecs.motion.markers import Marker
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.script.clips import ClipLoader, DefaultClipLoader, LoadedClip, as_loaded_clip
-from loci_ecs.script.errors import (ClipNotFoundError, ScriptCycleError, ScriptError, ScriptSyntaxError,
+from loci_ecs.script.errors import (ScriptCycleError, ScriptError, ScriptSyntaxError,
                                     ScriptValueError, SkeletonMismatchError)
 from loci_ecs.script.schema import validate
 from loci_ecs.script.source import SourceMap, is_element
