@@ -55,9 +55,9 @@ def build_b1(n_actors: int, seed: int = 0):
 
 
 def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
-    import numba
+    from loci_ecs.threads import set_threads
 
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    set_threads(threads)
     sim, skel, steps = build_b1(n_actors)
     dt = 1.0 / 60.0
     for _ in range(warmup):
@@ -71,7 +71,7 @@ def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
     bank = sim.banks[0]
     result = {
         "actors": n_actors,
-        "threads": numba.get_num_threads(),
+        "threads": set_threads(threads),
         "frames": frames,
         "median_ms": med_ms,
         "p90_ms": float(np.percentile(times, 90) * 1e3),

@@ -10,7 +10,8 @@ import esper
 import numpy as np
 
 from loci_ecs.kernels import local_to_model_kernel
-from loci_ecs.rootmotion import integrate_root_motion, root_deltas
+from loci_ecs.rootmotion import integrate_root_motion, root_deltas, root_deltas_parallel
+from loci_ecs.threads import parallel_rows
 
 __all__ = ["SamplingSystem", "BlendingSystem", "RootMotionSystem", "PoseSystem"]
 
@@ -49,8 +50,9 @@ class RootMotionSystem(_BankSystem):
             tr = bank.root_tracks
             t = bank.template
             s = bank.state
-            root_deltas(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
-                        t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
+            kernel = root_deltas_parallel if parallel_rows(bank.n) else root_deltas
+            kernel(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
+                   t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
             integrate_root_motion(bank.root_delta, float(dt), bank.n, bank.position, bank.heading,
                                   bank.linear_velocity, bank.yaw_rate)
 

@@ -114,3 +114,19 @@ def test_clamped_leaf_stops_at_the_end():
     p_end, _ = simulate(tr, [0], [False], [clip[2]])
     p_more, _ = simulate(tr, [0], [False], [clip[2] / 4] * 12)
     np.testing.assert_allclose(p_end, p_more, atol=1e-12)
+
+
+def test_parallel_variant_matches_serial():
+    from loci_ecs.rootmotion import root_deltas_parallel
+
+    rng = np.random.default_rng(5)
+    tr = tracks_for(arc_clip(turn=0.4), arc_clip(turn=-0.9, speed=3.0))
+    n = 3000
+    prev = rng.uniform(-5, 5, (n, 2))
+    cur = prev + rng.normal(0, 1.5, (n, 2))
+    w = rng.dirichlet([1, 1], n).astype(np.float32)
+    args = (tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
+            np.array([0, 1], np.int32), np.array([True, False]), np.ones(2, np.bool_), prev, cur, w, n)
+    a = root_deltas(*args, np.zeros((n, 3)))
+    b = root_deltas_parallel(*args, np.zeros((n, 3)))
+    np.testing.assert_array_equal(a, b)
