@@ -260,18 +260,17 @@ class RefTree:
             bw = w * f
             alpha = self.num(node.weight, P)
             g = gscale * w * f.mean()
-            f32 = lambda x: x.astype(np.float32).astype(np.float64)  # noqa: E731 group outputs are stored as float32
             if bw.max() > W_EPS:
-                base, broot = map(f32, self._group(node.base, f"{path}/0", P, time, tau, g, weights))
+                base, broot = self._group(node.base, f"{path}/0", P, time, tau, g, weights)
                 if abs(alpha) > W_EPS:
-                    delta, droot = map(f32, self._group(node.delta, f"{path}/1", P, time, tau, g * alpha, weights))
+                    delta, droot = self._group(node.delta, f"{path}/1", P, time, tau, g * alpha, weights)
                     c = self.lib.clip_id(node.reference)
                     o = int(self.lib.offset[c])
                     ref = Rotation.from_quat(self.lib.rotations[o].astype(np.float64))
                     dl = (ref.inv() * Rotation.from_quat(delta)).as_rotvec()
                     base = (Rotation.from_quat(base) * Rotation.from_rotvec(alpha * dl)).as_quat()
                     broot = broot + alpha * (droot - self.lib.root_positions[o].astype(np.float64))
-                terms.append((bw, f32(base), f32(broot)))
+                terms.append((bw, base, broot))
             else:
                 self._zero_weights(node, f"{path}", weights)
             return
@@ -329,6 +328,8 @@ def random_trees(draw, max_depth=3):
 
     def node(depth):
         kinds = ["clip"] if depth >= max_depth else ["clip", "clip", "blend", "space", "mask", "add", "scale", "seq"]
+        if depth == 0:
+            kinds = kinds[2:]  # the root is always an inner node, so every example blends something
         k = draw(st.sampled_from(kinds))
         if k == "clip":
             start = number(-1.0, 3.0) if draw(st.booleans()) else 0.0
@@ -468,7 +469,7 @@ def test_stage_calls_validate_their_arguments():
 # ---------------------------------------------------------------------------------------------
 # batched == per-actor reference
 # ---------------------------------------------------------------------------------------------
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(random_trees(), st.integers(0, 2**31 - 1))
 def test_batched_equals_per_actor_reference_1000_actors(tree_ranges, seed):
     tree, ranges = tree_ranges

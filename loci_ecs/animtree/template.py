@@ -540,9 +540,10 @@ class AnimState:
     time, prev_time (cap, n_leaves) f64 — unwrapped clip-local playheads, before/after the last advance
     weight (cap, n_leaves) f32 — global scalar leaf weights after the last update (module docstring)
     seq_time (cap, n_seqs) f64 — sequence clocks
-    term_w (cap, n_terms) f32, term_on (cap, n_terms) u1, term_bw (cap, n_masked_terms, B) f32,
-    group_on (cap, n_groups) u1, add_alpha (cap, n_adds) f32 — the weight stage's outputs
-    bufs (n_groups - 1, cap, B, 4) f32, buf_root (n_groups - 1, cap, 3) f32 — additive-group scratch
+    term_w (cap, n_terms) f64, term_on (cap, n_terms) u1, term_bw (cap, n_masked_terms, B) f64 (float64:
+    inside the smooth-sign zone a blend amplifies weight rounding, float32 weights cost up to 3e-5),
+    group_on (cap, n_groups) u1, add_alpha (cap, n_adds) f64 — the weight stage's outputs
+    bufs (n_groups - 1, cap, B, 4) f64, buf_root (n_groups - 1, cap, 3) f64 — additive-group scratch
     """
 
     _ROW_FIELDS = ("params", "time", "prev_time", "weight", "seq_time", "term_w", "term_on", "term_bw",
@@ -563,9 +564,9 @@ class AnimState:
         shapes = {
             "params": ((t.n_param_values,), np.float32), "time": ((t.n_leaves,), np.float64),
             "prev_time": ((t.n_leaves,), np.float64), "weight": ((t.n_leaves,), np.float32),
-            "seq_time": ((t.n_seqs,), np.float64), "term_w": ((t.n_terms,), np.float32),
-            "term_on": ((t.n_terms,), np.uint8), "term_bw": ((t.n_masked_terms, b), np.float32),
-            "group_on": ((t.n_groups,), np.uint8), "add_alpha": ((t.n_adds,), np.float32),
+            "seq_time": ((t.n_seqs,), np.float64), "term_w": ((t.n_terms,), np.float64),
+            "term_on": ((t.n_terms,), np.uint8), "term_bw": ((t.n_masked_terms, b), np.float64),
+            "group_on": ((t.n_groups,), np.uint8), "add_alpha": ((t.n_adds,), np.float64),
         }
         old = self.capacity
         for name, (shape, dtype) in shapes.items():
@@ -574,8 +575,9 @@ class AnimState:
                 new[:old] = getattr(self, name)
             setattr(self, name, new)
         nbuf = max(t.n_groups - 1, 1)
-        self.bufs = np.zeros((nbuf, cap, b, 4), dtype=np.float32)
-        self.buf_root = np.zeros((nbuf, cap, 3), dtype=np.float32)
+        # float64: a group output re-enters a smooth-sign blend, which can amplify float32 rounding ~1000x
+        self.bufs = np.zeros((nbuf, cap, b, 4), dtype=np.float64)
+        self.buf_root = np.zeros((nbuf, cap, 3), dtype=np.float64)
         self._rows = np.arange(cap, dtype=np.int64)
         self.capacity = cap
 

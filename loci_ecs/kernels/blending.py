@@ -167,11 +167,12 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
     The group's terms (in post-order) are clip leaves (``term_kind 0``, ``term_ref`` = leaf) or
     the outputs of additive sub-groups (``term_kind 1``, ``term_ref`` = buffer index into ``bufs``).
     term_index : (K,) global term ids; term_mslot : (K,) row of ``term_bw`` for masked terms, -1 else.
-    term_w : (cap, T) f32 scalar weights; term_on : (cap, T) u1; term_bw : (cap, M, B) f32
+    term_w : (cap, T) f64 scalar weights; term_on : (cap, T) u1; term_bw : (cap, M, B) f64
     group_on : (cap, G) u1 — rows whose group is inactive are left untouched.
-    time : (cap, L) f64 unwrapped playheads. bufs : (nbuf, cap, B, 4) f32; buf_root : (nbuf, cap, 3) f32
+    time : (cap, L) f64 unwrapped playheads. bufs : (nbuf, cap, B, 4) f64; buf_root : (nbuf, cap, 3) f64
+    (additive sub-group outputs; ``out_rot``/``out_root`` may be one of them)
     wsum : (B,) f64 and acc : (B, 4) f64 scratch (one actor's accumulator, kept in float64).
-    out_rot : (>=n, B, 4) f32, out_root : (>=n, 3) f32.
+    out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64.
     """
     nb = lib_rot.shape[1]
     nterms = term_kind.shape[0]
@@ -294,8 +295,9 @@ def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_r
                      delta_rot, delta_root):
     """``base = base * (ref^-1 * delta)^alpha`` per bone and ``root += alpha (delta_root - ref_root)``.
 
-    alpha : (>=n,) f32 additive weight per actor; ref_rot : (B, 4) f32 and ref_root : (3,) f32, the
-    reference clip's first frame; base_rot/delta_rot : (>=n, B, 4) f32; base_root/delta_root : (>=n, 3).
+    alpha : (>=n,) f64 additive weight per actor; ref_rot : (B, 4) f32 and ref_root : (3,) f32, the
+    reference clip's first frame; base_rot/delta_rot : (>=n, B, 4); base_root/delta_root : (>=n, 3)
+    (float32 or float64; the maths is float64).
     The power is exact (axis-angle scaled by alpha); rows whose delta group is off keep the base.
     """
     nb = base_rot.shape[1]
