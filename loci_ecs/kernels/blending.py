@@ -156,6 +156,16 @@ def normalize_accumulated(acc, acc_root, weight_sum, rest_rotations, rest_root, 
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _zero(acc, wsum):
+    for b in range(acc.shape[0]):
+        wsum[b] = 0.0
+        acc[b, 0] = 0.0
+        acc[b, 1] = 0.0
+        acc[b, 2] = 0.0
+        acc[b, 3] = 0.0
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
                 leaf_clip, leaf_loop, time,
                 term_kind, term_ref, term_index, term_mslot,
@@ -179,12 +189,6 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
     for a in range(n):
         if group_on[a, g] == 0:
             continue
-        for b in range(nb):
-            wsum[b] = 0.0
-            acc[b, 0] = 0.0
-            acc[b, 1] = 0.0
-            acc[b, 2] = 0.0
-            acc[b, 3] = 0.0
         r0x = 0.0
         r0y = 0.0
         r0z = 0.0
@@ -203,6 +207,8 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
                 f0 = clip_offset[c] + i0
                 f1 = clip_offset[c] + i1
                 v = 1.0 - u
+                if empty and ms >= 0:
+                    _zero(acc, wsum)
                 if ms < 0 and empty:
                     # first contribution of this actor: the accumulator is 0, so s = 1 on every bone
                     for b in range(nb):
@@ -263,6 +269,8 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
                 empty = False
             else:
                 src = term_ref[k]
+                if empty:
+                    _zero(acc, wsum)
                 for b in range(nb):
                     w = ws if ms < 0 else term_bw[a, ms, b]
                     if w <= 0.0:
@@ -287,6 +295,8 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
                     r0y += w0 * buf_root[src, a, 1]
                     r0z += w0 * buf_root[src, a, 2]
                 empty = False
+        if empty:
+            _zero(acc, wsum)
         _finish_actor(acc, out_rot, out_root, a, r0x, r0y, r0z, wsum, rest_rot, rest_root, fill, eps)
 
 
