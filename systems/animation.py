@@ -9,7 +9,7 @@ from __future__ import annotations
 import esper
 import numpy as np
 
-from loci_ecs.kernels import local_to_model_kernel
+from loci_ecs.kernels import local_to_model_kernel, local_to_model_kernel_parallel
 from loci_ecs.rootmotion import integrate_root_motion, root_deltas, root_deltas_parallel
 from loci_ecs.threads import parallel_rows
 
@@ -67,6 +67,7 @@ class PoseSystem(_BankSystem):
                 continue
             np.copyto(bank.world_pos32[:n], bank.position[:n], casting="same_kind")
             np.copyto(bank.world_yaw32[:n], bank.heading[:n], casting="same_kind")
-            local_to_model_kernel(bank.parents32, bank.rest_offsets32, bank.local_rotations[:n],
-                                  bank.root_positions[:n], bank.world_pos32[:n], bank.world_yaw32[:n],
-                                  bank.model_rotations[:n], bank.model_positions[:n])
+            kernel = local_to_model_kernel_parallel if parallel_rows(n) else local_to_model_kernel
+            kernel(bank.parents32, bank.rest_offsets32, bank.local_rotations[:n],
+                   bank.root_positions[:n], bank.world_pos32[:n], bank.world_yaw32[:n],
+                   bank.model_rotations[:n], bank.model_positions[:n])

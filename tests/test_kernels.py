@@ -196,3 +196,49 @@ def test_additive_combine_matches_scipy():
         err = np.minimum(np.abs(out[a] - want).max(-1), np.abs(out[a] + want).max(-1))
         assert err.max() < 2e-5
         np.testing.assert_allclose(out_root[a], base_root[a] + alpha[a] * (delta_root[a] - ref_root), atol=2e-5)
+
+
+def test_parallel_kernels_match_serial_bit_for_bit():
+    """The *_parallel variants split rows over threads; results must not depend on it."""
+    import numba
+
+    from loci_ecs.animtree import Blend, Clip, Tree, compile_tree
+    from loci_ecs.kernels import local_to_model_kernel, local_to_model_kernel_parallel
+    from loci_ecs.motion import ClipLibrary, SampledClip
+    from loci_ecs.skeleton import Skeleton
+    from loci_ecs.threads import set_threads
+
+    rng = np.random.default_rng(11)
+    b, n = 9, 2000
+    parents = np.array([-1, 0, 1, 2, 0, 4, 0, 6, 7], np.int32)
+    skel = Skeleton([f"j{i}" for i in range(b)], parents, rng.normal(size=(b, 3)))
+    def clip():
+        q = rng.normal(size=(20, b, 4))
+        return SampledClip(1 / 30, q / np.linalg.norm(q, axis=-1, keepdims=True), rng.normal(size=(20, 3)))
+    lib = ClipLibrary(skel, {"a": clip(), "b": clip()})
+    t = compile_tree(Tree(Blend((Clip("a", start="p"), Clip("b")), weights="w"), params={"p": 0.0, "w": (0.5, 0.5)}),
+                     lib)
+    outs = []
+    for threads in (1, 2):
+        set_threads(threads)
+        st = t.new_state(n)
+        st.params[:, t.param_slice("p")] = rng.uniform(0, 0.6, (n, 1)) if threads == 1 else outs[0][2]
+        st.params[:, t.param_slice("w")] = [0.3, 0.7]
+        st.restart_rows(np.arange(n))
+        rot = np.zeros((n, b, 4), np.float32)
+        root = np.zeros((n, 3), np.float32)
+        t.advance(st, n, 1 / 60)
+        t.update_weights(st, n)
+        t.blend(st, n, rot, root)
+        outs.append((rot, root, st.params[:, t.param_slice("p")].copy()))
+    set_threads(numba.config.NUMBA_NUM_THREADS)
+    np.testing.assert_array_equal(outs[0][0], outs[1][0])
+    np.testing.assert_array_equal(outs[0][1], outs[1][1])
+    args = (parents, skel.rest_offsets.astype(np.float32), outs[0][0], outs[0][1],
+            rng.normal(size=(n, 3)).astype(np.float32), rng.uniform(-3, 3, n).astype(np.float32))
+    r1, p1 = np.zeros((n, b, 4), np.float32), np.zeros((n, b, 3), np.float32)
+    r2, p2 = np.zeros_like(r1), np.zeros_like(p1)
+    local_to_model_kernel(*args, r1, p1)
+    local_to_model_kernel_parallel(*args, r2, p2)
+    np.testing.assert_array_equal(r1, r2)
+    np.testing.assert_array_equal(p1, p2)

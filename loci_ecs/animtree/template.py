@@ -39,7 +39,10 @@ from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Se
 from loci_ecs.kernels.animtree import (
     KIND_ADD, KIND_BLEND, KIND_CLIP, KIND_MASK, KIND_SCALE, KIND_SEQ, KIND_SPACE, advance_rows, weights_rows,
 )
-from loci_ecs.kernels.blending import HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, blend_group
+from loci_ecs.kernels.blending import (
+    HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, blend_group, blend_group_parallel,
+)
+from loci_ecs.threads import parallel_rows
 
 __all__ = ["TreeError", "Template", "AnimState", "compile_tree", "evaluate"]
 
@@ -484,6 +487,7 @@ class Template:
                                  f"{', '.join(map(str, tail))}), got {getattr(arr, 'dtype', None)} "
                                  f"{getattr(arr, 'shape', type(arr).__name__)}.")
         lib = self.library
+        group_kernel = blend_group_parallel if parallel_rows(n) else blend_group
         for kind, i in self._steps:
             if kind == "group":
                 tk, tr, ti, tm = self._group_terms[i]
@@ -491,7 +495,7 @@ class Template:
                     o_rot, o_root = out_rotations, out_root_positions
                 else:
                     o_rot, o_root = state.bufs[i - 1], state.buf_root[i - 1]
-                blend_group(n, i, lib.rotations, lib.root_positions, lib.offset, lib.n_frames, lib.frame_time,
+                group_kernel(n, i, lib.rotations, lib.root_positions, lib.offset, lib.n_frames, lib.frame_time,
                             lib.duration, self.leaf_clip, self.leaf_loop, state.time, tk, tr, ti, tm,
                             state.term_w, state.term_on, state.term_bw, state.group_on, state.bufs, state.buf_root,
                             self.rest_rotations, self.rest_root, self.rest_fill_weight, self.hemisphere_eps,

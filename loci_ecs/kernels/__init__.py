@@ -21,14 +21,15 @@ from loci_ecs.kernels.blending import (
     accumulate_weighted,
     additive_combine,
     blend_group,
+    blend_group_parallel,
     normalize_accumulated,
     smooth_sign,
 )
-from loci_ecs.kernels.fk import local_to_model_kernel
+from loci_ecs.kernels.fk import local_to_model_kernel, local_to_model_kernel_parallel
 from loci_ecs.kernels.sampling import sample_clips, wrap_time
 
 __all__ = [
     "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
-    "accumulate_weighted", "additive_combine", "blend_group", "normalize_accumulated", "smooth_sign",
-    "local_to_model_kernel", "sample_clips", "wrap_time",
+    "accumulate_weighted", "additive_combine", "blend_group", "blend_group_parallel", "normalize_accumulated", "smooth_sign",
+    "local_to_model_kernel", "local_to_model_kernel_parallel", "sample_clips", "wrap_time",
 ]

@@ -24,16 +24,17 @@ weight is ``<= WEIGHT_EPS`` for an actor are skipped by the template (see ``term
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # fast-math without nnan/ninf: the NaN/zero guards below must stay real
 _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
+PARALLEL_CHUNKS = 64  # row chunks of the *_parallel kernels (a constant keeps them cacheable)
 
 from loci_ecs.kernels.sampling import frame_pair
 
 __all__ = [
     "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
-    "smooth_sign", "accumulate_weighted", "normalize_accumulated", "blend_group", "additive_combine",
+    "smooth_sign", "accumulate_weighted", "normalize_accumulated", "blend_group", "blend_group_parallel", "additive_combine",
 ]
 
 HEMISPHERE_EPS = 0.1
@@ -166,27 +167,16 @@ def _zero(acc, wsum):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
+def _blend_group_rows(lo, hi, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
                 leaf_clip, leaf_loop, time,
                 term_kind, term_ref, term_index, term_mslot,
                 term_w, term_on, term_bw, group_on,
                 bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc,
                 out_rot, out_root):
-    """Sample + accumulate + normalise one accumulation group of a template, rows [0, n).
-
-    The group's terms (in post-order) are clip leaves (``term_kind 0``, ``term_ref`` = leaf) or
-    the outputs of additive sub-groups (``term_kind 1``, ``term_ref`` = buffer index into ``bufs``).
-    term_index : (K,) global term ids; term_mslot : (K,) row of ``term_bw`` for masked terms, -1 else.
-    term_w : (cap, T) f64 scalar weights; term_on : (cap, T) u1; term_bw : (cap, M, B) f64
-    group_on : (cap, G) u1 — rows whose group is inactive are left untouched.
-    time : (cap, L) f64 unwrapped playheads. bufs : (nbuf, cap, B, 4) f64; buf_root : (nbuf, cap, 3) f64
-    (additive sub-group outputs; ``out_rot``/``out_root`` may be one of them)
-    wsum : (B,) f64 and acc : (B, 4) f64 scratch (one actor's accumulator, kept in float64).
-    out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64.
-    """
+    """:func:`blend_group` for rows [lo, hi) (the shared body of the serial and parallel kernels)."""
     nb = lib_rot.shape[1]
     nterms = term_kind.shape[0]
-    for a in range(n):
+    for a in range(lo, hi):
         if group_on[a, g] == 0:
             continue
         r0x = 0.0
@@ -298,6 +288,52 @@ def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_
         if empty:
             _zero(acc, wsum)
         _finish_actor(acc, out_rot, out_root, a, r0x, r0y, r0z, wsum, rest_rot, rest_root, fill, eps)
+
+
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
+                leaf_clip, leaf_loop, time,
+                term_kind, term_ref, term_index, term_mslot,
+                term_w, term_on, term_bw, group_on,
+                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc,
+                out_rot, out_root):
+    """Sample + accumulate + normalise one accumulation group of a template, rows [0, n).
+
+    The group's terms (in post-order) are clip leaves (``term_kind 0``, ``term_ref`` = leaf) or
+    the outputs of additive sub-groups (``term_kind 1``, ``term_ref`` = buffer index into ``bufs``).
+    term_index : (K,) global term ids; term_mslot : (K,) row of ``term_bw`` for masked terms, -1 else.
+    term_w : (cap, T) f64 scalar weights; term_on : (cap, T) u1; term_bw : (cap, M, B) f64
+    group_on : (cap, G) u1 — rows whose group is inactive are left untouched.
+    time : (cap, L) f64 unwrapped playheads. bufs : (nbuf, cap, B, 4) f64; buf_root : (nbuf, cap, 3) f64
+    (additive sub-group outputs; ``out_rot``/``out_root`` may be one of them)
+    wsum : (B,) f64 and acc : (B, 4) f64 scratch (one actor's accumulator, kept in float64).
+    out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64.
+    """
+    _blend_group_rows(0, n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
+                     leaf_clip, leaf_loop, time, term_kind, term_ref, term_index, term_mslot, term_w, term_on,
+                     term_bw, group_on, bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc, out_rot, out_root)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, parallel=True)
+def blend_group_parallel(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
+                leaf_clip, leaf_loop, time,
+                term_kind, term_ref, term_index, term_mslot,
+                term_w, term_on, term_bw, group_on,
+                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc,
+                out_rot, out_root):
+    """:func:`blend_group` with rows split into ``PARALLEL_CHUNKS`` chunks shared out over numba's
+    threads; each chunk gets its own ``wsum``/``acc`` scratch (two (B,)-sized arrays per chunk per call, never per actor)."""
+    chunks = min(PARALLEL_CHUNKS, max(n, 1))
+    for c in prange(chunks):
+        lo = c * n // chunks
+        hi = (c + 1) * n // chunks
+        w = np.empty_like(wsum)
+        ac = np.empty_like(acc)
+        _blend_group_rows(lo, hi, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
+                     leaf_clip, leaf_loop, time, term_kind, term_ref, term_index, term_mslot, term_w, term_on,
+                     term_bw, group_on, bufs, buf_root, rest_rot, rest_root, fill, eps, w, ac, out_rot, out_root)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)

@@ -8,31 +8,21 @@ translation (``world = T(world_pos) * R_y(world_yaw) * model``), applied at the 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # fast-math without nnan/ninf: the NaN/zero guards below must stay real
 _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
+PARALLEL_CHUNKS = 64  # row chunks of the *_parallel kernels (a constant keeps them cacheable)
 
-__all__ = ["local_to_model_kernel"]
+__all__ = ["local_to_model_kernel", "local_to_model_kernel_parallel"]
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw,
-                          out_model_rot, out_model_pos):
-    """World-space joint rotations and positions of n actors.
-
-    parents : (B,) int32, parents[0] = -1, parents[i] < i
-    rest_offsets : (B, 3) f32 — joint offsets from the parent, in the parent's frame
-    local_rot : (n, B, 4) f32 — local rotations (x, y, z, w); bone 0 is the root's model rotation
-    root_pos : (n, 3) f32 — model-space root joint position (in place: height only with root motion)
-    world_pos : (n, 3) f32 — actor translation; world_yaw : (n,) f32 — actor heading (radians about +Y,
-        +Z turns towards +X)
-    out_model_rot : (n, B, 4) f32, out_model_pos : (n, B, 3) f32 — written and returned (rotations).
-    """
-    n = local_rot.shape[0]
+def _l2m_rows(lo, hi, parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw, out_model_rot, out_model_pos):
+    """Rows [lo, hi) of :func:`local_to_model_kernel`."""
     nb = local_rot.shape[1]
     two = np.float32(2.0)  # float32 throughout: a float64 literal would promote every joint's maths
-    for a in range(n):
+    for a in range(lo, hi):
         h = 0.5 * np.float64(world_yaw[a])
         sy = np.float32(np.sin(h))
         cy = np.float32(np.cos(h))
@@ -77,4 +67,34 @@ def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos,
             out_model_pos[a, b, 0] = out_model_pos[a, p, 0] + vx + qw * tx + (qy * tz - qz * ty)
             out_model_pos[a, b, 1] = out_model_pos[a, p, 1] + vy + qw * ty + (qz * tx - qx * tz)
             out_model_pos[a, b, 2] = out_model_pos[a, p, 2] + vz + qw * tz + (qx * ty - qy * tx)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def local_to_model_kernel(parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw,
+                          out_model_rot, out_model_pos):
+    """World-space joint rotations and positions of n actors.
+
+    parents : (B,) int32, parents[0] = -1, parents[i] < i
+    rest_offsets : (B, 3) f32 — joint offsets from the parent, in the parent's frame
+    local_rot : (n, B, 4) f32 — local rotations (x, y, z, w); bone 0 is the root's model rotation
+    root_pos : (n, 3) f32 — model-space root joint position (in place: height only with root motion)
+    world_pos : (n, 3) f32 — actor translation; world_yaw : (n,) f32 — actor heading (radians about +Y,
+        +Z turns towards +X)
+    out_model_rot : (n, B, 4) f32, out_model_pos : (n, B, 3) f32 — written and returned (rotations).
+    """
+    _l2m_rows(0, local_rot.shape[0], parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw,
+              out_model_rot, out_model_pos)
+    return out_model_rot
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, parallel=True)
+def local_to_model_kernel_parallel(parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw,
+                                   out_model_rot, out_model_pos):
+    """:func:`local_to_model_kernel` with rows split into ``PARALLEL_CHUNKS`` chunks shared out over
+    numba's threads (same result)."""
+    n = local_rot.shape[0]
+    chunks = min(PARALLEL_CHUNKS, max(n, 1))
+    for c in prange(chunks):
+        _l2m_rows(c * n // chunks, (c + 1) * n // chunks, parents, rest_offsets, local_rot, root_pos, world_pos,
+                  world_yaw, out_model_rot, out_model_pos)
     return out_model_rot
