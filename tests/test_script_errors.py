@@ -439,7 +439,7 @@ def test_walk_matches_relaxng_on_structural_mutations(data):
         # libxml2 is laxer than XSD about number spelling (it takes "1e"); the walk is not, and the
         # compiler's own number check rejects it: the script still fails (at that attribute, or
         # at an earlier problem the mutations made).
-        assert "expected a number" in walked.message, str(walked)
+        assert re.search(r"expected a (number|space-separated list of numbers)", walked.message), str(walked)
         with pytest.raises(ScriptError):
             parse(text)
         return
@@ -461,3 +461,13 @@ def test_libxml2_log_translation_fallback():
     err = _translate(list(schema.error_log), root, SourceMap(text, root), "f.xml")
     assert isinstance(err, ScriptSchemaError)
     assert (err.line, err.column) == (3, 1) and "<stage> needs a child node element" in err.message
+
+
+def test_blend_with_no_children_is_a_schema_error():
+    """Found by the mutation test above: the walk must flag an empty <blend> as RelaxNG does."""
+    text = ('<actor><activities><activity id="a">\n'
+            '<blend weights="1"/>\n'
+            '</activity></activities></actor>')
+    with pytest.raises(ScriptError) as info:
+        parse(text)
+    assert info.value.line == 2 and "at least one child node" in info.value.message

@@ -56,6 +56,7 @@ class _Elem:
     required: set[str] = field(default_factory=set)  # child elements that must appear (not in a choice)
     repeatable: set[str] = field(default_factory=set)  # child elements allowed more than once
     single_node: bool = False  # content holds exactly one anim-tree node (ref "node" outside repetition)
+    needs_nodes: bool = False  # content holds one or more anim-tree nodes (ref "node" in oneOrMore)
     text: bool = False
 
 
@@ -99,8 +100,11 @@ class _Tables:
             attrs[p.get("name")] = _Attr(required=(not optional) and (prev is None or prev.required), pattern=value)
         elif tag == "ref":
             name = p.get("name")
-            if name == "node" and owner is not None and not repeated and not optional:
-                owner.single_node = True
+            if name == "node" and owner is not None and not optional:
+                if repeated:
+                    owner.needs_nodes = True
+                else:
+                    owner.single_node = True
             if name not in seen:
                 for c in self.defines[name]:
                     self._collect(c, elems, attrs, optional, seen | {name}, owner, repeated)
@@ -278,6 +282,10 @@ def _visit(el, info: _Elem, tables: _Tables, smap: SourceMap, path) -> ScriptSch
             line, col = smap.element(nodes[1])
             return ScriptSchemaError(f"<{el.tag}> takes one node element, and this <{nodes[1].tag}> is a second one"
                                      f" (combine several with <blend>, <blendspace> or <sequence>).", path, line, col)
+    if info.needs_nodes and not any(is_element(c) and c.tag in tables.node_names for c in el):
+        line, col = smap.element(el)
+        return ScriptSchemaError(f"<{el.tag}> needs at least one child node element, one of "
+                                 f"{_names(tables.node_names)}.", path, line, col)
     present = {c.tag for c in el if is_element(c)}
     missing = sorted(info.required - present)
     if missing:
