@@ -140,33 +140,8 @@ def _forward_delta(off, nf, ft, dur, cx, cz, cy, xz, yaw, loop, t0, t1):
     return _compose(rx, rz, ry, bx, bz, by)
 
 
-@njit(cache=True, inline="always")
-def _row_delta(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw,
-               leaf_clip, leaf_loop, leaf_moves, prev_time, time, weight, r):
-    sx = 0.0
-    sz = 0.0
-    sy = 0.0
-    for l in range(leaf_clip.shape[0]):
-        w = weight[r, l]
-        if w <= 1e-6 or not leaf_moves[l]:
-            continue
-        c = leaf_clip[l]
-        t0 = prev_time[r, l]
-        t1 = time[r, l]
-        if t1 >= t0:
-            dx, dz, dy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
-                                        cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t0, t1)
-        else:
-            fx, fz, fy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
-                                        cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t1, t0)
-            # inverse of (f, fy): (-R(-fy) f, -fy)
-            ix, iz = rotate_xz(-fy, fx, fz)
-            dx, dz, dy = -ix, -iz, -fy
-        sx += w * dx
-        sz += w * dz
-        sy += w * dy
-    return sx, sz, sy
-
+# The row body is written out in both kernels on purpose: factoring it into a helper function
+# made the serial kernel 3x slower (numba stopped optimising across the call).
 
 @njit(cache=True)
 def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw,
@@ -181,9 +156,31 @@ def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw
     out : (cap, 3) float64 — written for rows [0, n): (dx, dz, dyaw) in each actor's heading frame
     """
     for r in range(n):
-        out[r, 0], out[r, 1], out[r, 2] = _row_delta(offset, n_frames, frame_time, duration, cycle, root_xz,
-                                                     root_yaw, leaf_clip, leaf_loop, leaf_moves, prev_time,
-                                                     time, weight, r)
+        sx = 0.0
+        sz = 0.0
+        sy = 0.0
+        for l in range(leaf_clip.shape[0]):
+            w = weight[r, l]
+            if w <= 1e-6 or not leaf_moves[l]:
+                continue
+            c = leaf_clip[l]
+            t0 = prev_time[r, l]
+            t1 = time[r, l]
+            if t1 >= t0:
+                dx, dz, dy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t0, t1)
+            else:
+                fx, fz, fy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t1, t0)
+                # inverse of (f, fy): (-R(-fy) f, -fy)
+                ix, iz = rotate_xz(-fy, fx, fz)
+                dx, dz, dy = -ix, -iz, -fy
+            sx += w * dx
+            sz += w * dz
+            sy += w * dy
+        out[r, 0] = sx
+        out[r, 1] = sz
+        out[r, 2] = sy
     return out
 
 
@@ -192,9 +189,31 @@ def root_deltas_parallel(offset, n_frames, frame_time, duration, cycle, root_xz,
                          leaf_clip, leaf_loop, leaf_moves, prev_time, time, weight, n, out):
     """:func:`root_deltas` with rows spread over numba's threads (same arguments, same result)."""
     for r in prange(n):
-        out[r, 0], out[r, 1], out[r, 2] = _row_delta(offset, n_frames, frame_time, duration, cycle, root_xz,
-                                                     root_yaw, leaf_clip, leaf_loop, leaf_moves, prev_time,
-                                                     time, weight, r)
+        sx = 0.0
+        sz = 0.0
+        sy = 0.0
+        for l in range(leaf_clip.shape[0]):
+            w = weight[r, l]
+            if w <= 1e-6 or not leaf_moves[l]:
+                continue
+            c = leaf_clip[l]
+            t0 = prev_time[r, l]
+            t1 = time[r, l]
+            if t1 >= t0:
+                dx, dz, dy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t0, t1)
+            else:
+                fx, fz, fy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t1, t0)
+                # inverse of (f, fy): (-R(-fy) f, -fy)
+                ix, iz = rotate_xz(-fy, fx, fz)
+                dx, dz, dy = -ix, -iz, -fy
+            sx += w * dx
+            sz += w * dz
+            sy += w * dy
+        out[r, 0] = sx
+        out[r, 1] = sz
+        out[r, 2] = sy
     return out
 
 
