@@ -239,3 +239,30 @@ def test_bank_integrity_under_random_spawn_and_despawn(content):
             for e, v in live.items():
                 assert sim.actor(e).tint[0] == pytest.approx(v)
     assert sim.n_actors == len(live)
+
+
+def test_steady_frame_allocates_nothing_that_scales_with_actors(content):
+    """A frame of 4,000 actors may allocate small bookkeeping (event batches), never per-actor buffers."""
+    import tracemalloc
+
+    skel, clips = content
+    sim = Simulation()
+    tree = Tree(Blend((Clip("walk", start="phase"), Clip("run", start="phase")), weights="mix"),
+                params={"phase": 0.0, "mix": (0.5, 0.5)})
+    rng = np.random.default_rng(2)
+    for _ in range(4000):
+        sim.spawn_actor(skel, tree, clips=clips, params={"phase": float(rng.uniform(0, 1))})
+    sim.on_event("foot_down", lambda batch: None)
+    for _ in range(5):
+        sim.step(1 / 60)
+    tracemalloc.start()
+    try:
+        for _ in range(10):
+            tracemalloc.reset_peak()
+            base = tracemalloc.get_traced_memory()[0]
+            sim.step(1 / 60)
+            peak = tracemalloc.get_traced_memory()[1] - base
+            assert peak < 64 * 1024, f"a frame allocated {peak} bytes for 4000 actors"
+    finally:
+        tracemalloc.stop()
+    assert sim.banks[0].bytes_per_actor() < 2048

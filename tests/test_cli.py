@@ -1,0 +1,46 @@
+"""The loci-ecs command: every subcommand is wired, and the benchmark's JSON has the promised fields."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from demos.cli import COMMANDS, main
+
+
+def test_help_lists_every_command(capsys):
+    assert main([]) == 2
+    out = capsys.readouterr().out
+    for name in COMMANDS:
+        assert name in out
+
+
+def test_unknown_command_is_an_error():
+    with pytest.raises(SystemExit):
+        main(["nope"])
+
+
+def test_bench_json_has_the_b1_fields(capsys):
+    assert main(["bench", "--actors", "64", "--frames", "3", "--threads", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    row = data["results"][0]
+    assert data["benchmark"] == "B1" and data["joints"] == 31
+    for key in ("median_ms", "ns_per_joint", "actors_in_16_7ms", "bytes_per_actor", "threads"):
+        assert key in row
+    assert row["actors"] == 64 and 0 < row["bytes_per_actor"] < 2048
+
+
+def test_crowd_without_rendering_prints_a_summary(capsys):
+    assert main(["crowd", "--actors", "20", "--seconds", "1", "--no-render"]) == 0
+    out = capsys.readouterr().out
+    assert "footsteps:" in out and "frame ms" in out
+
+
+def test_info_reports_a_broken_file(tmp_path, capsys):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n")
+    assert main(["info", str(bad)]) == 1
+    captured = capsys.readouterr()
+    message = captured.err + captured.out
+    assert "bad.bvh" in message and "line 5, column 1" in message and "OFFSET Z" in message, message
