@@ -158,7 +158,10 @@ def run(args: argparse.Namespace) -> int:
                 args.screenshot.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(pngs[-1], args.screenshot)
                 print(f"crowd: screenshot {args.screenshot}")
-            return rc
+            if rc == 0 or args.headless or args.window:
+                return rc
+            # auto mode and no OpenGL here at all: the crowd still runs, just without pictures
+            print("crowd: no renderer could start; simulating only", file=sys.stderr)
     frame_ms = []
     for _ in range(frames):
         t0 = time.perf_counter()

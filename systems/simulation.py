@@ -14,6 +14,7 @@ systems/pipeline.py run over the banks in the declared order.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from contextlib import contextmanager
@@ -26,7 +27,8 @@ from components import Actor, ActorBank, AnimTree, Pose, Transform, Velocity
 from loci_ecs.activity import ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, activity_tree
 from loci_ecs.animtree import Tree, compile_tree
 from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
-from loci_ecs.motion import ClipLibrary
+from loci_ecs.contacts import detect_foot_contacts
+from loci_ecs.motion import ClipLibrary, SampledClip
 from loci_ecs.skeleton import Skeleton
 from systems.activity import activity_columns
 from systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
@@ -36,6 +38,13 @@ __all__ = ["Simulation"]
 _world_ids = itertools.count(1)
 _DEFAULT_TINTS = np.array([[0.85, 0.55, 0.35], [0.35, 0.6, 0.85], [0.5, 0.8, 0.45], [0.85, 0.75, 0.35],
                            [0.7, 0.45, 0.8], [0.4, 0.75, 0.75]], dtype=np.float32)
+
+
+def _with_footsteps(skeleton: Skeleton, clip: Any) -> Any:
+    if not isinstance(clip, SampledClip) or clip.markers or clip.n_frames < 3:
+        return clip
+    markers = detect_foot_contacts(skeleton, clip)
+    return dataclasses.replace(clip, markers=markers) if markers else clip
 
 
 class Simulation:
@@ -89,8 +98,16 @@ class Simulation:
             return esper.get_processor(kind)
 
     # -- content ------------------------------------------------------------------------------
-    def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True) -> ClipLibrary:
-        """Register the clips that trees for ``skeleton`` may name; returns the packed library."""
+    def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True,
+                  detect_footsteps: bool = True) -> ClipLibrary:
+        """Register the clips that trees for ``skeleton`` may name; returns the packed library.
+
+        detect_footsteps : sampled clips that carry no markers at all (typical BVH takes) get
+            ``foot_down`` / ``foot_up`` markers from :func:`loci_ecs.contacts.detect_foot_contacts`
+            (on a copy; the caller's clip is not changed), so footstep events need no authoring.
+        """
+        if detect_footsteps:
+            clips = {name: _with_footsteps(skeleton, clip) for name, clip in clips.items()}
         lib = ClipLibrary(skeleton, clips, root_motion=root_motion)
         self._libraries[id(skeleton)] = lib
         return lib

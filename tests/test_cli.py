@@ -44,3 +44,16 @@ def test_info_reports_a_broken_file(tmp_path, capsys):
     captured = capsys.readouterr()
     message = captured.err + captured.out
     assert "bad.bvh" in message and "line 5, column 1" in message and "OFFSET Z" in message, message
+
+
+def test_crowd_falls_back_to_simulation_when_no_renderer_starts(monkeypatch, capsys):
+    import systems.render as render
+
+    def broken(*args, **kwargs):
+        raise render.RenderError("no EGL here (test)")
+
+    monkeypatch.setattr(render, "Renderer", broken)
+    assert main(["crowd", "--actors", "5", "--seconds", "0.5"]) == 0  # auto mode: still runs
+    captured = capsys.readouterr()
+    assert "simulating only" in captured.err and "footsteps:" in captured.out
+    assert main(["crowd", "--actors", "5", "--seconds", "0.5", "--headless"]) == 1  # forced: an error

@@ -266,3 +266,19 @@ def test_steady_frame_allocates_nothing_that_scales_with_actors(content):
     finally:
         tracemalloc.stop()
     assert sim.banks[0].bytes_per_actor() < 2048
+
+
+def test_bvh_clips_get_footstep_events_without_authoring(bvh_dir):
+    from loci_ecs.io import load_bvh
+
+    mocap = load_bvh(bvh_dir / "accad_Female1_B03_Walk1.bvh")
+    assert not mocap.clip.markers
+    sim = Simulation()
+    sim.spawn_actor(mocap.skeleton, Tree(Clip("walk")), clips={"walk": mocap.clip})
+    assert not mocap.clip.markers  # the caller's clip is left alone
+    feet = []
+    sim.on_event("foot_down", lambda batch: feet.extend(ev.bone for ev in batch))
+    for _ in range(int(mocap.clip.duration * 30)):
+        sim.step(1 / 30)
+    assert len(feet) >= 6 and {"LeftFoot", "RightFoot"} <= set(feet)
+    assert all(a != b for a, b in zip(feet, feet[1:])), f"steps should alternate: {feet}"
