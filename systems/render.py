@@ -82,14 +82,15 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
               size: tuple[int, int] = (1280, 720), title: str = "loci-ecs",
               on_finish: Callable[[list[float]], None] | None = None, follow: int | None = None,
               setup: Callable[[Renderer], None] | None = None, zoom: float = 1.0,
-              **renderer_options: Any) -> int:
+              window_frames: int | None = None, **renderer_options: Any) -> int:
     """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
     headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
     one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
     ``on_finish`` gets the per-frame step+draw times in ms. ``follow``: the camera tracks that live
     actor (counted across banks) from the start. ``setup(renderer)`` runs once the renderer (and, in
     window mode, the viewer with its key handlers) exists, e.g. to push a demo's own key handlers.
-    ``zoom`` scales the camera distance after the first automatic framing.
+    ``zoom`` scales the camera distance after the first automatic framing. ``window_frames``: in
+    window mode, close after that many frames (None: when the user closes the window).
     Returns a process exit code.
     """
     mode = "auto" if headless is None else ("headless" if headless else "window")
@@ -112,7 +113,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
             viewer.follow_actor = follow
             if setup is not None:
                 setup(renderer)
-            viewer.run()
+            viewer.run(max_frames=window_frames)
         else:
             from loci_ecs.render.output import frame_path, save_png
 
