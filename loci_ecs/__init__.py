@@ -24,6 +24,7 @@ _LAZY = {
     "BvhDocument": "loci_ecs.io",
     "BvhError": "loci_ecs.io",
     "load_asf_amc": "loci_ecs.io",
+    "AsfAmcError": "loci_ecs.io",
     "Mocap": "loci_ecs.io",
     "Simulation": "systems.simulation",
 }
