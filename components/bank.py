@@ -110,30 +110,35 @@ class ActorBank:
         return int(round(total))
 
     # -- lifecycle -------------------------------------------------------------------------
-    def add(self, entity: int, position, heading: float, tint, params: dict[str, Any] | None) -> Row:
-        if self.n == self.capacity:
+    def add_many(self, entities: np.ndarray, positions: np.ndarray, headings: np.ndarray, tints: np.ndarray,
+                 params: dict[str, Any] | None) -> list[Row]:
+        """Append ``k`` actors in one batch; returns their rows.
+
+        entities (k,) int; positions (k, 3); headings (k,); tints (k, 3);
+        params : name -> values of shape (k,) or (k, width), or one value for all.
+        A bad parameter raises before anything is added.
+        """
+        k = int(len(entities))
+        while self.n + k > self.capacity:
             self._alloc(self.capacity * 2)
-        i = self.n
-        self.n += 1
-        self.state.reset_rows(i)
-        try:
-            for name, value in (params or {}).items():
-                self.set_param(i, name, value)
-        except (KeyError, ValueError):
-            self.n -= 1
-            raise
-        self.state.restart_rows(i)  # start offsets may be per-actor parameters
-        self.position[i] = position
-        self.heading[i] = heading
-        self.tints[i] = tint
-        self.entity[i] = entity
-        self.linear_velocity[i] = 0.0
-        self.yaw_rate[i] = 0.0
-        self.local_rotations[i] = self.skeleton.bind_rotations
-        self.root_positions[i] = self.skeleton.rest_offsets[0]
-        row = Row(i, entity)
-        self.rows.append(row)
-        return row
+        lo, hi = self.n, self.n + k
+        rows = np.arange(lo, hi)
+        self.state.reset_rows(rows)
+        for name, value in (params or {}).items():
+            self.set_param_rows(rows, name, value)
+        self.state.restart_rows(rows)  # start offsets may be per-actor parameters
+        self.n = hi
+        self.position[lo:hi] = positions
+        self.heading[lo:hi] = headings
+        self.tints[lo:hi] = tints
+        self.entity[lo:hi] = entities
+        self.linear_velocity[lo:hi] = 0.0
+        self.yaw_rate[lo:hi] = 0.0
+        self.local_rotations[lo:hi] = self.skeleton.bind_rotations
+        self.root_positions[lo:hi] = self.skeleton.rest_offsets[0]
+        new = [Row(i, int(e)) for i, e in zip(range(lo, hi), entities)]
+        self.rows.extend(new)
+        return new
 
     def remove(self, row: Row) -> None:
         """Swap-remove: the last actor moves into ``row``'s slot; ``row`` becomes stale."""
@@ -151,18 +156,38 @@ class ActorBank:
         self.n = last
         row.index = -1
 
-    def set_param(self, i: int, name: str, value: Any) -> None:
+    def _param_columns(self, name: str) -> slice:
         try:
-            cols = self.template.param_slice(name)
+            return self.template.param_slice(name)
         except (KeyError, ValueError) as exc:
             raise KeyError(f"Unknown parameter {name!r} for this anim-tree ({exc}).") from None
+
+    def set_param(self, i: int, name: str, value: Any) -> None:
+        """Set one actor's parameter (a float, or ``width`` floats for a vector parameter)."""
+        cols = self._param_columns(name)
+        width = cols.stop - cols.start
         v = np.asarray(value, dtype=np.float32).reshape(-1)
-        width = len(range(*cols.indices(self.state.params.shape[1]))) if isinstance(cols, slice) else len(cols)
         if v.size != width:
             raise ValueError(f"Expected {width} value(s) for parameter {name!r}, got {v.size}.")
         if not np.all(np.isfinite(v)):
             raise ValueError(f"Parameter {name!r} must be finite, got {value!r}.")
         self.state.params[i, cols] = v
+
+    def set_param_rows(self, rows: np.ndarray, name: str, values: Any) -> None:
+        """Set a parameter for many rows: ``values`` of shape (k,) / (k, width), or one value for all."""
+        cols = self._param_columns(name)
+        width = cols.stop - cols.start
+        v = np.asarray(values, dtype=np.float32)
+        k = len(rows)
+        if v.ndim == 0 or (v.ndim == 1 and v.shape[0] == width and (width > 1 or k == 1)):
+            v = np.broadcast_to(v.reshape(1, width), (k, width))  # one value for every row
+        elif v.shape == (k,) and width == 1:
+            v = v.reshape(k, 1)
+        if v.shape != (k, width):
+            raise ValueError(f"Expected parameter {name!r} values of shape ({k},) or ({k}, {width}), got {v.shape}.")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"Parameter {name!r} must be finite.")
+        self.state.params[rows, cols] = v
 
     def check(self) -> None:
         """Invariants, for tests: rows are dense, each Row points at its own entity's row."""

@@ -44,11 +44,12 @@ def build_b1(n_actors: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     duration = clips["walk"].duration
     side = max(1.0, np.sqrt(n_actors)) * 2.0
-    for _ in range(n_actors):
-        x = float(rng.uniform())
-        sim.spawn_actor(skel, tree, position=tuple(rng.uniform(-side, side, 2)), heading=float(rng.uniform(-np.pi, np.pi)),
-                        params={"phase_walk": rng.uniform(0, duration), "phase_run": rng.uniform(0, duration),
-                                "mix": (1.0 - x, x)})
+    x = rng.uniform(size=n_actors)
+    sim.spawn_actors(skel, tree, n_actors, positions=rng.uniform(-side, side, (n_actors, 2)),
+                     headings=rng.uniform(-np.pi, np.pi, n_actors),
+                     params={"phase_walk": rng.uniform(0, duration, n_actors),
+                             "phase_run": rng.uniform(0, clips["run"].duration, n_actors),
+                             "mix": np.stack([1.0 - x, x], axis=1)})
     steps = {"n": 0}
     sim.on_event("foot_down", lambda batch: steps.__setitem__("n", steps["n"] + len(batch)))
     return sim, skel, steps

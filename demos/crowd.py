@@ -54,12 +54,12 @@ class Crowd:
         tree = crowd_tree()
         self.radius = radius or max(4.0, 0.9 * np.sqrt(n_actors)) * content.scale
         dur = self.clips["walk"].duration
-        for _ in range(n_actors):
-            r = self.radius * np.sqrt(self.rng.uniform())
-            a = self.rng.uniform(-np.pi, np.pi)
-            self.sim.spawn_actor(self.skeleton, tree, position=(r * np.cos(a), r * np.sin(a)),
-                                 heading=float(self.rng.uniform(-np.pi, np.pi)),
-                                 params={"speed": float(self.rng.uniform(0.0, 2.0)), "phase": float(self.rng.uniform(0, dur))})
+        r = self.radius * np.sqrt(self.rng.uniform(size=n_actors))
+        a = self.rng.uniform(-np.pi, np.pi, n_actors)
+        self.sim.spawn_actors(self.skeleton, tree, n_actors, positions=np.stack([r * np.cos(a), r * np.sin(a)], 1),
+                              headings=self.rng.uniform(-np.pi, np.pi, n_actors),
+                              params={"speed": self.rng.uniform(0.0, 2.0, n_actors),
+                                      "phase": self.rng.uniform(0, dur, n_actors)})
         self.footsteps = 0
         self.beep = beeper() if sound else None
         self.sim.on_event("foot_down", self._on_footstep)

@@ -36,6 +36,7 @@ from systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
 __all__ = ["Simulation"]
 
 _world_ids = itertools.count(1)
+_COMPONENTS = (Actor, Pose, Velocity, AnimTree, Transform)
 _DEFAULT_TINTS = np.array([[0.85, 0.55, 0.35], [0.35, 0.6, 0.85], [0.5, 0.8, 0.45], [0.85, 0.75, 0.35],
                            [0.7, 0.45, 0.8], [0.4, 0.75, 0.75]], dtype=np.float32)
 
@@ -65,6 +66,7 @@ class Simulation:
         self._templates: dict[tuple[int, int], Any] = {}
         self._handlers: list[tuple[str, Callable]] = []  # strong refs: esper keeps weak ones
         self._scripts: dict[int, tuple[Any, Tree, tuple[str, ...]]] = {}
+        self._tint_counter = itertools.count()
         self.time = 0.0
         self.frame = 0
         with self._world():
@@ -138,34 +140,61 @@ class Simulation:
         tree : a :class:`~loci_ecs.animtree.Tree` spec (compiled once per simulation) or a compiled template.
         position : (x, z) or (x, y, z) world position; heading : radians about +Y.
         params : initial parameter values (others take the tree's defaults).
+        tint : RGB in [0, 1] for the renderer (default: from a small palette).
         """
+        pos = np.asarray(position, dtype=np.float64).reshape(1, -1)
+        tints = None if tint is None else np.asarray(tint, dtype=np.float64).reshape(1, -1)
+        ids = self.spawn_actors(skeleton, tree, 1, positions=pos, headings=[heading], tints=tints, clips=clips,
+                                params={name: [value] for name, value in (params or {}).items()})
+        return int(ids[0])
+
+    def spawn_actors(self, skeleton: Skeleton, tree: Any, count: int, *, positions=None, headings=None,
+                     params: Mapping[str, Any] | None = None, tints=None,
+                     clips: Mapping[str, Any] | None = None) -> np.ndarray:
+        """Create ``count`` actors sharing one tree in one batch; returns their entity ids, shape (count,).
+
+        positions : (count, 2) x/z or (count, 3), default the origin; headings : (count,) radians;
+        params : name -> (count,) or (count, width) values, or one value for all; tints : (count, 3).
+        Nothing is created when any input is invalid.
+        """
+        count = int(count)
+        if count < 1:
+            raise ValueError(f"Expected count >= 1, got {count}.")
         template = self.template(skeleton, tree, clips)
         if template.library.skeleton is not skeleton and not template.library.skeleton.same_topology(skeleton):
             raise ValueError("The tree's clips belong to a different skeleton.")
-        p = np.asarray(position, dtype=np.float64).reshape(-1)
-        if p.size == 2:
-            p = np.array([p[0], 0.0, p[1]])
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError(f"Expected a finite position of shape (2,) or (3,), got {position!r}.")
-        if not math.isfinite(float(heading)):
-            raise ValueError(f"Expected a finite heading, got {heading!r}.")
+        pos = np.zeros((count, 3)) if positions is None else np.asarray(positions, dtype=np.float64)
+        if pos.ndim == 2 and pos.shape == (count, 2):
+            pos = np.stack([pos[:, 0], np.zeros(count), pos[:, 1]], axis=1)
+        if pos.shape != (count, 3) or not np.all(np.isfinite(pos)):
+            raise ValueError(f"Expected finite positions of shape ({count}, 2) or ({count}, 3), got "
+                             f"{np.shape(positions)}{'' if np.all(np.isfinite(pos)) else ' with non-finite values'}.")
+        head = np.zeros(count) if headings is None else np.asarray(headings, dtype=np.float64).reshape(-1)
+        if head.shape != (count,) or not np.all(np.isfinite(head)):
+            raise ValueError(f"Expected {count} finite headings, got {np.shape(headings)}.")
+        if tints is None:
+            first = next(self._tint_counter)
+            tint = _DEFAULT_TINTS[(first + np.arange(count)) % len(_DEFAULT_TINTS)]
+            for _ in range(count - 1):
+                next(self._tint_counter)
+        else:
+            tint = np.asarray(tints, dtype=np.float64)
+            if tint.shape != (count, 3):
+                raise ValueError(f"Expected tints of shape ({count}, 3), got {tint.shape}.")
         bank = self._bank_of_template.get(id(template))
         if bank is None:
             bank = ActorBank(template)
             self._bank_of_template[id(template)] = bank
             self.banks.append(bank)
+        rows = bank.add_many(np.full(count, -1), pos, head, tint, dict(params or {}))
+        ids = np.empty(count, dtype=np.int64)
         with self._world():
-            entity = esper.create_entity()
-            if tint is None:
-                tint = _DEFAULT_TINTS[entity % len(_DEFAULT_TINTS)]
-            try:
-                row = bank.add(entity, p, float(heading), tint, dict(params or {}))
-            except Exception:
-                esper.delete_entity(entity, immediate=True)
-                raise
-            for kind in (Actor, Pose, Velocity, AnimTree, Transform):
-                esper.add_component(entity, kind(bank, row))
-        return entity
+            for j, row in enumerate(rows):
+                e = esper.create_entity(*(kind(bank, row) for kind in _COMPONENTS))
+                row.entity = e
+                ids[j] = e
+        bank.entity[rows[0].index:rows[-1].index + 1] = ids
+        return ids
 
     def spawn_script(self, script: Any, *, activity: str | None = None, position=(0.0, 0.0, 0.0),
                      heading: float = 0.0, params: Mapping[str, Any] | None = None, tint=None) -> int:

@@ -282,3 +282,35 @@ def test_bvh_clips_get_footstep_events_without_authoring(bvh_dir):
         sim.step(1 / 30)
     assert len(feet) >= 6 and {"LeftFoot", "RightFoot"} <= set(feet)
     assert all(a != b for a, b in zip(feet, feet[1:])), f"steps should alternate: {feet}"
+
+
+def test_batch_spawn_equals_one_by_one(content):
+    skel, clips = content
+    tree = Tree(Blend((Clip("walk", start="phase"), Clip("run", start="phase")), weights="mix"),
+                params={"phase": 0.0, "mix": (0.5, 0.5)})
+    rng = np.random.default_rng(4)
+    n = 50
+    pos = rng.normal(0, 5, (n, 2))
+    head = rng.uniform(-3, 3, n)
+    phase = rng.uniform(0, 1, n)
+    x = rng.uniform(0, 1, n)
+    mix = np.stack([1 - x, x], 1)
+    a, b = Simulation(), Simulation()
+    ids = a.spawn_actors(skel, tree, n, positions=pos, headings=head, params={"phase": phase, "mix": mix}, clips=clips)
+    one = [b.spawn_actor(skel, tree, position=tuple(pos[i]), heading=float(head[i]),
+                         params={"phase": float(phase[i]), "mix": tuple(mix[i])}, clips=clips) for i in range(n)]
+    for _ in range(20):
+        a.step(1 / 60)
+        b.step(1 / 60)
+    for ea, eb in zip(ids, one):
+        np.testing.assert_array_equal(a.pose(int(ea)).model_positions, b.pose(eb).model_positions)
+    # one value for every row, and validation that leaves nothing behind
+    c = Simulation()
+    c.spawn_actors(skel, tree, 3, params={"mix": (0.2, 0.8)}, clips=clips)
+    np.testing.assert_allclose(c.banks[0].state.params[:3, c.banks[0].template.param_slice("mix")], [[0.2, 0.8]] * 3)
+    for bad in ({"positions": np.zeros((2, 2))}, {"headings": [0.0, np.inf, 0.0]}, {"params": {"mix": np.ones((3, 3))}},
+                {"params": {"nope": 1.0}}):
+        with pytest.raises((ValueError, KeyError)):
+            c.spawn_actors(skel, tree, 3, clips=clips, **bad)
+    assert c.n_actors == 3
+    c.banks[0].check()
