@@ -523,12 +523,12 @@ def test_mask_weight_zero_bones_keep_the_other_branch_exactly():
     rng = np.random.default_rng(3)
     n = 64
     outs = []
+    w = rng.random((n, 2)).astype(np.float32)  # the same blend weights for both trees
     for tree in (masked, plain):
         tpl = compile_tree(tree, LIB)
         state = tpl.new_state(n)
-        state.params[:n, tpl.param_slice("w")] = rng.random((n, 2)).astype(np.float32) if tree is masked else w
+        state.params[:n, tpl.param_slice("w")] = w
         if tree is masked:
-            w = state.params[:n, tpl.param_slice("w")].copy()
             state.params[:n, tpl.param_slice("m")] = rng.random((n, 1))
         out = np.zeros((n, B, 4), np.float32)
         root = np.zeros((n, 3), np.float32)
