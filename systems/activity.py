@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import re
+
 import esper
+import numpy as np
 
 from loci_ecs.activity import (
     ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, crossfade_weights,
 )
 
-__all__ = ["ActivitySystem", "activity_columns"]
+__all__ = ["ActivitySystem", "activity_columns", "activity_leaves"]
+
+_ACTIVITY_PATH = re.compile(r" at root\.children\[(\d+)\]")
 
 
 def activity_columns(template) -> tuple[int, int, int, int, int, int] | None:
@@ -19,6 +24,25 @@ def activity_columns(template) -> tuple[int, int, int, int, int, int] | None:
         return None
     cols = [template.param_slice(name).start for name in (ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_CLOCK, ACTIVITY_FADE)]
     return (w.start, *cols, w.stop - w.start)
+
+
+def activity_leaves(template, n_activities: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per activity: (its leaf indices, its sequence indices), read from the compiled leaf paths
+    (activity k is child k of the activity blend at the root)."""
+    owner = np.full(template.n_leaves, -1)
+    if n_activities > 1:
+        for leaf, label in enumerate(template.leaf_names):
+            m = _ACTIVITY_PATH.search(label)
+            owner[leaf] = int(m.group(1)) if m else -1
+    else:
+        owner[:] = 0
+    seq_of_leaf = np.asarray(template.node_encl_seq)[np.asarray(template.leaf_node)]
+    out = []
+    for k in range(n_activities):
+        leaves = np.nonzero(owner == k)[0]
+        seqs = np.unique(seq_of_leaf[leaves][seq_of_leaf[leaves] >= 0])
+        out.append((leaves, seqs))
+    return out
 
 
 class ActivitySystem(esper.Processor):

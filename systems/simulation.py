@@ -30,7 +30,7 @@ from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
 from loci_ecs.contacts import detect_foot_contacts
 from loci_ecs.motion import ClipLibrary, SampledClip
 from loci_ecs.skeleton import Skeleton
-from systems.activity import activity_columns
+from systems.activity import activity_columns, activity_leaves
 from systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
 
 __all__ = ["Simulation"]
@@ -215,15 +215,17 @@ class Simulation:
         if not bank.activity_names:
             bank.activity_names = names
             bank.activity_cols = activity_columns(bank.template)
+            bank.activity_leaves = activity_leaves(bank.template, len(names))
             bank.script = script
         if activity is not None:
             self.set_activity(entity, activity, fade_ms=0.0)
         return entity
 
-    def set_activity(self, entity: int, name: str, fade_ms: float | None = None) -> None:
+    def set_activity(self, entity: int, name: str, fade_ms: float | None = None, restart: bool = True) -> None:
         """Crossfade an actor spawned from a script into activity ``name`` over ``fade_ms``
-        (default: the script's fade for that activity). The target activity keeps its playheads:
-        it continues where its clock is rather than restarting."""
+        (default: the script's fade for that activity). With ``restart`` (default) a different
+        activity starts from its beginning (its clips at their start offsets, its sequences at the
+        first stage) while the old one fades out where it is; no events fire for that jump."""
         actor = self.actor(entity)
         bank = actor.bank
         names = bank.activity_names
@@ -238,6 +240,9 @@ class Simulation:
             return
         row = actor.index
         t = bank.template
+        if restart and self.activity(entity) != name:
+            leaves, seqs = bank.activity_leaves[names.index(name)]
+            bank.state.restart_leaves(row, leaves, seqs)
         current = bank.state.params[row, t.param_slice(ACTIVITY_WEIGHTS)].copy()
         target = np.array([1.0 if n == name else 0.0 for n in names], dtype=np.float32)
         bank.set_param(row, ACTIVITY_FROM, current)

@@ -89,3 +89,34 @@ def test_set_activity_crossfades_linearly_over_the_fade(tmp_path):
 
     with pytest.raises(KeyError):
         sim.set_activity(a, "nope")
+
+
+def test_switching_restarts_the_target_activity(tmp_path):
+    from loci_ecs.script import load_script
+    from systems.simulation import Simulation
+
+    path = tmp_path / "actor.xml"
+    path.write_text("""<actor><activities default="walk">
+      <activity id="walk"><clip name="procedural:walk"/></activity>
+      <activity id="tour"><sequence><stage><clip name="procedural:run"/></stage>
+                                    <stage overlap="200"><clip name="procedural:idle"/></stage></sequence></activity>
+    </activities></actor>""")
+    script = load_script(path)
+    sim = Simulation()
+    a = sim.spawn_script(script)
+    for _ in range(90):
+        sim.step(1 / 60)  # the tour's clock ran on in the background
+    bank = sim.banks[0]
+    leaves, seqs = bank.activity_leaves[1]
+    assert leaves.size == 2 and seqs.size == 1
+    assert bank.state.seq_time[0, seqs[0]] > 1.0
+    walk_time = float(sim.anim(a).playheads[bank.activity_leaves[0][0][0]])
+    sim.set_activity(a, "tour")
+    assert bank.state.seq_time[0, seqs[0]] == 0.0
+    np.testing.assert_allclose(sim.anim(a).playheads[leaves[0]], 0.0)  # the run stage from its start
+    assert float(sim.anim(a).playheads[bank.activity_leaves[0][0][0]]) == walk_time  # walk untouched
+    sim.set_activity(a, "tour", restart=True)  # already there: no restart
+    sim.step(0.1)
+    t = bank.state.seq_time[0, seqs[0]]
+    sim.set_activity(a, "tour")
+    assert bank.state.seq_time[0, seqs[0]] == t

@@ -624,6 +624,25 @@ class AnimState:
         self.prev_time[r] = self.time[r]
         t._weights_rows(self, r, r.size)
 
+    def restart_leaves(self, rows: Any, leaves: Any, seqs: Any = ()) -> None:
+        """Like :meth:`restart_rows` for some leaves only (and the sequences ``seqs``, whose clocks go
+        back to 0): the rest of the tree keeps playing. No events fire for the jump."""
+        r = self._rows_arg(rows)
+        lv = np.atleast_1d(np.asarray(leaves, dtype=np.int64))
+        sq = np.atleast_1d(np.asarray(seqs, dtype=np.int64))
+        t = self.template
+        if not r.size or not lv.size:
+            return
+        if sq.size:
+            self.seq_time[np.ix_(r, sq)] = 0.0
+        for leaf in lv:
+            node = int(t.leaf_node[leaf])
+            col = int(t.node_scol[node])
+            self.time[r, leaf] = self.params[r, col] if col >= 0 else t.node_sconst[node]
+        t._advance_rows(self, r, r.size, 0.0)  # sequence leaves take their time from the (reset) clocks
+        self.prev_time[np.ix_(r, lv)] = self.time[np.ix_(r, lv)]
+        t._weights_rows(self, r, r.size)
+
     def copy_row(self, src: int, dst: int) -> None:
         """Copy every per-actor field of row ``src`` into row ``dst`` (the bank's swap-remove)."""
         for name in self._ROW_FIELDS:
