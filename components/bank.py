@@ -102,10 +102,11 @@ class ActorBank:
         self.capacity = capacity
 
     def bytes_per_actor(self) -> int:
-        """Bytes of per-actor state: bank arrays plus the template's AnimState rows."""
+        """Bytes of per-actor state: bank arrays plus every AnimState array with a row axis (the
+        actor axis is first, or second for stacked per-group scratch such as ``bufs``)."""
         total = sum(getattr(self, name).nbytes for name in _FIELDS) / self.capacity
         for arr in vars(self.state).values():
-            if isinstance(arr, np.ndarray) and arr.ndim >= 1 and arr.shape[0] == self.capacity:
+            if isinstance(arr, np.ndarray) and self.capacity in arr.shape[:2]:
                 total += arr.nbytes / self.capacity
         return int(round(total))
 

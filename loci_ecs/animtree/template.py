@@ -578,7 +578,7 @@ class AnimState:
             if old:
                 new[:old] = getattr(self, name)
             setattr(self, name, new)
-        nbuf = max(t.n_groups - 1, 1)
+        nbuf = t.n_groups - 1  # one per additive group; none (zero-sized) for trees without additives
         # float64: a group output re-enters a smooth-sign blend, which can amplify float32 rounding ~1000x
         self.bufs = np.zeros((nbuf, cap, b, 4), dtype=np.float64)
         self.buf_root = np.zeros((nbuf, cap, 3), dtype=np.float64)
