@@ -62,7 +62,8 @@ class Simulation:
         self.event_weight_threshold = float(event_weight_threshold)
         self.banks: list[ActorBank] = []
         self._bank_of_template: dict[int, ActorBank] = {}
-        self._libraries: dict[int, ClipLibrary] = {}
+        # id(skeleton) -> (skeleton kept alive, its latest library, the clip objects it was packed from)
+        self._libraries: dict[int, tuple[Skeleton, ClipLibrary, dict[str, Any]]] = {}
         self._templates: dict[tuple[int, int], Any] = {}
         self._handlers: list[tuple[str, Callable]] = []  # strong refs: esper keeps weak ones
         self._scripts: dict[int, tuple[Any, Tree, tuple[str, ...]]] = {}
@@ -108,24 +109,26 @@ class Simulation:
             ``foot_down`` / ``foot_up`` markers from :func:`loci_ecs.contacts.detect_foot_contacts`
             (on a copy; the caller's clip is not changed), so footstep events need no authoring.
         """
+        clips_in = clips
         if detect_footsteps:
             clips = {name: _with_footsteps(skeleton, clip) for name, clip in clips.items()}
         lib = ClipLibrary(skeleton, clips, root_motion=root_motion)
-        self._libraries[id(skeleton)] = lib
+        self._libraries[id(skeleton)] = (skeleton, lib, dict(clips_in))
         return lib
 
     def template(self, skeleton: Skeleton, tree: Any, clips: Mapping[str, Any] | None = None):
         """The shared compiled template for ``tree`` (compiled once, reused by every actor)."""
         if not isinstance(tree, Tree):
             return tree  # already a compiled template
+        entry = self._libraries.get(id(skeleton))
         if clips is not None:
-            lib = self._libraries.get(id(skeleton))
-            if lib is None or set(clips) - set(lib.clip_names):
-                lib = self.add_clips(skeleton, clips)
-        else:
-            lib = self._libraries.get(id(skeleton))
-            if lib is None:
-                raise ValueError("No clips registered for this skeleton: pass clips=... or call sim.add_clips first.")
+            # reuse the packed library only when it was built from these very clip objects (a
+            # reloaded script brings new ones under the same names)
+            if entry is None or any(entry[2].get(name) is not clip for name, clip in clips.items()):
+                entry = (skeleton, self.add_clips(skeleton, clips), None)
+        elif entry is None:
+            raise ValueError("No clips registered for this skeleton: pass clips=... or call sim.add_clips first.")
+        lib = entry[1]
         key = (id(tree), id(lib))
         if key not in self._templates:
             self._templates[key] = (compile_tree(tree, lib), tree)  # keep tree alive so ids stay unique

@@ -314,3 +314,32 @@ def test_batch_spawn_equals_one_by_one(content):
             c.spawn_actors(skel, tree, 3, clips=clips, **bad)
     assert c.n_actors == 3
     c.banks[0].check()
+
+
+def test_new_clip_objects_under_old_names_are_not_served_from_the_old_library(content):
+    """A hot-reloaded script hands over fresh clips with the same names: they must be packed anew."""
+    import dataclasses
+
+    skel, clips = content
+    sim = Simulation()
+    tree = walk_tree()
+    a = sim.spawn_actor(skel, tree, clips=clips)
+    b = sim.spawn_actor(skel, tree, clips=clips)
+    assert sim.actor(a).bank is sim.actor(b).bank  # same clips: one library, one template, one bank
+    slower = dict(clips, walk=dataclasses.replace(clips["walk"], frame_time=clips["walk"].frame_time * 2))
+    c = sim.spawn_actor(skel, tree, clips=slower)
+    assert sim.actor(c).bank is not sim.actor(a).bank
+    lib = sim.actor(c).bank.library
+    assert lib.duration[lib.clip_id("walk")] == pytest.approx(2 * clips["walk"].duration)
+
+
+def test_bytes_per_actor_counts_stacked_additive_scratch(content):
+    from loci_ecs.animtree import Additive
+
+    skel, clips = content
+    sim = Simulation()
+    plain = sim.spawn_actor(skel, walk_tree(), clips=clips)
+    layered = sim.spawn_actor(skel, Tree(Additive(Clip("walk"), Clip("idle"), reference="idle")), clips=clips)
+    extra = sim.actor(layered).bank.bytes_per_actor() - sim.actor(plain).bank.bytes_per_actor()
+    # two float64 group buffers of (B, 4) plus their roots (3,)
+    assert extra >= 2 * (skel.n_bones * 4 + 3) * 8
