@@ -85,8 +85,7 @@ class ActorBank:
         self.root_tracks = RootTracks.from_library(self.library)
         self.leaf_moves = ~np.asarray(template.leaf_is_delta, dtype=np.bool_)  # additive deltas don't move the root
         self.markers = MarkerTable.from_library(self.library)
-        self.activity_names: tuple[str, ...] = ()  # set by Simulation.spawn_script
-        self.activity_cols = None
+        self.activities = None  # an ActivitySet once Simulation.spawn_script fills this bank
 
     # -- storage -------------------------------------------------------------------------
     def _alloc(self, capacity: int) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 
 import esper
 import numpy as np
@@ -11,7 +12,7 @@ from loci_ecs.activity import (
     ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, crossfade_weights,
 )
 
-__all__ = ["ActivitySystem", "activity_columns", "activity_leaves"]
+__all__ = ["ActivitySet", "ActivitySystem", "activity_columns", "activity_leaves"]
 
 _ACTIVITY_PATH = re.compile(r" at root\.children\[(\d+)\]")
 
@@ -45,12 +46,32 @@ def activity_leaves(template, n_activities: int) -> list[tuple[np.ndarray, np.nd
     return out
 
 
+@dataclass(frozen=True)
+class ActivitySet:
+    """What a bank built from a script knows about its activities, derived once from the template.
+
+    names : activity names in blend order; fade_ms : name -> crossfade into it (ms)
+    cols : parameter columns of the crossfade, or None for a one-activity script
+    leaves : per activity, (leaf indices, sequence indices) to restart on a switch
+    """
+
+    names: tuple[str, ...]
+    fade_ms: dict
+    cols: tuple[int, int, int, int, int, int] | None
+    leaves: list
+
+    @classmethod
+    def for_template(cls, template, names, fade_ms) -> "ActivitySet":
+        names = tuple(names)
+        return cls(names, dict(fade_ms), activity_columns(template), activity_leaves(template, len(names)))
+
+
 class ActivitySystem(esper.Processor):
     def __init__(self, sim):
         self.sim = sim
 
     def process(self, dt: float) -> None:
         for bank in self.sim.banks:
-            cols = bank.activity_cols
+            cols = bank.activities.cols if bank.activities is not None else None
             if cols is not None and bank.n:
                 crossfade_weights(bank.state.params, bank.n, *cols, float(dt))

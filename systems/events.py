@@ -1,7 +1,7 @@
 """AnimEventSystem: detect crossed clip markers for every bank and dispatch them in batches.
 
 Detection is one kernel call per bank (:func:`loci_ecs.events.find_crossings`, whose docstring
-states the exact firing rules). Delivery is one :class:`EventBatch` per event name per step,
+states the exact firing rules). Delivery is one :class:`EventBatch` per event name per bank per step,
 through esper's own event registry (``esper.set_handler(name, fn)`` works, and so does
 ``sim.on_event``). Batches carry entity ids, not rows, so a handler may despawn actors freely.
 """
@@ -105,9 +105,9 @@ class AnimEventSystem(esper.Processor):
                 continue
             self.fired += found
             rows = self.out_row[:found]
-            marker = self.out_marker[:found].copy()
+            marker = self.out_marker[:found]  # views: the per-name selections below copy
             entity = bank.entity[rows]
-            time = self.out_time[:found].copy()
+            time = self.out_time[:found]
             name_id = bank.library.marker_name_id[marker]
             for nid in np.unique(name_id):
                 sel = name_id == nid

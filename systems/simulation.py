@@ -30,7 +30,7 @@ from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
 from loci_ecs.contacts import detect_foot_contacts
 from loci_ecs.motion import ClipLibrary, SampledClip
 from loci_ecs.skeleton import Skeleton
-from systems.activity import activity_columns, activity_leaves
+from systems.activity import ActivitySet
 from systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
 
 __all__ = ["Simulation"]
@@ -215,11 +215,8 @@ class Simulation:
         entity = self.spawn_actor(script.skeleton, tree, position=position, heading=heading, params=params,
                                   tint=tint, clips=script.clips)
         bank = self.actor(entity).bank
-        if not bank.activity_names:
-            bank.activity_names = names
-            bank.activity_cols = activity_columns(bank.template)
-            bank.activity_leaves = activity_leaves(bank.template, len(names))
-            bank.script = script
+        if bank.activities is None:
+            bank.activities = ActivitySet.for_template(bank.template, names, script.fade_ms)
         if activity is not None:
             self.set_activity(entity, activity, fade_ms=0.0)
         return entity
@@ -231,20 +228,19 @@ class Simulation:
         first stage) while the old one fades out where it is; no events fire for that jump."""
         actor = self.actor(entity)
         bank = actor.bank
-        names = bank.activity_names
+        acts = bank.activities
+        names = acts.names if acts is not None else ()
         if name not in names:
             raise KeyError(f"Unknown activity {name!r}; this actor has {list(names)}.")
-        if fade_ms is None:
-            fade_ms = getattr(bank, "script", None).fade_ms.get(name, 0.0) if hasattr(bank, "script") else 0.0
-        fade_ms = float(fade_ms)
+        fade_ms = float(acts.fade_ms.get(name, 0.0) if fade_ms is None else fade_ms)
         if not (math.isfinite(fade_ms) and fade_ms >= 0.0):
             raise ValueError(f"Expected fade_ms >= 0, got {fade_ms!r}.")
-        if bank.activity_cols is None:  # a one-activity script: nothing to switch
+        if acts.cols is None:  # a one-activity script: nothing to switch
             return
         row = actor.index
         t = bank.template
         if restart and self.activity(entity) != name:
-            leaves, seqs = bank.activity_leaves[names.index(name)]
+            leaves, seqs = acts.leaves[names.index(name)]
             bank.state.restart_leaves(row, leaves, seqs)
         current = bank.state.params[row, t.param_slice(ACTIVITY_WEIGHTS)].copy()
         target = np.array([1.0 if n == name else 0.0 for n in names], dtype=np.float32)
@@ -256,13 +252,13 @@ class Simulation:
     def activity(self, entity: int) -> str | None:
         """The activity an actor is in or fading into (None when not spawned from a script)."""
         actor = self.actor(entity)
-        bank = actor.bank
-        if not bank.activity_names:
+        acts = actor.bank.activities
+        if acts is None:
             return None
-        if bank.activity_cols is None:
-            return bank.activity_names[0]
-        target = bank.state.params[actor.index, bank.template.param_slice(ACTIVITY_TO)]
-        return bank.activity_names[int(np.argmax(target))]
+        if acts.cols is None:
+            return acts.names[0]
+        target = actor.bank.state.params[actor.index, actor.bank.template.param_slice(ACTIVITY_TO)]
+        return acts.names[int(np.argmax(target))]
 
     def seek(self, entity: int, time: float, clip: str | None = None) -> None:
         """Move the playheads of an actor's free leaves (those not inside a sequence) to ``time``.

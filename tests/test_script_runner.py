@@ -107,14 +107,14 @@ def test_switching_restarts_the_target_activity(tmp_path):
     for _ in range(90):
         sim.step(1 / 60)  # the tour's clock ran on in the background
     bank = sim.banks[0]
-    leaves, seqs = bank.activity_leaves[1]
+    leaves, seqs = bank.activities.leaves[1]
     assert leaves.size == 2 and seqs.size == 1
     assert bank.state.seq_time[0, seqs[0]] > 1.0
-    walk_time = float(sim.anim(a).playheads[bank.activity_leaves[0][0][0]])
+    walk_time = float(sim.anim(a).playheads[bank.activities.leaves[0][0][0]])
     sim.set_activity(a, "tour")
     assert bank.state.seq_time[0, seqs[0]] == 0.0
     np.testing.assert_allclose(sim.anim(a).playheads[leaves[0]], 0.0)  # the run stage from its start
-    assert float(sim.anim(a).playheads[bank.activity_leaves[0][0][0]]) == walk_time  # walk untouched
+    assert float(sim.anim(a).playheads[bank.activities.leaves[0][0][0]]) == walk_time  # walk untouched
     sim.set_activity(a, "tour", restart=True)  # already there: no restart
     sim.step(0.1)
     t = bank.state.seq_time[0, seqs[0]]
