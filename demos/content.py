@@ -5,8 +5,8 @@
 most common skeleton are loaded and given roles by their file names (``Stand``/``Idle`` -> idle,
 ``Walk`` -> walk, ``Run`` -> run, ``TurnLeft``/``turn-left`` -> turn_left, ...; transitions such
 as ``WalkToRun`` are skipped); a missing role falls back to the closest one present (no idle:
-the slowest clip). Clips with no markers get ``foot_down``/``foot_up`` from foot-contact
-detection, so footstep events work on mocap with no authoring.
+the slowest clip). Clips with no markers get ``foot_down``/``foot_up`` when the simulation
+registers them (``Simulation.add_clips`` runs foot-contact detection), so footsteps need no authoring.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def role_of(name: str) -> str | None:
 
 class Locomotion:
     """skeleton, clips (role -> SampledClip), sources (role -> file or 'procedural'), scale
-    (skeleton height / 1.75 m: 1 for metres, ~100 for centimetres)."""
+    (skeleton size / 1.75 m, size as :func:`loci_ecs.contacts.skeleton_size`: ~1 for metres, ~100 for cm)."""
 
     def __init__(self, skeleton, clips, sources, scale):
         self.skeleton = skeleton
@@ -49,20 +49,13 @@ class Locomotion:
         self.scale = scale
 
 
-def _height(skeleton) -> float:
-    from loci_ecs.fk import local_to_model
-
-    _, pos = local_to_model(skeleton, skeleton.bind_rotations)
-    return float(pos[:, 1].max() - pos[:, 1].min()) or 1.0
-
-
 def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
     if clips_dir is None:
         from loci_ecs.procedural import humanoid, locomotion_clips
 
         skel = humanoid()
         return Locomotion(skel, dict(locomotion_clips(skel)), {r: "procedural" for r in ROLES}, 1.0)
-    from loci_ecs.contacts import detect_foot_contacts
+    from loci_ecs.contacts import skeleton_size
     from loci_ecs.io import BvhError, load_bvh
 
     folder = Path(clips_dir)
@@ -87,10 +80,7 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
     for role, path, mocap in chosen:
         if role in clips:
             continue
-        clip = mocap.clip
-        if not clip.markers:
-            clip.markers = detect_foot_contacts(mocap.skeleton, clip)
-        clips[role] = clip
+        clips[role] = mocap.clip
         sources[role] = str(path)
     fallback = {"idle": ("walk", "run"), "walk": ("run", "idle"), "run": ("walk", "idle"),
                 "turn_left": ("walk", "run"), "turn_right": ("walk", "run")}
@@ -105,4 +95,4 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
         only = next(iter(clips))
         for r in missing:
             clips[r], sources[r] = clips[only], sources[only] + f" (as {r})"
-    return Locomotion(skeleton, clips, sources, _height(skeleton) / 1.75)
+    return Locomotion(skeleton, clips, sources, skeleton_size(skeleton) / 1.75)

@@ -28,13 +28,9 @@ def build(clip_path: Path | None = None, verbose: bool = True):
 
         skeleton = humanoid()
         clips = {"walk": locomotion_clips(skeleton)["walk"]}
-    else:
-        from loci_ecs.contacts import detect_foot_contacts
-
+    else:  # a BVH take has no markers: the simulation detects foot contacts when it registers it
         mocap = loci.load_bvh(clip_path)
-        skeleton, clip = mocap.skeleton, mocap.clip
-        clip.markers = clip.markers or detect_foot_contacts(skeleton, clip)
-        clips = {"walk": clip}
+        skeleton, clips = mocap.skeleton, {"walk": mocap.clip}
 
     sim = loci.Simulation()
     sim.spawn_actor(skeleton, Tree(Clip("walk")), clips=clips)
