@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from loci_ecs.errors import LociLookupError
 from loci_ecs.events import MarkerTable
 from loci_ecs.rootmotion import RootTracks
 
@@ -47,7 +48,7 @@ _FIELDS: dict[str, tuple[Any, Any]] = {
 }
 
 
-class StaleHandleError(LookupError):
+class StaleHandleError(LociLookupError):
     """A component handle was used after its actor was despawned."""
 
 

@@ -76,7 +76,7 @@ def test_bad_files_raise_bvh_error_with_place(name):
     assert isinstance(err, ValueError)
     assert (err.line, err.column) == (line, col), str(err)
     assert message in str(err)
-    assert str(err).startswith(f"line {line}, column {col}: ")
+    assert str(err).startswith(f"<input>:{line}:{col}: ")
 
 
 def test_error_names_the_path(tmp_path):
@@ -85,7 +85,7 @@ def test_error_names_the_path(tmp_path):
     with pytest.raises(BvhError) as info:
         load_bvh(p)
     assert info.value.path == str(p)
-    assert str(info.value) == f"{p}: line 3, column 3: expected '{{' after ROOT name, found 'OFFSET'"
+    assert str(info.value) == f"{p}:3:3: expected '{{' after ROOT name, found 'OFFSET'"
     with pytest.raises(BvhError) as info:
         load_bvh(tmp_path / "missing.bvh")
     assert "cannot read file" in str(info.value) and info.value.line is None
@@ -277,4 +277,4 @@ def test_info_command(capsys, tmp_path):
     assert "frames: 2" in out and "ZXY x1" in out and "XYZ x1" in out and "  Chest" in out and "warnings: 1" in out
     p.write_text("HIERARCHY\nROOT Hips\n  OFFSET 0 0 0\n")
     assert info.run(parser.parse_args([str(p)])) == 1
-    assert "line 3, column 3: expected '{'" in capsys.readouterr().err
+    assert "a.bvh:3:3: expected '{'" in capsys.readouterr().err

@@ -43,7 +43,7 @@ def test_info_reports_a_broken_file(tmp_path, capsys):
     assert main(["info", str(bad)]) == 1
     captured = capsys.readouterr()
     message = captured.err + captured.out
-    assert "bad.bvh" in message and "line 5, column 1" in message and "OFFSET Z" in message, message
+    assert "bad.bvh" in message and "bad.bvh:5:1:" in message and "OFFSET Z" in message, message
 
 
 def test_crowd_falls_back_to_simulation_when_no_renderer_starts(monkeypatch, capsys):

@@ -42,6 +42,7 @@ from loci_ecs.kernels.animtree import (
 from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, blend_group, blend_group_parallel,
 )
+from loci_ecs.errors import LociValueError
 from loci_ecs.threads import parallel_rows
 
 __all__ = ["TreeError", "Template", "AnimState", "compile_tree", "evaluate"]
@@ -50,8 +51,20 @@ _KIND_NAMES = {Clip: "Clip", Blend: "Blend", BlendSpace1D: "BlendSpace1D", Mask:
                Sequence: "Sequence", TimeScale: "TimeScale"}
 
 
-class TreeError(ValueError):
-    """An anim-tree that cannot be compiled; the message names the offending node."""
+class TreeError(LociValueError):
+    """An anim-tree that cannot be compiled.
+
+    node_path : str or None
+        Where the failing node sits in the tree, e.g. ``"root.children[1].children[0]"``
+        (None for problems with the tree as a whole, such as its parameter table).
+    node_kind : str or None
+        The failing node's kind (``"Blend"``, ``"Clip"``, ...).
+    """
+
+    def __init__(self, message: str, node_path: str | None = None, node_kind: str | None = None):
+        self.node_path = node_path
+        self.node_kind = node_kind
+        super().__init__(message)
 
 
 def _label(node: Any, path: str) -> str:

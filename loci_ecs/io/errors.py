@@ -2,21 +2,24 @@
 
 Every failure while reading a BVH or ASF/AMC file is one of these, never a bare ``IndexError`` or
 ``UnicodeDecodeError``. ``line`` and ``column`` are 1-based; either is None when the failure is
-not about a place in the text (a file that cannot be opened).
+not about a place in the text (a file that cannot be opened). They render as
+``path:line:column: message``, like every :class:`~loci_ecs.errors.LocatedError`.
 """
 
 from __future__ import annotations
 
+from loci_ecs.errors import LocatedError
+
 __all__ = ["MocapFileError", "BvhError", "AsfAmcError"]
 
 
-class MocapFileError(ValueError):
+class MocapFileError(LocatedError):
     """A motion-capture file could not be read.
 
     Attributes
     ----------
     reason : str
-        What was expected and what was found, without the location prefix.
+        What was expected and what was found, without the location prefix (same as ``message``).
     line, column : int or None
         1-based position of the offending token.
     path : str or None
@@ -24,28 +27,17 @@ class MocapFileError(ValueError):
     """
 
     def __init__(self, reason: str, line: int | None = None, column: int | None = None, path: str | None = None):
-        self.reason = reason
-        self.line = line
-        self.column = column
-        self.path = None if path is None else str(path)
-        super().__init__(self._format())
+        super().__init__(reason, path, line, column)
 
-    def _format(self) -> str:
-        where = []
-        if self.path is not None:
-            where.append(self.path)
-        if self.line is not None:
-            where.append(f"line {self.line}" + (f", column {self.column}" if self.column is not None else ""))
-        return (": ".join(where) + ": " if where else "") + self.reason
+    @property
+    def reason(self) -> str:
+        return self.message
 
     def with_path(self, path: str | None) -> "MocapFileError":
         """The same error, naming ``path`` (used when a text parse turns out to come from a file)."""
         if path is None or self.path is not None:
             return self
-        return type(self)(self.reason, self.line, self.column, path)
-
-    def __reduce__(self):
-        return (type(self), (self.reason, self.line, self.column, self.path))
+        return self.located(path)
 
 
 class BvhError(MocapFileError):

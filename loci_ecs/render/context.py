@@ -12,10 +12,12 @@ import os
 import sys
 from typing import Any
 
+from loci_ecs.errors import LociValueError
+
 __all__ = ["RenderError", "display_available", "resolve_mode", "create_window"]
 
 
-class RenderError(ValueError):
+class RenderError(LociValueError):
     """The renderer cannot do what was asked (no GL context, bad mode, bad inputs)."""
 
 

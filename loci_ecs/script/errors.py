@@ -8,6 +8,8 @@ Lines and columns are 1-based; either is None where it is not known.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LocatedError, format_location
+
 from pathlib import Path
 from typing import Sequence
 
@@ -17,7 +19,7 @@ __all__ = [
 ]
 
 
-class ScriptError(ValueError):
+class ScriptError(LocatedError):
     """A problem in an actor script, located in its file.
 
     message : str
@@ -28,28 +30,8 @@ class ScriptError(ValueError):
         1-based position of the offending element, attribute or character.
     """
 
-    def __init__(self, message: str, path: str | Path | None = None, line: int | None = None,
-                 column: int | None = None):
-        self.message = str(message)
-        self.path = None if path is None else str(path)
-        self.line = None if line is None else int(line)
-        self.column = None if column is None else int(column)
-        super().__init__(self._render())
-
     def _render(self) -> str:
-        where = [self.path or "<script>"]
-        if self.line is not None:
-            where.append(str(self.line))
-            if self.column is not None:
-                where.append(str(self.column))
-        return f"{':'.join(where)}: {self.message}"
-
-    def located(self, path: str | Path | None, line: int | None, column: int | None = None) -> "ScriptError":
-        """A copy of this error (same class and extra fields) placed at ``path:line:column``."""
-        err = self.__class__.__new__(self.__class__)
-        err.__dict__.update(self.__dict__)
-        ScriptError.__init__(err, self.message, path, line, column)
-        return err
+        return f"{format_location(self.path or '<script>', self.line, self.column)}: {self.message}"
 
 
 class ScriptSyntaxError(ScriptError):
