@@ -24,7 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from loci_ecs.fk import local_to_model  # noqa: E402
 from loci_ecs.skeleton import BonePose, SkeletonBuilder  # noqa: E402
-from systems.render import Renderer  # noqa: E402
+from loci_ecs.systems.render import Renderer  # noqa: E402
 
 
 def _fallback_walk():

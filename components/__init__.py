@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from components.bank import ActorBank, Row, StaleHandleError
+from loci_ecs.components.bank import ActorBank, Row, StaleHandleError
 
 __all__ = ["ActorBank", "Row", "StaleHandleError", "Actor", "Pose", "Velocity", "AnimTree", "Transform"]
 

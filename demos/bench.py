@@ -28,7 +28,7 @@ def build_b1(n_actors: int, seed: int = 0):
     """A Simulation holding the B1 workload with ``n_actors`` actors."""
     from loci_ecs.animtree import Blend, Clip, Tree
     from loci_ecs.procedural import humanoid, make_cycle
-    from systems.simulation import Simulation
+    from loci_ecs.systems.simulation import Simulation
 
     skel = humanoid()
     clips = {

@@ -12,14 +12,14 @@ import sys
 
 # subcommand -> (module, one-line help)
 COMMANDS = {
-    "info": ("demos.info", "print a BVH or ASF/AMC file's skeleton, frames, rate, channel orders and warnings"),
-    "play": ("demos.play", "play a BVH file (window, or PNG frames when headless)"),
-    "crowd": ("demos.crowd", "run the crowd demo (procedural humanoids blending idle/walk/run/turns)"),
-    "bench": ("demos.bench", "run the B1 crowd-frame benchmark through the real Simulation"),
-    "script": ("demos.script", "run an XML animation script (hot reload)"),
-    "montage": ("demos.montage", "the seed's XML montage (procedural clips, or --clips DIR for the seed files)"),
-    "prototype": ("demos.prototype", "a keyboard-controlled character (WASD, Shift, Space to jump)"),
-    "events": ("demos.events", "the minimal anim-event subscriber"),
+    "info": ("loci_ecs.demos.info", "print a BVH or ASF/AMC file's skeleton, frames, rate, channel orders and warnings"),
+    "play": ("loci_ecs.demos.play", "play a BVH file (window, or PNG frames when headless)"),
+    "crowd": ("loci_ecs.demos.crowd", "run the crowd demo (procedural humanoids blending idle/walk/run/turns)"),
+    "bench": ("loci_ecs.demos.bench", "run the B1 crowd-frame benchmark through the real Simulation"),
+    "script": ("loci_ecs.demos.script", "run an XML animation script (hot reload)"),
+    "montage": ("loci_ecs.demos.montage", "the seed's XML montage (procedural clips, or --clips DIR for the seed files)"),
+    "prototype": ("loci_ecs.demos.prototype", "a keyboard-controlled character (WASD, Shift, Space to jump)"),
+    "events": ("loci_ecs.demos.events", "the minimal anim-event subscriber"),
 }
 
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from demos.options import add_render_options, headless_choice
-from demos.sound import beeper
+from loci_ecs.demos.options import add_render_options, headless_choice
+from loci_ecs.demos.sound import beeper
 
 __all__ = ["Crowd", "build_crowd", "add_arguments", "run"]
 
@@ -41,8 +41,8 @@ class Crowd:
 
     def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None, clips_dir=None,
                  sound: bool = False):
-        from demos.content import locomotion
-        from systems.simulation import Simulation
+        from loci_ecs.demos.content import locomotion
+        from loci_ecs.systems.simulation import Simulation
 
         self.rng = np.random.default_rng(seed)
         content = locomotion(clips_dir)
@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     frames = max(1, int(round(args.seconds * args.fps)))
     if not args.no_render:
         try:
-            from systems.viewer import run_scene
+            from loci_ecs.systems.viewer import run_scene
         except ImportError as exc:  # renderer not available in this install
             print(f"crowd: rendering unavailable ({exc}); simulating only", file=sys.stderr)
         else:

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import loci_ecs as loci
-from demos.options import add_render_options, headless_choice
+from loci_ecs.demos.options import add_render_options, headless_choice
 from loci_ecs.animtree import Clip, Tree
 
 __all__ = ["build", "add_arguments", "run", "main"]
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
             sim.step(dt)
         rc = 0
     else:
-        from systems.viewer import run_scene
+        from loci_ecs.systems.viewer import run_scene
 
         rc = run_scene(sim, frames=frames, dt=dt, headless=headless_choice(args), out_dir=args.out,
                        every=args.every, title="events", follow=0)

@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from demos import script as script_demo
+from loci_ecs.demos import script as script_demo
 
 __all__ = ["add_arguments", "run", "main"]
 

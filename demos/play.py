@@ -50,7 +50,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from systems.render import Renderer, RenderError, Viewer
+    from loci_ecs.systems.render import Renderer, RenderError, Viewer
 
     if not Path(args.file).is_file():
         print(f"loci-ecs play: no such file: {args.file}", file=sys.stderr)

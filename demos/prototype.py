@@ -17,8 +17,8 @@ import sys
 
 import numpy as np
 
-from demos.options import add_render_options
-from demos.sound import beeper
+from loci_ecs.demos.options import add_render_options
+from loci_ecs.demos.sound import beeper
 
 __all__ = ["Prototype", "jump_clip", "add_arguments", "run", "main"]
 
@@ -68,7 +68,7 @@ class Prototype:
     def __init__(self, sound: bool = False, verbose: bool = True):
         from loci_ecs.animtree import Additive, Blend, BlendSpace1D, Clip, Tree
         from loci_ecs.procedural import humanoid, locomotion_clips
-        from systems.simulation import Simulation
+        from loci_ecs.systems.simulation import Simulation
 
         self.skeleton = humanoid()
         clips = dict(locomotion_clips(self.skeleton))
@@ -169,8 +169,8 @@ def run(args: argparse.Namespace) -> int:
         for _ in range(frames):
             proto.scripted_step(dt)
         return 0
-    from systems.render import display_available
-    from systems.viewer import run_scene
+    from loci_ecs.systems.render import display_available
+    from loci_ecs.systems.viewer import run_scene
 
     window = args.window or (not args.headless and display_available())
     step = proto.step if window else proto.scripted_step

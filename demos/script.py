@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from demos.options import add_render_options, headless_choice
+from loci_ecs.demos.options import add_render_options, headless_choice
 
 __all__ = ["ScriptRunner", "add_arguments", "run"]
 
@@ -23,7 +23,7 @@ class ScriptRunner:
     def __init__(self, path: str | Path, search_paths=(), actors: int = 1, spacing: float = 2.5,
                  activity: str | None = None, cycle: float = 0.0, stream=sys.stderr):
         from loci_ecs.script import ScriptWatcher
-        from systems.simulation import Simulation
+        from loci_ecs.systems.simulation import Simulation
 
         self.watcher = ScriptWatcher(path, search_paths=tuple(search_paths), stream=stream)
         self.script = self.watcher.poll()
@@ -99,7 +99,7 @@ def run(args: argparse.Namespace, title: str = "loci-ecs script") -> int:
         print(f"{title}: {runner.sim.frame} frames, reloads {runner.watcher.reloads}, events {runner.events}")
 
     if not args.no_render:
-        from systems.viewer import run_scene
+        from loci_ecs.systems.viewer import run_scene
 
         return run_scene(runner.sim, step=runner.step, frames=frames, dt=dt, headless=headless_choice(args),
                          out_dir=args.out,

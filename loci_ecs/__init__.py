@@ -26,7 +26,7 @@ _LAZY = {
     "load_asf_amc": "loci_ecs.io",
     "AsfAmcError": "loci_ecs.io",
     "Mocap": "loci_ecs.io",
-    "Simulation": "systems.simulation",
+    "Simulation": "loci_ecs.systems.simulation",
 }
 
 __all__ = [

@@ -13,9 +13,9 @@ esper runs processors by descending priority; priorities are derived from this o
 
 from __future__ import annotations
 
-from systems.activity import ActivitySystem
-from systems.animation import BlendingSystem, PoseSystem, RootMotionSystem, SamplingSystem
-from systems.events import AnimEventSystem
+from loci_ecs.systems.activity import ActivitySystem
+from loci_ecs.systems.animation import BlendingSystem, PoseSystem, RootMotionSystem, SamplingSystem
+from loci_ecs.systems.events import AnimEventSystem
 
 __all__ = ["PIPELINE", "priority_of"]
 

@@ -23,15 +23,15 @@ from typing import Any, Callable, Iterator, Mapping
 import esper
 import numpy as np
 
-from components import Actor, ActorBank, AnimTree, Pose, Transform, Velocity
+from loci_ecs.components import Actor, ActorBank, AnimTree, Pose, Transform, Velocity
 from loci_ecs.activity import ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, activity_tree
 from loci_ecs.animtree import Tree, compile_tree
 from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
 from loci_ecs.contacts import detect_foot_contacts
 from loci_ecs.motion import ClipLibrary, SampledClip
 from loci_ecs.skeleton import Skeleton
-from systems.activity import ActivitySet
-from systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
+from loci_ecs.systems.activity import ActivitySet
+from loci_ecs.systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
 
 __all__ = ["Simulation"]
 

@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from systems.render import Viewer, run_scene
+from loci_ecs.systems.render import Viewer, run_scene
 
 __all__ = ["run_scene", "Viewer"]

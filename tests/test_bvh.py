@@ -267,7 +267,7 @@ def test_duplicate_names_are_renamed():
 
 
 def test_info_command(capsys, tmp_path):
-    from demos import info
+    from loci_ecs.demos import info
     p = tmp_path / "a.bvh"
     p.write_text(TWO_JOINT.replace("Frames:\t3", "Frames:\t2"))
     parser = __import__("argparse").ArgumentParser()

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from demos.cli import COMMANDS, main
+from loci_ecs.demos.cli import COMMANDS, main
 
 
 def test_help_lists_every_command(capsys):
@@ -47,7 +47,7 @@ def test_info_reports_a_broken_file(tmp_path, capsys):
 
 
 def test_crowd_falls_back_to_simulation_when_no_renderer_starts(monkeypatch, capsys):
-    import systems.render as render
+    import loci_ecs.systems.render as render
 
     def broken(*args, **kwargs):
         raise render.RenderError("no EGL here (test)")

@@ -13,7 +13,7 @@ pytestmark = pytest.mark.gl
 
 @pytest.fixture(scope="module")
 def egl():
-    from systems.render import RenderError, Renderer
+    from loci_ecs.systems.render import RenderError, Renderer
 
     try:
         Renderer(64, 64, "headless").close()
@@ -53,7 +53,7 @@ def _last_png(folder: Path) -> Path:
 def test_demo_runs_headless_and_draws_bones(egl, tmp_path, name, argv):
     import importlib
 
-    module = importlib.import_module(f"demos.{name}")
+    module = importlib.import_module(f"loci_ecs.demos.{name}")
     args = _args(module, argv + ["--out", str(tmp_path)])
     assert module.run(args) == 0
     png = _last_png(tmp_path)
@@ -62,8 +62,8 @@ def test_demo_runs_headless_and_draws_bones(egl, tmp_path, name, argv):
 
 def test_bone_pixel_check_can_fail(egl, tmp_path):
     """An empty scene through the same path has no bone pixels (so the check above means something)."""
-    from systems.simulation import Simulation
-    from systems.viewer import run_scene
+    from loci_ecs.systems.simulation import Simulation
+    from loci_ecs.systems.viewer import run_scene
 
     sim = Simulation()
     assert run_scene(sim, frames=2, headless=True, out_dir=tmp_path, size=(320, 180)) == 0
@@ -71,7 +71,7 @@ def test_bone_pixel_check_can_fail(egl, tmp_path):
 
 
 def test_montage_with_the_seed_files(egl, tmp_path, bvh_dir):
-    from demos import montage
+    from loci_ecs.demos import montage
 
     female = tmp_path / "clips" / "female"
     female.mkdir(parents=True)

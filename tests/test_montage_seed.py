@@ -29,7 +29,7 @@ def clip_dir(bvh_dir, tmp_path_factory):
 
 def run_montage(script_path, clip_dir, loops=1.15):
     from loci_ecs.script import load_script
-    from systems.simulation import Simulation
+    from loci_ecs.systems.simulation import Simulation
 
     script = load_script(script_path, search_paths=[clip_dir])
     sim = Simulation()

@@ -283,7 +283,7 @@ class _FakeBank:
 def test_render_system_draws_live_rows_of_every_bank(renderer):
     import esper
 
-    from systems.render import RenderSystem
+    from loci_ecs.systems.render import RenderSystem
 
     renderer.floor = renderer.reflection = False
     skel = _figure()
@@ -305,7 +305,7 @@ def test_render_system_draws_live_rows_of_every_bank(renderer):
 
 def test_play_demo_writes_frames(renderer, bvh_dir, tmp_path):
     pytest.importorskip("loci_ecs.io.bvh")
-    from demos.cli import main
+    from loci_ecs.demos.cli import main
 
     out = tmp_path / "frames"
     rc = main(["play", str(bvh_dir / "accad_Female1_B03_Walk1.bvh"), "--headless", "--frames", "2",
@@ -321,7 +321,7 @@ def test_play_demo_writes_frames(renderer, bvh_dir, tmp_path):
 
 
 def test_run_scene_headless_writes_frames(_session_renderer, tmp_path):
-    from systems.render import run_scene
+    from loci_ecs.systems.render import run_scene
 
     skel = _figure()
 

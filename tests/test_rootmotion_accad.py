@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from loci_ecs.animtree import Blend, Clip, Tree
-from systems.simulation import Simulation
+from loci_ecs.systems.simulation import Simulation
 
 
 def _heading_scipy(q):

@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 
-from demos.script import ScriptRunner
+from loci_ecs.demos.script import ScriptRunner
 
 SCRIPT = """<actor>
   <activities default="a" fade="200">
@@ -69,7 +69,7 @@ def test_cycle_switches_activities_with_a_fade(tmp_path):
 def test_set_activity_crossfades_linearly_over_the_fade(tmp_path):
     from loci_ecs.activity import ACTIVITY_WEIGHTS
     from loci_ecs.script import load_script
-    from systems.simulation import Simulation
+    from loci_ecs.systems.simulation import Simulation
 
     path = tmp_path / "actor.xml"
     _write(path, SCRIPT.format(speed="1"), 1_000_000)
@@ -93,7 +93,7 @@ def test_set_activity_crossfades_linearly_over_the_fade(tmp_path):
 
 def test_switching_restarts_the_target_activity(tmp_path):
     from loci_ecs.script import load_script
-    from systems.simulation import Simulation
+    from loci_ecs.systems.simulation import Simulation
 
     path = tmp_path / "actor.xml"
     path.write_text("""<actor><activities default="walk">

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from _reference import brute
-from components import StaleHandleError
+from loci_ecs.components import StaleHandleError
 from loci_ecs.animtree import Blend, Clip, Tree
 from loci_ecs.procedural import humanoid, locomotion_clips
-from systems.simulation import Simulation
+from loci_ecs.systems.simulation import Simulation
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import pytest
 
 from loci_ecs.animtree import Blend, BlendSpace1D, Clip, Tree
 from loci_ecs.procedural import humanoid, locomotion_clips
-from systems.simulation import Simulation
+from loci_ecs.systems.simulation import Simulation
 
 
 def _rss_bytes() -> int:

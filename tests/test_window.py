@@ -33,8 +33,8 @@ def test_crowd_viewer_runs_in_a_window(xvfb):
     # a child process: pyglet chooses window vs headless once per process, at import
     code = textwrap.dedent("""
         import sys
-        from demos.crowd import build_crowd
-        from systems.viewer import run_scene
+        from loci_ecs.demos.crowd import build_crowd
+        from loci_ecs.systems.viewer import run_scene
         crowd = build_crowd(12)
         seen = {}
         def setup(renderer):
