@@ -16,6 +16,11 @@ Per-actor arrays (first axis = row, capacity ``cap``; B = bones, L = leaves):
     yaw_rate (cap,) f32, world_pos32 (cap, 3) f32 / world_yaw32 (cap,) f32 (kernel copies),
     tints (cap, 3) f32, entity (cap,) i64, root_delta (cap, 3) f64 (root-motion scratch), plus the
     template's AnimState rows.
+
+User fields (``Simulation.add_field``) live in ``bank.fields[name]``, shape (cap, *field.shape):
+they grow and swap-remove with every other row array, and ``bank.field(name)`` is the live view
+``[:n]``. Parameters have the same batched access: ``bank.params["speed"]`` is the view (n,) (or
+(n, width) for a vector parameter) into the anim-tree state.
 """
 
 from __future__ import annotations
@@ -24,11 +29,11 @@ from typing import Any
 
 import numpy as np
 
-from loci_ecs.errors import LociLookupError
+from loci_ecs.errors import LociKeyError, LociLookupError, LociValueError
 from loci_ecs.events import MarkerTable
 from loci_ecs.rootmotion import RootTracks
 
-__all__ = ["ActorBank", "Row", "StaleHandleError"]
+__all__ = ["ActorBank", "FieldSpec", "ParamViews", "Row", "StaleHandleError"]
 
 # name -> (per-row shape as a function of (n_bones,), dtype)
 _FIELDS: dict[str, tuple[Any, Any]] = {
@@ -46,6 +51,70 @@ _FIELDS: dict[str, tuple[Any, Any]] = {
     "entity": (lambda b: (), np.int64),
     "root_delta": (lambda b: (3,), np.float64),
 }
+
+
+class FieldSpec:
+    """A per-actor user field: its name, per-actor shape, dtype and the value new actors start with."""
+
+    __slots__ = ("name", "shape", "dtype", "default")
+
+    def __init__(self, name: str, shape: tuple[int, ...], dtype: Any, default: Any):
+        self.name = name
+        self.shape = tuple(int(d) for d in shape)
+        self.dtype = np.dtype(dtype)
+        self.default = np.broadcast_to(np.asarray(default, dtype=self.dtype), self.shape).copy()
+
+    def __repr__(self) -> str:
+        return f"FieldSpec({self.name!r}, shape={self.shape}, dtype={self.dtype.name})"
+
+    def coerce(self, values: Any, count: int, where: str) -> np.ndarray:
+        """``values`` for ``count`` actors as an array (count, *shape): one value for all, or one per actor.
+
+        Raises LociValueError naming ``where`` and the shapes when they do not fit, and for
+        non-finite floats."""
+        try:
+            v = np.asarray(values, dtype=self.dtype)
+        except (TypeError, ValueError) as exc:
+            raise LociValueError(f"{where}: field {self.name!r} expects {self.dtype.name} values, got {values!r} "
+                                 f"({exc}).") from None
+        if v.shape == self.shape:
+            v = np.broadcast_to(v, (count,) + self.shape)
+        if v.shape != (count,) + self.shape:
+            raise LociValueError(f"{where}: expected field {self.name!r} values of shape {self.shape} (one for all) or "
+                                 f"{(count,) + self.shape} (one per actor), got {v.shape}.")
+        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+            raise LociValueError(f"{where}: field {self.name!r} values must be finite.")
+        return v
+
+
+class ParamViews:
+    """Batched access to a bank's anim-tree parameters: ``views["speed"]`` is the live view of
+    rows [0, n), shape (n,) for a scalar parameter and (n, width) for a vector one (writable)."""
+
+    __slots__ = ("_bank",)
+
+    def __init__(self, bank: "ActorBank"):
+        self._bank = bank
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        cols = self._bank._param_columns(name)
+        block = self._bank.state.params[: self._bank.n, cols]
+        return block[:, 0] if cols.stop - cols.start == 1 else block
+
+    def __setitem__(self, name: str, values: Any) -> None:
+        self._bank.set_param_rows(np.arange(self._bank.n), name, values)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._bank.template.param_names
+
+    def __iter__(self):
+        return iter(self._bank.template.param_names)
+
+    def __len__(self) -> int:
+        return len(self._bank.template.param_names)
+
+    def keys(self) -> tuple[str, ...]:
+        return tuple(self._bank.template.param_names)
 
 
 class StaleHandleError(LociLookupError):
@@ -71,8 +140,10 @@ class Row:
 class ActorBank:
     """SoA storage for all actors that share one anim-tree template."""
 
-    def __init__(self, template: Any, capacity: int = 64):
+    def __init__(self, template: Any, capacity: int = 64, fields: Any = ()):
         self.template = template
+        self.field_specs: dict[str, FieldSpec] = {}
+        self.fields: dict[str, np.ndarray] = {}
         self.library = template.library
         self.skeleton = self.library.skeleton
         self.n = 0
@@ -87,6 +158,24 @@ class ActorBank:
         self.leaf_moves = ~np.asarray(template.leaf_is_delta, dtype=np.bool_)  # additive deltas don't move the root
         self.markers = MarkerTable.from_library(self.library)
         self.activities = None  # an ActivitySet once Simulation.spawn_script fills this bank
+        self.params = ParamViews(self)
+        for spec in fields:
+            self.add_field(spec)
+
+    # -- user fields -----------------------------------------------------------------------
+    def add_field(self, spec: FieldSpec) -> None:
+        """Give every row (live and future) the field ``spec``; live rows take its default."""
+        arr = np.empty((self.capacity,) + spec.shape, dtype=spec.dtype)
+        arr[...] = spec.default
+        self.field_specs[spec.name] = spec
+        self.fields[spec.name] = arr
+
+    def field(self, name: str) -> np.ndarray:
+        """The live view of user field ``name`` over rows [0, n), shape (n, *field.shape)."""
+        try:
+            return self.fields[name][: self.n]
+        except KeyError:
+            raise LociLookupError(f"No field {name!r}; registered fields are {sorted(self.fields)}.") from None
 
     # -- storage -------------------------------------------------------------------------
     def _alloc(self, capacity: int) -> None:
@@ -97,6 +186,11 @@ class ActorBank:
             if old is not None:
                 new[: self.n] = old[: self.n]
             setattr(self, name, new)
+        for name, old in getattr(self, "fields", {}).items():
+            new = np.empty((capacity,) + old.shape[1:], dtype=old.dtype)
+            new[: self.n] = old[: self.n]
+            new[self.n:] = self.field_specs[name].default
+            self.fields[name] = new
         if self.capacity:
             self.state.grow(capacity)
         self.capacity = capacity
@@ -105,6 +199,7 @@ class ActorBank:
         """Bytes of per-actor state: bank arrays plus every AnimState array with a row axis (the
         actor axis is first, or second for stacked per-group scratch such as ``bufs``)."""
         total = sum(getattr(self, name).nbytes for name in _FIELDS) / self.capacity
+        total += sum(arr.nbytes for arr in self.fields.values()) / self.capacity
         for arr in vars(self.state).values():
             if isinstance(arr, np.ndarray) and self.capacity in arr.shape[:2]:
                 total += arr.nbytes / self.capacity
@@ -112,12 +207,13 @@ class ActorBank:
 
     # -- lifecycle -------------------------------------------------------------------------
     def add_many(self, entities: np.ndarray, positions: np.ndarray, headings: np.ndarray, tints: np.ndarray,
-                 params: dict[str, Any] | None) -> list[Row]:
+                 params: dict[str, Any] | None, fields: dict[str, np.ndarray] | None = None) -> list[Row]:
         """Append ``k`` actors in one batch; returns their rows.
 
         entities (k,) int; positions (k, 3); headings (k,); tints (k, 3);
-        params : name -> values of shape (k,) or (k, width), or one value for all.
-        A bad parameter raises before anything is added.
+        params : name -> values of shape (k,) or (k, width), or one value for all;
+        fields : name -> values already coerced to (k, *shape) (see FieldSpec.coerce); the others
+        take their defaults.
         """
         k = int(len(entities))
         while self.n + k > self.capacity:
@@ -137,6 +233,9 @@ class ActorBank:
         self.yaw_rate[lo:hi] = 0.0
         self.local_rotations[lo:hi] = self.skeleton.bind_rotations
         self.root_positions[lo:hi] = self.skeleton.rest_offsets[0]
+        for name, arr in self.fields.items():
+            given = (fields or {}).get(name)
+            arr[lo:hi] = self.field_specs[name].default if given is None else given
         new = [Row(i, int(e)) for i, e in zip(range(lo, hi), entities)]
         self.rows.extend(new)
         return new
@@ -148,6 +247,8 @@ class ActorBank:
         if i != last:
             for name in _FIELDS:
                 arr = getattr(self, name)
+                arr[i] = arr[last]
+            for arr in self.fields.values():
                 arr[i] = arr[last]
             self.state.copy_row(last, i)
             moved = self.rows[last]
@@ -161,7 +262,7 @@ class ActorBank:
         try:
             return self.template.param_slice(name)
         except (KeyError, ValueError) as exc:
-            raise KeyError(f"Unknown parameter {name!r} for this anim-tree ({exc}).") from None
+            raise LociKeyError(f"Unknown parameter {name!r} for this anim-tree ({exc}).") from None
 
     def set_param(self, i: int, name: str, value: Any) -> None:
         """Set one actor's parameter (a float, or ``width`` floats for a vector parameter)."""
@@ -169,9 +270,9 @@ class ActorBank:
         width = cols.stop - cols.start
         v = np.asarray(value, dtype=np.float32).reshape(-1)
         if v.size != width:
-            raise ValueError(f"Expected {width} value(s) for parameter {name!r}, got {v.size}.")
+            raise LociValueError(f"Expected {width} value(s) for parameter {name!r}, got {v.size}.")
         if not np.all(np.isfinite(v)):
-            raise ValueError(f"Parameter {name!r} must be finite, got {value!r}.")
+            raise LociValueError(f"Parameter {name!r} must be finite, got {value!r}.")
         self.state.params[i, cols] = v
 
     def set_param_rows(self, rows: np.ndarray, name: str, values: Any) -> None:
@@ -185,9 +286,9 @@ class ActorBank:
         elif v.shape == (k,) and width == 1:
             v = v.reshape(k, 1)
         if v.shape != (k, width):
-            raise ValueError(f"Expected parameter {name!r} values of shape ({k},) or ({k}, {width}), got {v.shape}.")
+            raise LociValueError(f"Expected parameter {name!r} values of shape ({k},) or ({k}, {width}), got {v.shape}.")
         if not np.all(np.isfinite(v)):
-            raise ValueError(f"Parameter {name!r} must be finite.")
+            raise LociValueError(f"Parameter {name!r} must be finite.")
         self.state.params[rows, cols] = v
 
     def check(self) -> None:

@@ -1,9 +1,11 @@
 """loci-ecs: human-figure animation as an entity-component system.
 
-The core (this package) holds the maths, skeletons, motions, anim-trees and kernels, and never
-imports esper, pyglet, ``components`` or ``systems``. The front door, :class:`Simulation`, lives
-in ``systems`` and is re-exported here lazily, so importing ``loci_ecs`` stays light and the
-import direction stays one-way at import time.
+Everything installs under this one namespace: the core modules (maths, skeletons, motions,
+anim-trees, kernels, io) plus ``loci_ecs.components`` (actor banks and handles),
+``loci_ecs.systems`` (the pipeline and :class:`Simulation`) and ``loci_ecs.demos``. The core never
+imports esper, pyglet, components or systems; the front door, :class:`Simulation`, and the
+extension contract's :class:`BankSystem` are re-exported here lazily, so importing ``loci_ecs``
+stays light and the import direction stays one-way at import time.
 """
 
 from __future__ import annotations
@@ -11,6 +13,9 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from loci_ecs.errors import (
+    LocatedError, LociError, LociKeyError, LociLookupError, LociRuntimeError, LociTypeError, LociValueError,
+)
 from loci_ecs.fk import forward_kinematics, local_to_model
 from loci_ecs.pose import Pose
 from loci_ecs.skeleton import BonePose, Cursor, Hierarchy, Skeleton, SkeletonBuilder, traverse, traverse_with
@@ -27,10 +32,16 @@ _LAZY = {
     "AsfAmcError": "loci_ecs.io",
     "Mocap": "loci_ecs.io",
     "Simulation": "loci_ecs.systems.simulation",
+    "BankSystem": "loci_ecs.systems.base",
+    "SLOT_NAMES": "loci_ecs.systems.pipeline",
+    "StaleHandleError": "loci_ecs.components.bank",
+    "TreeError": "loci_ecs.animtree",
+    "ScriptError": "loci_ecs.script",
 }
 
 __all__ = [
     "BonePose", "Cursor", "Hierarchy", "Pose", "Skeleton", "SkeletonBuilder",
+    "LociError", "LociValueError", "LociTypeError", "LociLookupError", "LociKeyError", "LociRuntimeError", "LocatedError",
     "forward_kinematics", "local_to_model", "traverse", "traverse_with", *_LAZY,
 ]
 

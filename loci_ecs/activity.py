@@ -10,6 +10,7 @@ they are parameters they travel with the actor through swap-removes for free.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociKeyError, LociValueError
 from typing import Mapping
 
 from numba import njit
@@ -34,14 +35,14 @@ def activity_tree(activities: Mapping[str, Tree], default: str) -> tuple[Tree, t
     """
     names = tuple(activities)
     if default not in activities:
-        raise KeyError(f"Default activity {default!r} is not one of {list(names)}.")
+        raise LociKeyError(f"Default activity {default!r} is not one of {list(names)}.")
     if len(names) == 1:
         return activities[default], names
     params: dict = {}
     for name, tree in activities.items():
         for key, value in tree.params.items():
             if key in params and params[key] != value:
-                raise ValueError(f"Activity {name!r} gives parameter {key!r} default {value!r}, "
+                raise LociValueError(f"Activity {name!r} gives parameter {key!r} default {value!r}, "
                                  f"another activity gives {params[key]!r}.")
             params[key] = value
     one_hot = tuple(1.0 if n == default else 0.0 for n in names)

@@ -34,6 +34,7 @@ no such names, the two lowest leaf joints of the bind pose are the feet.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import re
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -89,7 +90,7 @@ def skeleton_size(skeleton: Skeleton) -> float:
     pos = _bind_positions(skeleton)
     size = float(np.max(pos.max(axis=0) - pos.min(axis=0)))
     if not size > 0.0:
-        raise ValueError("Expected a skeleton with some extent; all its joints coincide in the bind pose.")
+        raise LociValueError("Expected a skeleton with some extent; all its joints coincide in the bind pose.")
     return size
 
 
@@ -129,11 +130,11 @@ def _resolve_feet(skeleton: Skeleton, feet: Sequence[Any] | None) -> list[Foot]:
             continue
         group = [item] if isinstance(item, (str, int, np.integer)) else list(item)
         if not group:
-            raise ValueError("Expected each entry of `feet` to name at least one bone, got an empty group.")
+            raise LociValueError("Expected each entry of `feet` to name at least one bone, got an empty group.")
         idx = tuple(skeleton.index(b) if isinstance(b, str) else int(b) for b in group)
         for i in idx:
             if not 0 <= i < skeleton.n_bones:
-                raise ValueError(f"Expected bone indices in [0, {skeleton.n_bones}), got {i}.")
+                raise LociValueError(f"Expected bone indices in [0, {skeleton.n_bones}), got {i}.")
         out.append(Foot(skeleton.names[idx[0]], idx, _side(skeleton.names[idx[0]])))
     return out
 
@@ -177,15 +178,15 @@ def foot_contacts(
     """
     rot = np.asarray(clip.rotations)
     if rot.ndim != 3 or rot.shape[1:] != (skeleton.n_bones, 4):
-        raise ValueError(f"Expected clip rotations of shape (n_frames, {skeleton.n_bones}, 4), got {rot.shape}.")
+        raise LociValueError(f"Expected clip rotations of shape (n_frames, {skeleton.n_bones}, 4), got {rot.shape}.")
     found = _resolve_feet(skeleton, feet)
     if not found:
-        raise ValueError("No feet: pass `feet` (bone names) for a skeleton without foot/ankle/toe joints.")
+        raise LociValueError("No feet: pass `feet` (bone names) for a skeleton without foot/ankle/toe joints.")
     size = skeleton_size(skeleton)
     h_thr = 0.025 * size if height_threshold is None else float(height_threshold)
     v_thr = 0.3 * size if speed_threshold is None else float(speed_threshold)
     if not (h_thr > 0.0 and v_thr > 0.0):
-        raise ValueError(f"Expected positive thresholds, got height {h_thr!r} and speed {v_thr!r}.")
+        raise LociValueError(f"Expected positive thresholds, got height {h_thr!r} and speed {v_thr!r}.")
     ft = float(clip.frame_time)
     n = rot.shape[0]
     joints = sorted({j for f in found for j in f.joints})

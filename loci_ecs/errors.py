@@ -10,7 +10,8 @@ ValueError`` keeps working for code that does not know this package:
     │   │   └── ScriptError -> ScriptSyntaxError, ...                (loci_ecs.script)
     │   └── TreeError (.node_path)                                   (loci_ecs.animtree)
     ├── LociTypeError (TypeError)          an argument of the wrong kind
-    ├── LociLookupError (LookupError)      unknown names; StaleHandleError (despawned actor)
+    ├── LociLookupError (LookupError)      StaleHandleError (despawned actor)
+    │   └── LociKeyError (KeyError)        an unknown name: parameter, field, activity, entity
     └── LociRuntimeError (RuntimeError)    wrong state: a closed simulation, no GL context
 
 Located errors all render as ``path:line:column: message`` (parts that are unknown are left
@@ -23,7 +24,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = [
-    "LociError", "LociValueError", "LociTypeError", "LociLookupError", "LociRuntimeError", "LocatedError",
+    "LociError", "LociValueError", "LociTypeError", "LociLookupError", "LociKeyError", "LociRuntimeError", "LocatedError",
     "format_location",
 ]
 
@@ -45,6 +46,10 @@ class LociLookupError(LociError, LookupError):
 
     def __str__(self) -> str:  # KeyError-style repr quoting is not wanted here
         return str(self.args[0]) if self.args else ""
+
+
+class LociKeyError(LociLookupError, KeyError):
+    """An unknown name (parameter, field, activity, clip, entity id)."""
 
 
 class LociRuntimeError(LociError, RuntimeError):

@@ -10,6 +10,7 @@ Functions take an optional ``out`` where a caller may want to reuse a buffer.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import numpy as np
 
 __all__ = [
@@ -42,7 +43,7 @@ _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
 
 def _check_last(name: str, a: np.ndarray, n: int) -> None:
     if a.shape[-1:] != (n,):
-        raise ValueError(f"Expected `{name}` to have shape (..., {n}), got {a.shape}.")
+        raise LociValueError(f"Expected `{name}` to have shape (..., {n}), got {a.shape}.")
 
 
 def quat_identity(shape: tuple[int, ...] = (), dtype=np.float64) -> np.ndarray:
@@ -206,7 +207,7 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     """
     m = np.asarray(m, dtype=np.float64)
     if m.shape[-2:] != (3, 3):
-        raise ValueError(f"Expected `m` to have shape (..., 3, 3), got {m.shape}.")
+        raise LociValueError(f"Expected `m` to have shape (..., 3, 3), got {m.shape}.")
     m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
     tr = m00 + m11 + m22
     cand = np.stack([m00, m11, m22, tr], axis=-1)
@@ -234,7 +235,7 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
 def _check_order(order: str) -> str:
     o = order.upper()
     if o not in EULER_ORDERS:
-        raise ValueError(f"Expected an Euler order in {EULER_ORDERS}, got {order!r}.")
+        raise LociValueError(f"Expected an Euler order in {EULER_ORDERS}, got {order!r}.")
     return o
 
 

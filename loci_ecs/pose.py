@@ -8,6 +8,7 @@ their own per-bone data as named channels at run time.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociKeyError, LociValueError
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -38,16 +39,16 @@ class Pose:
         self.skeleton = skeleton
         self.root_position = np.array(skeleton.rest_offsets[0] if root_position is None else root_position, dtype=np.float64)
         if self.root_position.shape != (3,):
-            raise ValueError(f"Expected `root_position` to have shape (3,), got {self.root_position.shape}.")
+            raise LociValueError(f"Expected `root_position` to have shape (3,), got {self.root_position.shape}.")
         rot = skeleton.bind_rotations if rotations is None else np.asarray(rotations, dtype=np.float64)
         if rot.shape != (n, 4):
-            raise ValueError(f"Expected `rotations` to have shape ({n}, 4), got {rot.shape}.")
+            raise LociValueError(f"Expected `rotations` to have shape ({n}, 4), got {rot.shape}.")
         self.rotations = quat_normalize(rot).copy()
         self.translations = None
         if translations is not None:
             t = np.array(translations, dtype=np.float64)
             if t.shape != (n, 3):
-                raise ValueError(f"Expected `translations` to have shape ({n}, 3), got {t.shape}.")
+                raise LociValueError(f"Expected `translations` to have shape ({n}, 3), got {t.shape}.")
             self.translations = t
         self.channels: dict[str, np.ndarray] = {}
 
@@ -74,9 +75,9 @@ class Pose:
     def add_channel(self, name: str, width: int = 1, dtype=np.float64, fill=0.0) -> np.ndarray:
         """Attach a user channel of shape (n_bones, width) and return it."""
         if name in self.channels:
-            raise ValueError(f"Channel {name!r} already exists on this pose.")
+            raise LociValueError(f"Channel {name!r} already exists on this pose.")
         if int(width) < 1:
-            raise ValueError(f"Expected channel width >= 1, got {width}.")
+            raise LociValueError(f"Expected channel width >= 1, got {width}.")
         arr = np.full((self.skeleton.n_bones, int(width)), fill, dtype=dtype)
         self.channels[name] = arr
         return arr
@@ -85,7 +86,7 @@ class Pose:
         try:
             return self.channels[name]
         except KeyError:
-            raise KeyError(f"No channel {name!r}; this pose has {sorted(self.channels)}.") from None
+            raise LociKeyError(f"No channel {name!r}; this pose has {sorted(self.channels)}.") from None
 
     def copy(self) -> "Pose":
         p = Pose(self.skeleton, self.root_position, self.rotations, self.translations)

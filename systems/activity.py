@@ -5,9 +5,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-import esper
 import numpy as np
 
+from loci_ecs.systems.base import BankSystem
 from loci_ecs.activity import (
     ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, crossfade_weights,
 )
@@ -66,12 +66,10 @@ class ActivitySet:
         return cls(names, dict(fade_ms), activity_columns(template), activity_leaves(template, len(names)))
 
 
-class ActivitySystem(esper.Processor):
-    def __init__(self, sim):
-        self.sim = sim
+class ActivitySystem(BankSystem):
+    """Advances the activity crossfades of banks spawned from scripts."""
 
-    def process(self, dt: float) -> None:
-        for bank in self.sim.banks:
-            cols = bank.activities.cols if bank.activities is not None else None
-            if cols is not None and bank.n:
-                crossfade_weights(bank.state.params, bank.n, *cols, float(dt))
+    def process_bank(self, bank, dt: float) -> None:
+        cols = bank.activities.cols if bank.activities is not None else None
+        if cols is not None:
+            crossfade_weights(bank.state.params, bank.n, *cols, float(dt))

@@ -1,4 +1,4 @@
-"""The animation stages as esper processors: sampling, blending, root motion, pose.
+"""The animation stages as batched systems: playheads, blend, root motion, world pose.
 
 Each is thin: one batched call per bank over rows [0, n). The maths lives in loci_ecs.
 (Anim events have their own module, systems/events.py, because they also dispatch.)
@@ -6,68 +6,53 @@ Each is thin: one batched call per bank over rows [0, n). The maths lives in loc
 
 from __future__ import annotations
 
-import esper
 import numpy as np
 
 from loci_ecs.kernels import local_to_model_kernel, local_to_model_kernel_parallel
 from loci_ecs.rootmotion import integrate_root_motion, root_deltas, root_deltas_parallel
+from loci_ecs.systems.base import BankSystem
 from loci_ecs.threads import parallel_rows
 
-__all__ = ["SamplingSystem", "BlendingSystem", "RootMotionSystem", "PoseSystem"]
+__all__ = ["PlayheadSystem", "BlendSystem", "RootMotionSystem", "WorldPoseSystem"]
 
 
-class _BankSystem(esper.Processor):
-    def __init__(self, sim):
-        self.sim = sim
+class PlayheadSystem(BankSystem):
+    """Advances every leaf's playhead by ``dt`` x its speed and updates the leaf weights."""
+
+    def process_bank(self, bank, dt: float) -> None:
+        bank.template.advance(bank.state, bank.n, dt)
+        bank.template.update_weights(bank.state, bank.n)
 
 
-class SamplingSystem(_BankSystem):
-    """Advances every leaf's playhead by ``dt`` and updates the leaf weights."""
+class BlendSystem(BankSystem):
+    """Samples the active leaves and accumulates their weighted contributions into ONE local pose."""
 
-    def process(self, dt: float) -> None:
-        for bank in self.sim.banks:
-            if bank.n:
-                bank.template.advance(bank.state, bank.n, dt)
-                bank.template.update_weights(bank.state, bank.n)
+    def process_bank(self, bank, dt: float) -> None:
+        bank.template.blend(bank.state, bank.n, bank.local_rotations, bank.root_positions)
 
 
-class BlendingSystem(_BankSystem):
-    """Samples the active leaves and accumulates their weighted contributions into ONE pose."""
-
-    def process(self, dt: float) -> None:
-        for bank in self.sim.banks:
-            if bank.n:
-                bank.template.blend(bank.state, bank.n, bank.local_rotations, bank.root_positions)
-
-
-class RootMotionSystem(_BankSystem):
+class RootMotionSystem(BankSystem):
     """Blends the leaves' root deltas with the pose weights and integrates them into Transform."""
 
-    def process(self, dt: float) -> None:
-        for bank in self.sim.banks:
-            if not bank.n:
-                continue
-            tr = bank.root_tracks
-            t = bank.template
-            s = bank.state
-            kernel = root_deltas_parallel if parallel_rows(bank.n) else root_deltas
-            kernel(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
-                   t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
-            integrate_root_motion(bank.root_delta, float(dt), bank.n, bank.position, bank.heading,
-                                  bank.linear_velocity, bank.yaw_rate)
+    def process_bank(self, bank, dt: float) -> None:
+        tr = bank.root_tracks
+        t = bank.template
+        s = bank.state
+        kernel = root_deltas_parallel if parallel_rows(bank.n) else root_deltas
+        kernel(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
+               t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
+        integrate_root_motion(bank.root_delta, float(dt), bank.n, bank.position, bank.heading,
+                              bank.linear_velocity, bank.yaw_rate)
 
 
-class PoseSystem(_BankSystem):
+class WorldPoseSystem(BankSystem):
     """Local-to-model with the world transform applied: world-space joints for the renderer."""
 
-    def process(self, dt: float) -> None:
-        for bank in self.sim.banks:
-            n = bank.n
-            if not n:
-                continue
-            np.copyto(bank.world_pos32[:n], bank.position[:n], casting="same_kind")
-            np.copyto(bank.world_yaw32[:n], bank.heading[:n], casting="same_kind")
-            kernel = local_to_model_kernel_parallel if parallel_rows(n) else local_to_model_kernel
-            kernel(bank.parents32, bank.rest_offsets32, bank.local_rotations[:n],
-                   bank.root_positions[:n], bank.world_pos32[:n], bank.world_yaw32[:n],
-                   bank.model_rotations[:n], bank.model_positions[:n])
+    def process_bank(self, bank, dt: float) -> None:
+        n = bank.n
+        np.copyto(bank.world_pos32[:n], bank.position[:n], casting="same_kind")
+        np.copyto(bank.world_yaw32[:n], bank.heading[:n], casting="same_kind")
+        kernel = local_to_model_kernel_parallel if parallel_rows(n) else local_to_model_kernel
+        kernel(bank.parents32, bank.rest_offsets32, bank.local_rotations[:n],
+               bank.root_positions[:n], bank.world_pos32[:n], bank.world_yaw32[:n],
+               bank.model_rotations[:n], bank.model_positions[:n])

@@ -15,6 +15,7 @@ import esper
 import numpy as np
 
 from loci_ecs.events import find_crossings
+from loci_ecs.systems.base import BankSystem
 
 __all__ = ["AnimEventSystem", "Event", "EventBatch"]
 
@@ -69,11 +70,10 @@ class EventBatch:
         return dict(zip(ids.tolist(), c.tolist()))
 
 
-class AnimEventSystem(esper.Processor):
+class AnimEventSystem(BankSystem):
     """Finds markers crossed in each leaf's (previous, current] window and dispatches them."""
 
-    def __init__(self, sim, capacity: int = 1024):
-        self.sim = sim
+    def __init__(self, capacity: int = 1024):
         self._alloc(capacity)
         self.dropped = 0
         self.fired = 0

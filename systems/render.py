@@ -6,7 +6,7 @@ rows ``[:n]`` (views, no copies) of its world-space joint rotations, positions a
 re-exports what demos need from the renderer, since demos may not import ``loci_ecs.render``.
 
     renderer = Renderer(1280, 720, mode="auto")
-    sim.add_system(RenderSystem(renderer, sim, zoom=zoom))
+    sim.add_system(RenderSystem(renderer, sim, zoom=zoom), at="render")
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
         print(f"{title}: {err}", file=sys.stderr)
         return 1
     step = step or sim.step
-    sim.add_system(RenderSystem(renderer, sim, zoom=zoom))
+    sim.add_system(RenderSystem(renderer, sim, zoom=zoom), at="render")
     frame_ms: list[float] = []
     try:
         if renderer.mode == "window":

@@ -10,20 +10,32 @@ Each simulation owns a named esper world (so two simulations never collide) hold
 per actor with the components Actor, Pose, Velocity, AnimTree and Transform. Numbers live in
 actor banks (components/bank.py), one bank per anim-tree template; the processors of
 systems/pipeline.py run over the banks in the declared order.
+
+The extension contract (what users and the package's own features build on):
+- ``sim.world`` is the esper world: ``with sim.world: esper.add_component(e, Health())``; during
+  ``sim.step`` every processor and event handler already runs inside it;
+- ``sim.add_field(name, shape, dtype, default)`` gives every actor a user array that moves with
+  it (``fields={...}`` at spawn, ``sim.field(e, name)``, ``bank.field(name)`` for a whole bank);
+- ``sim.params(bank)["speed"]`` is the batched view of a parameter;
+- ``sim.add_system(system, before="playheads" | after="root_motion" | ...)`` places a
+  :class:`~loci_ecs.systems.base.BankSystem` or a plain esper processor by slot name;
+- handlers given to ``sim.on_event`` are held strongly (esper alone holds weak references).
 """
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociKeyError, LociTypeError, LociValueError
 import dataclasses
+import inspect
 import itertools
 import math
-from contextlib import contextmanager
-from typing import Any, Callable, Iterator, Mapping
+import weakref
+from typing import Any, Callable, Mapping
 
 import esper
 import numpy as np
 
-from loci_ecs.components import Actor, ActorBank, AnimTree, Pose, Transform, Velocity
+from loci_ecs.components import Actor, ActorBank, AnimTree, FieldSpec, Pose, Transform, Velocity
 from loci_ecs.activity import ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, activity_tree
 from loci_ecs.animtree import Tree, compile_tree
 from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
@@ -31,9 +43,10 @@ from loci_ecs.contacts import detect_foot_contacts
 from loci_ecs.motion import ClipLibrary, SampledClip
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.systems.activity import ActivitySet
-from loci_ecs.systems.pipeline import PIPELINE, RENDER_PRIORITY, priority_of
+from loci_ecs.systems.base import BankSystem
+from loci_ecs.systems.pipeline import SLOT_NAMES, STAGES, slot_priority, stage_priority
 
-__all__ = ["Simulation"]
+__all__ = ["Simulation", "World"]
 
 _world_ids = itertools.count(1)
 _COMPONENTS = (Actor, Pose, Velocity, AnimTree, Transform)
@@ -48,6 +61,42 @@ def _with_footsteps(skeleton: Skeleton, clip: Any) -> Any:
     return dataclasses.replace(clip, markers=markers) if markers else clip
 
 
+class _WeakHandler:
+    """Calls a handler while it is alive; after that it does nothing (``sim.on_event(weak=True)``)."""
+
+    def __init__(self, callback: Callable[[Any], None]):
+        self.target = weakref.WeakMethod(callback) if inspect.ismethod(callback) else weakref.ref(callback)
+
+    def __call__(self, batch: Any) -> None:
+        fn = self.target()
+        if fn is not None:
+            fn(batch)
+
+
+class World:
+    """A simulation's esper world. ``with sim.world:`` makes it esper's current world (re-entrant;
+    the previous world comes back on exit), so plain ``esper.add_component``, ``get_components``,
+    ``set_handler`` and ``add_processor`` act on the simulation's entities.
+
+    name : the esper world's name.
+    """
+
+    def __init__(self, name: str):
+        self.name = name
+        self._previous: list[str] = []
+
+    def __enter__(self) -> "World":
+        self._previous.append(esper.current_world)
+        esper.switch_world(self.name)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        esper.switch_world(self._previous.pop())
+
+    def __repr__(self) -> str:
+        return f"World({self.name!r})"
+
+
 class Simulation:
     """A world of animated actors. See the module docstring for a tour.
 
@@ -56,10 +105,13 @@ class Simulation:
     """
 
     def __init__(self, name: str | None = None, *, event_weight_threshold: float = DEFAULT_WEIGHT_THRESHOLD):
-        self.world = name or f"loci-sim-{next(_world_ids)}"
-        if self.world in esper.list_worlds() and name is not None:
-            raise ValueError(f"An esper world named {name!r} already exists; pick another simulation name.")
+        world_name = name or f"loci-sim-{next(_world_ids)}"
+        if world_name in esper.list_worlds() and name is not None:
+            raise LociValueError(f"An esper world named {name!r} already exists; pick another simulation name.")
+        self.world = World(world_name)
         self.event_weight_threshold = float(event_weight_threshold)
+        self._field_specs: dict[str, FieldSpec] = {}
+        self._placed: dict[tuple[str, str], int] = {}  # (side, slot) -> user systems placed there
         self.banks: list[ActorBank] = []
         self._bank_of_template: dict[int, ActorBank] = {}
         # id(skeleton) -> (skeleton kept alive, its latest library, the clip objects it was packed from)
@@ -70,35 +122,118 @@ class Simulation:
         self._tint_counter = itertools.count()
         self.time = 0.0
         self.frame = 0
-        with self._world():
-            for stage in PIPELINE:
-                esper.add_processor(stage(self), priority=priority_of(stage))
+        with self.world:
+            for slot, stage in STAGES:
+                system = stage()
+                system.sim = self
+                esper.add_processor(system, priority=stage_priority(slot))
 
     # -- world plumbing ---------------------------------------------------------------------
-    @contextmanager
-    def _world(self) -> Iterator[None]:
-        previous = esper.current_world
-        esper.switch_world(self.world)
-        try:
-            yield
-        finally:
-            esper.switch_world(previous)
-
     def close(self) -> None:
         """Delete this simulation's esper world."""
-        if self.world in esper.list_worlds():
-            if esper.current_world == self.world:
+        name = self.world.name
+        if name in esper.list_worlds():
+            if esper.current_world == name:
                 esper.switch_world("default")
-            esper.delete_world(self.world)
+            esper.delete_world(name)
 
-    def add_system(self, processor: esper.Processor, priority: int = RENDER_PRIORITY) -> None:
-        """Attach an extra processor (e.g. the RenderSystem); by default it runs after PoseSystem."""
-        with self._world():
-            esper.add_processor(processor, priority=priority)
+    def add_system(self, system: esper.Processor, *, before: str | None = None, after: str | None = None,
+                   at: str | None = None) -> esper.Processor:
+        """Run ``system`` every step at a named pipeline slot; returns it.
+
+        system : a :class:`~loci_ecs.systems.base.BankSystem` (batched, ``process_bank(bank, dt)``;
+            its ``sim`` is set to this simulation) or any plain ``esper.Processor``.
+        before, after : a slot name from :data:`~loci_ecs.systems.pipeline.SLOT_NAMES`
+            ("activities", "playheads", "blend", "root_motion", "events", "world_pose", "render").
+            Systems placed on the same side of a slot run in the order they were added. Neither:
+            after "world_pose" (the pose of this step is final), before any renderer.
+        at : "render" only: the stage slot itself (used by the renderer, which runs last).
+        """
+        if not isinstance(system, esper.Processor):
+            raise LociTypeError(f"Expected an esper.Processor (or loci_ecs.BankSystem) instance, got "
+                                f"{type(system).__name__}.")
+        if at is not None:
+            if at != "render" or before is not None or after is not None:
+                raise LociValueError(f"at= takes only 'render' and no before=/after=, got at={at!r}.")
+            priority = stage_priority("render")
+        else:
+            for slot in (before, after):
+                if slot is not None:
+                    stage_priority(slot)  # unknown names raise, listing the slots
+            side, slot = ("before", before) if before is not None else ("after", after or "world_pose")
+            nth = self._placed.get((side, slot), 0)
+            priority = slot_priority(before, after, nth)
+            self._placed[(side, slot)] = nth + 1
+        if isinstance(system, BankSystem):
+            system.sim = self
+        with self.world:
+            esper.add_processor(system, priority=priority)
+        return system
+
+    def remove_system(self, system: esper.Processor) -> None:
+        """Stop running ``system`` (the pipeline's own stages stay)."""
+        with self.world:
+            procs = esper._processors  # esper removes by type only; remove this very instance
+            if system in procs:
+                procs.remove(system)
 
     def get_system(self, kind: type):
-        with self._world():
+        with self.world:
             return esper.get_processor(kind)
+
+    # -- user fields ---------------------------------------------------------------------------
+    def add_field(self, name: str, shape: tuple[int, ...] | int = (), dtype: Any = np.float32,
+                  default: Any = 0) -> FieldSpec:
+        """Register a per-actor user field in every bank (now and later); returns its spec.
+
+        shape : per-actor shape (``()`` for a scalar, ``(3,)`` for a vector); dtype : numpy dtype;
+        default : the value actors start with unless ``fields={name: ...}`` is given at spawn.
+        The field grows with the bank and moves with its actor on swap-remove; read and write it
+        through ``sim.field(entity, name)`` (a view of one actor's value) or ``bank.field(name)``
+        (the view over all live rows, shape (n, *shape)).
+        """
+        if not isinstance(name, str) or not name.isidentifier():
+            raise LociValueError(f"Expected a field name that is a Python identifier, got {name!r}.")
+        if name in self._field_specs:
+            raise LociValueError(f"Field {name!r} is already registered ({self._field_specs[name]}).")
+        shape_t = (int(shape),) if isinstance(shape, (int, np.integer)) else tuple(shape)
+        if any(int(d) < 1 for d in shape_t):
+            raise LociValueError(f"Expected a field shape of positive sizes, got {shape!r}.")
+        try:
+            spec = FieldSpec(name, shape_t, dtype, default)
+        except (TypeError, ValueError) as exc:
+            raise LociValueError(f"Field {name!r}: default {default!r} does not fit shape {shape_t} and dtype "
+                                 f"{dtype!r} ({exc}).") from None
+        self._field_specs[name] = spec
+        for bank in self.banks:
+            bank.add_field(spec)
+        return spec
+
+    @property
+    def fields(self) -> dict[str, FieldSpec]:
+        """The registered user fields, name -> spec."""
+        return dict(self._field_specs)
+
+    def field(self, entity: int, name: str) -> np.ndarray:
+        """One actor's value of user field ``name``: a writable view of shape ``spec.shape``."""
+        actor = self.actor(entity)
+        arr = actor.bank.fields.get(name)
+        if arr is None:
+            raise LociKeyError(f"No field {name!r}; registered fields are {sorted(self._field_specs)}.")
+        i = actor.index
+        return arr[i:i + 1].reshape(arr.shape[1:])
+
+    def set_field(self, entity: int, name: str, value: Any) -> None:
+        """Write one actor's value of user field ``name``."""
+        view = self.field(entity, name)
+        view[...] = self._field_specs[name].coerce(value, 1, f"set_field(entity={entity})")[0]
+
+    def params(self, bank: ActorBank) -> Any:
+        """Batched parameter views of ``bank``: ``sim.params(bank)["speed"]`` has shape (n,) (or
+        (n, width)) and writes go straight into the anim-tree state."""
+        if bank not in self.banks:
+            raise LociValueError("That bank does not belong to this simulation.")
+        return bank.params
 
     # -- content ------------------------------------------------------------------------------
     def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True,
@@ -127,7 +262,7 @@ class Simulation:
             if entry is None or any(entry[2].get(name) is not clip for name, clip in clips.items()):
                 entry = (skeleton, self.add_clips(skeleton, clips), None)
         elif entry is None:
-            raise ValueError("No clips registered for this skeleton: pass clips=... or call sim.add_clips first.")
+            raise LociValueError("No clips registered for this skeleton: pass clips=... or call sim.add_clips first.")
         lib = entry[1]
         key = (id(tree), id(lib))
         if key not in self._templates:
@@ -136,7 +271,8 @@ class Simulation:
 
     # -- actors --------------------------------------------------------------------------------
     def spawn_actor(self, skeleton: Skeleton, tree: Any, *, position=(0.0, 0.0, 0.0), heading: float = 0.0,
-                    params: Mapping[str, Any] | None = None, tint=None, clips: Mapping[str, Any] | None = None) -> int:
+                    params: Mapping[str, Any] | None = None, tint=None, clips: Mapping[str, Any] | None = None,
+                    fields: Mapping[str, Any] | None = None) -> int:
         """Create an actor and return its entity id.
 
         skeleton : Skeleton the tree's clips belong to.
@@ -144,37 +280,40 @@ class Simulation:
         position : (x, z) or (x, y, z) world position; heading : radians about +Y.
         params : initial parameter values (others take the tree's defaults).
         tint : RGB in [0, 1] for the renderer (default: from a small palette).
+        fields : user field values (see :meth:`add_field`); the others take their defaults.
         """
         pos = np.asarray(position, dtype=np.float64).reshape(1, -1)
         tints = None if tint is None else np.asarray(tint, dtype=np.float64).reshape(1, -1)
         ids = self.spawn_actors(skeleton, tree, 1, positions=pos, headings=[heading], tints=tints, clips=clips,
-                                params={name: [value] for name, value in (params or {}).items()})
+                                params={name: [value] for name, value in (params or {}).items()},
+                                fields={name: np.asarray(value)[None] for name, value in (fields or {}).items()})
         return int(ids[0])
 
     def spawn_actors(self, skeleton: Skeleton, tree: Any, count: int, *, positions=None, headings=None,
                      params: Mapping[str, Any] | None = None, tints=None,
-                     clips: Mapping[str, Any] | None = None) -> np.ndarray:
+                     clips: Mapping[str, Any] | None = None, fields: Mapping[str, Any] | None = None) -> np.ndarray:
         """Create ``count`` actors sharing one tree in one batch; returns their entity ids, shape (count,).
 
         positions : (count, 2) x/z or (count, 3), default the origin; headings : (count,) radians;
         params : name -> (count,) or (count, width) values, or one value for all; tints : (count, 3).
+        fields : name -> (count, *shape) values, or one value for all (see :meth:`add_field`).
         Nothing is created when any input is invalid.
         """
         count = int(count)
         if count < 1:
-            raise ValueError(f"Expected count >= 1, got {count}.")
+            raise LociValueError(f"Expected count >= 1, got {count}.")
         template = self.template(skeleton, tree, clips)
         if template.library.skeleton is not skeleton and not template.library.skeleton.same_topology(skeleton):
-            raise ValueError("The tree's clips belong to a different skeleton.")
+            raise LociValueError("The tree's clips belong to a different skeleton.")
         pos = np.zeros((count, 3)) if positions is None else np.asarray(positions, dtype=np.float64)
         if pos.ndim == 2 and pos.shape == (count, 2):
             pos = np.stack([pos[:, 0], np.zeros(count), pos[:, 1]], axis=1)
         if pos.shape != (count, 3) or not np.all(np.isfinite(pos)):
-            raise ValueError(f"Expected finite positions of shape ({count}, 2) or ({count}, 3), got "
+            raise LociValueError(f"Expected finite positions of shape ({count}, 2) or ({count}, 3), got "
                              f"{np.shape(positions)}{'' if np.all(np.isfinite(pos)) else ' with non-finite values'}.")
         head = np.zeros(count) if headings is None else np.asarray(headings, dtype=np.float64).reshape(-1)
         if head.shape != (count,) or not np.all(np.isfinite(head)):
-            raise ValueError(f"Expected {count} finite headings, got {np.shape(headings)}.")
+            raise LociValueError(f"Expected {count} finite headings, got {np.shape(headings)}.")
         if tints is None:
             first = next(self._tint_counter)
             tint = _DEFAULT_TINTS[(first + np.arange(count)) % len(_DEFAULT_TINTS)]
@@ -183,15 +322,21 @@ class Simulation:
         else:
             tint = np.asarray(tints, dtype=np.float64)
             if tint.shape != (count, 3):
-                raise ValueError(f"Expected tints of shape ({count}, 3), got {tint.shape}.")
+                raise LociValueError(f"Expected tints of shape ({count}, 3), got {tint.shape}.")
+        given = dict(fields or {})
+        unknown = sorted(set(given) - set(self._field_specs))
+        if unknown:
+            raise LociKeyError(f"Unknown field(s) {unknown}; registered fields are {sorted(self._field_specs)} "
+                               "(sim.add_field registers one).")
+        field_values = {name: self._field_specs[name].coerce(v, count, "spawn") for name, v in given.items()}
         bank = self._bank_of_template.get(id(template))
         if bank is None:
-            bank = ActorBank(template)
+            bank = ActorBank(template, fields=self._field_specs.values())
             self._bank_of_template[id(template)] = bank
             self.banks.append(bank)
-        rows = bank.add_many(np.full(count, -1), pos, head, tint, dict(params or {}))
+        rows = bank.add_many(np.full(count, -1), pos, head, tint, dict(params or {}), field_values)
         ids = np.empty(count, dtype=np.int64)
-        with self._world():
+        with self.world:
             for j, row in enumerate(rows):
                 e = esper.create_entity(*(kind(bank, row) for kind in _COMPONENTS))
                 row.entity = e
@@ -231,10 +376,10 @@ class Simulation:
         acts = bank.activities
         names = acts.names if acts is not None else ()
         if name not in names:
-            raise KeyError(f"Unknown activity {name!r}; this actor has {list(names)}.")
+            raise LociKeyError(f"Unknown activity {name!r}; this actor has {list(names)}.")
         fade_ms = float(acts.fade_ms.get(name, 0.0) if fade_ms is None else fade_ms)
         if not (math.isfinite(fade_ms) and fade_ms >= 0.0):
-            raise ValueError(f"Expected fade_ms >= 0, got {fade_ms!r}.")
+            raise LociValueError(f"Expected fade_ms >= 0, got {fade_ms!r}.")
         if acts.cols is None:  # a one-activity script: nothing to switch
             return
         row = actor.index
@@ -276,29 +421,29 @@ class Simulation:
         free = np.asarray(t.node_encl_seq)[np.asarray(t.leaf_node)] < 0  # sequence leaves follow their clock
         leaves = leaves[free[leaves]]
         if not math.isfinite(float(time)):
-            raise ValueError(f"Expected a finite time, got {time!r}.")
+            raise LociValueError(f"Expected a finite time, got {time!r}.")
         row = actor.index
         bank.state.time[row, leaves] = float(time)
         bank.state.prev_time[row, leaves] = float(time)
 
     def despawn(self, entity: int) -> None:
         """Remove an actor now (safe at any time, including inside an event handler)."""
-        with self._world():
+        with self.world:
             actor = esper.try_component(entity, Actor)
             if actor is None:
-                raise KeyError(f"No live actor with entity id {entity}.")
+                raise LociKeyError(f"No live actor with entity id {entity}.")
             actor.bank.remove(actor.row)
             esper.delete_entity(entity, immediate=True)
 
     def exists(self, entity: int) -> bool:
-        with self._world():
+        with self.world:
             return esper.entity_exists(entity) and esper.has_component(entity, Actor)
 
     def _component(self, entity: int, kind: type):
-        with self._world():
+        with self.world:
             c = esper.try_component(entity, kind)
         if c is None:
-            raise KeyError(f"No live actor with entity id {entity}.")
+            raise LociKeyError(f"No live actor with entity id {entity}.")
         return c
 
     def actor(self, entity: int) -> Actor:
@@ -328,31 +473,43 @@ class Simulation:
         return [int(e) for b in self.banks for e in b.entity[: b.n]]
 
     # -- events ------------------------------------------------------------------------------
-    def on_event(self, name: str, callback: Callable[[Any], None] | None = None):
-        """Call ``callback(batch)`` with an :class:`~systems.events.EventBatch` whenever markers named
-        ``name`` fire ("anim_event" receives every batch). Returns the callback; without one it
-        returns a decorator: ``@sim.on_event("foot_down")``."""
+    def on_event(self, name: str, callback: Callable[[Any], None] | None = None, *, weak: bool = False):
+        """Call ``callback(batch)`` with an :class:`~loci_ecs.systems.events.EventBatch` whenever
+        markers named ``name`` fire ("anim_event" receives every batch). Returns the callback;
+        without one it returns a decorator: ``@sim.on_event("foot_down")``.
+
+        The simulation holds the callback strongly, so an inline lambda keeps firing; pass
+        ``weak=True`` for esper's own weak reference (the handler goes when its owner does)."""
         if callback is None:
-            return lambda fn: self.on_event(name, fn)
+            return lambda fn: self.on_event(name, fn, weak=weak)
         if not callable(callback):
-            raise TypeError(f"Expected a callable event handler, got {type(callback).__name__}.")
-        self._handlers.append((name, callback))
-        with self._world():
-            esper.set_handler(name, callback)
+            raise LociTypeError(f"Expected a callable event handler, got {type(callback).__name__}.")
+        # esper keeps a weak reference to what it is given (and its clean-up of dead references
+        # only looks in the current world), so we always hand it an object we hold ourselves
+        handler = _WeakHandler(callback) if weak else callback
+        self._handlers.append((name, handler))
+        with self.world:
+            esper.set_handler(name, handler)
         return callback
 
     def off_event(self, name: str, callback: Callable[[Any], None]) -> None:
-        with self._world():
-            esper.remove_handler(name, callback)
-        self._handlers = [(n, c) for n, c in self._handlers if not (n == name and c is callback)]
+        """Stop calling ``callback`` for ``name``."""
+        keep = []
+        for n, h in self._handlers:
+            if n == name and (h is callback or (isinstance(h, _WeakHandler) and h.target() is callback)):
+                with self.world:
+                    esper.remove_handler(name, h)
+            else:
+                keep.append((n, h))
+        self._handlers = keep
 
     # -- stepping --------------------------------------------------------------------------------
     def step(self, dt: float) -> None:
         """Advance every actor by ``dt`` seconds through the whole pipeline."""
         dt = float(dt)
         if not math.isfinite(dt):
-            raise ValueError(f"Expected a finite dt, got {dt!r}.")
-        with self._world():
+            raise LociValueError(f"Expected a finite dt, got {dt!r}.")
+        with self.world:
             esper.process(dt)
         self.time += dt
         self.frame += 1

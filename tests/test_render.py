@@ -330,7 +330,7 @@ def test_run_scene_headless_writes_frames(_session_renderer, tmp_path):
             self.banks = [_FakeBank(skel, [[0.0, 1.0, 0.0]], 2, np.array([[0.1, 1.0, 0.1]], np.float32))]
             self.systems = []
 
-        def add_system(self, processor):
+        def add_system(self, processor, at=None):
             self.systems.append(processor)
 
         def step(self, dt):

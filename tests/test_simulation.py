@@ -31,7 +31,7 @@ def test_two_simulations_do_not_collide(content):
     assert a.n_actors == 1 and b.n_actors == 0
     assert esper.current_world == "default"
     with pytest.raises(ValueError):
-        Simulation(name=a.world)
+        Simulation(name=a.world.name)
 
 
 def test_spawn_validates_inputs(content):
@@ -152,11 +152,11 @@ def test_plain_esper_handler_receives_batches(content):
     def handler(batch):
         got.append(len(batch))
 
-    with sim._world():
+    with sim.world:
         esper.set_handler("foot_down", handler)
     for _ in range(120):
         sim.step(1 / 60)
-    with sim._world():
+    with sim.world:
         esper.remove_handler("foot_down", handler)  # esper's weak-ref cleanup assumes the same world
     assert sum(got) >= 2
 

@@ -42,7 +42,7 @@ from loci_ecs.kernels.animtree import (
 from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, blend_group, blend_group_parallel,
 )
-from loci_ecs.errors import LociValueError
+from loci_ecs.errors import LociKeyError, LociValueError
 from loci_ecs.threads import parallel_rows
 
 __all__ = ["TreeError", "Template", "AnimState", "compile_tree", "evaluate"]
@@ -444,7 +444,7 @@ class Template:
         try:
             return self._param_cols[name]
         except KeyError:
-            raise KeyError(f"No parameter {name!r}; this tree declares {list(self.param_names)}.") from None
+            raise LociKeyError(f"No parameter {name!r}; this tree declares {list(self.param_names)}.") from None
 
     def new_state(self, capacity: int) -> "AnimState":
         return AnimState(self, capacity)
@@ -452,10 +452,10 @@ class Template:
     # -- stages -----------------------------------------------------------------------------
     def _check(self, state: "AnimState", n: int) -> int:
         if state.template is not self:
-            raise ValueError("This AnimState belongs to another template.")
+            raise LociValueError("This AnimState belongs to another template.")
         n = int(n)
         if not (0 <= n <= state.capacity):
-            raise ValueError(f"Expected 0 <= n <= capacity ({state.capacity}), got {n}.")
+            raise LociValueError(f"Expected 0 <= n <= capacity ({state.capacity}), got {n}.")
         return n
 
     def _advance_rows(self, state: "AnimState", rows: np.ndarray, m: int, dt: float) -> None:
@@ -481,7 +481,7 @@ class Template:
         n = self._check(state, n)
         dt = float(dt)
         if not np.isfinite(dt):
-            raise ValueError(f"Expected a finite dt, got {dt!r}.")
+            raise LociValueError(f"Expected a finite dt, got {dt!r}.")
         self._advance_rows(state, state._rows, n, dt)
 
     def update_weights(self, state: "AnimState", n: int) -> None:
@@ -496,7 +496,7 @@ class Template:
         for name, arr, tail in (("out_rotations", out_rotations, (b, 4)), ("out_root_positions", out_root_positions, (3,))):
             if not isinstance(arr, np.ndarray) or arr.dtype != np.float32 or arr.shape[1:] != tail \
                     or arr.shape[0] < n or not arr.flags.c_contiguous:
-                raise ValueError(f"Expected `{name}` to be a C-contiguous float32 array of shape (>={n}, "
+                raise LociValueError(f"Expected `{name}` to be a C-contiguous float32 array of shape (>={n}, "
                                  f"{', '.join(map(str, tail))}), got {getattr(arr, 'dtype', None)} "
                                  f"{getattr(arr, 'shape', type(arr).__name__)}.")
         lib = self.library
@@ -569,7 +569,7 @@ class AnimState:
     def __init__(self, template: Template, capacity: int):
         cap = int(capacity)
         if cap < 1:
-            raise ValueError(f"Expected capacity >= 1, got {capacity!r}.")
+            raise LociValueError(f"Expected capacity >= 1, got {capacity!r}.")
         self.template = template
         self.capacity = 0
         self._alloc(cap)
@@ -602,7 +602,7 @@ class AnimState:
         """Enlarge to ``new_capacity`` rows, keeping rows [0, capacity); new rows start reset."""
         new = int(new_capacity)
         if new < self.capacity:
-            raise ValueError(f"Expected new capacity >= {self.capacity}, got {new}.")
+            raise LociValueError(f"Expected new capacity >= {self.capacity}, got {new}.")
         if new == self.capacity:
             return
         old = self.capacity
@@ -612,7 +612,7 @@ class AnimState:
     def _rows_arg(self, rows: Any) -> np.ndarray:
         r = np.atleast_1d(np.asarray(rows, dtype=np.int64))
         if r.ndim != 1 or (r.size and (r.min() < 0 or r.max() >= self.capacity)):
-            raise ValueError(f"Expected row indices in [0, {self.capacity}), got {r.tolist()[:8]}.")
+            raise LociValueError(f"Expected row indices in [0, {self.capacity}), got {r.tolist()[:8]}.")
         return np.ascontiguousarray(r)
 
     def reset_rows(self, rows: Any) -> None:

@@ -18,6 +18,7 @@ loop samples packed clips with :mod:`loci_ecs.kernels`.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import numpy as np
 
 from loci_ecs.math import quat_conjugate, quat_multiply, quat_normalize, quat_slerp
@@ -132,7 +133,7 @@ def interpolate_keys(times, rotations, roots, t: float, kind: str, out_rotations
     i, u = find_segment(times, t)
     if kind == "cubic":
         if cubic is None:
-            raise ValueError("Cubic interpolation needs its CubicTable.")
+            raise LociValueError("Cubic interpolation needs its CubicTable.")
         q, p = cubic.evaluate(i, u)
     else:
         a, b = rotations[i], rotations[i + 1]

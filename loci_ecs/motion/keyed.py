@@ -7,6 +7,7 @@ Clip-local time runs from 0 to ``duration = times[-1]`` (the first key may sit a
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 from typing import TYPE_CHECKING, Iterable, Sequence
 
 import numpy as np
@@ -38,16 +39,16 @@ class KeyedMotion:
                  markers: Iterable[Marker] = (), name: str = ""):
         t = np.asarray(times, dtype=np.float64)
         if t.ndim != 1 or t.size < 1:
-            raise ValueError(f"Expected `times` to have shape (K >= 1,), got {t.shape}.")
+            raise LociValueError(f"Expected `times` to have shape (K >= 1,), got {t.shape}.")
         if not np.all(np.isfinite(t)) or t[0] < 0.0 or np.any(np.diff(t) <= 0.0):
-            raise ValueError(f"Expected finite, strictly increasing key times >= 0, got {t.tolist()[:8]}.")
+            raise LociValueError(f"Expected finite, strictly increasing key times >= 0, got {t.tolist()[:8]}.")
         k = t.size
         q = np.asarray(rotations, dtype=np.float64)
         if q.ndim != 3 or q.shape[0] != k or q.shape[2] != 4:
-            raise ValueError(f"Expected `rotations` to have shape ({k}, n_bones, 4), got {q.shape}.")
+            raise LociValueError(f"Expected `rotations` to have shape ({k}, n_bones, 4), got {q.shape}.")
         p = np.asarray(root_positions, dtype=np.float64)
         if p.shape != (k, 3):
-            raise ValueError(f"Expected `root_positions` to have shape ({k}, 3), got {p.shape}.")
+            raise LociValueError(f"Expected `root_positions` to have shape ({k}, 3), got {p.shape}.")
         self.interpolation = check_interpolation(interpolation)
         self.times = t
         self.rotations = make_continuous(quat_normalize(q))
@@ -56,7 +57,7 @@ class KeyedMotion:
         self._markers = list(markers)
         for m in self._markers:
             if not isinstance(m, Marker):
-                raise ValueError(f"Expected Marker objects in `markers`, got {type(m).__name__}.")
+                raise LociValueError(f"Expected Marker objects in `markers`, got {type(m).__name__}.")
         self._cubic: CubicTable | None = None
 
     @classmethod
@@ -64,7 +65,7 @@ class KeyedMotion:
                    markers: Iterable[Marker] = (), name: str = "") -> "KeyedMotion":
         """Build from ``[(time, Pose), ...]`` (poses of one skeleton)."""
         if not keys:
-            raise ValueError("Expected at least one (time, pose) key, got none.")
+            raise LociValueError("Expected at least one (time, pose) key, got none.")
         times = [float(t) for t, _ in keys]
         rot = np.stack([p.rotations for _, p in keys])
         root = np.stack([p.root_position for _, p in keys])

@@ -20,6 +20,7 @@ not packed: the run-time pose uses the skeleton's rest offsets.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociKeyError, LociValueError
 import difflib
 from typing import Any, Mapping
 
@@ -39,7 +40,7 @@ def resample_motion(motion: Motion, n_bones: int, rate: float) -> SampledClip:
     """Sample any Motion at ``rate`` Hz (the last frame lands exactly on its duration)."""
     d = float(motion.duration)
     if not (np.isfinite(d) and d >= 0.0):
-        raise ValueError(f"Expected a motion duration >= 0, got {d!r}.")
+        raise LociValueError(f"Expected a motion duration >= 0, got {d!r}.")
     n = max(int(np.ceil(d * rate - 1e-9)), 0) + 1
     ft = d / (n - 1) if n > 1 else 1.0 / rate
     rot = np.empty((n, n_bones, 4))
@@ -83,12 +84,12 @@ class ClipLibrary:
     def __init__(self, skeleton: Skeleton, clips: Mapping[str, Any], root_motion: bool = True,
                  resample_rate: float = 60.0):
         if not isinstance(skeleton, Skeleton):
-            raise ValueError(f"Expected a Skeleton, got {type(skeleton).__name__}.")
+            raise LociValueError(f"Expected a Skeleton, got {type(skeleton).__name__}.")
         if not isinstance(clips, Mapping) or not clips:
-            raise ValueError("Expected a non-empty mapping of clip name -> SampledClip or Motion.")
+            raise LociValueError("Expected a non-empty mapping of clip name -> SampledClip or Motion.")
         rate = float(resample_rate)
         if not (np.isfinite(rate) and rate > 0):
-            raise ValueError(f"Expected `resample_rate` > 0 Hz, got {resample_rate!r}.")
+            raise LociValueError(f"Expected `resample_rate` > 0 Hz, got {resample_rate!r}.")
         self.skeleton = skeleton
         self.root_motion = bool(root_motion)
         self.resample_rate = rate
@@ -97,17 +98,17 @@ class ClipLibrary:
         sampled: list[SampledClip] = []
         for name, clip in clips.items():
             if not isinstance(name, str) or not name:
-                raise ValueError(f"Expected non-empty string clip names, got {name!r}.")
+                raise LociValueError(f"Expected non-empty string clip names, got {name!r}.")
             if isinstance(clip, SampledClip):
                 sc = clip
             elif isinstance(clip, Motion):
                 if int(clip.n_bones) != b:
-                    raise ValueError(f"Clip {name!r} has {clip.n_bones} bones, the skeleton has {b}.")
+                    raise LociValueError(f"Clip {name!r} has {clip.n_bones} bones, the skeleton has {b}.")
                 sc = resample_motion(clip, b, rate)
             else:
-                raise ValueError(f"Clip {name!r}: expected a SampledClip or a Motion, got {type(clip).__name__}.")
+                raise LociValueError(f"Clip {name!r}: expected a SampledClip or a Motion, got {type(clip).__name__}.")
             if sc.n_bones != b:
-                raise ValueError(f"Clip {name!r} has {sc.n_bones} bones, the skeleton has {b}.")
+                raise LociValueError(f"Clip {name!r} has {sc.n_bones} bones, the skeleton has {b}.")
             names.append(name)
             sampled.append(sc)
         self.clip_names: tuple[str, ...] = tuple(names)
@@ -150,16 +151,16 @@ class ClipLibrary:
         for k, s in enumerate(sampled):
             for m in s.markers:
                 if not isinstance(m, Marker):
-                    raise ValueError(f"Clip {self.clip_names[k]!r}: expected Marker objects, got {type(m).__name__}.")
+                    raise LociValueError(f"Clip {self.clip_names[k]!r}: expected Marker objects, got {type(m).__name__}.")
                 if not (-1e-9 <= m.time <= s.duration + 1e-9):
-                    raise ValueError(f"Clip {self.clip_names[k]!r}: marker {m.name!r} at {m.time} s is outside "
+                    raise LociValueError(f"Clip {self.clip_names[k]!r}: marker {m.name!r} at {m.time} s is outside "
                                      f"[0, {s.duration}] s.")
                 bone = -1
                 if m.bone is not None:
                     try:
                         bone = self.skeleton.index(m.bone)
                     except KeyError:
-                        raise ValueError(f"Clip {self.clip_names[k]!r}: marker {m.name!r} names unknown bone "
+                        raise LociValueError(f"Clip {self.clip_names[k]!r}: marker {m.name!r} names unknown bone "
                                          f"{m.bone!r}.") from None
                 rows.append((k, min(max(m.time, 0.0), s.duration), m.name, bone, m.payload))
         rows.sort(key=lambda r: (r[0], r[1]))
@@ -205,7 +206,7 @@ class ClipLibrary:
         except (KeyError, TypeError):
             close = difflib.get_close_matches(str(name), self.clip_names, n=3)
             hint = f" Did you mean {close}?" if close else ""
-            raise KeyError(f"No clip named {name!r} in this library.{hint} Clips: {list(self.clip_names)}.") from None
+            raise LociKeyError(f"No clip named {name!r} in this library.{hint} Clips: {list(self.clip_names)}.") from None
 
     def frames(self, clip: int | str) -> slice:
         """Slice of the packed frame axis that belongs to ``clip``."""

@@ -8,6 +8,7 @@ estimate stays correct across the loop point.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,10 +36,10 @@ def look_ahead(motion: Motion, time: float, k: int, interval: float, loop: bool 
     """
     k = int(k)
     if k < 1:
-        raise ValueError(f"Expected k >= 1 look-ahead samples, got {k}.")
+        raise LociValueError(f"Expected k >= 1 look-ahead samples, got {k}.")
     interval = float(interval)
     if not np.isfinite(interval) or interval == 0.0:
-        raise ValueError(f"Expected a finite, non-zero look-ahead interval, got {interval!r}.")
+        raise LociValueError(f"Expected a finite, non-zero look-ahead interval, got {interval!r}.")
     b = int(motion.n_bones)
     d = float(motion.duration)
     rot = np.empty((k + 1, b, 4))

@@ -7,6 +7,7 @@ exact rules). Markers are authored on clips (procedural content, scripts) or det
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,8 +35,8 @@ class Marker:
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"Expected a non-empty marker name, got {self.name!r}.")
+            raise LociValueError(f"Expected a non-empty marker name, got {self.name!r}.")
         t = float(self.time)
         if not (t == t and abs(t) != float("inf")):
-            raise ValueError(f"Expected a finite marker time, got {self.time!r}.")
+            raise LociValueError(f"Expected a finite marker time, got {self.time!r}.")
         object.__setattr__(self, "time", t)

@@ -7,6 +7,7 @@ resamples any Motion onto regular frames when packing.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
@@ -43,14 +44,14 @@ class Motion(Protocol):
 
 def check_interpolation(kind: str) -> str:
     if kind not in INTERPOLATIONS:
-        raise ValueError(f"Expected an interpolation in {INTERPOLATIONS}, got {kind!r}.")
+        raise LociValueError(f"Expected an interpolation in {INTERPOLATIONS}, got {kind!r}.")
     return kind
 
 
 def check_sample_buffers(n_bones: int, out_rotations: np.ndarray, out_root: np.ndarray) -> None:
     if not isinstance(out_rotations, np.ndarray) or out_rotations.shape != (n_bones, 4):
-        raise ValueError(f"Expected `out_rotations` to be an ndarray of shape ({n_bones}, 4), "
+        raise LociValueError(f"Expected `out_rotations` to be an ndarray of shape ({n_bones}, 4), "
                          f"got {getattr(out_rotations, 'shape', type(out_rotations).__name__)}.")
     if not isinstance(out_root, np.ndarray) or out_root.shape != (3,):
-        raise ValueError(f"Expected `out_root` to be an ndarray of shape (3,), "
+        raise LociValueError(f"Expected `out_root` to be an ndarray of shape (3,), "
                          f"got {getattr(out_root, 'shape', type(out_root).__name__)}.")

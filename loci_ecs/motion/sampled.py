@@ -7,6 +7,7 @@ for run time.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -49,18 +50,18 @@ class SampledClip:
     def __post_init__(self):
         self.rotations = np.asarray(self.rotations, dtype=np.float64)
         if self.rotations.ndim != 3 or self.rotations.shape[-1] != 4 or self.rotations.shape[0] < 1:
-            raise ValueError(f"Expected `rotations` to have shape (n_frames >= 1, n_bones, 4), got {self.rotations.shape}.")
+            raise LociValueError(f"Expected `rotations` to have shape (n_frames >= 1, n_bones, 4), got {self.rotations.shape}.")
         f, b, _ = self.rotations.shape
         self.root_positions = np.asarray(self.root_positions, dtype=np.float64)
         if self.root_positions.shape != (f, 3):
-            raise ValueError(f"Expected `root_positions` to have shape ({f}, 3), got {self.root_positions.shape}.")
+            raise LociValueError(f"Expected `root_positions` to have shape ({f}, 3), got {self.root_positions.shape}.")
         if self.translations is not None:
             self.translations = np.asarray(self.translations, dtype=np.float64)
             if self.translations.shape != (f, b, 3):
-                raise ValueError(f"Expected `translations` to have shape ({f}, {b}, 3), got {self.translations.shape}.")
+                raise LociValueError(f"Expected `translations` to have shape ({f}, {b}, 3), got {self.translations.shape}.")
         ft = float(self.frame_time)
         if not (np.isfinite(ft) and ft > 0.0):
-            raise ValueError(f"Expected `frame_time` > 0 seconds, got {self.frame_time!r}.")
+            raise LociValueError(f"Expected `frame_time` > 0 seconds, got {self.frame_time!r}.")
         self.frame_time = ft
 
     @property

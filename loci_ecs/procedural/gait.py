@@ -32,6 +32,7 @@ slower steps), so the stride grows with the square root of the speed.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import math
 from dataclasses import dataclass
 
@@ -154,14 +155,14 @@ def _check_kind(kind: str) -> _Style:
     try:
         return _STYLES[kind]
     except KeyError:
-        raise ValueError(f"Expected a cycle kind in {KINDS}, got {kind!r}.") from None
+        raise LociValueError(f"Expected a cycle kind in {KINDS}, got {kind!r}.") from None
 
 
 def _check_skeleton(skeleton: Skeleton | None) -> Skeleton:
     if skeleton is None:
         return humanoid()
     if not isinstance(skeleton, Skeleton) or skeleton.names != HUMANOID_BONES:
-        raise ValueError("Expected a skeleton made by loci_ecs.procedural.humanoid() (its 31 bones, in order).")
+        raise LociValueError("Expected a skeleton made by loci_ecs.procedural.humanoid() (its 31 bones, in order).")
     return skeleton
 
 
@@ -169,11 +170,11 @@ def _timing(kind: str, frame_rate: float, n_frames: int | None, speed: float | N
     style = _check_kind(kind)
     fr = float(frame_rate)
     if not (math.isfinite(fr) and fr > 0.0):
-        raise ValueError(f"Expected `frame_rate` > 0 frames per second, got {frame_rate!r}.")
+        raise LociValueError(f"Expected `frame_rate` > 0 frames per second, got {frame_rate!r}.")
     v = style.speed if speed is None else float(speed)
     lo, hi = style.speed_range
     if not (math.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"Expected `speed` for {kind!r} in [{lo}, {hi}] m/s, got {speed!r}.")
+        raise LociValueError(f"Expected `speed` for {kind!r} in [{lo}, {hi}] m/s, got {speed!r}.")
     period = style.period if style.speed == 0.0 else style.period * math.sqrt(style.speed / v)
     if n_frames is None:
         n = max(4, int(round(period * fr))) + 1
@@ -181,7 +182,7 @@ def _timing(kind: str, frame_rate: float, n_frames: int | None, speed: float | N
     else:
         n = int(n_frames)
         if n != n_frames or n < 4:
-            raise ValueError(f"Expected `n_frames` to be an integer >= 4, got {n_frames!r}.")
+            raise LociValueError(f"Expected `n_frames` to be an integer >= 4, got {n_frames!r}.")
     return style, v, period, n
 
 
@@ -328,7 +329,7 @@ def _pelvis_height(kind: str, style: _Style, feet: dict, root_pos: np.ndarray, r
         d = ankle - hip
         horizontal = np.hypot(d[:, 0], d[:, 2])
         if np.any(horizontal >= reach):
-            raise ValueError(f"The {kind!r} cycle needs a longer stride than the legs reach; lower `speed`.")
+            raise LociValueError(f"The {kind!r} cycle needs a longer stride than the legs reach; lower `speed`.")
         cap = np.minimum(cap, root_pos[:, 1] + np.sqrt(reach * reach - horizontal * horizontal) + d[:, 1])
     y = _lowpass_periodic(np.minimum(wanted, cap), harmonics=4)
     return y - max(0.0, float(np.max(y - cap)))

@@ -18,6 +18,7 @@ Hierarchy (depth in brackets, 9 levels)::
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import math
 
 from loci_ecs.skeleton import BonePose, Skeleton, SkeletonBuilder
@@ -83,7 +84,7 @@ def humanoid(height: float = DEFAULT_HEIGHT) -> Skeleton:
     """
     h = float(height)
     if not (math.isfinite(h) and h > 0.0):
-        raise ValueError(f"Expected `height` > 0 metres, got {height!r}.")
+        raise LociValueError(f"Expected `height` > 0 metres, got {height!r}.")
 
     def at(x: float, y: float, z: float = 0.0) -> BonePose:
         return BonePose(offset=(x * h, y * h, z * h))

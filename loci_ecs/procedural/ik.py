@@ -8,6 +8,7 @@ Convention: in the rest pose both bones point along the parent's -Y axis (as
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import numpy as np
 
 from loci_ecs.math import quat_from_axis_angle, quat_from_matrix
@@ -48,13 +49,13 @@ def two_bone_ik(
     """
     target = np.asarray(target, dtype=np.float64)
     if target.ndim != 2 or target.shape[1] != 3:
-        raise ValueError(f"Expected `target` to have shape (n_frames, 3), got {target.shape}.")
+        raise LociValueError(f"Expected `target` to have shape (n_frames, 3), got {target.shape}.")
     n = target.shape[0]
     pole = np.broadcast_to(np.asarray(pole, dtype=np.float64), (n, 3))
     root = np.broadcast_to(np.asarray(root, dtype=np.float64), (n, 3))
     l1, l2 = float(upper_length), float(lower_length)
     if not (l1 > 0.0 and l2 > 0.0):
-        raise ValueError(f"Expected positive bone lengths, got {upper_length!r} and {lower_length!r}.")
+        raise LociValueError(f"Expected positive bone lengths, got {upper_length!r} and {lower_length!r}.")
     reach = (l1 + l2) * 0.9999 if max_reach is None else float(max_reach)
     d = target - root
     dist = np.linalg.norm(d, axis=-1)

@@ -9,6 +9,7 @@ down, with pixel centres at half-integers (the convention of image arrays read b
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import math
 from dataclasses import dataclass
 
@@ -20,11 +21,11 @@ __all__ = ["perspective", "look_at", "project_points", "OrbitCamera"]
 def perspective(fov_y_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
     """OpenGL perspective projection (gluPerspective). Returns ndarray, shape (4, 4), float64."""
     if not (0.0 < fov_y_deg < 180.0):
-        raise ValueError(f"Expected 0 < fov_y_deg < 180, got {fov_y_deg}.")
+        raise LociValueError(f"Expected 0 < fov_y_deg < 180, got {fov_y_deg}.")
     if not (aspect > 0.0):
-        raise ValueError(f"Expected aspect > 0, got {aspect}.")
+        raise LociValueError(f"Expected aspect > 0, got {aspect}.")
     if not (0.0 < near < far):
-        raise ValueError(f"Expected 0 < near < far, got near={near}, far={far}.")
+        raise LociValueError(f"Expected 0 < near < far, got near={near}, far={far}.")
     f = 1.0 / math.tan(math.radians(fov_y_deg) / 2.0)
     m = np.zeros((4, 4))
     m[0, 0] = f / aspect
@@ -42,11 +43,11 @@ def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     up = np.asarray(up, dtype=np.float64)
     for name, v in (("eye", eye), ("target", target), ("up", up)):
         if v.shape != (3,):
-            raise ValueError(f"Expected `{name}` to have shape (3,), got {v.shape}.")
+            raise LociValueError(f"Expected `{name}` to have shape (3,), got {v.shape}.")
     fwd = target - eye
     norm = np.linalg.norm(fwd)
     if norm == 0.0:
-        raise ValueError("Expected `eye` and `target` to differ.")
+        raise LociValueError("Expected `eye` and `target` to differ.")
     fwd /= norm
     side = np.cross(fwd, up)
     if np.linalg.norm(side) < 1e-9:  # looking straight along `up`: pick any side vector
@@ -69,7 +70,7 @@ def project_points(points, view: np.ndarray, projection: np.ndarray, width: int,
     """
     p = np.asarray(points, dtype=np.float64)
     if p.shape[-1:] != (3,):
-        raise ValueError(f"Expected `points` to have shape (..., 3), got {p.shape}.")
+        raise LociValueError(f"Expected `points` to have shape (..., 3), got {p.shape}.")
     hom = np.concatenate([p, np.ones(p.shape[:-1] + (1,))], axis=-1)
     clip = hom @ (projection @ view).T
     w = clip[..., 3]
@@ -100,7 +101,7 @@ class OrbitCamera:
     def __post_init__(self):
         self.target = np.zeros(3) if self.target is None else np.asarray(self.target, dtype=np.float64).copy()
         if self.target.shape != (3,):
-            raise ValueError(f"Expected `target` to have shape (3,), got {self.target.shape}.")
+            raise LociValueError(f"Expected `target` to have shape (3,), got {self.target.shape}.")
 
     @property
     def eye(self) -> np.ndarray:
@@ -138,7 +139,7 @@ class OrbitCamera:
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if lo.shape != (3,) or hi.shape != (3,):
-            raise ValueError(f"Expected `lo` and `hi` to have shape (3,), got {lo.shape} and {hi.shape}.")
+            raise LociValueError(f"Expected `lo` and `hi` to have shape (3,), got {lo.shape} and {hi.shape}.")
         self.target = (lo + hi) / 2.0
         radius = max(float(np.linalg.norm(hi - lo)) / 2.0, 1e-6)
         half_fov = math.radians(self.fov_y) / 2.0

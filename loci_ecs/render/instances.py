@@ -18,6 +18,7 @@ Instance record (16 float32, the GPU layout): three rows ``[A | c]`` of the worl
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,7 +65,7 @@ def build_bone_geometry(skeleton: Skeleton, thickness: float = 0.3, joints: bool
     joints : also draw a sphere at every joint, of radius ``joint_scale * thickness * median_length / 2``.
     """
     if not (thickness > 0.0):
-        raise ValueError(f"Expected thickness > 0, got {thickness}.")
+        raise LociValueError(f"Expected thickness > 0, got {thickness}.")
     offsets = np.asarray(skeleton.rest_offsets, dtype=np.float64)
     lengths = np.linalg.norm(offsets, axis=1)
     lengths[0] = 0.0
@@ -176,18 +177,18 @@ def write_instances(geometry: BoneGeometry, rotations: np.ndarray, positions: np
     positions = np.asarray(positions)
     tints = np.asarray(tints)
     if rotations.ndim != 3 or rotations.shape[2] != 4:
-        raise ValueError(f"Expected `rotations` to have shape (n, B, 4), got {rotations.shape}.")
+        raise LociValueError(f"Expected `rotations` to have shape (n, B, 4), got {rotations.shape}.")
     n, B = rotations.shape[:2]
     if positions.shape != (n, B, 3):
-        raise ValueError(f"Expected `positions` to have shape ({n}, {B}, 3), got {positions.shape}.")
+        raise LociValueError(f"Expected `positions` to have shape ({n}, {B}, 3), got {positions.shape}.")
     if tints.shape != (n, 3):
-        raise ValueError(f"Expected `tints` to have shape ({n}, 3), got {tints.shape}.")
+        raise LociValueError(f"Expected `tints` to have shape ({n}, 3), got {tints.shape}.")
     need_b = int(max(geometry.bones.max(initial=0), geometry.joints.max(initial=0))) + 1
     if B < need_b:
-        raise ValueError(f"Expected at least {need_b} bones per actor for this skeleton, got {B}.")
+        raise LociValueError(f"Expected at least {need_b} bones per actor for this skeleton, got {B}.")
     rows = n * geometry.per_actor
     if out.shape != (rows, FLOATS_PER_INSTANCE) or out.dtype != np.float32 or not out.flags.c_contiguous:
-        raise ValueError(f"Expected `out` to be C-contiguous float32 of shape ({rows}, {FLOATS_PER_INSTANCE}), "
+        raise LociValueError(f"Expected `out` to be C-contiguous float32 of shape ({rows}, {FLOATS_PER_INSTANCE}), "
                          f"got {out.dtype} {out.shape}.")
     if n == 0:
         return out

@@ -7,6 +7,7 @@ be encoded: ``.mp4`` with ``ffmpeg`` on PATH (preferred) or imageio with its ffm
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import importlib.util
 import shutil
 import subprocess
@@ -24,7 +25,7 @@ def save_png(path, pixels: np.ndarray) -> Path:
     path = Path(path)
     pixels = np.asarray(pixels)
     if pixels.ndim != 3 or pixels.shape[2] not in (3, 4) or pixels.dtype != np.uint8:
-        raise ValueError(f"Expected `pixels` as uint8 (H, W, 3|4), got {pixels.dtype} {pixels.shape}.")
+        raise LociValueError(f"Expected `pixels` as uint8 (H, W, 3|4), got {pixels.dtype} {pixels.shape}.")
     path.parent.mkdir(parents=True, exist_ok=True)
     rgb = np.ascontiguousarray(pixels[..., :3])
     try:
@@ -46,7 +47,7 @@ def frame_path(pattern: str, index: int) -> Path:
         return Path(pattern % index)
     if "{" in pattern:
         return Path(pattern.format(index))
-    raise ValueError(f"Expected a numbered pattern like 'frame_%05d.png' or 'frame_{{:05d}}.png', got {pattern!r}.")
+    raise LociValueError(f"Expected a numbered pattern like 'frame_%05d.png' or 'frame_{{:05d}}.png', got {pattern!r}.")
 
 
 def encoders() -> dict[str, str | None]:
@@ -64,10 +65,10 @@ def encode_video(frames: Sequence[Path], path, fps: float = 30.0) -> Path:
     kind = path.suffix.lower().lstrip(".")
     have = encoders()
     if kind not in have:
-        raise ValueError(f"Expected a .mp4 or .gif output, got {path.name!r}.")
+        raise LociValueError(f"Expected a .mp4 or .gif output, got {path.name!r}.")
     if have[kind] is None:
         need = "ffmpeg on PATH or imageio + imageio-ffmpeg" if kind == "mp4" else "Pillow"
-        raise ValueError(f"Cannot write {path.name}: no {kind} encoder ({need}) is installed.")
+        raise LociValueError(f"Cannot write {path.name}: no {kind} encoder ({need}) is installed.")
     path.parent.mkdir(parents=True, exist_ok=True)
     if have[kind] == "pillow":
         from PIL import Image
@@ -101,7 +102,7 @@ def record(renderer: Any, path_pattern: str, frames: int, update: Callable[[int]
     """
     frames = int(frames)
     if frames < 0:
-        raise ValueError(f"Expected frames >= 0, got {frames}.")
+        raise LociValueError(f"Expected frames >= 0, got {frames}.")
     show = frames >= 30 if progress is None else bool(progress)
     paths: list[Path] = []
     step = max(frames // 10, 1)

@@ -8,6 +8,7 @@ The HUD shows fps, actors, instances, draw calls and the simulation's frame time
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import time
 from typing import Any, Callable
 
@@ -29,7 +30,7 @@ class Viewer:
                  follow: Callable[[int], np.ndarray | None] | None = None, fixed_dt: float = 1 / 60,
                  fixed: bool = False):
         if renderer.mode != "window":
-            raise ValueError(f"Expected a renderer in window mode, got mode {renderer.mode!r}.")
+            raise LociValueError(f"Expected a renderer in window mode, got mode {renderer.mode!r}.")
         self.renderer = renderer
         self.step = step
         self.follow_fn = follow

@@ -13,6 +13,7 @@ synthetic clips; :class:`DefaultClipLoader` is the real one.
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociTypeError, LociValueError
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,14 +52,14 @@ def as_loaded_clip(result: Any, name: str) -> LoadedClip:
         skeleton, clip = result.skeleton, result.clip
         source = str(getattr(result, "source", None) or getattr(result, "path", None) or name)
     else:
-        raise TypeError(f"Expected the clip loader to return a LoadedClip, a Mocap or a (Skeleton, SampledClip) pair"
+        raise LociTypeError(f"Expected the clip loader to return a LoadedClip, a Mocap or a (Skeleton, SampledClip) pair"
                         f" for {name!r}, got {type(result).__name__}.")
     if not isinstance(skeleton, Skeleton):
-        raise TypeError(f"Expected a Skeleton for clip {name!r}, got {type(skeleton).__name__}.")
+        raise LociTypeError(f"Expected a Skeleton for clip {name!r}, got {type(skeleton).__name__}.")
     if not isinstance(clip, SampledClip):
-        raise TypeError(f"Expected a SampledClip for clip {name!r}, got {type(clip).__name__}.")
+        raise LociTypeError(f"Expected a SampledClip for clip {name!r}, got {type(clip).__name__}.")
     if clip.n_bones != skeleton.n_bones:
-        raise ValueError(f"Clip {name!r} animates {clip.n_bones} bones but its skeleton has {skeleton.n_bones}.")
+        raise LociValueError(f"Clip {name!r} animates {clip.n_bones} bones but its skeleton has {skeleton.n_bones}.")
     return LoadedClip(skeleton, clip, source)
 
 
@@ -95,7 +96,7 @@ class DefaultClipLoader:
             return self._load_procedural(name)
         path = resolve_clip_path(name, search_paths)
         if path.suffix.lower() not in self.SUFFIXES:
-            raise ValueError(f"Clip {name!r} ({path}) has an unsupported file type; supported: "
+            raise LociValueError(f"Clip {name!r} ({path}) has an unsupported file type; supported: "
                              f"{', '.join(self.SUFFIXES)} and {PROCEDURAL_PREFIX}<name>.")
         real = path.resolve()
         st = os.stat(real)

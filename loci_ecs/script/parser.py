@@ -32,6 +32,7 @@ plays once; a sequence does not loop; ``speed``, ``scale`` and ``weight`` are 1;
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociKeyError
 import dataclasses
 import difflib
 import math
@@ -104,7 +105,7 @@ class ActorScript:
         try:
             return self.activities[key]
         except KeyError:
-            raise KeyError(f"No activity {key!r}; activities are {sorted(self.activities)}.") from None
+            raise LociKeyError(f"No activity {key!r}; activities are {sorted(self.activities)}.") from None
 
 
 def load_script(path: str | Path, search_paths: Sequence[str | Path] = (), clip_loader: ClipLoader | None = None
