@@ -122,7 +122,7 @@ def test_every_command_runs_from_the_installed_wheel(wheel_env, tmp_path):
     work = tmp_path / "elsewhere"
     work.mkdir()
     make_bvh = ("import loci_ecs as l; from loci_ecs.procedural import humanoid, locomotion_clips; "
-                "s = humanoid(); l.save_bvh('walk.bvh', s, locomotion_clips(s)['walk'])")
+                "from loci_ecs.io import Mocap; s = humanoid(); l.save_bvh(Mocap(s, locomotion_clips(s)['walk']), 'walk.bvh')")
     steps = [
         [str(venv / "bin" / "python"), "-c", make_bvh],
         [cli, "--help"],
