@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,9 +12,6 @@ from loci_ecs.activity import (
 )
 
 __all__ = ["ActivitySet", "ActivitySystem", "activity_columns", "activity_leaves"]
-
-_ACTIVITY_PATH = re.compile(r" at root\.children\[(\d+)\]")
-
 
 def activity_columns(template) -> tuple[int, int, int, int, int, int] | None:
     """(weights, from, to, clock, fade, width) parameter columns, or None for a one-activity tree."""
@@ -28,13 +24,17 @@ def activity_columns(template) -> tuple[int, int, int, int, int, int] | None:
 
 
 def activity_leaves(template, n_activities: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per activity: (its leaf indices, its sequence indices), read from the compiled leaf paths
-    (activity k is child k of the activity blend at the root)."""
+    """Per activity: (its leaf indices, its sequence indices), read from the compiled node program
+    (activity k is the subtree of child k of the activity blend at the root)."""
     owner = np.full(template.n_leaves, -1)
     if n_activities > 1:
-        for leaf, label in enumerate(template.leaf_names):
-            m = _ACTIVITY_PATH.search(label)
-            owner[leaf] = int(m.group(1)) if m else -1
+        root = template.n_nodes - 1
+        start = int(template.child_start[root])
+        for k in range(int(template.child_count[root])):
+            for node in template.subtree_nodes(int(template.children[start + k])):
+                leaf = int(template.node_leaf[node])
+                if leaf >= 0:
+                    owner[leaf] = k
     else:
         owner[:] = 0
     seq_of_leaf = np.asarray(template.node_encl_seq)[np.asarray(template.leaf_node)]

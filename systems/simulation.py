@@ -44,7 +44,7 @@ from loci_ecs.motion import ClipLibrary, SampledClip
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.systems.activity import ActivitySet
 from loci_ecs.systems.base import BankSystem
-from loci_ecs.systems.pipeline import SLOT_NAMES, STAGES, slot_priority, stage_priority
+from loci_ecs.systems.pipeline import STAGES, slot_priority, stage_priority
 
 __all__ = ["Simulation", "World"]
 

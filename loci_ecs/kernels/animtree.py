@@ -90,18 +90,24 @@ def stage_weights(tau, loop, period, total, starts, lengths, overlaps, out):
 
 
 @njit(cache=True, error_model="numpy")
-def advance_rows(rows, m, dt, params, time, prev_time, seq_time,
-                 kind, child_start, child_count, children, pcol, pconst, scol, sconst,
-                 node_leaf, node_seq, encl_seq, encl_stage,
-                 seq_loop, seq_period, seq_total, seq_stage_off, stage_start, stage_len, rate):
+def advance_rows(rows, m, dt, state, program, sequences, scratch):
     """Advance the playheads of actor rows ``rows[:m]`` by ``dt`` seconds.
+
+    state : StateTables; program : ProgramTables; sequences : SequenceTables; scratch : WeightScratch
+    (see :mod:`loci_ecs.kernels.tables`).
 
     Leaves outside sequences: ``prev = time; time += dt * rate`` where rate is the product of the
     clip speed and every TimeScale above it (negative plays backwards). Sequence clocks advance
     the same way (non-looping ones clamp to [0, total]); a leaf or sequence inside a stage derives
     its playhead from the enclosing sequence's clock: ``start + rate_inside * active_time``.
-    rate : (n_nodes,) f64 scratch.
     """
+    params, time, prev_time, seq_time = state.params, state.time, state.prev_time, state.seq_time
+    kind, child_start, child_count, children = program.kind, program.child_start, program.child_count, program.children
+    pcol, pconst, scol, sconst = program.pcol, program.pconst, program.scol, program.sconst
+    node_leaf, node_seq, encl_seq, encl_stage = program.leaf, program.seq, program.encl_seq, program.encl_stage
+    seq_loop, seq_period, seq_total = sequences.loop, sequences.period, sequences.total
+    seq_stage_off, stage_start, stage_len = sequences.stage_off, sequences.stage_start, sequences.stage_len
+    rate = scratch.rate
     nn = kind.shape[0]
     for j in range(m):
         a = rows[j]
@@ -175,20 +181,30 @@ def _write_term(a, t, w, pslot, term_mslot, fb, term_w, term_on, term_bw):
 
 
 @njit(cache=True, error_model="numpy")
-def weights_rows(rows, m, params, seq_time, weight, term_w, term_on, term_bw, group_on, add_alpha,
-                 kind, child_start, child_count, children, pcol, pconst, vstart, values,
-                 node_leaf, node_term, node_slot, node_mask, node_seq, node_add, node_group,
-                 term_mslot, masks, add_base_group, add_delta_group,
-                 seq_loop, seq_period, seq_total, seq_stage_off, seq_n_stages, stage_start, stage_len, stage_overlap,
-                 wg, gw, fb, kbuf):
+def weights_rows(rows, m, state, program, sequences, scratch):
     """Propagate weights top-down for actor rows ``rows[:m]``.
+
+    state : StateTables; program : ProgramTables; sequences : SequenceTables; scratch : WeightScratch.
 
     Writes, per row: ``term_w`` (scalar weight of each term inside its accumulation group),
     ``term_bw`` (per-bone weights of masked terms), ``term_on`` (skip flags, weight <= WEIGHT_EPS on
     every bone -> 0), ``group_on``, ``add_alpha`` and ``weight`` (each leaf's global scalar weight:
     the product of the path weights, masked stretches counted by their mean over bones, additive
-    deltas scaled by their additive weight). Scratch: wg, gw (n_nodes,), fb (n_slots, B), kbuf.
+    deltas scaled by their additive weight).
     """
+    params, seq_time, weight = state.params, state.seq_time, state.weight
+    term_w, term_on, term_bw, group_on, add_alpha = state.term_w, state.term_on, state.term_bw, state.group_on, \
+        state.add_alpha
+    kind, child_start, child_count, children = program.kind, program.child_start, program.child_count, program.children
+    pcol, pconst, vstart, values = program.pcol, program.pconst, program.vstart, program.values
+    node_leaf, node_term, node_slot, node_mask = program.leaf, program.term, program.slot, program.mask
+    node_seq, node_add, node_group = program.seq, program.add, program.group
+    term_mslot, masks = program.term_mslot, program.masks
+    add_base_group, add_delta_group = program.add_base_group, program.add_delta_group
+    seq_loop, seq_period, seq_total = sequences.loop, sequences.period, sequences.total
+    seq_stage_off, seq_n_stages = sequences.stage_off, sequences.n_stages
+    stage_start, stage_len, stage_overlap = sequences.stage_start, sequences.stage_len, sequences.stage_overlap
+    wg, gw, fb, kbuf = scratch.wg, scratch.gw, scratch.fb, scratch.kbuf
     nn = kind.shape[0]
     nb = fb.shape[1]
     for j in range(m):

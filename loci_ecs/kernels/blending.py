@@ -167,13 +167,15 @@ def _zero(acc, wsum):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _blend_group_rows(lo, hi, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
-                leaf_clip, leaf_loop, time,
-                term_kind, term_ref, term_index, term_mslot,
-                term_w, term_on, term_bw, group_on,
-                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc,
-                out_rot, out_root):
+def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root):
     """:func:`blend_group` for rows [lo, hi) (the shared body of the serial and parallel kernels)."""
+    lib_rot, lib_root, clip_offset = clips.rotations, clips.root_positions, clips.offset
+    clip_n_frames, clip_frame_time, clip_duration = clips.n_frames, clips.frame_time, clips.duration
+    leaf_clip, leaf_loop = leaves.clip, leaves.loop
+    term_kind, term_ref, term_index, term_mslot = terms.kind, terms.ref, terms.index, terms.mslot
+    time, term_w, term_on, term_bw, group_on = state.time, state.term_w, state.term_on, state.term_bw, state.group_on
+    bufs, buf_root = state.bufs, state.buf_root
+    rest_rot, rest_root, fill, eps = rest.rotations, rest.root, rest.fill, rest.eps
     nb = lib_rot.shape[1]
     nterms = term_kind.shape[0]
     for a in range(lo, hi):
@@ -293,36 +295,22 @@ def _blend_group_rows(lo, hi, g, lib_rot, lib_root, clip_offset, clip_n_frames, 
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def blend_group(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
-                leaf_clip, leaf_loop, time,
-                term_kind, term_ref, term_index, term_mslot,
-                term_w, term_on, term_bw, group_on,
-                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc,
-                out_rot, out_root):
-    """Sample + accumulate + normalise one accumulation group of a template, rows [0, n).
+def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root):
+    """Sample + accumulate + normalise one accumulation group ``g`` of a template, rows [0, n).
 
-    The group's terms (in post-order) are clip leaves (``term_kind 0``, ``term_ref`` = leaf) or
-    the outputs of additive sub-groups (``term_kind 1``, ``term_ref`` = buffer index into ``bufs``).
-    term_index : (K,) global term ids; term_mslot : (K,) row of ``term_bw`` for masked terms, -1 else.
-    term_w : (cap, T) f64 scalar weights; term_on : (cap, T) u1; term_bw : (cap, M, B) f64
-    group_on : (cap, G) u1 — rows whose group is inactive are left untouched.
-    time : (cap, L) f64 unwrapped playheads. bufs : (nbuf, cap, B, 4) f64; buf_root : (nbuf, cap, 3) f64
-    (additive sub-group outputs; ``out_rot``/``out_root`` may be one of them)
+    clips : ClipTables; leaves : LeafTables; terms : GroupTerms of group ``g``; state : StateTables;
+    rest : RestPose (see :mod:`loci_ecs.kernels.tables`).
+    The group's terms (in post-order) are clip leaves (``terms.kind 0``, ``terms.ref`` = leaf) or
+    the outputs of additive sub-groups (``kind 1``, ``ref`` = buffer index into ``state.bufs``).
+    Rows whose group is inactive (``state.group_on``) are left untouched.
     wsum : (B,) f64 and acc : (B, 4) f64 scratch (one actor's accumulator, kept in float64).
-    out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64.
+    out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64 (may be one of ``state.bufs``).
     """
-    _blend_group_rows(0, n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
-                     leaf_clip, leaf_loop, time, term_kind, term_ref, term_index, term_mslot, term_w, term_on,
-                     term_bw, group_on, bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc, out_rot, out_root)
+    _blend_group_rows(0, n, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST, parallel=True)
-def blend_group_parallel(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
-                leaf_clip, leaf_loop, time,
-                term_kind, term_ref, term_index, term_mslot,
-                term_w, term_on, term_bw, group_on,
-                bufs, buf_root, rest_rot, rest_root, fill, eps, wsum, acc,
-                out_rot, out_root):
+def blend_group_parallel(n, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root):
     """:func:`blend_group` with rows split into ``PARALLEL_CHUNKS`` chunks shared out over numba's
     threads; each chunk gets its own ``wsum``/``acc`` scratch (two (B,)-sized arrays per chunk per call, never per actor)."""
     chunks = min(PARALLEL_CHUNKS, max(n, 1))
@@ -331,9 +319,7 @@ def blend_group_parallel(n, g, lib_rot, lib_root, clip_offset, clip_n_frames, cl
         hi = (c + 1) * n // chunks
         w = np.empty_like(wsum)
         ac = np.empty_like(acc)
-        _blend_group_rows(lo, hi, g, lib_rot, lib_root, clip_offset, clip_n_frames, clip_frame_time, clip_duration,
-                     leaf_clip, leaf_loop, time, term_kind, term_ref, term_index, term_mslot, term_w, term_on,
-                     term_bw, group_on, bufs, buf_root, rest_rot, rest_root, fill, eps, w, ac, out_rot, out_root)
+        _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, w, ac, out_rot, out_root)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)

@@ -136,7 +136,8 @@ def parse_script(text: str | bytes, *, base_dir: str | Path, search_paths: Seque
 
 # --- implementation ----------------------------------------------------------------------------------
 
-_POSITION_SUFFIX = re.compile(r",? line \d+, column \d+\s*$")
+# lxml reports an unclosed element only in its own message text ("... in tag NAME line N"); this
+# is the one place we read a third-party message, to say which element is left open
 _PREMATURE_END = re.compile(r"Premature end of data in tag (\S+) line (\d+)")
 
 
@@ -213,8 +214,9 @@ class _Compiler:
             root = etree.fromstring(self.data, parser)
         except etree.XMLSyntaxError as exc:
             line, col = exc.position if exc.position else (exc.lineno, None)
-            msg = _POSITION_SUFFIX.sub("", exc.msg or str(exc)).strip()
-            m = _PREMATURE_END.match(msg)
+            last = exc.error_log.last_error if len(exc.error_log) else None
+            msg = (last.message if last is not None else (exc.msg or str(exc))).strip()  # no position suffix
+            m = _PREMATURE_END.match(msg) if last is not None and last.type_name == "ERR_TAG_NOT_FINISHED" else None
             if m:
                 msg = f"the script ends before <{m.group(1)}> (opened on line {m.group(2)}) is closed"
             line, col = self._clamp_to_content(line or 1, col)
@@ -425,24 +427,9 @@ class _Compiler:
             try:
                 compile_tree(tree, library)
             except TreeError as exc:
-                el = self._element_for_path(tree, str(exc))
+                el = self.elements.get(id(exc.node)) if exc.node is not None else None
                 el = by_id[key] if el is None else el
                 raise self.fail(ScriptValueError, f"Activity {key!r} cannot run: {exc}", el) from None
-
-    def _element_for_path(self, tree: Tree, message: str):
-        """The element of the deepest node named by a TreeError path such as ``root.stages[1].node``."""
-        m = re.search(r"\broot((?:\.\w+(?:\[\d+\])?)*)", message)
-        if m is None:
-            return None
-        obj, found = tree.root, self.elements.get(id(tree.root))
-        for name, index in re.findall(r"\.(\w+)(?:\[(\d+)\])?", m.group(1)):
-            obj = getattr(obj, name, None)
-            if index and obj is not None:
-                obj = obj[int(index)] if int(index) < len(obj) else None
-            if obj is None:
-                break
-            found = self.elements.get(id(obj), found)
-        return found
 
     # events -----------------------------------------------------------------------------------
 

@@ -1,0 +1,339 @@
+"""The offline half of anim-trees: node specs -> a validated flat post-order node program.
+
+``Compiler(tree, library)`` walks a :class:`~loci_ecs.animtree.spec.Tree` once, checks it against
+the clip library (unknown clips, bones and parameters, wrong weight counts, unsorted thresholds,
+impossible sequence overlaps -> :class:`TreeError`, which names the failing node as data:
+``node_path``, ``node_kind`` and the spec object ``node``), and records nodes, leaves, terms,
+groups, masks, sequences and additives as plain lists. :class:`~loci_ecs.animtree.template.Template`
+turns them into the run-time tables the kernels take. A new node kind is a spec class, a branch
+of ``Compiler.visit`` (and ``nominal`` if it has a length), a kernel branch and a schema element.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
+from loci_ecs.errors import LociValueError
+from loci_ecs.kernels.animtree import KIND_ADD, KIND_BLEND, KIND_CLIP, KIND_MASK, KIND_SCALE, KIND_SEQ, KIND_SPACE
+
+__all__ = ["TreeError", "Compiler"]
+
+_KIND_NAMES = {Clip: "Clip", Blend: "Blend", BlendSpace1D: "BlendSpace1D", Mask: "Mask", Additive: "Additive",
+               Sequence: "Sequence", TimeScale: "TimeScale"}
+
+
+class TreeError(LociValueError):
+    """An anim-tree that cannot be compiled.
+
+    node_path : str or None
+        Where the failing node sits in the tree, e.g. ``"root.children[1].children[0]"``
+        (None for problems with the tree as a whole, such as its parameter table).
+    node_kind : str or None
+        The failing node's kind (``"Blend"``, ``"Clip"``, ...).
+    node : the failing node spec object itself (None with ``node_path``), so tools that built
+        the tree (the script parser) can map it back to its source without reading the message.
+    """
+
+    def __init__(self, message: str, node_path: str | None = None, node_kind: str | None = None,
+                 node: Any = None):
+        self.node_path = node_path
+        self.node_kind = node_kind
+        self.node = node
+        super().__init__(message)
+
+
+@contextmanager
+def _locate(node: Any, path: str):
+    """Errors raised while compiling ``node`` (and not yet placed deeper) name it as data."""
+    try:
+        yield
+    except TreeError as err:
+        if err.node_path is None:
+            err.node_path = path
+            err.node_kind = _KIND_NAMES.get(type(node), type(node).__name__)
+            err.node = node
+        raise
+
+
+def _label(node: Any, path: str) -> str:
+    kind = _KIND_NAMES.get(type(node), type(node).__name__)
+    name = getattr(node, "name", None)
+    extra = f" {name!r}" if name else (f" {node.clip!r}" if isinstance(node, Clip) else "")
+    return f"{kind}{extra} at {path}"
+
+
+@dataclass
+class _Node:
+    kind: int
+    children: list
+    pcol: int = -1
+    pconst: float = 0.0
+    scol: int = -1
+    sconst: float = 0.0
+    vstart: int = 0
+    leaf: int = -1
+    term: int = -1
+    slot: int = -1
+    mask: int = -1
+    seq: int = -1
+    add: int = -1
+    group: int = 0
+    encl_seq: int = -1
+    encl_stage: int = 0
+
+
+class Compiler:
+    def __init__(self, tree: Tree, library: Any):
+        if not isinstance(tree, Tree):
+            raise TreeError(f"Expected a Tree, got {type(tree).__name__}.")
+        self.tree = tree
+        self.lib = library
+        self.skel = library.skeleton
+        self.param_cols: dict[str, slice] = {}
+        defaults: list[float] = []
+        for name, default in dict(tree.params).items():
+            if not isinstance(name, str) or not name:
+                raise TreeError(f"Expected non-empty string parameter names, got {name!r}.")
+            vals = list(default) if isinstance(default, (tuple, list)) else [default]
+            try:
+                vals = [float(v) for v in vals]
+            except (TypeError, ValueError):
+                raise TreeError(f"Parameter {name!r}: expected a float or a tuple of floats, got {default!r}.") from None
+            if not vals or not all(np.isfinite(vals)):
+                raise TreeError(f"Parameter {name!r}: expected finite default value(s), got {default!r}.")
+            self.param_cols[name] = slice(len(defaults), len(defaults) + len(vals))
+            defaults.extend(vals)
+        self.defaults = np.array(defaults, dtype=np.float32)
+        self.nodes: list[_Node] = []
+        self.values: list[float] = []
+        self.leaves: list[tuple[int, int, bool, bool, str]] = []  # node, clip, loop, delta, label
+        self.terms: list[tuple[int, int, int, int]] = []  # group, kind (0 leaf / 1 buffer), ref, node
+        self.term_masked: list[bool] = []
+        self.groups: list[tuple[int, bool]] = [(-1, False)]  # (parent term, is delta)
+        self.steps: list[tuple[str, int]] = []
+        self.masks: list[np.ndarray] = []
+        self.seqs: list[dict] = []
+        self.adds: list[dict] = []
+        self.n_slots = 0
+
+    # -- numbers ----------------------------------------------------------------------------
+    def _param(self, name: str, where: str, width: int = 1) -> int:
+        sl = self.param_cols.get(name)
+        if sl is None:
+            raise TreeError(f"{where}: unknown parameter {name!r}; declared parameters are {list(self.param_cols)}.")
+        if sl.stop - sl.start != width:
+            raise TreeError(f"{where}: parameter {name!r} must have {width} value(s), it has {sl.stop - sl.start}.")
+        return sl.start
+
+    def _num(self, v: Any, where: str, what: str) -> tuple[int, float]:
+        if isinstance(v, str):
+            col = self._param(v, f"{where} ({what})")
+            return col, float(self.defaults[col])
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise TreeError(f"{where}: expected a number or a parameter name for {what}, got {v!r}.") from None
+        if not np.isfinite(f):
+            raise TreeError(f"{where}: {what} must be finite, got {v!r}.")
+        return -1, f
+
+    # -- nominal lengths (stage durations) ---------------------------------------------------
+    def nominal(self, node: Any, path: str) -> float:
+        with _locate(node, path):
+            return self._nominal(node, path)
+
+    def _nominal(self, node: Any, path: str) -> float:
+        where = _label(node, path)
+        if isinstance(node, Clip):
+            c = self._clip(node, where)
+            _, sp = self._num(node.speed, where, "speed")
+            if sp == 0.0:
+                raise TreeError(f"{where}: a sequence stage needs a non-zero speed to have a length.")
+            return float(self.lib.duration[c]) / abs(sp)
+        if isinstance(node, (Blend, BlendSpace1D)):
+            return max(self.nominal(ch, f"{path}.children[{i}]") for i, ch in enumerate(node.children))
+        if isinstance(node, (Mask, Additive)):
+            return self.nominal(node.base, f"{path}.base")
+        if isinstance(node, TimeScale):
+            _, sc = self._num(node.scale, where, "scale")
+            if sc == 0.0:
+                raise TreeError(f"{where}: a sequence stage needs a non-zero time scale to have a length.")
+            return self.nominal(node.child, f"{path}.child") / abs(sc)
+        if isinstance(node, Sequence):
+            info = self._seq_timing(node, where, path)
+            return info["period"] if node.loop else info["total"]
+        raise TreeError(f"{path}: expected an anim-tree node, got {type(node).__name__}.")
+
+    def _clip(self, node: Clip, where: str) -> int:
+        try:
+            return self.lib.clip_id(node.clip)
+        except KeyError as e:
+            raise TreeError(f"{where}: {e.args[0]}") from None
+
+    def _seq_timing(self, node: Sequence, where: str, path: str) -> dict:
+        stages = tuple(node.stages)
+        if not stages:
+            raise TreeError(f"{where}: a sequence needs at least one stage.")
+        lengths, overlaps = [], []
+        for i, st in enumerate(stages):
+            if not isinstance(st, Stage):
+                raise TreeError(f"{where}: stages[{i}] must be a Stage, got {type(st).__name__}.")
+            o = float(st.overlap_ms) / 1000.0
+            if not (np.isfinite(o) and o >= 0.0):
+                raise TreeError(f"{where}: stages[{i}].overlap_ms must be >= 0, got {st.overlap_ms!r}.")
+            if st.duration is not None:
+                length = float(st.duration)
+                if not (np.isfinite(length) and length > 0.0):
+                    raise TreeError(f"{where}: stages[{i}].duration must be > 0 s, got {st.duration!r}.")
+            else:
+                length = self.nominal(st.node, f"{path}.stages[{i}].node")
+                if not length > 0.0:
+                    raise TreeError(f"{where}: stages[{i}] has zero length (give Stage.duration).")
+            lengths.append(length)
+            overlaps.append(o)
+        s = len(stages)
+        if not node.loop:
+            overlaps[0] = 0.0  # nothing to blend from
+        starts = [0.0]
+        for i in range(1, s):
+            starts.append(starts[-1] + lengths[i - 1] - overlaps[i])
+        total = starts[-1] + lengths[-1]
+        period = total - overlaps[0] if node.loop else total
+        for i in range(s):
+            o_in = overlaps[i] if (node.loop or i > 0) else 0.0
+            o_out = overlaps[(i + 1) % s] if (node.loop or i < s - 1) else 0.0
+            if o_in + o_out > lengths[i] + 1e-9:
+                raise TreeError(f"{where}: stage {i} lasts {lengths[i]:.4g} s but its crossfades in and out take "
+                                f"{o_in:.4g} + {o_out:.4g} s; shorten the overlaps.")
+            if node.loop and lengths[i] > period + 1e-9:
+                raise TreeError(f"{where}: stage {i} ({lengths[i]:.4g} s) is longer than the loop period "
+                                f"({period:.4g} s); a looping stage cannot crossfade into itself.")
+        if not period > 0.0:
+            raise TreeError(f"{where}: the sequence has no length left after its overlaps.")
+        return {"starts": starts, "lengths": lengths, "overlaps": overlaps, "total": total, "period": period}
+
+    # -- visiting ---------------------------------------------------------------------------
+    def _add_node(self, n: _Node) -> int:
+        self.nodes.append(n)
+        return len(self.nodes) - 1
+
+    def _term(self, group: int, kind: int, ref: int, masked: bool) -> int:
+        self.terms.append((group, kind, ref, -1))
+        self.term_masked.append(masked)
+        return len(self.terms) - 1
+
+    def visit(self, node: Any, path: str, group: int, masked: bool, encl_seq: int, encl_stage: int,
+              seq_loops: bool, delta: bool) -> int:
+        with _locate(node, path):
+            return self._visit(node, path, group, masked, encl_seq, encl_stage, seq_loops, delta)
+
+    def _visit(self, node: Any, path: str, group: int, masked: bool, encl_seq: int, encl_stage: int,
+               seq_loops: bool, delta: bool) -> int:
+        where = _label(node, path)
+        ctx = dict(group=group, encl_seq=encl_seq, encl_stage=encl_stage)
+        slot = -1
+        if masked:
+            slot = self.n_slots
+            self.n_slots += 1
+        if isinstance(node, Clip):
+            c = self._clip(node, where)
+            pcol, pconst = self._num(node.speed, where, "speed")
+            scol, sconst = self._num(node.start, where, "start")
+            loop = bool(node.loop) or (encl_seq >= 0 and seq_loops)
+            leaf = len(self.leaves)
+            self.leaves.append((len(self.nodes), c, loop, delta, where))
+            t = self._term(group, 0, leaf, masked)
+            idx = self._add_node(_Node(KIND_CLIP, [], pcol, pconst, scol, sconst, leaf=leaf, term=t, slot=slot, **ctx))
+            self.terms[t] = (group, 0, leaf, idx)
+            return idx
+        if isinstance(node, (Blend, BlendSpace1D)):
+            children = tuple(node.children)
+            if not children:
+                raise TreeError(f"{where}: needs at least one child.")
+            vstart = len(self.values)
+            if isinstance(node, Blend):
+                if isinstance(node.weights, str):
+                    pcol, pconst = self._param(node.weights, f"{where} (weights)", len(children)), 0.0
+                else:
+                    try:
+                        ws = [float(w) for w in node.weights]
+                    except (TypeError, ValueError):
+                        raise TreeError(f"{where}: weights must be a parameter name or numbers, got {node.weights!r}.") from None
+                    if len(ws) != len(children):
+                        raise TreeError(f"{where}: {len(children)} children but {len(ws)} weights.")
+                    if not all(np.isfinite(ws)) or min(ws) < 0.0 or sum(ws) <= 0.0:
+                        raise TreeError(f"{where}: constant weights must be finite, >= 0 and not all 0, got {ws}.")
+                    self.values.extend(ws)
+                    pcol, pconst = -1, 0.0
+                kind = KIND_BLEND
+            else:
+                th = [float(t) for t in node.thresholds]
+                if len(th) != len(children):
+                    raise TreeError(f"{where}: {len(children)} children but {len(th)} thresholds.")
+                if not all(np.isfinite(th)) or any(b <= a for a, b in zip(th, th[1:])):
+                    raise TreeError(f"{where}: thresholds must be finite and strictly increasing, got {th}.")
+                self.values.extend(th)
+                pcol = self._param(node.param, f"{where} (param)")
+                pconst = float(self.defaults[pcol])
+                kind = KIND_SPACE
+            kids = [self.visit(ch, f"{path}.children[{i}]", group, masked, encl_seq, encl_stage, seq_loops, delta)
+                    for i, ch in enumerate(children)]
+            return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, **ctx))
+        if isinstance(node, Mask):
+            if (node.bone_weights is None) == (node.subtree is None):
+                raise TreeError(f"{where}: give exactly one of bone_weights or subtree.")
+            m = np.zeros(self.skel.n_bones)
+            try:
+                if node.subtree is not None:
+                    m[self.skel.subtree(node.subtree)] = 1.0
+                else:
+                    for bone, w in dict(node.bone_weights).items():
+                        w = float(w)
+                        if not (0.0 <= w <= 1.0):
+                            raise TreeError(f"{where}: bone weight for {bone!r} must be in [0, 1], got {w}.")
+                        m[self.skel.index(bone)] = w
+            except KeyError as e:
+                raise TreeError(f"{where}: {e.args[0]}") from None
+            pcol, pconst = self._num(node.weight, where, "weight")
+            mk = len(self.masks)
+            self.masks.append(m)
+            b = self.visit(node.base, f"{path}.base", group, True, encl_seq, encl_stage, seq_loops, delta)
+            la = self.visit(node.layer, f"{path}.layer", group, True, encl_seq, encl_stage, seq_loops, delta)
+            return self._add_node(_Node(KIND_MASK, [b, la], pcol, pconst, mask=mk, slot=slot, **ctx))
+        if isinstance(node, Additive):
+            try:
+                ref = self.lib.clip_id(node.reference)
+            except KeyError as e:
+                raise TreeError(f"{where} (reference): {e.args[0]}") from None
+            pcol, pconst = self._num(node.weight, where, "weight")
+            ad = len(self.adds)
+            t = self._term(group, 1, -1, masked)
+            gb = len(self.groups)
+            self.groups.append((t, False))
+            gd = len(self.groups)
+            self.groups.append((t, True))
+            self.adds.append({"ref": ref, "base": gb, "delta": gd, "term": t})
+            b = self.visit(node.base, f"{path}.base", gb, False, encl_seq, encl_stage, seq_loops, delta)
+            d = self.visit(node.delta, f"{path}.delta", gd, False, encl_seq, encl_stage, seq_loops, True)
+            self.steps += [("group", gb), ("group", gd), ("add", ad)]
+            idx = self._add_node(_Node(KIND_ADD, [b, d], pcol, pconst, term=t, add=ad, slot=slot, **ctx))
+            self.terms[t] = (group, 1, gb - 1, idx)  # buffer of the base group carries the result
+            return idx
+        if isinstance(node, Sequence):
+            info = self._seq_timing(node, where, path)
+            sq = len(self.seqs)
+            info["loop"] = bool(node.loop)
+            self.seqs.append(info)
+            kids = [self.visit(st.node, f"{path}.stages[{i}].node", group, masked, sq, i, bool(node.loop), delta)
+                    for i, st in enumerate(node.stages)]
+            return self._add_node(_Node(KIND_SEQ, kids, seq=sq, slot=slot, **ctx))
+        if isinstance(node, TimeScale):
+            pcol, pconst = self._num(node.scale, where, "scale")
+            ch = self.visit(node.child, f"{path}.child", group, masked, encl_seq, encl_stage, seq_loops, delta)
+            return self._add_node(_Node(KIND_SCALE, [ch], pcol, pconst, slot=slot, **ctx))
+        raise TreeError(f"{path}: expected an anim-tree node (Clip, Blend, ...), got {type(node).__name__}.")
