@@ -262,12 +262,15 @@ def query_neighbours(position, n, grid, radius, out):
 @njit(cache=True, parallel=True)
 def query_neighbours_parallel(position, n, grid, radius, out):
     """:func:`query_neighbours` with agent rows spread over numba threads (identical results)."""
-    k = out.index.shape[1]
+    index = out.index
+    dist_sq = out.dist_sq
+    count = out.count
+    k = index.shape[1]
     r2 = radius * radius
     chunk = (n + PARALLEL_CHUNKS - 1) // PARALLEL_CHUNKS
     for c in prange(PARALLEL_CHUNKS):
         for i in range(c * chunk, min(n, (c + 1) * chunk)):
-            out.count[i] = _query_one(i, position[i, 0], position[i, 1], grid, r2, k, out.index[i], out.dist_sq[i])
+            count[i] = _query_one(i, position[i, 0], position[i, 1], grid, r2, k, index[i], dist_sq[i])
     return out
 
 

@@ -30,6 +30,9 @@ class Scenario:
     flow : a FlowField that every agent follows where it is defined, or None.
     wander_box : (x_min, z_min, x_max, z_max) — goals are redrawn inside it on arrival; None: keep goals.
     gate : (x, z, normal_x, normal_z) — a line whose forward crossings are timed; None: none.
+    margin : m added to every radius for ORCA only (personal space); clearances are measured on
+        ``radius``. ORCA alone keeps bodies apart exactly only while its programs are feasible;
+        in a jam the 3-D fallback lets them overlap a little, and the margin absorbs that.
     """
 
     name: str
@@ -48,6 +51,7 @@ class Scenario:
     wander_box: tuple | None = None
     gate: tuple | None = None
     seed: int = 0
+    margin: float = 0.0
 
     @property
     def n(self) -> int:
@@ -185,7 +189,7 @@ def simulate(scenario: Scenario, dt: float, steps: int, *, record: bool = False,
     position = np.array(scenario.position, dtype=np.float64)
     goal_point = np.array(scenario.goal, dtype=np.float64)
     radius = np.array(scenario.radius, dtype=np.float64)
-    agents = Agents(position, np.zeros((n, 2)), np.zeros((n, 2)), radius,
+    agents = Agents(position, np.zeros((n, 2)), np.zeros((n, 2)), radius + float(scenario.margin),
                     np.array(scenario.max_speed, dtype=np.float64), np.full(n, scenario.time_horizon),
                     np.full(n, scenario.time_horizon_obst))
     goals = Goals(goal_point, np.array(scenario.pref_speed, dtype=np.float64), np.full(n, scenario.arrival_time),
