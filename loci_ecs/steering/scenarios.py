@@ -96,8 +96,8 @@ def circle(n: int, radius: float = 0.3, pref_speed: float = 1.3, max_speed: floa
            circle_radius: float | None = None) -> Scenario:
     """``n`` agents evenly on a circle, each walking to its antipode (RVO2's Circle example).
 
-    The circle radius defaults to a spacing of about 1.6 agent diameters... times the
-    ``max_speed`` (``n * 2 * radius * max_speed / (2 pi)``, at least 5 m).
+    The circle radius defaults to ``n * 2 * radius * max_speed / (2 pi)`` (at least 5 m): agents
+    start about ``max_speed`` diameters apart along the circle (1.6 at the defaults).
     """
     if n < 1:
         raise LociValueError(f"Expected `n` >= 1, got {n}.")
