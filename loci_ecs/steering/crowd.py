@@ -88,4 +88,4 @@ class CrowdSteering:
         nb = self.neighbours_of(agents.position, n, parallel)
         if parallel:
             return orca_velocities_parallel(agents, nb, self.obstacles, float(dt), n, out)
-        return orca_velocities(agents, nb, self.obstacles, float(dt), n, self.scratch, out)
+        return orca_velocities(agents, nb, self.obstacles, float(dt), n, self.grid.order, self.scratch, out)

@@ -72,7 +72,7 @@ def flow_towards(target: tuple[float, float], x_range: tuple[float, float], z_ra
     return FlowField(np.array([x_range[0], z_range[0]], dtype=np.float64), np.array([c]), d)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sample_flow(flow, x, z):
     """Bilinear sample of ``flow`` at (x, z); (0, 0) outside the grid."""
     d = flow.direction
@@ -96,7 +96,7 @@ def sample_flow(flow, x, z):
     return fx, fz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def preferred_velocity(position, goals, flow, n, out):
     """Preferred velocity of agents ``0..n-1``.
 

@@ -91,7 +91,7 @@ def new_neighbours(capacity: int, k: int) -> Neighbours:
                       np.zeros(int(capacity), np.int64))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def build_grid(position, n, cell_size, grid):
     """Bin agents ``0..n-1`` into a uniform grid by counting sort.
 
@@ -168,7 +168,7 @@ def build_grid(position, n, cell_size, grid):
     return cell
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _insert(idx, dist, cnt, k, j, d):
     """Insert (d, j) into the sorted list idx/dist of length cnt (capacity k); returns the new count."""
     if cnt == k:
@@ -188,7 +188,7 @@ def _insert(idx, dist, cnt, k, j, d):
     return cnt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _query_one(i, px, pz, grid, radius_sq, k, idx, dist):
     header = grid.header
     x0 = header[_OX]
@@ -245,21 +245,27 @@ def _query_one(i, px, pz, grid, radius_sq, k, idx, dist):
     return cnt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def query_neighbours(position, n, grid, radius, out):
     """k nearest neighbours (k = ``out.index.shape[1]``) strictly within ``radius`` of each agent.
 
     position : (>=n, 2) f64, the positions the grid was built from; grid : GridBuffers after
     :func:`build_grid`; out : Neighbours, rows ``0..n-1`` written. Returns ``out``.
     """
-    k = out.index.shape[1]
+    index = out.index
+    dist_sq = out.dist_sq
+    count = out.count
+    k = index.shape[1]
     r2 = radius * radius
-    for i in range(n):
-        out.count[i] = _query_one(i, position[i, 0], position[i, 1], grid, r2, k, out.index[i], out.dist_sq[i])
+    order = grid.order
+    for s in range(n):
+        # in cell order: consecutive agents read the same cells, which stay in cache
+        i = order[s]
+        count[i] = _query_one(i, position[i, 0], position[i, 1], grid, r2, k, index[i], dist_sq[i])
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def query_neighbours_parallel(position, n, grid, radius, out):
     """:func:`query_neighbours` with agent rows spread over numba threads (identical results)."""
     index = out.index

@@ -135,12 +135,12 @@ def new_scratch(k: int, obstacles: Obstacles) -> OrcaScratch:
     return OrcaScratch(np.zeros((m + k, 4)), np.zeros((m + k, 4)), np.zeros(m, np.int64), np.zeros(m))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _det(ax, az, bx, bz):
     return ax * bz - az * bx
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp1(lines, line_no, radius, opt_x, opt_z, direction_opt, res_x, res_z):
     """RVO2 linearProgram1: optimum on line ``line_no`` subject to lines ``< line_no`` and the disk."""
     px = lines[line_no, 0]
@@ -179,7 +179,7 @@ def _lp1(lines, line_no, radius, opt_x, opt_z, direction_opt, res_x, res_z):
     return True, px + t * dx, pz + t * dz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp2(lines, n_lines, radius, opt_x, opt_z, direction_opt):
     """RVO2 linearProgram2: returns (index of the first failing line or n_lines, result x, z)."""
     if direction_opt:
@@ -202,7 +202,7 @@ def _lp2(lines, n_lines, radius, opt_x, opt_z, direction_opt):
     return n_lines, rx, rz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lp3(lines, n_lines, n_obst, begin, radius, rx, rz, proj):
     """RVO2 linearProgram3: least violation of agent lines, obstacle lines kept hard."""
     distance = 0.0
@@ -248,7 +248,7 @@ def _lp3(lines, n_lines, n_obst, begin, radius, rx, rz, proj):
     return rx, rz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist):
     """Obstacle ORCA lines of agent i into lines[0:]; returns their count."""
     px = agents.position[i, 0]
@@ -488,7 +488,7 @@ def _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist):
     return n_lines
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _agent_velocity(i, agents, neighbours, obstacles, dt, lines, proj, obst_index, obst_dist):
     """RVO2 computeNewVelocity for agent i; returns the chosen (vx, vz)."""
     n_obst = _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist)
@@ -561,15 +561,18 @@ def _agent_velocity(i, agents, neighbours, obstacles, dt, lines, proj, obst_inde
     return rx, rz
 
 
-@njit(cache=True)
-def orca_velocities(agents, neighbours, obstacles, dt, n, scratch, out):
+@njit(cache=True, error_model="numpy")
+def orca_velocities(agents, neighbours, obstacles, dt, n, rows, scratch, out):
     """Chosen velocity of agents ``0..n-1`` (serial, deterministic).
 
     agents : Agents; neighbours : Neighbours (from the same positions); obstacles : Obstacles;
-    dt : f64 > 0, the time step (collision case); scratch : OrcaScratch with at least
+    dt : f64 > 0, the time step (collision case); rows : (>=n,) int64, a permutation of
+    ``0..n-1`` giving the processing order only (results do not depend on it; the grid's
+    ``order`` keeps neighbours' data in cache); scratch : OrcaScratch with at least
     ``k + n_edges`` lines; out : (>=n, 2) f64, written. Returns ``out``.
     """
-    for i in range(n):
+    for s in range(n):
+        i = rows[s]
         rx, rz = _agent_velocity(i, agents, neighbours, obstacles, dt, scratch.lines, scratch.proj,
                                  scratch.obst_index, scratch.obst_dist)
         out[i, 0] = rx
@@ -577,7 +580,7 @@ def orca_velocities(agents, neighbours, obstacles, dt, n, scratch, out):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def orca_velocities_parallel(agents, neighbours, obstacles, dt, n, out):
     """:func:`orca_velocities` with rows spread over numba threads (identical results).
 
@@ -644,4 +647,4 @@ def compute_velocities(agents: Agents, neighbours: Neighbours, obstacles: Obstac
     elif scratch.lines.shape[0] < k + m or scratch.obst_index.shape[0] < m:
         raise LociValueError(f"Expected `scratch` for >= {k + m} lines and {m} edges, "
                              f"got {scratch.lines.shape[0]} and {scratch.obst_index.shape[0]}.")
-    return orca_velocities(agents, neighbours, obstacles, dt, n, scratch, out)
+    return orca_velocities(agents, neighbours, obstacles, dt, n, np.arange(n, dtype=np.int64), scratch, out)
