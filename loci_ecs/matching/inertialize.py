@@ -1,0 +1,179 @@
+"""Inertialization: batched offsets that hide a switch and decay with a critically damped spring.
+
+At a switch (``transition``) each bone stores the rotation offset between the pose the actor was
+showing (the *source*, offsets included) and the destination frame, ``off = src * conj(dst)`` as a
+rotation vector, and the angular-velocity offset ``src_w - dst_w``. Four root channels (root
+height, root (vx, vz) in the heading frame, yaw rate) store value and rate offsets the same way.
+Every frame (``update``) the offsets decay as a critically damped spring with a per-actor
+half-life (Holden's ``decay_spring_damper_exact``) and are applied to the playing animation:
+``out = exp(off) * dst``, ``out_w = dst_w + off_w``. The shown pose therefore keeps its position
+and velocity across the switch and then converges to the destination animation.
+
+Half-life ``h`` (s): damping ``y = 2 ln 2 / h``; with ``j = v + y x`` an offset decays as
+``x(t) = e^(-y t) (x + j t)``, ``v(t) = e^(-y t) (v - y j t)``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "DEFAULT_HALFLIFE", "N_ROOT_CHANNELS", "PoseBuffers", "InertialState", "pose_buffers", "inertial_state",
+    "inertialize_transition", "inertialize_update", "decay_spring", "quat_exp_vec", "quat_log_vec",
+]
+
+DEFAULT_HALFLIFE = 0.1
+N_ROOT_CHANNELS = 4  # root height, root vx, root vz (heading frame), yaw rate
+_LN2 = 0.69314718056
+
+
+class PoseBuffers(NamedTuple):
+    """A pose and its rates for N actors (B bones).
+
+    rotations : (N, B, 4) float32 — local rotations (x, y, z, w), root heading removed
+    angular_velocity : (N, B, 3) float32 — rad/s, ``q' = exp(w dt) q``
+    root : (N, 4) float32 — root height, root vx, vz (heading frame, units/s), yaw rate (rad/s)
+    root_rate : (N, 4) float32 — time derivative of ``root`` (height velocity; the rest are kept 0)
+    """
+
+    rotations: np.ndarray
+    angular_velocity: np.ndarray
+    root: np.ndarray
+    root_rate: np.ndarray
+
+
+class InertialState(NamedTuple):
+    """Per-actor offsets (N actors, B bones).
+
+    rot_offset, rot_offset_vel : (N, B, 3) float32 — rotation-vector offset and its rate
+    root_offset, root_offset_vel : (N, 4) float32
+    """
+
+    rot_offset: np.ndarray
+    rot_offset_vel: np.ndarray
+    root_offset: np.ndarray
+    root_offset_vel: np.ndarray
+
+
+def pose_buffers(n_actors: int, n_bones: int) -> PoseBuffers:
+    """Zeroed :class:`PoseBuffers` (identity rotations)."""
+    rot = np.zeros((n_actors, n_bones, 4), np.float32)
+    rot[..., 3] = 1.0
+    return PoseBuffers(rot, np.zeros((n_actors, n_bones, 3), np.float32),
+                       np.zeros((n_actors, N_ROOT_CHANNELS), np.float32),
+                       np.zeros((n_actors, N_ROOT_CHANNELS), np.float32))
+
+
+def inertial_state(n_actors: int, n_bones: int) -> InertialState:
+    """Zero offsets."""
+    return InertialState(np.zeros((n_actors, n_bones, 3), np.float32), np.zeros((n_actors, n_bones, 3), np.float32),
+                         np.zeros((n_actors, N_ROOT_CHANNELS), np.float32),
+                         np.zeros((n_actors, N_ROOT_CHANNELS), np.float32))
+
+
+@njit(cache=True, inline="always")
+def quat_log_vec(x, y, z, w):
+    """Rotation vector (axis * angle) of a unit quaternion, shortest arc."""
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    s = np.sqrt(x * x + y * y + z * z)
+    if s < 1e-8:
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    k = 2.0 * np.arctan2(s, w) / s
+    return k * x, k * y, k * z
+
+
+@njit(cache=True, inline="always")
+def quat_exp_vec(x, y, z):
+    """Unit quaternion of a rotation vector (axis * angle)."""
+    a = np.sqrt(x * x + y * y + z * z)
+    if a < 1e-8:
+        n = np.sqrt(1.0 + 0.25 * a * a)
+        return 0.5 * x / n, 0.5 * y / n, 0.5 * z / n, 1.0 / n
+    s = np.sin(0.5 * a) / a
+    return s * x, s * y, s * z, np.cos(0.5 * a)
+
+
+@njit(cache=True, inline="always")
+def _qmul(ax, ay, az, aw, bx, by, bz, bw):
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+@njit(cache=True, inline="always")
+def decay_spring(x, v, halflife, dt):
+    """Critically damped decay of offset ``x`` with rate ``v`` over ``dt``; returns (x, v)."""
+    y = 2.0 * _LN2 / max(halflife, 1e-5)
+    j = v + x * y
+    e = np.exp(-y * dt)
+    return e * (x + j * dt), e * (v - j * y * dt)
+
+
+@njit(cache=True)
+def inertialize_transition(state, src, dst, actors, n_actors, switch):
+    """Store offsets from ``src`` to ``dst`` for ``actors[:n_actors]`` whose ``switch`` is True.
+
+    state : InertialState (written) ; src : PoseBuffers — what each actor shows now (offsets in)
+    dst : PoseBuffers — the destination frame's pose and rates, same rows
+    actors : (K,) int ; switch : (N,) bool
+    """
+    nb = src.rotations.shape[1]
+    for a_i in range(n_actors):
+        a = actors[a_i]
+        if not switch[a]:
+            continue
+        for b in range(nb):
+            s = src.rotations[a, b]
+            d = dst.rotations[a, b]
+            # src * conj(dst)
+            ox, oy, oz, ow = _qmul(s[0], s[1], s[2], s[3], -d[0], -d[1], -d[2], d[3])
+            lx, ly, lz = quat_log_vec(ox, oy, oz, ow)
+            state.rot_offset[a, b, 0] = lx
+            state.rot_offset[a, b, 1] = ly
+            state.rot_offset[a, b, 2] = lz
+            for k in range(3):
+                state.rot_offset_vel[a, b, k] = src.angular_velocity[a, b, k] - dst.angular_velocity[a, b, k]
+        for k in range(src.root.shape[1]):
+            state.root_offset[a, k] = src.root[a, k] - dst.root[a, k]
+            state.root_offset_vel[a, k] = src.root_rate[a, k] - dst.root_rate[a, k]
+    return state
+
+
+@njit(cache=True)
+def inertialize_update(state, halflife, dt, dst, out):
+    """Decay every actor's offsets by ``dt`` and apply them to the playing pose ``dst`` into ``out``.
+
+    state : InertialState (decayed in place) ; halflife : (N,) float — seconds, per actor
+    dst : PoseBuffers — the animation each actor plays now (sampled this frame)
+    out : PoseBuffers — what each actor shows (written); may not alias ``dst``
+    """
+    n, nb = dst.rotations.shape[0], dst.rotations.shape[1]
+    for a in range(n):
+        h = halflife[a]
+        for b in range(nb):
+            for k in range(3):
+                x, v = decay_spring(state.rot_offset[a, b, k], state.rot_offset_vel[a, b, k], h, dt)
+                state.rot_offset[a, b, k] = x
+                state.rot_offset_vel[a, b, k] = v
+            ox, oy, oz, ow = quat_exp_vec(state.rot_offset[a, b, 0], state.rot_offset[a, b, 1],
+                                          state.rot_offset[a, b, 2])
+            d = dst.rotations[a, b]
+            rx, ry, rz, rw = _qmul(ox, oy, oz, ow, d[0], d[1], d[2], d[3])
+            out.rotations[a, b, 0] = rx
+            out.rotations[a, b, 1] = ry
+            out.rotations[a, b, 2] = rz
+            out.rotations[a, b, 3] = rw
+            for k in range(3):
+                out.angular_velocity[a, b, k] = dst.angular_velocity[a, b, k] + state.rot_offset_vel[a, b, k]
+        for k in range(dst.root.shape[1]):
+            x, v = decay_spring(state.root_offset[a, k], state.root_offset_vel[a, k], h, dt)
+            state.root_offset[a, k] = x
+            state.root_offset_vel[a, k] = v
+            out.root[a, k] = dst.root[a, k] + x
+            out.root_rate[a, k] = dst.root_rate[a, k] + v
+    return out

@@ -1,0 +1,316 @@
+"""MatchingPlayer: the pure-core motion-matching loop for N actors (no ECS).
+
+One :meth:`MatchingPlayer.step` (``dt`` seconds):
+
+1. desired trajectories: every actor's simulation spring moves towards its desired velocity and
+   facing (:func:`~loci_ecs.matching.trajectory.trajectory_update`);
+2. who searches: actors whose timer ran out (every ``search_interval``, 0.1 s), whose desired
+   velocity or facing changed sharply since their last search, or whose frame is no longer
+   searchable (near a clip's end) -- gathered into an index list by a kernel, no Python loop;
+3. one batched query build and one batched search for that list;
+4. switches (unless the best frame is the current one or next to it) store inertialization
+   offsets from the shown pose to the destination frame, and move the playhead there;
+5. playheads advance (loops wrap over their seam, other clips clamp at their last frame); the
+   database pose is sampled (nlerp between frames), offsets decay and are applied, and the
+   character's root integrates the database root motion (heading-frame velocity and yaw rate).
+
+Outputs per actor: ``local_rotations (N, B, 4)`` (root heading removed, as the clip library
+stores clips), ``root_height (N,)``, ``root_velocity (N, 3)`` (world vx, vz and yaw rate), and the
+integrated ``root_xz (N, 2)`` / ``root_yaw (N,)``. A steady-state step allocates nothing that
+scales with N.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from loci_ecs.errors import LociValueError
+from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
+from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, inertial_state, inertialize_transition,
+                                           inertialize_update, pose_buffers)
+from loci_ecs.matching.search import search_frames, switch_needed
+from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
+                                          QueryTables, build_queries, trajectory_state, trajectory_update,
+                                          wrap_angle)
+
+__all__ = ["MatchingPlayer", "ActorState", "sample_frames", "advance_playheads", "select_searchers"]
+
+
+class ActorState(NamedTuple):
+    """Per-actor playback state (N actors).
+
+    playhead : (N,) float64 — packed frame index plus fraction
+    frame : (N,) int32 — ``floor(playhead)``, the current frame
+    timer : (N,) float64 — seconds to the next search
+    root_xz : (N, 2) float64 ; root_yaw : (N,) float64 — the character's root on the ground
+    last_velocity : (N, 2) float64 ; last_yaw : (N,) float64 — desired values at the last search
+    """
+
+    playhead: np.ndarray
+    frame: np.ndarray
+    timer: np.ndarray
+    root_xz: np.ndarray
+    root_yaw: np.ndarray
+    last_velocity: np.ndarray
+    last_yaw: np.ndarray
+
+
+@njit(cache=True)
+def sample_frames(playback, playhead, rows, n_rows, out):
+    """Database pose at ``playhead[rows[:n_rows]]`` into ``out`` (PoseBuffers, same rows).
+
+    playback : PlaybackTables ; playhead : (N,) float64 packed frame positions
+    """
+    rot = playback.rotations
+    nb = rot.shape[1]
+    for r_i in range(n_rows):
+        a = rows[r_i]
+        p = playhead[a]
+        if p < 0.0:  # no destination (nothing matched the tag mask): leave the row as it is
+            continue
+        i = int(np.floor(p))
+        u = p - i
+        c = playback.frame_clip[i]
+        last = playback.clip_offset[c] + playback.clip_n_frames[c] - 1
+        j = i + 1
+        if j > last:
+            j = last
+            u = 0.0
+        ft = playback.clip_frame_time[c]
+        for b in range(nb):
+            d = 0.0
+            for k in range(4):
+                d += rot[i, b, k] * rot[j, b, k]
+            sgn = 1.0 if d >= 0.0 else -1.0
+            n2 = 0.0
+            for k in range(4):
+                v = (1.0 - u) * rot[i, b, k] + u * sgn * rot[j, b, k]
+                out.rotations[a, b, k] = v
+                n2 += v * v
+            inv = 1.0 / np.sqrt(n2)
+            for k in range(4):
+                out.rotations[a, b, k] *= inv
+            for k in range(3):
+                out.angular_velocity[a, b, k] = playback.angular_velocity[i, b, k]
+        h = playback.root_height
+        out.root[a, 0] = (1.0 - u) * h[i] + u * h[j]
+        if j > i:
+            out.root_rate[a, 0] = (h[j] - h[i]) / ft
+        elif i > playback.clip_offset[c]:
+            out.root_rate[a, 0] = (h[i] - h[i - 1]) / ft
+        else:
+            out.root_rate[a, 0] = 0.0
+        for k in range(3):
+            out.root[a, 1 + k] = playback.root_velocity[i, k]
+            out.root_rate[a, 1 + k] = 0.0
+    return out
+
+
+@njit(cache=True)
+def advance_playheads(playback, state, shown_root, dt):
+    """Advance playheads by ``dt`` (loops wrap at their seam, others clamp) and integrate the root.
+
+    state : ActorState (playhead, frame, root_xz, root_yaw updated)
+    shown_root : (N, 4) float32 — the shown root channels (height, vx, vz heading frame, yaw rate)
+    """
+    for a in range(state.playhead.shape[0]):
+        yaw = state.root_yaw[a]
+        vx = shown_root[a, 1]
+        vz = shown_root[a, 2]
+        c_ = np.cos(yaw)
+        s_ = np.sin(yaw)
+        state.root_xz[a, 0] += (vx * c_ + vz * s_) * dt
+        state.root_xz[a, 1] += (-vx * s_ + vz * c_) * dt
+        state.root_yaw[a] = yaw + shown_root[a, 3] * dt
+        p = state.playhead[a]
+        c = playback.frame_clip[int(np.floor(p))]
+        off = playback.clip_offset[c]
+        n = playback.clip_n_frames[c]
+        p += dt / playback.clip_frame_time[c]
+        if playback.clip_loop[c]:
+            period = n - 1
+            while p >= off + period:
+                p -= period
+        elif p > off + n - 1:
+            p = off + n - 1
+        state.playhead[a] = p
+        state.frame[a] = int(np.floor(p))
+    return state
+
+
+@njit(cache=True)
+def select_searchers(state, frame_tags, desired_velocity, desired_yaw, speed_threshold, yaw_threshold, dt,
+                     force, out_rows):
+    """Tick timers and list the actors that search this frame into ``out_rows``; returns their count.
+
+    An actor searches when its timer ran out, when ``force[a]``, when its current frame is not
+    searchable (``frame_tags[frame] == 0``), or when its desired velocity moved by more than
+    ``speed_threshold`` or its desired facing by more than ``yaw_threshold`` since its last search.
+    """
+    n = 0
+    for a in range(state.timer.shape[0]):
+        state.timer[a] -= dt
+        dvx = desired_velocity[a, 0] - state.last_velocity[a, 0]
+        dvz = desired_velocity[a, 1] - state.last_velocity[a, 1]
+        sharp = dvx * dvx + dvz * dvz > speed_threshold * speed_threshold or \
+            abs(wrap_angle(desired_yaw[a] - state.last_yaw[a])) > yaw_threshold
+        if state.timer[a] <= 0.0 or force[a] or sharp or frame_tags[state.frame[a]] == 0:
+            out_rows[n] = a
+            n += 1
+            state.last_velocity[a, 0] = desired_velocity[a, 0]
+            state.last_velocity[a, 1] = desired_velocity[a, 1]
+            state.last_yaw[a] = desired_yaw[a]
+    return n
+
+
+@njit(cache=True)
+def _jump(state, best_frame, switch, rows, n_rows, timer_reset, dest_head):
+    """Reset the searchers' timers, move switching playheads; clears ``switch``, returns the switch count."""
+    n = 0
+    for r_i in range(n_rows):
+        a = rows[r_i]
+        state.timer[a] = timer_reset
+        if switch[a]:
+            state.playhead[a] = best_frame[a]
+            state.frame[a] = best_frame[a]
+            n += 1
+        switch[a] = False
+        dest_head[a] = best_frame[a]
+    return n
+
+
+@njit(cache=True)
+def _dest_heads(best_frame, rows, n_rows, dest_head):
+    for r_i in range(n_rows):
+        a = rows[r_i]
+        dest_head[a] = best_frame[a]
+    return dest_head
+
+
+@njit(cache=True)
+def _world_root_velocity(shown_root, root_yaw, out):
+    for a in range(out.shape[0]):
+        c = np.cos(root_yaw[a])
+        s = np.sin(root_yaw[a])
+        out[a, 0] = shown_root[a, 1] * c + shown_root[a, 2] * s
+        out[a, 1] = -shown_root[a, 1] * s + shown_root[a, 2] * c
+        out[a, 2] = shown_root[a, 3]
+    return out
+
+
+class MatchingPlayer:
+    """N actors playing one :class:`MatchingDatabase` by motion matching.
+
+    Per-actor inputs (arrays, set in place by the caller between steps):
+    ``desired_velocity (N, 2)`` world units/s, ``desired_yaw (N,)`` radians, ``halflife (N,)``
+    inertialization half-life in s (default 0.1), ``tag_mask (N,) uint64`` (default all tags).
+    """
+
+    def __init__(self, database: MatchingDatabase, n_actors: int, positions: np.ndarray | None = None,
+                 yaws: np.ndarray | None = None, start_frame: int | np.ndarray | None = None,
+                 search_interval: float = 0.1, halflife: float = DEFAULT_HALFLIFE,
+                 position_halflife: float = DEFAULT_POSITION_HALFLIFE,
+                 rotation_halflife: float = DEFAULT_ROTATION_HALFLIFE,
+                 speed_threshold: float | None = None, yaw_threshold: float = np.deg2rad(30.0)):
+        n = int(n_actors)
+        if n < 1:
+            raise LociValueError(f"Expected n_actors >= 1, got {n_actors!r}.")
+        db = database
+        self.database = db
+        self.n_actors = n
+        self.search_interval = float(search_interval)
+        searchable = np.flatnonzero(db.searchable)
+        if searchable.size == 0:
+            raise LociValueError("The database has no searchable frame.")
+        if start_frame is None:
+            start = np.full(n, searchable[0], dtype=np.int64)
+        else:
+            start = np.broadcast_to(np.asarray(start_frame, dtype=np.int64), (n,)).copy()
+            if np.any((start < 0) | (start >= db.n_frames)):
+                raise LociValueError(f"Expected start frames in [0, {db.n_frames}), got {start_frame!r}.")
+        traj = trajectory_state(n, positions, yaws)
+        self.trajectory = traj
+        self.state = ActorState(start.astype(np.float64), start.astype(np.int32),
+                                # staggered timers: a tenth of a second spreads the searches evenly
+                                np.arange(n) / n * self.search_interval, traj.position.copy(), traj.yaw.copy(), np.zeros((n, 2)), traj.yaw.copy())
+        self.desired_velocity = np.zeros((n, 2))
+        self.desired_yaw = traj.yaw.copy()
+        self.halflife = np.full(n, float(halflife))
+        self.position_halflife = np.full(n, float(position_halflife))
+        self.rotation_halflife = np.full(n, float(rotation_halflife))
+        self.tag_mask = np.full(n, ALL_TAGS, dtype=np.uint64)
+        self.force_search = np.zeros(n, dtype=bool)
+        # a sharp change: a quarter of the database's typical root speed, unless given
+        if speed_threshold is None:
+            speed = np.linalg.norm(db.root_velocity[db.searchable, :2], axis=1)
+            speed_threshold = max(0.25 * float(np.percentile(speed, 90)), 1e-6)
+        self.speed_threshold = float(speed_threshold)
+        self.yaw_threshold = float(yaw_threshold)
+        self.query_tables = QueryTables(db.features, db.mean, db.scale, HORIZON_SECONDS.copy())
+        b = db.n_bones
+        self.shown = pose_buffers(n, b)      # what each actor shows (the output)
+        self._playing = pose_buffers(n, b)   # the database pose at each playhead
+        self._dest = pose_buffers(n, b)      # destination frames of this step's switches
+        self.offsets = inertial_state(n, b)
+        self.queries = np.zeros((n, db.n_features), np.float32)
+        self.best_frame = np.full(n, -1, np.int32)
+        self.best_cost = np.full(n, np.inf, np.float32)
+        self._switch = np.zeros(n, dtype=bool)
+        self._rows = np.zeros(n, np.int64)
+        self._dest_head = np.zeros(n, np.float64)
+        self._all = np.arange(n, dtype=np.int64)
+        self.n_searched = 0
+        self.n_switched = 0
+        self.root_velocity = np.zeros((n, 3))
+        sample_frames(db.playback, self.state.playhead, self._all, n, self._playing)
+        inertialize_update(self.offsets, self.halflife, 0.0, self._playing, self.shown)
+
+    # -- outputs ----------------------------------------------------------------------------
+    @property
+    def local_rotations(self) -> np.ndarray:
+        """(N, B, 4) float32 — shown local rotations (root heading removed)."""
+        return self.shown.rotations
+
+    @property
+    def root_height(self) -> np.ndarray:
+        """(N,) float32 — shown root height."""
+        return self.shown.root[:, 0]
+
+    @property
+    def frame(self) -> np.ndarray:
+        """(N,) int32 — each actor's current database frame."""
+        return self.state.frame
+
+    def step(self, dt: float) -> None:
+        """Advance every actor by ``dt`` seconds (see the module docstring)."""
+        dt = float(dt)
+        if not (np.isfinite(dt) and dt >= 0.0):
+            raise LociValueError(f"Expected dt >= 0 seconds, got {dt!r}.")
+        db, st = self.database, self.state
+        trajectory_update(self.trajectory, self.desired_velocity, self.desired_yaw, self.position_halflife,
+                          self.rotation_halflife, dt)
+        k = select_searchers(st, db.frame_tags, self.desired_velocity, self.desired_yaw, self.speed_threshold,
+                             self.yaw_threshold, dt, self.force_search, self._rows)
+        self.force_search[:] = False
+        self.n_searched = k
+        if k:
+            rows = self._rows
+            build_queries(self.query_tables, self.trajectory, self.desired_velocity, self.desired_yaw,
+                          self.position_halflife, self.rotation_halflife, st.root_xz, st.root_yaw, st.frame,
+                          rows, k, self.queries)
+            search_frames(db.search, self.queries, rows, k, st.frame, self.tag_mask, self.best_frame, self.best_cost)
+            switch_needed(db.playback, st.frame, self.best_frame, rows, k, self._switch)
+            _dest_heads(self.best_frame, rows, k, self._dest_head)
+            sample_frames(db.playback, self._dest_head, rows, k, self._dest)
+            inertialize_transition(self.offsets, self.shown, self._dest, rows, k, self._switch)
+            self.n_switched = _jump(st, self.best_frame, self._switch, rows, k, self.search_interval,
+                                    self._dest_head)
+        else:
+            self.n_switched = 0
+        advance_playheads(db.playback, st, self.shown.root, dt)
+        sample_frames(db.playback, st.playhead, self._all, self.n_actors, self._playing)
+        inertialize_update(self.offsets, self.halflife, dt, self._playing, self.shown)
+        _world_root_velocity(self.shown.root, st.root_yaw, self.root_velocity)
