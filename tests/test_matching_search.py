@@ -1,0 +1,129 @@
+"""The batched search kernel against a plain numpy brute force, and the switch rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from loci_ecs.matching import (ALL_TAGS, brute_force_search, build_database, search_frames, search_tables,
+                               switch_needed)
+from loci_ecs.matching.database import LARGE_BLOCK
+from loci_ecs.procedural import humanoid, locomotion_clips
+
+
+@pytest.fixture(scope="module")
+def db():
+    s = humanoid()
+    return build_database(locomotion_clips(s), s, scheduler="serial",
+                          tags={"idle": "idle", "walk": "locomotion", "run": "locomotion",
+                                "turn_left": [("locomotion", 0, 20), ("turn", 10, 33)], "turn_right": "turn"})
+
+
+def _tiled(db, copies, rng):
+    feat = np.concatenate([db.features + rng.normal(0, 0.05, db.features.shape).astype(np.float32)
+                           for _ in range(copies)])
+    tags = np.tile(db.frame_tags, copies)
+    return search_tables(feat, tags)
+
+
+def _run(tables, queries, masks, current):
+    n = queries.shape[0]
+    rows = np.arange(n, dtype=np.int64)
+    frame = np.full(n, -7, np.int32)
+    cost = np.zeros(n, np.float32)
+    search_frames(tables, queries, rows, n, current.astype(np.int32), masks, frame, cost)
+    return frame, cost
+
+
+def _check_same(tables, queries, masks, frame, cost):
+    ref_frame, ref_cost = brute_force_search(tables, queries, masks)
+    ok = np.isfinite(ref_cost)
+    assert np.array_equal(frame[~ok], ref_frame[~ok])
+    np.testing.assert_allclose(cost[ok], ref_cost[ok], rtol=2e-5, atol=2e-5)
+    # same index unless tied: where they differ, the kernel's frame must cost the same
+    feat = tables.features.astype(np.float64)
+    diff = ok & (frame != ref_frame)
+    for a in np.flatnonzero(diff):
+        c = float(((queries[a].astype(np.float64) - feat[frame[a]]) ** 2).sum())
+        assert abs(c - ref_cost[a]) <= 2e-5 * max(1.0, ref_cost[a])
+    return int(diff.sum())
+
+
+@pytest.mark.parametrize("copies", [1, 9])
+def test_search_matches_brute_force_on_random_queries(db, copies):
+    rng = np.random.default_rng(copies)
+    tables = _tiled(db, copies, rng) if copies > 1 else db.search
+    f, d = tables.features.shape
+    n = 300
+    near = tables.features[rng.integers(0, f, n)] + rng.normal(0, 0.3, (n, d)).astype(np.float32)
+    far = rng.normal(0, 2.0, (n, d)).astype(np.float32)
+    queries = np.ascontiguousarray(np.concatenate([near, far]))
+    masks = rng.choice(np.array([ALL_TAGS, db.tag_mask("idle"), db.tag_mask("turn"), db.tag_mask("locomotion", "idle")],
+                                dtype=np.uint64), 2 * n)
+    current = rng.integers(-1, f, 2 * n)
+    frame, cost = _run(tables, queries, masks, current)
+    _check_same(tables, queries, masks, frame, cost)
+    # the tag restriction holds
+    assert np.all((tables.frame_tags[frame] & masks) != 0)
+
+
+def test_search_exact_with_ties_and_current_frame(db):
+    tables = db.search
+    f = tables.features.shape[0]
+    searchable = np.flatnonzero(tables.frame_tags)
+    cur = searchable[[3, 50, 100]]
+    queries = np.ascontiguousarray(tables.features[cur])   # a query equal to its own frame: cost 0
+    masks = np.full(3, ALL_TAGS, np.uint64)
+    frame, cost = _run(tables, queries, masks, cur)
+    assert np.array_equal(frame, cur) and np.all(cost == 0)
+    # not searchable current frame (a loop's seam) is not returned as such
+    seam = np.flatnonzero(tables.frame_tags == 0)
+    assert seam.size and np.all(seam < f)
+    q = np.ascontiguousarray(tables.features[seam])
+    frame2, _ = _run(tables, q, np.full(seam.size, ALL_TAGS, np.uint64), seam)
+    assert np.all(tables.frame_tags[frame2] != 0)
+
+
+def test_search_only_listed_actors_and_no_match():
+    rng = np.random.default_rng(3)
+    feat = rng.normal(size=(3 * LARGE_BLOCK + 5, 4)).astype(np.float32)
+    tags = np.where(rng.random(feat.shape[0]) < 0.5, 1, 2).astype(np.uint64)
+    tables = search_tables(feat, tags)
+    q = rng.normal(size=(5, 4)).astype(np.float32)
+    masks = np.array([1, 2, 4, 1, 3], np.uint64)
+    frame = np.full(5, -9, np.int32)
+    cost = np.zeros(5, np.float32)
+    rows = np.array([2, 0, 4, 1, 3])
+    search_frames(tables, q, rows, 3, np.full(5, -1, np.int32), masks, frame, cost)
+    assert frame[1] == -9 and frame[3] == -9              # not listed: untouched
+    assert frame[2] == -1 and np.isinf(cost[2])           # mask 4 matches no frame
+    ref, _ = brute_force_search(tables, q, masks)
+    assert frame[0] == ref[0] and frame[4] == ref[4]
+
+
+def test_pruning_negative_control():
+    """A deliberately wrong bound (boxes shrunk to a point) must change results: the check can fail."""
+    rng = np.random.default_rng(5)
+    feat = rng.normal(size=(2000, 6)).astype(np.float32)
+    tables = search_tables(feat, np.ones(2000, np.uint64))
+    bad = tables._replace(large_min=tables.large_max.copy())
+    q = rng.normal(size=(200, 6)).astype(np.float32)
+    masks = np.ones(200, np.uint64)
+    frame, cost = _run(bad, q, masks, np.full(200, -1))
+    ref_frame, ref_cost = brute_force_search(tables, q, masks)
+    assert np.any(cost > ref_cost + 1e-4)
+
+
+def test_switch_rule(db):
+    pb = db.playback
+    walk = db.clip_frames("walk")
+    run = db.clip_frames("run")
+    period = walk.stop - walk.start - 1
+    cur = np.array([walk.start + 5, walk.start + 5, walk.start + 5, walk.start + 5, walk.start, walk.start, run.start,
+                    walk.start + 2], np.int32)
+    best = np.array([walk.start + 5, walk.start + 6, walk.start + 4, walk.start + 8, walk.start + period - 1,
+                     run.start, run.start + 10, -1], np.int32)
+    out = np.zeros(8, bool)
+    rows = np.arange(8)
+    switch_needed(pb, cur, best, rows, 8, out)
+    assert out.tolist() == [False, False, False, True, False, True, True, False]
