@@ -12,7 +12,8 @@ One :meth:`MatchingPlayer.step` (``dt`` seconds):
    offsets from the shown pose to the destination frame, and move the playhead there;
 5. playheads advance (loops wrap over their seam, other clips clamp at their last frame); the
    database pose is sampled (nlerp between frames), offsets decay and are applied, and the
-   character's root integrates the database root motion (heading-frame velocity and yaw rate).
+   character's root integrates the database root motion (heading-frame velocity and yaw rate);
+6. the simulation is clamped to within ``sync_distance`` of the character (Holden's clamping).
 
 Outputs per actor: ``local_rotations (N, B, 4)`` (root heading removed, as the clip library
 stores clips), ``root_height (N,)``, ``root_velocity (N, 3)`` (world vx, vz and yaw rate), and the
@@ -36,7 +37,7 @@ from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROT
                                           QueryTables, build_queries, trajectory_state, trajectory_update,
                                           wrap_angle)
 
-__all__ = ["MatchingPlayer", "ActorState", "sample_frames", "advance_playheads", "select_searchers"]
+__all__ = ["MatchingPlayer", "ActorState", "sample_frames", "advance_playheads", "select_searchers", "clamp_simulation"]
 
 
 class ActorState(NamedTuple):
@@ -191,6 +192,21 @@ def _dest_heads(best_frame, rows, n_rows, dest_head):
 
 
 @njit(cache=True)
+def clamp_simulation(trajectory, root_xz, max_distance):
+    """Keep each actor's simulation within ``max_distance`` of its character (Holden's clamping), so
+    the desired trajectory cannot run away from a character that lags (after a start, say)."""
+    for a in range(root_xz.shape[0]):
+        dx = trajectory.position[a, 0] - root_xz[a, 0]
+        dz = trajectory.position[a, 1] - root_xz[a, 1]
+        d = np.sqrt(dx * dx + dz * dz)
+        if d > max_distance:
+            k = max_distance / d
+            trajectory.position[a, 0] = root_xz[a, 0] + dx * k
+            trajectory.position[a, 1] = root_xz[a, 1] + dz * k
+    return trajectory
+
+
+@njit(cache=True)
 def _world_root_velocity(shown_root, root_yaw, out):
     for a in range(out.shape[0]):
         c = np.cos(root_yaw[a])
@@ -214,7 +230,8 @@ class MatchingPlayer:
                  search_interval: float = 0.1, halflife: float = DEFAULT_HALFLIFE,
                  position_halflife: float = DEFAULT_POSITION_HALFLIFE,
                  rotation_halflife: float = DEFAULT_ROTATION_HALFLIFE,
-                 speed_threshold: float | None = None, yaw_threshold: float = np.deg2rad(30.0)):
+                 speed_threshold: float | None = None, yaw_threshold: float = np.deg2rad(30.0),
+                 sync_distance: float | None = None):
         n = int(n_actors)
         if n < 1:
             raise LociValueError(f"Expected n_actors >= 1, got {n_actors!r}.")
@@ -247,6 +264,9 @@ class MatchingPlayer:
         if speed_threshold is None:
             speed = np.linalg.norm(db.root_velocity[db.searchable, :2], axis=1)
             speed_threshold = max(0.25 * float(np.percentile(speed, 90)), 1e-6)
+        # None: no clamping. Clamping to 0.1 s at a fast speed made the procedural straight walk stall in
+        # idle in the tracking report (open issue), so it stays opt-in until that is understood.
+        self.sync_distance = np.inf if sync_distance is None else float(sync_distance)
         self.speed_threshold = float(speed_threshold)
         self.yaw_threshold = float(yaw_threshold)
         self.query_tables = QueryTables(db.features, db.mean, db.scale, HORIZON_SECONDS.copy())
@@ -314,3 +334,4 @@ class MatchingPlayer:
         sample_frames(db.playback, st.playhead, self._all, self.n_actors, self._playing)
         inertialize_update(self.offsets, self.halflife, dt, self._playing, self.shown)
         _world_root_velocity(self.shown.root, st.root_yaw, self.root_velocity)
+        clamp_simulation(self.trajectory, st.root_xz, self.sync_distance)
