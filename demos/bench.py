@@ -3,7 +3,8 @@
 B1 (../shared/BENCHMARKS.md): a 31-joint humanoid, two looping 120-frame 30 fps clips, every actor
 at its own phase in each, a 2-way blend with a per-actor weight, root-motion integration,
 anim-event detection and local-to-model; dt = 1/60 with playheads advancing inside the timed
-region. All five pipeline stages run (``sim.step``), so the figure is the whole frame.
+region. All pipeline stages run (``sim.step``), so the figure is the whole frame; each stage is
+also timed on its own (``stages_ms``, by pipeline slot name).
 
 Reports, per N: median ms/frame, ns per joint (ms / (N * 31)), actors that fit in 16.7 ms, bytes of
 per-actor state; for 1 thread and for all cores (numba threads).
@@ -55,6 +56,31 @@ def build_b1(n_actors: int, seed: int = 0):
     return sim, skel, steps
 
 
+def _time_stages(sim, frames: int) -> dict[str, np.ndarray]:
+    """Wrap each pipeline stage's ``process`` with a timer; returns slot -> (frames,) seconds,
+    filled as the simulation steps (index advanced by the last stage)."""
+    from loci_ecs.systems.pipeline import STAGES
+
+    out = {slot: np.zeros(frames) for slot, _ in STAGES}
+    counter = {"k": 0}
+    for slot, kind in STAGES:
+        system = sim.get_system(kind)
+        inner = system.process
+        last = slot == STAGES[-1][0]
+
+        def timed(dt, _inner=inner, _row=out[slot], _last=last):
+            t0 = time.perf_counter()
+            _inner(dt)
+            k = counter["k"]
+            if k < _row.shape[0]:
+                _row[k] = time.perf_counter() - t0
+            if _last:
+                counter["k"] = k + 1
+
+        system.process = timed
+    return out
+
+
 def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
     from loci_ecs.threads import set_threads
 
@@ -63,6 +89,7 @@ def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
     dt = 1.0 / 60.0
     for _ in range(warmup):
         sim.step(dt)
+    stage_times = _time_stages(sim, frames)
     times = np.empty(frames)
     for k in range(frames):
         t0 = time.perf_counter()
@@ -80,6 +107,7 @@ def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
         "actors_in_16_7ms": int(n_actors * FRAME_BUDGET_MS / med_ms) if med_ms > 0 else 0,
         "bytes_per_actor": bank.bytes_per_actor(),
         "footsteps": steps["n"],
+        "stages_ms": {slot: float(np.median(t) * 1e3) for slot, t in stage_times.items()},
     }
     sim.close()
     return result
@@ -114,4 +142,9 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         print(f"{r['actors']:>8} {r['threads']:>7} {r['median_ms']:>9.2f} {r['ns_per_joint']:>9.1f} "
               f"{r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8}")
+    print("per stage, median ms:")
+    slots = list(rows[0]["stages_ms"]) if rows else []
+    print(f"{'actors':>8} {'threads':>7} " + " ".join(f"{s:>11}" for s in slots))
+    for r in rows:
+        print(f"{r['actors']:>8} {r['threads']:>7} " + " ".join(f"{r['stages_ms'][s]:>11.3f}" for s in slots))
     return 0
