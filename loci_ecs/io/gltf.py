@@ -125,7 +125,7 @@ class GltfChannel:
             out = ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0
                    + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1)
         elif self.path == "rotation":
-            out = quat_slerp(vals[i], vals[i + 1], u[:, 0])
+            out = quat_slerp(quat_normalize(vals[i]), quat_normalize(vals[i + 1]), u[:, 0])
         else:
             out = (1.0 - u) * vals[i] + u * vals[i + 1]
         return quat_normalize(out) if self.path == "rotation" else out
