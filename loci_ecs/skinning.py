@@ -40,7 +40,7 @@ class SkinMesh(NamedTuple):
     weights: np.ndarray
 
 
-def skin_mesh(positions, joints, weights, normals=None, n_bones: int | None = None) -> SkinMesh:
+def skin_mesh(positions, joints=None, weights=None, normals=None, n_bones: int | None = None) -> SkinMesh:
     """Validate and pack skinning tables (weights renormalised to sum 1; all-zero rows go to bone 0).
 
     positions (V, 3); joints, weights (V, K) with K in {4, 8}; normals (V, 3) or None.

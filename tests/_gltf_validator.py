@@ -15,10 +15,10 @@ from pathlib import Path
 
 _SCRIPT = r"""
 const fs = require('fs'), path = require('path');
-const validator = require(process.argv[2]);
+const validator = require(process.argv[1]);
 (async () => {
   const out = {};
-  for (const f of process.argv.slice(3)) {
+  for (const f of process.argv.slice(2)) {
     const r = await validator.validateBytes(new Uint8Array(fs.readFileSync(f)), {
       uri: path.basename(f), maxIssues: 50,
       externalResourceFunction: (uri) => Promise.resolve(
