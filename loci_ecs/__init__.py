@@ -26,6 +26,9 @@ _LAZY = {
     "load_asf_amc": "loci_ecs.io",
     "AsfAmcError": "loci_ecs.io",
     "Mocap": "loci_ecs.io",
+    "load_gltf": "loci_ecs.io",
+    "save_gltf": "loci_ecs.io",
+    "GltfError": "loci_ecs.io",
     "Simulation": "systems.simulation",
 }
 

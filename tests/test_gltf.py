@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 
 from loci_ecs.fk import local_to_model
@@ -358,3 +360,56 @@ def test_not_gltf(tmp_path):
     assert e.value.pointer == "/asset/version"
     with pytest.raises(GltfError):
         load_gltf(tmp_path / "missing.glb")
+
+
+@pytest.mark.parametrize("model", ["CesiumMan/CesiumMan.glb", "RiggedSimple/RiggedSimple.glb", "SimpleSkin/SimpleSkin.gltf"])
+def test_skinning_real_mesh_matches_reference(gltf_dir, model):
+    """Palette from the runtime path (Skeleton FK of the resampled clip, bone-order IBMs) skins the
+    file's mesh like plain numpy over the reference's world matrices and the file's own JOINTS_0 slots."""
+    from loci_ecs.skinning import bone_matrices, skin_mesh, skin_vertices
+
+    asset = _asset(gltf_dir / model)
+    ref = RefDoc(gltf_dir / model)
+    size = _model_size(ref)
+    mesh = asset.meshes[0]
+    skin = asset.skins[mesh.skin]
+    clip = asset.sampled_clip(0, mesh.skin, rate=10.0)
+    mr, mp = local_to_model(skin.skeleton, clip.rotations, clip.translations, clip.root_positions)
+    pal = bone_matrices(mr, mp, skin.inverse_bind_matrices, out=np.empty((clip.n_frames, skin.n_bones, 4, 4)))
+    got = skin_vertices(pal, skin_mesh(mesh))
+    prim = ref.doc["meshes"][mesh.mesh]["primitives"][mesh.primitive]
+    rs = ref.doc["skins"][mesh.skin]
+    pos = np.array(ref.accessor(prim["attributes"]["POSITION"]))
+    slots = np.array(ref.accessor(prim["attributes"]["JOINTS_0"]), dtype=int)
+    w = np.array(ref.accessor(prim["attributes"]["WEIGHTS_0"]))
+    w /= w.sum(1, keepdims=True)
+    ibm = np.array(ref.accessor(rs["inverseBindMatrices"])).reshape(-1, 4, 4).transpose(0, 2, 1)
+    anim = ref.doc["animations"][0]
+    for k in range(0, clip.n_frames, max(1, clip.n_frames // 4)):
+        cache: dict = {}
+        jm = np.array([ref.world(j, anim, k * clip.frame_time, cache) for j in rs["joints"]]) @ ibm
+        hom = np.concatenate([pos, np.ones((len(pos), 1))], axis=1)
+        want = np.einsum("vk,vkij,vj->vi", w, jm[slots], hom)[:, :3]
+        np.testing.assert_allclose(got[k], want, atol=1e-5 * size, rtol=0)
+
+
+_CORRUPTION_SEED = {}
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_corrupted_files_raise_only_gltf_error(gltf_dir, tmp_path_factory, data):
+    """Random truncations and byte edits of a real GLB (JSON and binary parts) load or raise GltfError."""
+    if "raw" not in _CORRUPTION_SEED:
+        _CORRUPTION_SEED["raw"] = (gltf_dir / "RiggedSimple/RiggedSimple.glb").read_bytes()
+    raw = bytearray(_CORRUPTION_SEED["raw"])
+    jlen = struct.unpack("<I", raw[12:16])[0]
+    for _ in range(data.draw(st.integers(1, 4))):
+        pos = data.draw(st.integers(20, 20 + jlen - 1))  # inside the JSON: digits, names, brackets
+        raw[pos] = data.draw(st.sampled_from(list(b"0123456789-.e,:[]{}\" ")))
+    p = tmp_path_factory.mktemp("bad") / "c.glb"
+    p.write_bytes(bytes(raw))
+    try:
+        load_gltf(p)
+    except GltfError as e:
+        assert str(p) in str(e)

@@ -44,6 +44,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from loci_ecs.fk import local_to_model
 from loci_ecs.io.errors import MocapFileError
 from loci_ecs.math import quat_from_matrix, quat_multiply, quat_normalize, quat_rotate, quat_slerp, quat_to_matrix
 from loci_ecs.motion.sampled import SampledClip
@@ -297,10 +298,23 @@ class GltfAsset:
         for i, m in self.node_matrices.items():
             local[:, i] = m
         world = np.empty_like(local)
-        for i in self.node_order:
-            p = self.node_parents[i]
-            world[:, i] = local[:, i] if p < 0 else world[:, p] @ local[:, i]
+        for level in self._levels():  # parents are one level up: a loop over depth, not nodes
+            par = self.node_parents[level]
+            top = par < 0
+            world[:, level[top]] = local[:, level[top]]
+            world[:, level[~top]] = world[:, par[~top]] @ local[:, level[~top]]
         return world
+
+    def _levels(self) -> list[np.ndarray]:
+        levels = self.__dict__.get("_level_cache")
+        if levels is None:
+            depth = np.zeros(self.n_nodes, dtype=np.int64)
+            for i in self.node_order:
+                p = self.node_parents[i]
+                depth[i] = 0 if p < 0 else depth[p] + 1
+            levels = [np.nonzero(depth == d)[0] for d in range(int(depth.max(initial=0)) + 1)]
+            self.__dict__["_level_cache"] = levels
+        return levels
 
     def joint_world_matrices(self, skin: int, animation: int | str | GltfAnimation | None, times) -> np.ndarray:
         """World matrices of a skin's bones (bone order): shape (n_times, n_bones, 4, 4)."""
@@ -942,8 +956,6 @@ def save_gltf(path: str | os.PathLike, skeleton: Skeleton, clips: Sequence[Sampl
             nd["children"] = kids
         nodes.append(nd)
     # Inverse bind matrices: inverse of each bone's rest world matrix.
-    from loci_ecs.fk import local_to_model
-
     wr, wp = local_to_model(skeleton, skeleton.bind_rotations)
     world = trs_to_matrix(wp, wr, np.ones((n, 3)))
     ibm = np.linalg.inv(world)
