@@ -152,14 +152,17 @@ def _skin(palette, positions, normals, joints, weights, out_pos, out_nrm, do_nor
                 w = weights[v, k]
                 if w == 0.0:
                     continue
-                m = palette[a, joints[v, k]]
-                ox += w * (m[0, 0] * px + m[0, 1] * py + m[0, 2] * pz + m[0, 3])
-                oy += w * (m[1, 0] * px + m[1, 1] * py + m[1, 2] * pz + m[1, 3])
-                oz += w * (m[2, 0] * px + m[2, 1] * py + m[2, 2] * pz + m[2, 3])
+                j = joints[v, k]
+                ox += w * (palette[a, j, 0, 0] * px + palette[a, j, 0, 1] * py
+                           + palette[a, j, 0, 2] * pz + palette[a, j, 0, 3])
+                oy += w * (palette[a, j, 1, 0] * px + palette[a, j, 1, 1] * py
+                           + palette[a, j, 1, 2] * pz + palette[a, j, 1, 3])
+                oz += w * (palette[a, j, 2, 0] * px + palette[a, j, 2, 1] * py
+                           + palette[a, j, 2, 2] * pz + palette[a, j, 2, 3])
                 if do_normals:
-                    mx += w * (m[0, 0] * nx + m[0, 1] * ny + m[0, 2] * nz)
-                    my += w * (m[1, 0] * nx + m[1, 1] * ny + m[1, 2] * nz)
-                    mz += w * (m[2, 0] * nx + m[2, 1] * ny + m[2, 2] * nz)
+                    mx += w * (palette[a, j, 0, 0] * nx + palette[a, j, 0, 1] * ny + palette[a, j, 0, 2] * nz)
+                    my += w * (palette[a, j, 1, 0] * nx + palette[a, j, 1, 1] * ny + palette[a, j, 1, 2] * nz)
+                    mz += w * (palette[a, j, 2, 0] * nx + palette[a, j, 2, 1] * ny + palette[a, j, 2, 2] * nz)
             out_pos[a, v, 0] = ox
             out_pos[a, v, 1] = oy
             out_pos[a, v, 2] = oz

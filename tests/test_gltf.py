@@ -413,3 +413,16 @@ def test_corrupted_files_raise_only_gltf_error(gltf_dir, tmp_path_factory, data)
         load_gltf(p)
     except GltfError as e:
         assert str(p) in str(e)
+
+
+def test_gltf_error_is_a_located_mocap_error_and_pickles(tmp_path):
+    import pickle
+
+    from loci_ecs.errors import LocatedError
+    from loci_ecs.io import MocapFileError
+
+    err = GltfError("bad thing", "/animations/0/channels/3", "x.glb")
+    assert isinstance(err, MocapFileError) and isinstance(err, LocatedError)
+    assert str(err) == "x.glb: /animations/0/channels/3: bad thing"
+    back = pickle.loads(pickle.dumps(err))
+    assert back.pointer == err.pointer and str(back) == str(err) and back.path == "x.glb"

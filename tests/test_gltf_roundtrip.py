@@ -244,7 +244,7 @@ def test_sparse_accessor_and_missing_buffer_view(tmp_path):
     np.testing.assert_array_equal(got, want)
 
 
-def test_mat4_with_byte_components_pads_columns(tmp_path):
+def test_mat3_with_byte_components_pads_columns(tmp_path):
     """MAT3 of UNSIGNED_BYTE: each 3-byte column starts on a 4-byte boundary (spec data alignment)."""
     from loci_ecs.io.gltf import _Reader, _read_document
 

@@ -365,7 +365,9 @@ class GltfAsset:
         acc = np.empty(sc_b.shape[:2])  # accumulated uniform scale per bone
         uni = sc_b.mean(axis=-1)
         if np.any(np.abs(sc_b - uni[..., None]) > 1e-6):
-            sk.warnings.append(f"Animation {anim.name!r} scales a joint non-uniformly; the clip uses the mean scale.")
+            msg = f"Animation {anim.name!r} scales a joint non-uniformly; the clip uses the mean scale."
+            if msg not in sk.warnings:
+                sk.warnings.append(msg)
         parents = sk.skeleton.parents
         root_pos = a_pos + a_scale[:, None] * quat_rotate(a_rot, tr_b[:, 0])
         rot_b[:, 0] = quat_multiply(a_rot, rot_b[:, 0])
