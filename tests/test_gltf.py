@@ -426,3 +426,16 @@ def test_gltf_error_is_a_located_mocap_error_and_pickles(tmp_path):
     assert str(err) == "x.glb: /animations/0/channels/3: bad thing"
     back = pickle.loads(pickle.dumps(err))
     assert back.pointer == err.pointer and str(back) == str(err) and back.path == "x.glb"
+
+
+def test_joint_tracks_and_mocap(gltf_dir):
+    asset = _asset(gltf_dir / "Fox/Fox.glb")
+    walk = asset.animation("Walk")
+    times, tr, rot, sc = asset.joint_tracks(walk, 0, rate=24)
+    skin = asset.skins[0]
+    assert tr.shape == (times.size, skin.n_bones, 3) and rot.shape[-1] == 4 and sc.shape == tr.shape
+    ch = next(c for c in walk.channels if c.path == "rotation")
+    b = int(np.nonzero(skin.joint_nodes == ch.node)[0][0])
+    np.testing.assert_allclose(rot[:, b], ch.evaluate(times), atol=1e-12)
+    m = asset.mocap("Walk", rate=24)
+    assert m.skeleton is skin.skeleton and m.clip.n_frames == times.size and m.clip.name == "Walk"

@@ -134,6 +134,15 @@ def test_walk_onto_gltf_humanoid(walks, gltf_skeletons, walk, target):
                             lift_s=round(float(np.median(lift_s)), 4),
                             diff_max=round(float(np.abs(lift_t - lift_s).max()), 4))
         assert np.abs(lift_t - lift_s).max() < 0.03
+    # facing: the hips' forward direction (left-right x up) matches the source's
+    def forward(pos, m):
+        side = pos[:, m["l_thigh"]] - pos[:, m["r_thigh"]]
+        up = pos[:, m["spine"]] - pos[:, m["hips"]]
+        f = np.cross(side, up)
+        f[:, 1] = 0.0
+        return f / np.linalg.norm(f, axis=1, keepdims=True)
+    facing = np.degrees(np.arccos(np.clip(np.sum(forward(ps, smap) * forward(pt, tmap), 1), -1, 1)))
+    assert facing.max() < 10.0, facing.max()
     # root motion scaled by the leg ratio
     hs_idx, ht_idx = r.canonical["hips"]
     travel_s = np.linalg.norm(ps[-1, hs_idx, [0, 2]] - ps[0, hs_idx, [0, 2]])

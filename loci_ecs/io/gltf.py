@@ -340,6 +340,25 @@ class GltfAsset:
             return np.zeros(1)
         return np.linspace(0.0, end, n)
 
+    def joint_tracks(self, animation: int | str | GltfAnimation, skin: int = 0, rate: float | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The complete resampled local TRS of a skin's bones (bone order), nothing folded in.
+
+        Returns times (n_frames,), translations (n_frames, n_bones, 3), rotations
+        (n_frames, n_bones, 4), scales (n_frames, n_bones, 3).
+        """
+        times = self.sample_times(animation, rate)
+        tr, rot, sc = self.node_trs(animation, times)
+        nodes = self.skins[skin].joint_nodes
+        return times, tr[:, nodes], rot[:, nodes], sc[:, nodes]
+
+    def mocap(self, animation: int | str | GltfAnimation = 0, skin: int = 0, rate: float | None = None):
+        """A :class:`~loci_ecs.io.mocap.Mocap` (skin Skeleton + :meth:`sampled_clip`) for the BVH-shaped pipeline."""
+        from loci_ecs.io.mocap import Mocap
+
+        return Mocap(self.skins[skin].skeleton, self.sampled_clip(animation, skin, rate), source=self.source,
+                     warnings=list(self.skins[skin].warnings))
+
     def sampled_clip(self, animation: int | str | GltfAnimation, skin: int = 0, rate: float | None = None) -> SampledClip:
         """An animation resampled onto a skin's Skeleton (see the module docstring for scales).
 
