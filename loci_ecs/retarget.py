@@ -16,9 +16,10 @@ onto the source's (joint -> its mapped canonical child; the hips align a full fr
 up and left-right directions), and ``C(f)`` is the small swing that makes the target bone point
 exactly where the source joint -> mapped child segment points (it differs from identity only
 where unmapped source joints sit in between, e.g. ACCAD's ``ToSpine``). Unmapped target joints
-keep their rest local rotation. Root motion: the target hips move by the source hips'
-displacement from rest times the leg-length ratio (target / source), starting from the target's
-rest hips position, so ground contact heights scale with the character.
+keep their rest local rotation. Root motion: both characters stand on y = 0; the target hips go
+to the source hips' position times the leg-length ratio (target / source), with the height
+measured above each character's standing ankle height; :meth:`Retargeter.clip` then shifts the
+whole clip vertically so the target's planted ankles sit at its rest ankle height.
 
 The batched entry :meth:`Retargeter.rotations` takes (n, n_source_bones, 4) local rotations,
 where n is frames or actors, and loops only over the target's depth levels.
@@ -250,9 +251,10 @@ class Retargeter:
         self._slot = np.full(target.n_bones, -1, dtype=np.int64)
         self._slot[self._tgt] = np.arange(n)
         self.leg_ratio = self._leg_length(pt0, canon_pairs, 1) / self._leg_length(ps0, canon_pairs, 0)
-        self._src_hips_rest = ps0[hips[0]] if hips else ps0[0]
         self._tgt_hips = hips[1] if hips else 0
-        self._tgt_hips_rest = pt0[self._tgt_hips]
+        feet = [canon_pairs[f"{s}_foot"] for s in _SIDES if f"{s}_foot" in canon_pairs]
+        self._src_ankle_rest = float(np.mean([ps0[f[0], 1] for f in feet])) if feet else float(ps0[:, 1].min())
+        self._tgt_ankle_rest = float(np.mean([pt0[f[1], 1] for f in feet])) if feet else float(pt0[:, 1].min())
 
     @staticmethod
     def _leg_length(pos: np.ndarray, pairs: dict, side: int) -> float:
@@ -315,15 +317,37 @@ class Retargeter:
             local[:, level] = quat_multiply(quat_conjugate(world[:, tg.parents[level]]), world[:, level])
         return quat_normalize(local)
 
-    def root_positions(self, target_local_rotations: np.ndarray, source_hips_positions: np.ndarray) -> np.ndarray:
-        """Target root positions (n, 3) that put the target hips at the scaled source hips displacement.
+    def root_positions(self, target_local_rotations: np.ndarray, source_hips_positions: np.ndarray,
+                       source_ankle_height: float | None = None) -> np.ndarray:
+        """Target root positions (n, 3) that put the target hips where the scaled source hips are.
 
-        source_hips_positions : (n, 3) model-space source hips positions
+        Both characters stand on the plane y = 0. Horizontally the target hips are at the source
+        hips' x, z times the leg ratio; vertically the height of the hips above the *standing
+        ankle height* scales by the leg ratio, so planted feet land at the target's own rest ankle
+        height (feet differ: ACCAD's ankle sits 2.4 cm up, CesiumMan's 8.6 cm).
+
+        target_local_rotations : (n, n_target_bones, 4) — from :meth:`rotations`
+        source_hips_positions : (n, 3) — model-space source hips positions
+        source_ankle_height : float or None — source ankle height when standing (None: its rest pose's;
+            :meth:`clip` measures it from the motion, as a capture's rest pose may float)
         """
-        want = self._tgt_hips_rest + self.leg_ratio * (np.asarray(source_hips_positions) - self._src_hips_rest)
+        s = np.asarray(source_hips_positions, dtype=np.float64)
+        s_ankle = self._src_ankle_rest if source_ankle_height is None else float(source_ankle_height)
+        want = self.leg_ratio * s
+        want[:, 1] = self._tgt_ankle_rest + self.leg_ratio * (s[:, 1] - s_ankle)
         rest_root = np.broadcast_to(self.target.rest_offsets[0], want.shape)
         _, pos = local_to_model(self.target, target_local_rotations, None, rest_root)
         return rest_root + (want - pos[:, self._tgt_hips])
+
+    def standing_ankle_height(self, source_world_positions: np.ndarray) -> float | None:
+        """The source's ankle height when planted: the 5th percentile over frames of the lower ankle.
+
+        source_world_positions : (n_frames, n_source_bones, 3); None when the feet are not paired.
+        """
+        feet = [self.canonical[f"{s}_foot"][0] for s in _SIDES if f"{s}_foot" in self.canonical]
+        if not feet:
+            return None
+        return float(np.percentile(source_world_positions[:, feet, 1].min(axis=1), 5))
 
     def clip(self, clip: SampledClip) -> SampledClip:
         """Retarget a whole SampledClip of the source onto the target (target rest offsets, no translation tracks)."""
@@ -332,5 +356,12 @@ class Retargeter:
         rot = self.rotations(clip.rotations, clip.translations)
         _, ps = local_to_model(self.source, clip.rotations, clip.translations, clip.root_positions)
         hips = self.canonical["hips"][0] if "hips" in self.canonical else 0
-        root = self.root_positions(rot, ps[:, hips])
+        root = self.root_positions(rot, ps[:, hips], self.standing_ankle_height(ps))
+        # Proportions differ (hip width, thigh vs shin), so the scaled hips height leaves the planted
+        # target feet a little off the ground: one constant vertical shift puts them back on it.
+        feet = [self.canonical[f"{s}_foot"][1] for s in _SIDES if f"{s}_foot" in self.canonical]
+        if feet:
+            _, pt = local_to_model(self.target, rot, None, root)
+            planted = float(np.percentile(pt[:, feet, 1].min(axis=1), 5))
+            root[:, 1] += self._tgt_ankle_rest - planted
         return SampledClip(clip.frame_time, rot, root, None, name=clip.name, markers=list(clip.markers))

@@ -134,6 +134,13 @@ def test_walk_onto_gltf_humanoid(walks, gltf_skeletons, walk, target):
                             lift_s=round(float(np.median(lift_s)), 4),
                             diff_max=round(float(np.abs(lift_t - lift_s).max()), 4))
         assert np.abs(lift_t - lift_s).max() < 0.03
+        # flat-footed (lowest tenth of the stance frames; heel-off raises the ankle), the target ankle
+        # is at its own rest ankle height: on the ground, neither sunk into it nor floating
+        rest_ankle = local_to_model(tgt, tgt.bind_rotations)[1][tmap[f"{side}_foot"], 1]
+        flat = float(np.percentile(ht[cs], 10))
+        report[side]["flat_ankle_minus_rest_m"] = round(flat - rest_ankle, 4)
+        report[side]["stance_ankle_median_minus_rest_m"] = round(float(np.median(ht[cs])) - rest_ankle, 4)
+        assert abs(flat - rest_ankle) < 0.05 * leg_t, str(report)  # CMU's floor rises ~6% of a leg
     # facing: the hips' forward direction (left-right x up) matches the source's
     def forward(pos, m):
         side = pos[:, m["l_thigh"]] - pos[:, m["r_thigh"]]
@@ -148,8 +155,8 @@ def test_walk_onto_gltf_humanoid(walks, gltf_skeletons, walk, target):
     travel_s = np.linalg.norm(ps[-1, hs_idx, [0, 2]] - ps[0, hs_idx, [0, 2]])
     travel_t = np.linalg.norm(pt[-1, ht_idx, [0, 2]] - pt[0, ht_idx, [0, 2]])
     np.testing.assert_allclose(travel_t, r.leg_ratio * travel_s, rtol=1e-6)
-    print(f"{walk}->{target}: worst bone angle {worst.max():.3f} deg; feet (agreement, median/max "
-          f"height in contact / leg) {report}")
+    print(f"{walk}->{target}: worst bone angle {worst.max():.3f} deg; feet "
+          f"{report}")
 
 
 def test_user_mapping_overrides(walks, gltf_skeletons):
