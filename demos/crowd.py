@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     frames = max(1, int(round(args.seconds * args.fps)))
     if not args.no_render:
         try:
-            from loci_ecs.systems.viewer import run_scene
+            from loci_ecs.systems.render import run_scene
         except ImportError as exc:  # renderer not available in this install
             print(f"crowd: rendering unavailable ({exc}); simulating only", file=sys.stderr)
         else:

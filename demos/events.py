@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
             sim.step(dt)
         rc = 0
     else:
-        from loci_ecs.systems.viewer import run_scene
+        from loci_ecs.systems.render import run_scene
 
         rc = run_scene(sim, frames=frames, dt=dt, headless=headless_choice(args), out_dir=args.out,
                        every=args.every, title="events", follow=0)

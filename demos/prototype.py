@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
             proto.scripted_step(dt)
         return 0
     from loci_ecs.systems.render import display_available
-    from loci_ecs.systems.viewer import run_scene
+    from loci_ecs.systems.render import run_scene
 
     window = args.window or (not args.headless and display_available())
     step = proto.step if window else proto.scripted_step

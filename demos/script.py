@@ -99,7 +99,7 @@ def run(args: argparse.Namespace, title: str = "loci-ecs script") -> int:
         print(f"{title}: {runner.sim.frame} frames, reloads {runner.watcher.reloads}, events {runner.events}")
 
     if not args.no_render:
-        from loci_ecs.systems.viewer import run_scene
+        from loci_ecs.systems.render import run_scene
 
         return run_scene(runner.sim, step=runner.step, frames=frames, dt=dt, headless=headless_choice(args),
                          out_dir=args.out,

@@ -63,7 +63,7 @@ def test_demo_runs_headless_and_draws_bones(egl, tmp_path, name, argv):
 def test_bone_pixel_check_can_fail(egl, tmp_path):
     """An empty scene through the same path has no bone pixels (so the check above means something)."""
     from loci_ecs.systems.simulation import Simulation
-    from loci_ecs.systems.viewer import run_scene
+    from loci_ecs.systems.render import run_scene
 
     sim = Simulation()
     assert run_scene(sim, frames=2, headless=True, out_dir=tmp_path, size=(320, 180)) == 0

@@ -9,8 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from loci_ecs.kernels import (
-    HEMISPHERE_EPS, accumulate_weighted, additive_combine, local_to_model_kernel, normalize_accumulated,
-    sample_clips, smooth_sign, wrap_time,
+    HEMISPHERE_EPS, additive_combine, local_to_model_kernel, smooth_sign, wrap_time,
 )
 
 
@@ -35,30 +34,6 @@ def test_wrap_time_loops_and_clamps():
     assert wrap_time(-3.0, 1.0, False) == 0.0
     assert wrap_time(7.0, 1.0, False) == 1.0
     assert wrap_time(5.0, 0.0, True) == 0.0
-
-
-def test_sample_clips_matches_reference():
-    rng = np.random.default_rng(0)
-    rot, root, offset, n_frames, ft, dur = packed(rng)
-    n = 300
-    clip = rng.integers(0, 3, n).astype(np.int32)
-    time = rng.uniform(-3, 5, n)
-    loop = rng.random(n) < 0.5
-    out = np.zeros((n, 4, 4), np.float32)
-    out_root = np.zeros((n, 3), np.float32)
-    sample_clips(rot, root, offset, n_frames, ft, dur, clip, time, loop, n, out, out_root)
-    for a in range(n):
-        c = clip[a]
-        d = dur[c]
-        lt = 0.0 if d == 0 else (math.fmod(math.fmod(time[a], d) + d, d) if loop[a] else min(max(time[a], 0), d))
-        x = lt / ft[c]
-        i0 = min(int(x), n_frames[c] - 1)
-        i1 = min(i0 + 1, n_frames[c] - 1)
-        u = x - i0 if i1 > i0 else 0.0
-        q = (1 - u) * rot[offset[c] + i0].astype(float) + u * rot[offset[c] + i1].astype(float)
-        q /= np.linalg.norm(q, axis=-1, keepdims=True)
-        np.testing.assert_allclose(out[a], q, atol=2e-6)
-        np.testing.assert_allclose(out_root[a], (1 - u) * root[offset[c] + i0] + u * root[offset[c] + i1], atol=2e-6)
 
 
 def test_smooth_sign_is_continuous_and_hard_outside_eps():
@@ -100,36 +75,6 @@ def ref_blend(samples, roots, weights, rest, rest_root, fill, eps):
                 w0 = max(ws, fill)
                 out_root[a] = (racc + max(fill - ws, 0.0) * rest_root) / w0
     return out, out_root
-
-
-@pytest.mark.parametrize("case", ["random", "tiny", "zero"])
-def test_accumulate_and_normalize_match_reference(case):
-    rng = np.random.default_rng({"random": 1, "tiny": 2, "zero": 3}[case])
-    k, n, b = 3, 200, 5
-    samples = unit(rng, (k, n, b)).astype(np.float32)
-    roots = rng.normal(size=(k, n, 3)).astype(np.float32)
-    weights = rng.random((k, n, b)).astype(np.float32)
-    weights[rng.random((k, n, b)) < 0.3] = 0.0  # per-bone zeros are skipped
-    if case == "tiny":
-        weights *= 1e-4  # total below the rest-fill threshold: fades towards rest
-    if case == "zero":
-        weights[:] = 0.0
-    rest = unit(rng, (b,)).astype(np.float32)
-    rest_root = rng.normal(size=3).astype(np.float32)
-    acc = np.zeros((n, b, 4), np.float32)
-    acc_root = np.zeros((n, 3), np.float32)
-    wsum = np.zeros((n, b), np.float32)
-    for t in range(k):
-        accumulate_weighted(samples[t], roots[t], weights[t], n, HEMISPHERE_EPS, acc, acc_root, wsum)
-    out = np.zeros((n, b, 4), np.float32)
-    out_root = np.zeros((n, 3), np.float32)
-    normalize_accumulated(acc, acc_root, wsum, rest, rest_root, n, 1e-3, HEMISPHERE_EPS, out, out_root)
-    ref, ref_root = ref_blend(samples, roots, weights, rest.astype(float), rest_root.astype(float), 1e-3,
-                              HEMISPHERE_EPS)
-    np.testing.assert_allclose(out, ref, atol=2e-5)
-    np.testing.assert_allclose(out_root, ref_root, atol=2e-5)
-    if case == "zero":
-        np.testing.assert_allclose(out, np.broadcast_to(rest, out.shape), atol=1e-7)
 
 
 def test_local_to_model_kernel_matches_scipy_per_actor():

@@ -34,7 +34,7 @@ def test_crowd_viewer_runs_in_a_window(xvfb):
     code = textwrap.dedent("""
         import sys
         from loci_ecs.demos.crowd import build_crowd
-        from loci_ecs.systems.viewer import run_scene
+        from loci_ecs.systems.render import run_scene
         crowd = build_crowd(12)
         seen = {}
         def setup(renderer):

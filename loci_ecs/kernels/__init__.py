@@ -3,7 +3,8 @@
 One implementation each; every kernel writes into caller-owned buffers and is tested against a
 plain numpy/scipy reference (the references live in the tests only).
 
-* :mod:`~loci_ecs.kernels.sampling` — gather + interpolate packed clip frames.
+* :mod:`~loci_ecs.kernels.tables` — the named tables (NamedTuples of arrays) the anim-tree kernels take.
+* :mod:`~loci_ecs.kernels.sampling` — loop/clamp wrapping and frame pairs of packed clips.
 * :mod:`~loci_ecs.kernels.blending` — weighted accumulation with smooth hemisphere alignment,
   per-bone weights, zero-weight skipping, normalisation with a rest-pose fill, additive layers,
   and the fused per-group blend the anim-tree templates run.
@@ -18,18 +19,16 @@ from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS,
     REST_FILL_WEIGHT,
     WEIGHT_EPS,
-    accumulate_weighted,
     additive_combine,
     blend_group,
     blend_group_parallel,
-    normalize_accumulated,
     smooth_sign,
 )
 from loci_ecs.kernels.fk import local_to_model_kernel, local_to_model_kernel_parallel
-from loci_ecs.kernels.sampling import sample_clips, wrap_time
+from loci_ecs.kernels.sampling import wrap_time
 
 __all__ = [
     "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
-    "accumulate_weighted", "additive_combine", "blend_group", "blend_group_parallel", "normalize_accumulated", "smooth_sign",
-    "local_to_model_kernel", "local_to_model_kernel_parallel", "sample_clips", "wrap_time",
+    "additive_combine", "blend_group", "blend_group_parallel", "smooth_sign",
+    "local_to_model_kernel", "local_to_model_kernel_parallel", "wrap_time",
 ]

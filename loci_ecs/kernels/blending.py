@@ -34,7 +34,7 @@ from loci_ecs.kernels.sampling import frame_pair
 
 __all__ = [
     "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
-    "smooth_sign", "accumulate_weighted", "normalize_accumulated", "blend_group", "blend_group_parallel", "additive_combine",
+    "smooth_sign", "blend_group", "blend_group_parallel", "additive_combine",
 ]
 
 HEMISPHERE_EPS = 0.1
@@ -53,42 +53,6 @@ def smooth_sign(d, n2, eps):
     if d * d >= eps * eps * n2:
         return 1.0 if d > 0.0 else -1.0
     return d / (eps * np.sqrt(n2))
-
-
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
-def accumulate_weighted(samples, samples_root, weights, n, eps, acc, acc_root, weight_sum):
-    """Add one weighted contribution per actor into the accumulators.
-
-    samples : (>=n, B, 4) f32 unit quaternions; samples_root : (>=n, 3) f32
-    weights : (>=n, B) f32 per-bone weights (bone 0's weight also weighs the root position);
-        bones with weight <= 0 are skipped.
-    acc : (>=n, B, 4) f32, acc_root : (>=n, 3) f32, weight_sum : (>=n, B) f32 — in/out.
-    """
-    nb = samples.shape[1]
-    for a in range(n):
-        for b in range(nb):
-            w = weights[a, b]
-            if w <= 0.0:
-                continue
-            qx = samples[a, b, 0]
-            qy = samples[a, b, 1]
-            qz = samples[a, b, 2]
-            qw = samples[a, b, 3]
-            ax = acc[a, b, 0]
-            ay = acc[a, b, 1]
-            az = acc[a, b, 2]
-            aw = acc[a, b, 3]
-            s = w * smooth_sign(ax * qx + ay * qy + az * qz + aw * qw, ax * ax + ay * ay + az * az + aw * aw, eps)
-            acc[a, b, 0] = ax + s * qx
-            acc[a, b, 1] = ay + s * qy
-            acc[a, b, 2] = az + s * qz
-            acc[a, b, 3] = aw + s * qw
-            weight_sum[a, b] += w
-        w0 = weights[a, 0]
-        if w0 > 0.0:
-            for k in range(3):
-                acc_root[a, k] += w0 * samples_root[a, k]
-    return acc
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -133,27 +97,6 @@ def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, ws
     out_root[a, 0] = acc_root0 / w0
     out_root[a, 1] = acc_root1 / w0
     out_root[a, 2] = acc_root2 / w0
-
-
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
-def normalize_accumulated(acc, acc_root, weight_sum, rest_rotations, rest_root, n, fill, eps, out_rotations, out_root):
-    """Finish accumulated poses: rest fill below ``fill`` total weight, normalise, divide the root.
-
-    acc : (>=n, B, 4) f32 accumulated rotations; acc_root : (>=n, 3) f32 weighted root sums
-    weight_sum : (>=n, B) f32 total weight per bone; rest_rotations : (B, 4) f32; rest_root : (3,) f32
-    out_rotations : (>=n, B, 4) f32 (may be ``acc``), out_root : (>=n, 3) f32 (may be ``acc_root``)
-    """
-    nb = acc.shape[1]
-    ws = np.empty(nb, dtype=np.float64)
-    row = np.empty((nb, 4), dtype=np.float64)
-    for a in range(n):
-        for b in range(nb):
-            ws[b] = weight_sum[a, b]
-            for k in range(4):
-                row[b, k] = acc[a, b, k]
-        _finish_actor(row, out_rotations, out_root, a, acc_root[a, 0], acc_root[a, 1], acc_root[a, 2], ws,
-                      rest_rotations, rest_root, fill, eps)
-    return out_rotations
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)

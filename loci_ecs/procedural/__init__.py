@@ -8,10 +8,10 @@ idle, walk, run and turn cycles as SampledClips with root motion and foot-contac
 from __future__ import annotations
 
 from loci_ecs.procedural.gait import CYCLE_INFO, KINDS, CycleInfo, cycle_info, locomotion_clips, make_cycle
-from loci_ecs.procedural.humanoid import DEFAULT_HEIGHT, HUMANOID_BONES, ankle_height, hips_height, humanoid
+from loci_ecs.procedural.humanoid import DEFAULT_HEIGHT, HUMANOID_BONES, humanoid
 from loci_ecs.procedural.ik import two_bone_ik
 
 __all__ = [
-    "CYCLE_INFO", "CycleInfo", "DEFAULT_HEIGHT", "HUMANOID_BONES", "KINDS", "ankle_height", "cycle_info",
-    "hips_height", "humanoid", "locomotion_clips", "make_cycle", "two_bone_ik",
+    "CYCLE_INFO", "CycleInfo", "DEFAULT_HEIGHT", "HUMANOID_BONES", "KINDS", "cycle_info",
+    "humanoid", "locomotion_clips", "make_cycle", "two_bone_ik",
 ]

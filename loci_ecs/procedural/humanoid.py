@@ -23,7 +23,7 @@ import math
 
 from loci_ecs.skeleton import BonePose, Skeleton, SkeletonBuilder
 
-__all__ = ["humanoid", "HUMANOID_BONES", "DEFAULT_HEIGHT", "hips_height", "ankle_height"]
+__all__ = ["humanoid", "HUMANOID_BONES", "DEFAULT_HEIGHT"]
 
 DEFAULT_HEIGHT = 1.75
 
@@ -64,16 +64,6 @@ def _names() -> tuple[str, ...]:
 
 HUMANOID_BONES: tuple[str, ...] = _names()
 """The 31 bone names of :func:`humanoid`, in its depth-first order."""
-
-
-def hips_height(height: float = DEFAULT_HEIGHT) -> float:
-    """Rest height of the root joint (Hips) above the ground, metres."""
-    return _HIPS * float(height)
-
-
-def ankle_height(height: float = DEFAULT_HEIGHT) -> float:
-    """Rest height of the ankle (Foot joint) above the ground, metres."""
-    return ANKLE * float(height)
 
 
 def humanoid(height: float = DEFAULT_HEIGHT) -> Skeleton:
