@@ -31,6 +31,7 @@ import numpy as np
 
 from loci_ecs.errors import LociKeyError, LociLookupError, LociValueError
 from loci_ecs.events import MarkerTable
+from loci_ecs.limits import PARAM_LIMIT, check_bounded
 from loci_ecs.rootmotion import RootTracks
 
 __all__ = ["ActorBank", "FieldSpec", "ParamViews", "Row", "StaleHandleError"]
@@ -268,18 +269,16 @@ class ActorBank:
         """Set one actor's parameter (a float, or ``width`` floats for a vector parameter)."""
         cols = self._param_columns(name)
         width = cols.stop - cols.start
-        v = np.asarray(value, dtype=np.float32).reshape(-1)
+        v = np.asarray(value, dtype=np.float64).reshape(-1)
         if v.size != width:
             raise LociValueError(f"Expected {width} value(s) for parameter {name!r}, got {v.size}.")
-        if not np.all(np.isfinite(v)):
-            raise LociValueError(f"Parameter {name!r} must be finite, got {value!r}.")
-        self.state.params[i, cols] = v
+        self.state.params[i, cols] = check_bounded(f"Parameter {name!r}", v, PARAM_LIMIT)
 
     def set_param_rows(self, rows: np.ndarray, name: str, values: Any) -> None:
         """Set a parameter for many rows: ``values`` of shape (k,) / (k, width), or one value for all."""
         cols = self._param_columns(name)
         width = cols.stop - cols.start
-        v = np.asarray(values, dtype=np.float32)
+        v = np.asarray(values, dtype=np.float64)
         k = len(rows)
         if v.ndim == 0 or (v.ndim == 1 and v.shape[0] == width and (width > 1 or k == 1)):
             v = np.broadcast_to(v.reshape(1, width), (k, width))  # one value for every row
@@ -287,9 +286,7 @@ class ActorBank:
             v = v.reshape(k, 1)
         if v.shape != (k, width):
             raise LociValueError(f"Expected parameter {name!r} values of shape ({k},) or ({k}, {width}), got {v.shape}.")
-        if not np.all(np.isfinite(v)):
-            raise LociValueError(f"Parameter {name!r} must be finite.")
-        self.state.params[rows, cols] = v
+        self.state.params[rows, cols] = check_bounded(f"Parameter {name!r}", v, PARAM_LIMIT)
 
     def check(self) -> None:
         """Invariants, for tests: rows are dense, each Row points at its own entity's row."""

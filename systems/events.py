@@ -113,6 +113,11 @@ class AnimEventSystem(BankSystem):
                 sel = name_id == nid
                 batches.append(EventBatch(bank.library.marker_names[int(nid)], bank, entity[sel], marker[sel], time[sel]))
         # Deliver after detection for every bank, so handlers that spawn/despawn cannot disturb it.
+        # A handler registered straight with esper that raises stops esper's loop over that event's
+        # handlers; the error is kept so the rest of the step still runs (see Simulation.step).
         for batch in batches:
-            esper.dispatch_event(batch.name, batch)
-            esper.dispatch_event("anim_event", batch)
+            for name in (batch.name, "anim_event"):
+                try:
+                    esper.dispatch_event(name, batch)
+                except Exception as exc:
+                    self.sim.handler_errors.append(exc)

@@ -24,7 +24,7 @@ The extension contract (what users and the package's own features build on):
 
 from __future__ import annotations
 
-from loci_ecs.errors import LociKeyError, LociTypeError, LociValueError
+from loci_ecs.errors import LociKeyError, LociRuntimeError, LociTypeError, LociValueError
 import dataclasses
 import inspect
 import itertools
@@ -41,6 +41,8 @@ from loci_ecs.animtree import Tree, compile_tree
 from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
 from loci_ecs.contacts import detect_foot_contacts
 from loci_ecs.motion import ClipLibrary, SampledClip
+from loci_ecs.animtree.template import Template
+from loci_ecs.limits import HEADING_LIMIT, PARAM_LIMIT, WORLD_LIMIT, check_bounded, check_dt
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.systems.activity import ActivitySet
 from loci_ecs.systems.base import BankSystem
@@ -61,16 +63,25 @@ def _with_footsteps(skeleton: Skeleton, clip: Any) -> Any:
     return dataclasses.replace(clip, markers=markers) if markers else clip
 
 
-class _WeakHandler:
-    """Calls a handler while it is alive; after that it does nothing (``sim.on_event(weak=True)``)."""
+class _Handler:
+    """What ``sim.on_event`` hands esper: calls the user's handler (held strongly, or weakly with
+    ``weak=True``) and records what it raises, so one failing handler cannot abort the step."""
 
-    def __init__(self, callback: Callable[[Any], None]):
-        self.target = weakref.WeakMethod(callback) if inspect.ismethod(callback) else weakref.ref(callback)
+    def __init__(self, sim: "Simulation", callback: Callable[[Any], None], weak: bool):
+        self.sim = sim
+        if weak:
+            self.target = weakref.WeakMethod(callback) if inspect.ismethod(callback) else weakref.ref(callback)
+        else:
+            self.target = lambda: callback
 
     def __call__(self, batch: Any) -> None:
         fn = self.target()
-        if fn is not None:
+        if fn is None:
+            return
+        try:
             fn(batch)
+        except Exception as exc:  # re-raised by Simulation.step once the step is complete
+            self.sim.handler_errors.append(exc)
 
 
 class World:
@@ -109,7 +120,15 @@ class Simulation:
         if world_name in esper.list_worlds() and name is not None:
             raise LociValueError(f"An esper world named {name!r} already exists; pick another simulation name.")
         self.world = World(world_name)
-        self.event_weight_threshold = float(event_weight_threshold)
+        try:
+            threshold = float(event_weight_threshold)
+        except (TypeError, ValueError):
+            threshold = math.nan
+        if not (0.0 <= threshold <= 1.0):
+            raise LociValueError(f"Expected event_weight_threshold within [0, 1], got {event_weight_threshold!r}.")
+        self.event_weight_threshold = threshold
+        self.closed = False
+        self.handler_errors: list[BaseException] = []  # errors raised by event handlers in the last step
         self._field_specs: dict[str, FieldSpec] = {}
         self._placed: dict[tuple[str, str], int] = {}  # (side, slot) -> user systems placed there
         self.banks: list[ActorBank] = []
@@ -130,7 +149,8 @@ class Simulation:
 
     # -- world plumbing ---------------------------------------------------------------------
     def close(self) -> None:
-        """Delete this simulation's esper world."""
+        """Delete this simulation's esper world; stepping or spawning afterwards raises."""
+        self.closed = True
         name = self.world.name
         if name in esper.list_worlds():
             if esper.current_world == name:
@@ -299,21 +319,41 @@ class Simulation:
         fields : name -> (count, *shape) values, or one value for all (see :meth:`add_field`).
         Nothing is created when any input is invalid.
         """
+        self._check_open()
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+            raise LociTypeError(f"spawn_actors: expected an integer count, got {count!r}.")
         count = int(count)
         if count < 1:
             raise LociValueError(f"Expected count >= 1, got {count}.")
+        if not isinstance(skeleton, Skeleton):
+            raise LociTypeError(f"spawn: `skeleton` expects a loci_ecs.Skeleton, got {type(skeleton).__name__}.")
+        if not isinstance(tree, (Tree, Template)):
+            raise LociTypeError(f"spawn: `tree` expects a loci_ecs.animtree.Tree (or a compiled Template), got "
+                                f"{type(tree).__name__}.")
+        for arg, value in (("params", params), ("clips", clips), ("fields", fields)):
+            if value is not None and not isinstance(value, Mapping):
+                raise LociTypeError(f"spawn: `{arg}` expects a mapping of name -> value(s), got "
+                                    f"{type(value).__name__} {value!r:.60}.")
+        for name, value in (params or {}).items():
+            try:
+                check_bounded(f"Parameter {name!r}", value, PARAM_LIMIT)
+            except (TypeError, ValueError) as exc:
+                if isinstance(exc, LociValueError):
+                    raise
+                raise LociValueError(f"Parameter {name!r}: expected numbers, got {value!r:.60}.") from None
         template = self.template(skeleton, tree, clips)
         if template.library.skeleton is not skeleton and not template.library.skeleton.same_topology(skeleton):
             raise LociValueError("The tree's clips belong to a different skeleton.")
         pos = np.zeros((count, 3)) if positions is None else np.asarray(positions, dtype=np.float64)
         if pos.ndim == 2 and pos.shape == (count, 2):
             pos = np.stack([pos[:, 0], np.zeros(count), pos[:, 1]], axis=1)
-        if pos.shape != (count, 3) or not np.all(np.isfinite(pos)):
-            raise LociValueError(f"Expected finite positions of shape ({count}, 2) or ({count}, 3), got "
-                             f"{np.shape(positions)}{'' if np.all(np.isfinite(pos)) else ' with non-finite values'}.")
+        if pos.shape != (count, 3):
+            raise LociValueError(f"Expected positions of shape ({count}, 2) or ({count}, 3), got {np.shape(positions)}.")
+        check_bounded("positions", pos, WORLD_LIMIT)
         head = np.zeros(count) if headings is None else np.asarray(headings, dtype=np.float64).reshape(-1)
-        if head.shape != (count,) or not np.all(np.isfinite(head)):
-            raise LociValueError(f"Expected {count} finite headings, got {np.shape(headings)}.")
+        if head.shape != (count,):
+            raise LociValueError(f"Expected {count} headings, got shape {np.shape(headings)}.")
+        head = np.angle(np.exp(1j * check_bounded("headings", head, HEADING_LIMIT)))  # wrapped to (-pi, pi]
         if tints is None:
             first = next(self._tint_counter)
             tint = _DEFAULT_TINTS[(first + np.arange(count)) % len(_DEFAULT_TINTS)]
@@ -323,6 +363,8 @@ class Simulation:
             tint = np.asarray(tints, dtype=np.float64)
             if tint.shape != (count, 3):
                 raise LociValueError(f"Expected tints of shape ({count}, 3), got {tint.shape}.")
+            if not np.all((tint >= 0.0) & (tint <= 1.0)):  # NaN fails too
+                raise LociValueError(f"Expected tints (RGB) within [0, 1], got {tint.reshape(-1)[:6].tolist()}.")
         given = dict(fields or {})
         unknown = sorted(set(given) - set(self._field_specs))
         if unknown:
@@ -351,6 +393,13 @@ class Simulation:
         All its activities are compiled into one template (shared by every actor of the script);
         ``activity`` picks the starting one (default: the script's default).
         """
+        from loci_ecs.script import ActorScript
+
+        if not isinstance(script, ActorScript):
+            raise LociTypeError(f"spawn_script expects a script from loci_ecs.script.load_script(path), got "
+                                f"{type(script).__name__} {script!r:.60}.")
+        if activity is not None and activity not in script.activities:
+            raise LociKeyError(f"Unknown activity {activity!r}; this script has {list(script.activities)}.")
         entry = self._scripts.get(id(script))
         if entry is None:
             tree, names = activity_tree(script.activities, script.default_activity)
@@ -486,7 +535,7 @@ class Simulation:
             raise LociTypeError(f"Expected a callable event handler, got {type(callback).__name__}.")
         # esper keeps a weak reference to what it is given (and its clean-up of dead references
         # only looks in the current world), so we always hand it an object we hold ourselves
-        handler = _WeakHandler(callback) if weak else callback
+        handler = _Handler(self, callback, weak)
         self._handlers.append((name, handler))
         with self.world:
             esper.set_handler(name, handler)
@@ -496,7 +545,7 @@ class Simulation:
         """Stop calling ``callback`` for ``name``."""
         keep = []
         for n, h in self._handlers:
-            if n == name and (h is callback or (isinstance(h, _WeakHandler) and h.target() is callback)):
+            if n == name and h.target() is callback:
                 with self.world:
                     esper.remove_handler(name, h)
             else:
@@ -505,11 +554,24 @@ class Simulation:
 
     # -- stepping --------------------------------------------------------------------------------
     def step(self, dt: float) -> None:
-        """Advance every actor by ``dt`` seconds through the whole pipeline."""
-        dt = float(dt)
-        if not math.isfinite(dt):
-            raise LociValueError(f"Expected a finite dt, got {dt!r}.")
+        """Advance every actor by ``dt`` seconds through the whole pipeline.
+
+        dt : 0, or within [:data:`~loci_ecs.limits.MIN_DT`, :data:`~loci_ecs.limits.MAX_DT`] seconds.
+
+        Event handlers that raise do not abort the step: every other handler still runs, the
+        rest of the pipeline finishes, ``time`` and ``frame`` advance, and then the first error is
+        re-raised (all of them are in ``sim.handler_errors``), so the world stays consistent.
+        """
+        self._check_open()
+        dt = check_dt(dt)
+        self.handler_errors = []
         with self.world:
             esper.process(dt)
         self.time += dt
         self.frame += 1
+        if self.handler_errors:
+            raise self.handler_errors[0]
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise LociRuntimeError("This simulation has been closed; make a new Simulation.")
