@@ -14,7 +14,15 @@ Rules (frame-rate independent, exactly once per crossing):
   (:data:`DEFAULT_WEIGHT_THRESHOLD`), so a faded-out branch stays quiet.
 * Spawning and seeking move ``prev`` together with ``time``: no marker fires for the jump.
 * At most :data:`MAX_CROSSINGS_PER_LEAF` occurrences per leaf per step are reported (a guard
-  against absurd ``dt``); the count of dropped ones is returned.
+  against absurd ``dt``); the count of dropped ones is returned, saturating at :data:`MAX_DROPPED`.
+
+Bounded work for any input: occurrences are counted in closed form (a floor/ceil of the window over
+the duration plus at most ``_FIX_STEPS`` rounding corrections), never by stepping k, so the cost per
+marker does not depend on ``dt`` or speed. Counts are exact while the playhead is within 2**52
+durations of 0; beyond that consecutive occurrences are no longer distinct floats and counts and
+times are approximate (still finite, still at most the cap). Non-finite playheads (``inf``/NaN,
+which :class:`Simulation` refuses at its boundary) fire nothing and count nothing. An occurrence
+count that itself overflows (a window of more than 1.8e308 durations) is all dropped.
 """
 
 from __future__ import annotations
@@ -22,10 +30,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["DEFAULT_WEIGHT_THRESHOLD", "MAX_CROSSINGS_PER_LEAF", "MarkerTable", "find_crossings"]
+__all__ = ["DEFAULT_WEIGHT_THRESHOLD", "MAX_CROSSINGS_PER_LEAF", "MAX_DROPPED", "MarkerTable", "find_crossings"]
 
 DEFAULT_WEIGHT_THRESHOLD = 0.25
 MAX_CROSSINGS_PER_LEAF = 10_000
+MAX_DROPPED = 2**62  # the dropped count saturates here (it is an int64)
+_FIX_STEPS = 4  # rounding corrections of a closed-form loop count (see _last_le)
 
 
 class MarkerTable:
@@ -54,36 +64,52 @@ class MarkerTable:
 
 
 @njit(cache=True)
+def _last_le(t, d, x):
+    """The largest k with ``t + k*d <= x`` (d > 0), those float comparisons being the source of truth.
+
+    The estimate is closed form; rounding leaves it at most one off while ``|k| < 2**52``, and
+    :data:`_FIX_STEPS` bounded corrections settle that. Beyond 2**52 consecutive k are no longer
+    distinct floats, the corrections cannot converge (a loop "until exact" never ended there), so
+    they stop after :data:`_FIX_STEPS` and k is approximate. Non-finite estimates come back as is.
+    """
+    k = np.floor((x - t) / d)
+    for _ in range(_FIX_STEPS):
+        if t + k * d > x:
+            k -= 1.0
+        elif t + (k + 1.0) * d <= x:
+            k += 1.0
+        else:
+            break
+    return k
+
+
+@njit(cache=True)
+def _last_lt(t, d, x):
+    """The largest k with ``t + k*d < x`` (d > 0); see :func:`_last_le`."""
+    k = np.ceil((x - t) / d) - 1.0
+    for _ in range(_FIX_STEPS):
+        if t + k * d >= x:
+            k -= 1.0
+        elif t + (k + 1.0) * d < x:
+            k += 1.0
+        else:
+            break
+    return k
+
+
+@njit(cache=True)
 def _count_forward(t, d, a, b):
     """Number of k with a < t + k*d <= b, and the first such k (d > 0, a <= b)."""
-    k0 = np.floor((a - t) / d)
-    # fix rounding so the comparisons below are the source of truth
-    while t + k0 * d > a:
-        k0 -= 1.0
-    while t + (k0 + 1.0) * d <= a:
-        k0 += 1.0
-    k_first = k0 + 1.0
-    k1 = np.floor((b - t) / d)
-    while t + k1 * d > b:
-        k1 -= 1.0
-    while t + (k1 + 1.0) * d <= b:
-        k1 += 1.0
-    return k1 - k_first + 1.0, k_first
+    k0 = _last_le(t, d, a)
+    k1 = _last_le(t, d, b)
+    return k1 - k0, k0 + 1.0
 
 
 @njit(cache=True)
 def _count_reverse(t, d, b, a):
     """Number of k with b <= t + k*d < a, and the largest such k (d > 0, b < a)."""
-    k1 = np.ceil((a - t) / d) - 1.0
-    while t + k1 * d >= a:
-        k1 -= 1.0
-    while t + (k1 + 1.0) * d < a:
-        k1 += 1.0
-    k0 = np.ceil((b - t) / d)
-    while t + k0 * d < b:
-        k0 += 1.0
-    while t + (k0 - 1.0) * d >= b:
-        k0 -= 1.0
+    k1 = _last_lt(t, d, a)
+    k0 = _last_lt(t, d, b) + 1.0
     return k1 - k0 + 1.0, k1
 
 
@@ -108,8 +134,8 @@ def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_t
                 continue
             a = prev_time[r, l]
             b = time[r, l]
-            if a == b:
-                continue
+            if a == b or not (np.isfinite(a) and np.isfinite(b)):
+                continue  # non-finite playheads are rejected at the boundary; here they fire nothing
             c = leaf_clip[l]
             d = duration[c]
             for j in range(m_start[c], m_start[c + 1]):
@@ -124,11 +150,14 @@ def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_t
                     else:
                         cnt, k = _count_reverse(t, d, b, a)
                         step = -1.0
-                    if cnt <= 0:
+                    if not cnt > 0.0:  # also NaN (an overflowed estimate): nothing to report
                         continue
-                    if cnt > MAX_CROSSINGS_PER_LEAF:
-                        dropped += int(cnt) - MAX_CROSSINGS_PER_LEAF
-                        cnt = MAX_CROSSINGS_PER_LEAF
+                    keep = MAX_CROSSINGS_PER_LEAF if np.isfinite(k) else 0
+                    if cnt > keep:
+                        # float first: int() of a count past 2**63 is undefined
+                        extra = min(cnt - keep, float(MAX_DROPPED))
+                        dropped = MAX_DROPPED if dropped >= MAX_DROPPED - int(extra) else dropped + int(extra)
+                        cnt = keep
                     for q in range(int(cnt)):
                         if found < cap:
                             out_row[found] = r

@@ -26,7 +26,7 @@ def check(data: bytes, tmp_path=None) -> None:
     except BvhError as exc:
         assert isinstance(exc.line, int) and exc.line >= 1, repr(exc)
         assert exc.column is None or exc.column >= 1
-        assert str(exc).startswith(f"line {exc.line}")
+        assert str(exc).startswith(f"<input>:{exc.line}:")
         return
     assert isinstance(mocap, Mocap)
     clip = mocap.clip
