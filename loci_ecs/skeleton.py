@@ -69,11 +69,18 @@ class Hierarchy:
             last_child[par] = i
         for i in range(n - 1, 0, -1):
             subtree_end[p[i]] = max(subtree_end[p[i]], subtree_end[i])
-        # Depth-first order means each subtree is contiguous: [i, subtree_end[i]).
-        for i in range(n):
-            inside = p[i + 1 : subtree_end[i]]
-            if inside.size and np.any(inside < i):
-                raise ValueError(f"Expected depth-first order: the subtree of bone {i} is not contiguous.")
+        # Depth-first (pre-)order, i.e. every subtree is contiguous ([i, subtree_end[i])), holds iff each
+        # bone's parent is on the open path from the root to the bone before it. One pass with that
+        # path as a stack: linear, where checking each subtree's range was quadratic on a long chain.
+        path = [0]
+        for i in range(1, n):
+            par = int(p[i])
+            while path[-1] != par:
+                path.pop()
+                if not path:
+                    raise ValueError(f"Expected depth-first order: the subtree of bone {par} is not contiguous "
+                                     f"(bone {i} comes after it was left).")
+            path.append(i)
         self.parents = _readonly(p.astype(np.int32))
         self.first_child = _readonly(first_child)
         self.next_sibling = _readonly(next_sib)
@@ -92,7 +99,10 @@ class Hierarchy:
 
     def levels(self) -> tuple[np.ndarray, ...]:
         """Bone indices grouped by depth (level 0 is the root): parents always come a level earlier."""
-        return tuple(_readonly(np.nonzero(self.depth == d)[0].astype(np.int32)) for d in range(int(self.depth.max()) + 1))
+        # one stable sort, not one scan per level (quadratic on a long chain)
+        order = np.argsort(self.depth, kind="stable").astype(np.int32)
+        cuts = np.cumsum(np.bincount(self.depth))[:-1]
+        return tuple(_readonly(level) for level in np.split(order, cuts))
 
 
 @dataclass(frozen=True)

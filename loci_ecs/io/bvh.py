@@ -30,7 +30,9 @@ Bind pose
     kinematics is the same either way. ``Mocap.offsets`` keeps the file's OFFSETs for saving.
 
 Motion block policy (each tolerated case adds a message to ``warnings``)
-    - ``Frames:`` larger than the complete frames present: keep the complete frames.
+    - ``Frames:`` larger than the complete frames present: keep the complete frames. In a file
+      with no channels at all a frame is a line (empty, as the writer puts it), so such a file keeps
+      at most one frame per line after ``Frame Time:`` (at least one).
     - more values than ``Frames:`` x channels: keep the declared frames, ignore the rest (trailing
       rows of any width, free text).
     - a trailing partial frame at the end of the data, or free text that starts a new line or a new
@@ -43,8 +45,34 @@ Motion block policy (each tolerated case adds a message to ``warnings``)
     Blank lines anywhere are fine. Duplicate joint names are renamed ``name.1``, ``name.2`` (warning)
     because skeleton bone names are unique. Multiple ROOTs are a :class:`BvhError`.
 
+Limits (module constants, read at each call; raise them by assigning e.g. ``bvh.MAX_DEPTH = ...``)
+    Every limit gives a :class:`BvhError` naming the place, never a hang or an unbounded allocation.
+
+    - :data:`MAX_FILE_BYTES` (1 GiB): larger files, and texts or streams longer than that, are
+      refused before they are read. Only regular files are read: a FIFO, a device or a directory is
+      refused (after ``os.stat``, before opening) instead of blocking or reading forever.
+    - :data:`MAX_DEPTH` (10,000 nested joints): the hierarchy may not nest deeper (real skeletons
+      nest 5-40 deep; parsing, the skeleton and forward kinematics are linear in the joint count,
+      but FK runs one depth level at a time).
+    - :data:`MAX_FRAME_VALUES` (2**26 = 67M): kept frames x max(channels, joints) may not exceed it;
+      this bounds the motion matrix and the (frames, joints, 4) rotations alike. The check uses the
+      most frames the file could hold (a value takes at least two bytes, a frame of a file with no
+      channels at least one line), so a small file that merely declares ``Frames: 10000000000`` is
+      not refused (it keeps the frames it has, as the policy above says) and allocates nothing big.
+    - A ``Frames:`` or ``CHANNELS`` count longer than 18 digits is an error at that token.
+
+Values beyond float32 (errors, not warnings: the runtime stores poses in float32, so such a value
+would turn into inf/NaN after loading with nothing to point at it)
+    - any OFFSET or End Site value, or any motion value, with magnitude above 3.4028235e38
+      (:data:`~loci_ecs.io.mocap.FLOAT32_MAX`): :class:`BvhError` at the token (for motion values
+      also naming the frame and channel);
+    - offsets and positions whose sum along the skeleton could exceed that range (model-space
+      positions would overflow): :class:`BvhError` at the joint contributing most;
+    - a ``Frame Time`` outside [1.2e-38, 3.4e38] seconds: :class:`BvhError` at the value.
+    Rotation angles are converted to quaternions in float64, so any float32-range angle is fine.
+
 Speed
-    The MOTION block is converted in one ``np.loadtxt`` call (one row per frame, the usual layout)
+    Parsing and compiling are linear in the file size. The MOTION block is converted in one ``np.loadtxt`` call (one row per frame, the usual layout)
     or else one ``np.array(text.split(), dtype=float64)``; the token-by-token path only runs to
     locate an error or apply the policy above.
 """
@@ -62,12 +90,19 @@ from typing import IO, Union
 import numpy as np
 
 from loci_ecs.io.errors import BvhError
-from loci_ecs.io.mocap import Mocap
+from loci_ecs.io.mocap import FLOAT32_MAX, Mocap, read_file_bytes
 from loci_ecs.math import euler_to_quat, quat_to_euler
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["BvhDocument", "BvhJoint", "BvhEndSite", "BvhError", "load_bvh", "save_bvh", "mocap_to_document"]
+__all__ = ["BvhDocument", "BvhJoint", "BvhEndSite", "BvhError", "load_bvh", "save_bvh", "mocap_to_document",
+           "MAX_FILE_BYTES", "MAX_DEPTH", "MAX_FRAME_VALUES"]
+
+MAX_FILE_BYTES = 1 << 30
+MAX_DEPTH = 10_000
+MAX_FRAME_VALUES = 1 << 26
+_MAX_COUNT_DIGITS = 18  # int() of a 4,300-digit count raises Python's own ValueError
+_FLOAT32_TINY = float(np.finfo(np.float32).tiny)
 
 Source = Union[str, bytes, os.PathLike, IO]
 
@@ -136,6 +171,9 @@ class _Lexer:
         v = float(tok)
         if not np.isfinite(v):
             raise self.src.error(pos, f"expected a finite number for {what}, found {_show(tok)}")
+        if abs(v) > FLOAT32_MAX:
+            raise self.src.error(pos, f"expected a number within float32 range (|x| <= {FLOAT32_MAX:.7g}) "
+                                      f"for {what}, found {_show(tok)}")
         return v
 
     def expect(self, word: str, context: str) -> int:
@@ -192,13 +230,8 @@ def _decode(data: bytes) -> str:
 
 
 def _read_path(path: str | os.PathLike) -> tuple[str, str]:
-    p = os.fspath(path)
-    try:
-        with open(p, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        raise BvhError(f"cannot read file: {exc.strerror or exc}", path=str(p)) from None
-    return _decode(data), str(p)
+    data, p = read_file_bytes(path, BvhError, MAX_FILE_BYTES)
+    return _decode(data), p
 
 
 class BvhDocument:
@@ -246,7 +279,7 @@ class BvhDocument:
         if read is None:
             raise TypeError(f"Expected BVH text, bytes, a path or a stream, got {type(source).__name__}.")
         try:
-            data = read()
+            data = read(MAX_FILE_BYTES + 1)
         except (OSError, UnicodeDecodeError) as exc:
             raise BvhError(f"cannot read stream: {exc}", path=path) from None
         name = getattr(source, "name", None)
@@ -261,6 +294,9 @@ class BvhDocument:
 
     @classmethod
     def parse_text(cls, text: str, path: str | None = None) -> "BvhDocument":
+        if len(text) > MAX_FILE_BYTES:
+            raise BvhError(f"text of {len(text)} characters is longer than the limit of {MAX_FILE_BYTES} "
+                           f"(loci_ecs.io.bvh.MAX_FILE_BYTES)", path=None if path is None else str(path))
         src = _Text(text, None if path is None else str(path))
         try:
             return _parse(src)
@@ -358,9 +394,9 @@ def _read_channels(lx: _Lexer, owner: str) -> list[str]:
     tok, pos = lx.next()
     if tok is None or not _INTEGER.match(tok):
         raise lx.src.error(pos, f"expected a channel count after CHANNELS in {owner}, found {_show(tok)}")
-    n = int(tok)
+    n = int(tok) if len(tok) <= _MAX_COUNT_DIGITS else _MAX_CHANNELS + 1
     if n > _MAX_CHANNELS:
-        raise lx.src.error(pos, f"expected at most {_MAX_CHANNELS} channels in {owner}, found {n}")
+        raise lx.src.error(pos, f"expected at most {_MAX_CHANNELS} channels in {owner}, found {_show(tok)}")
     chans: list[str] = []
     for k in range(n):
         tok, pos = lx.next()
@@ -407,6 +443,9 @@ def _parse(src: _Text) -> BvhDocument:
                 raise src.error(pos, f"expected one CHANNELS line in {owner}, found a second")
             cur.channels = _read_channels(lx, owner)
         elif low == "joint":
+            if len(stack) >= MAX_DEPTH:
+                raise src.error(pos, f"expected joints nested at most {MAX_DEPTH} deep "
+                                     f"(loci_ecs.io.bvh.MAX_DEPTH), found a deeper JOINT")
             child = open_joint("JOINT", stack[-1], pos)
             cur.children.append(child)
             stack.append(len(joints) - 1)
@@ -445,12 +484,22 @@ def _parse(src: _Text) -> BvhDocument:
         raise src.error(pos, "expected 'MOTION' after the hierarchy, found a second 'ROOT' (multiple roots are not supported)")
     if tok.lower() != "motion":
         raise src.error(pos, f"expected 'MOTION' after the hierarchy, found {_show(tok)}")
-    declared = int(_keyword_value(lx, ("frames:",), "Frames:", integer=True))
+    frames_text = _keyword_value(lx, ("frames:",), "Frames:", integer=True)
+    frames_pos = lx.end - len(frames_text)
+    if len(frames_text.lstrip("+").lstrip("0")) > _MAX_COUNT_DIGITS:
+        raise src.error(frames_pos, f"expected a frame count below 10**{_MAX_COUNT_DIGITS} after 'Frames:', "
+                                    f"found a {len(frames_text)}-digit number")
+    declared = int(frames_text)
     ft_text = _keyword_value(lx, ("frame", "time:"), "Frame Time:", integer=False)
     frame_time = float(ft_text)
     if not frame_time > 0.0:
         raise src.error(lx.end - len(ft_text), f"expected a Frame Time > 0 seconds, found {ft_text!r}")
+    if not _FLOAT32_TINY <= frame_time <= FLOAT32_MAX:
+        raise src.error(lx.end - len(ft_text), f"expected a Frame Time within float32 range "
+                                               f"({_FLOAT32_TINY:.3g} to {FLOAT32_MAX:.7g} s), found {ft_text!r}")
+    _check_motion_size(src, lx.end, declared, frames_pos, len(joints), n_channels)
     motion = _parse_motion(src, lx.end, declared, joints, n_channels, warnings)
+    _check_motion_range(src, lx.end, motion, joints)
     return BvhDocument(root, joints, declared, ft_text, frame_time, motion, warnings, src.path)
 
 
@@ -482,6 +531,42 @@ def _keyword_value(lx: _Lexer, words: tuple[str, ...], label: str, integer: bool
     return value
 
 
+def _check_motion_size(src: _Text, start: int, declared: int, frames_pos: int, n_joints: int, n_channels: int) -> None:
+    """Refuse, before anything is allocated, a motion block that could exceed MAX_FRAME_VALUES."""
+    rest = len(src.text) - start
+    if n_channels:
+        most = min(declared, (rest + 1) // (2 * n_channels))  # a value is at least a digit and a separator
+    else:
+        most = min(declared, max(1, _count_lines(src.text, start)))
+    width = max(n_channels, n_joints)
+    if most * width > MAX_FRAME_VALUES:
+        raise src.error(frames_pos, f"expected at most {MAX_FRAME_VALUES} motion values (frames x max(channels, "
+                                    f"joints), loci_ecs.io.bvh.MAX_FRAME_VALUES), found room for {most} frames "
+                                    f"x {width}")
+
+
+def _count_lines(text: str, start: int) -> int:
+    """Line ends after the line holding offset ``start`` (the Frame Time line): rows a file with no
+    channels can hold, one empty line per frame as the writer puts them."""
+    n = text.count("\n", start) + text.count("\r", start) - text.count("\r\n", start)
+    return max(0, n - 1)
+
+
+def _check_motion_range(src: _Text, start: int, motion: np.ndarray, joints: list[BvhJoint]) -> None:
+    """A motion value beyond float32 range is an error at its token (it would load as inf)."""
+    if motion.size == 0:
+        return
+    big = np.abs(motion) > FLOAT32_MAX
+    if not big.any():
+        return
+    k = int(np.argmax(big.ravel()))
+    C = motion.shape[1]
+    pos = next(itertools.islice(_WORD.finditer(src.text, start), k, None)).start()
+    raise src.error(pos, f"expected motion values within float32 range (|x| <= {FLOAT32_MAX:.7g}), found "
+                         f"{_show(src.text[pos:pos + 40].split()[0])} in frame {k // C + 1} "
+                         f"(channel {k % C + 1} of {C}, {_channel_label(joints, k % C)})")
+
+
 def _channel_label(joints: list[BvhJoint], c: int) -> str:
     for j in joints:
         if c < len(j.channels):
@@ -493,6 +578,12 @@ def _channel_label(joints: list[BvhJoint], c: int) -> str:
 def _parse_motion(src: _Text, start: int, declared: int, joints: list[BvhJoint], n_channels: int,
                   warnings: list[str]) -> np.ndarray:
     C = n_channels
+    if C == 0:  # frames hold no values: believe 'Frames:' only as far as the file has rows for it
+        rows = max(1, _count_lines(src.text, start))
+        if declared > rows:
+            warnings.append(f"'Frames: {declared}' but a file without channels has room for only {rows} "
+                            f"frames (one line each); kept {rows}")
+            declared = rows
     rest = src.text[start:]
     need = declared * C
     if need and not rest.isspace():
@@ -621,6 +712,28 @@ def _unique_names(joints: list[BvhJoint], warnings: list[str]) -> list[str]:
     return names
 
 
+def _check_reach(doc: BvhDocument, offsets: np.ndarray, root_positions: np.ndarray,
+                 translations: np.ndarray | None) -> None:
+    """Refuse offsets/positions that could add up beyond float32 along the skeleton.
+
+    Rotations keep lengths, so a model-space joint position is at most the root position plus the
+    sum of every joint's largest offset (or translation) in norm; over ``FLOAT32_MAX`` the float32
+    forward kinematics of the runtime could overflow to inf.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        per = np.abs(offsets).max(axis=1)
+        if translations is not None:
+            per = np.maximum(per, np.abs(translations).max(axis=(0, 2)))
+        per[0] = max(per[0], float(np.abs(root_positions).max()))
+        reach = float(per.sum()) * np.sqrt(3.0)
+    if reach <= FLOAT32_MAX:
+        return
+    j = doc.joints[int(np.argmax(per))]
+    raise BvhError(f"expected offsets and positions that add up to less than {FLOAT32_MAX:.7g} along the "
+                   f"skeleton (float32 model-space positions would overflow), found joint {j.name!r} "
+                   f"with |value| {per.max():.3g}", j.line or None, j.column or None, doc.path)
+
+
 def _compile(doc: BvhDocument, first_frame_as_bind_pose: bool) -> Mocap:
     joints = doc.joints
     warnings = list(doc.warnings)
@@ -653,6 +766,7 @@ def _compile(doc: BvhDocument, first_frame_as_bind_pose: bool) -> Mocap:
         translations[:, pos_j, pos_a] = motion[:, pos_c]
         translations[:, 0] = root_positions
 
+    _check_reach(doc, offsets, root_positions, translations)
     rest = offsets.copy()
     bind = None
     if first_frame_as_bind_pose:

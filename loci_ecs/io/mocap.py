@@ -2,10 +2,17 @@
 
 The skeleton and clip are the project's own types; the rest keeps what a writer needs to save
 the motion back in its original shape (per-joint channel layout, the file's OFFSETs, End Sites).
+
+Also the guards every mocap reader shares: :func:`read_file_bytes` (regular files only, with a size
+limit, so a FIFO, a device or a runaway file gives a clear error instead of blocking or filling
+memory) and :data:`FLOAT32_MAX` (the runtime stores poses in float32, so file values beyond it
+would turn into inf/NaN after loading).
 """
 
 from __future__ import annotations
 
+import os
+import stat
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,7 +20,47 @@ import numpy as np
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["Mocap", "CHANNEL_NAMES", "default_channels"]
+__all__ = ["Mocap", "CHANNEL_NAMES", "FLOAT32_MAX", "default_channels", "read_file_bytes"]
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)  # 3.4028235e38: larger file values overflow the runtime
+
+
+def read_file_bytes(path: str | os.PathLike, error: type, max_bytes: int) -> tuple[bytes, str]:
+    """The bytes of the regular file ``path`` and the path as text.
+
+    Raises ``error(reason, path=...)`` (a :class:`~loci_ecs.io.errors.MocapFileError` subclass)
+    when the file cannot be read, is not a regular file (a FIFO or a device would block or never
+    end), or is larger than ``max_bytes``. The type is checked with ``os.stat`` before opening and
+    again on the opened descriptor (opened non-blocking), so a file swapped for a FIFO in between
+    cannot block either.
+    """
+    p = os.fspath(path)
+    name = os.fsdecode(p)
+    try:
+        st = os.stat(p)
+        _check_regular(st, name, error, max_bytes)
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+        try:
+            _check_regular(os.fstat(fd), name, error, max_bytes)
+            with os.fdopen(fd, "rb", closefd=False) as fh:
+                data = fh.read(max_bytes + 1)
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        raise error(f"cannot read file: {exc.strerror or exc}", path=name) from None
+    if len(data) > max_bytes:  # grew after the stat
+        raise error(f"file larger than the limit of {max_bytes} bytes", path=name)
+    return data, name
+
+
+def _check_regular(st: os.stat_result, name: str, error: type, max_bytes: int) -> None:
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a directory" if stat.S_ISDIR(st.st_mode)
+                else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a socket" if stat.S_ISSOCK(st.st_mode) else "some other kind of file")
+        raise error(f"cannot read file: not a regular file ({kind})", path=name)
+    if st.st_size > max_bytes:
+        raise error(f"file of {st.st_size} bytes is larger than the limit of {max_bytes} bytes", path=name)
 
 CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 
