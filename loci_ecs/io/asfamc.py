@@ -15,7 +15,14 @@ Conventions (those of the CMU database and its reference viewer):
 - AMC has no frame rate: ``frame_time`` defaults to 1/120 s (CMU).
 - Bone translation/length dofs (``tx ty tz l`` on non-root bones) are read and ignored (warning).
 
-Errors are :class:`AsfAmcError` with the file and 1-based line (column of the bad token).
+Errors are :class:`AsfAmcError` with the file and 1-based line (column of the bad token); an
+unexpected end of file points at the last line. Repeated axes (``dof rx rx``, ``:root order RX RX``)
+and a bone listed twice in ``:hierarchy`` (two parents) are errors at the repeated word.
+
+Limits and ranges, as for BVH: only regular files at most :data:`MAX_FILE_BYTES` (1 GiB) are read
+(a FIFO or a device is refused after ``os.stat``, before opening); :data:`MAX_DEPTH` (10,000) bounds
+how deep ``:hierarchy`` may nest; every number must lie within float32 range (|x| <= 3.4e38:
+the runtime stores poses in float32), an error at the token otherwise.
 """
 
 from __future__ import annotations
@@ -27,27 +34,31 @@ from pathlib import Path
 import numpy as np
 
 from loci_ecs.io.errors import AsfAmcError
-from loci_ecs.io.mocap import Mocap
+from loci_ecs.io.mocap import FLOAT32_MAX, Mocap, read_file_bytes
 from loci_ecs.math import euler_to_quat, quat_conjugate, quat_multiply
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["AsfAmcError", "load_asf_amc", "AsfSkeleton", "parse_asf"]
+__all__ = ["AsfAmcError", "load_asf_amc", "AsfSkeleton", "parse_asf", "MAX_FILE_BYTES", "MAX_DEPTH"]
 
+MAX_FILE_BYTES = 1 << 30
+MAX_DEPTH = 10_000
 _AXES = "XYZ"
 
 
 def _read_lines(path: str | os.PathLike) -> tuple[list[str], str]:
-    p = os.fspath(path)
-    try:
-        data = Path(p).read_bytes()
-    except OSError as exc:
-        raise AsfAmcError(f"cannot read file: {exc.strerror or exc}", path=str(p)) from None
+    data, p = read_file_bytes(path, AsfAmcError, MAX_FILE_BYTES)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
         text = data.decode("latin-1")
-    return text.splitlines(), str(p)
+    return text.splitlines(), p
+
+
+def _end_of_file(lines: list[str], reason: str, path: str) -> AsfAmcError:
+    """An error at the end of the file: its last line, just past its last character."""
+    line = max(1, len(lines))
+    return AsfAmcError(reason, line, len(lines[-1]) + 1 if lines else 1, path)
 
 
 class _Line:
@@ -59,11 +70,14 @@ class _Line:
         self.path = path
         self.words = raw.split()
 
+    def column(self, word: int | None) -> int | None:
+        """1-based column of word number ``word`` (None when there is no such word)."""
+        if word is None or not 0 <= word < len(self.words):
+            return None
+        return [m.start() + 1 for m in re.finditer(r"\S+", self.raw)][word]
+
     def error(self, reason: str, word: int | None = None) -> AsfAmcError:
-        col = None
-        if word is not None and 0 <= word < len(self.words):
-            col = [m.start() + 1 for m in re.finditer(r"\S+", self.raw)][word]
-        return AsfAmcError(reason, self.number, col, self.path)
+        return AsfAmcError(reason, self.number, self.column(word), self.path)
 
     def numbers(self, start: int, count: int | None, what: str) -> list[float]:
         end = len(self.words) if count is None else start + count
@@ -77,6 +91,9 @@ class _Line:
                 raise self.error(f"expected a number for {what}, found {self.words[k]!r}", k) from None
             if not np.isfinite(v):
                 raise self.error(f"expected a finite number for {what}, found {self.words[k]!r}", k)
+            if abs(v) > FLOAT32_MAX:
+                raise self.error(f"expected a number within float32 range (|x| <= {FLOAT32_MAX:.7g}) for {what}, "
+                                 f"found {self.words[k]!r}", k)
             out.append(v)
         return out
 
@@ -108,6 +125,7 @@ class AsfSkeleton:
         self.root_orientation = np.zeros(3)
         self.bones: dict[str, dict] = {}
         self.children: dict[str, list[str]] = {}
+        self.placed: dict[str, tuple[int, int | None]] = {}  # child bone -> (line, column) in :hierarchy
         self.path = ""
 
 
@@ -135,10 +153,13 @@ def parse_asf(path: str | os.PathLike) -> AsfSkeleton:
                 asf.length_unit = ln.numbers(1, 1, "length")[0]
         elif section == ":root":
             if key == "order":
-                asf.root_order = [t.upper() for t in w[1:]]
-                bad = [t for t in asf.root_order if t not in ("TX", "TY", "TZ", "RX", "RY", "RZ")]
-                if bad:
-                    raise ln.error(f"expected root order channels among TX TY TZ RX RY RZ, found {bad[0]!r}", w.index(bad[0]))
+                order = [t.upper() for t in w[1:]]
+                for k, t in enumerate(order, start=1):
+                    if t not in ("TX", "TY", "TZ", "RX", "RY", "RZ"):
+                        raise ln.error(f"expected root order channels among TX TY TZ RX RY RZ, found {w[k]!r}", k)
+                    if t in order[: k - 1]:
+                        raise ln.error(f"expected each root order channel once, found {w[k]!r} twice", k)
+                asf.root_order = order
             elif key == "axis":
                 if len(w) < 2 or sorted(w[1].upper()) != ["X", "Y", "Z"]:
                     raise ln.error("expected an axis order like XYZ", 1)
@@ -178,9 +199,11 @@ def parse_asf(path: str | os.PathLike) -> AsfSkeleton:
                 bone["axis_order"] = order
             elif key == "dof":
                 dof = [t.lower() for t in w[1:]]
-                bad = [t for t in dof if t not in ("rx", "ry", "rz", "tx", "ty", "tz", "l")]
-                if bad:
-                    raise ln.error(f"expected dof among rx ry rz tx ty tz l, found {bad[0]!r}", 1 + dof.index(bad[0]))
+                for k, t in enumerate(dof, start=1):
+                    if t not in ("rx", "ry", "rz", "tx", "ty", "tz", "l"):
+                        raise ln.error(f"expected dof among rx ry rz tx ty tz l, found {w[k]!r}", k)
+                    if t in dof[: k - 1]:
+                        raise ln.error(f"expected each dof once, found {w[k]!r} twice", k)
                 bone["dof"] = dof
             # id, limits, bodymass, cofmass: not needed
         elif section == ":hierarchy":
@@ -195,23 +218,35 @@ def parse_asf(path: str | os.PathLike) -> AsfSkeleton:
                 for k, child in enumerate(w[1:], start=1):
                     if child not in asf.bones:
                         raise ln.error(f"expected a bone from :bonedata, found {child!r}", k)
+                    if child in asf.placed:
+                        first = asf.placed[child][0]
+                        raise ln.error(f"expected each bone once in :hierarchy, found {child!r} again "
+                                       f"(first at line {first}: two parents)", k)
+                    asf.placed[child] = (ln.number, ln.column(k))
                     asf.children.setdefault(parent, []).append(child)
     if bone is not None:
-        raise AsfAmcError(f"expected 'end' for the bone begun at line {bone['line']}, found end of file", None, None, p)
+        raise _end_of_file(lines, f"expected 'end' for the bone begun at line {bone['line']}, found end of file", p)
     return asf
 
 
 def _skeleton_order(asf: AsfSkeleton) -> tuple[list[str], list[int]]:
     names, parents = ["root"], [-1]
     seen = {"root"}
+    depth = [0]
     stack = [(c, 0) for c in reversed(asf.children.get("root", []))]
     while stack:
         name, par = stack.pop()
-        if name in seen:
-            raise AsfAmcError(f"bone {name!r} appears twice in :hierarchy (a cycle or two parents)", path=asf.path)
+        line, col = asf.placed.get(name, (None, None))
+        if name in seen:  # parse_asf refuses two parents, so only "root" listed as a child gets here
+            raise AsfAmcError(f"bone {name!r} appears twice in :hierarchy (a cycle or two parents)", line, col,
+                              asf.path)
+        if depth[par] + 1 > MAX_DEPTH:
+            raise AsfAmcError(f"expected bones nested at most {MAX_DEPTH} deep in :hierarchy "
+                              f"(loci_ecs.io.asfamc.MAX_DEPTH), found {name!r} deeper", line, col, asf.path)
         seen.add(name)
         names.append(name)
         parents.append(par)
+        depth.append(depth[par] + 1)
         idx = len(names) - 1
         stack.extend((c, idx) for c in reversed(asf.children.get(name, [])))
     return names, parents
@@ -273,7 +308,10 @@ def load_asf_amc(asf_path: str | os.PathLike, amc_path: str | os.PathLike, *, fr
         m = _fixed_axes_quat(ang, order)
         c = np.broadcast_to(axis_q[i], m.shape)
         rotations[:, i] = quat_multiply(quat_multiply(c, m), quat_conjugate(c))
-    skeleton = Skeleton(names, parents, offsets)
+    try:
+        skeleton = Skeleton(names, parents, offsets)
+    except ValueError as exc:  # keep the contract: every failure is an AsfAmcError
+        raise AsfAmcError(f"cannot build the skeleton: {exc}", path=asf.path) from None
     clip = SampledClip(frame_time, rotations, root_positions, None, name=Path(os.fspath(amc_path)).stem)
     end_sites = {i: vec[i].copy() for i in range(1, B) if not asf.children.get(names[i])}
     return Mocap(skeleton=skeleton, clip=clip, end_sites=end_sites, warnings=warnings, source=os.fspath(amc_path))
@@ -304,7 +342,7 @@ def _parse_amc(path: str | os.PathLike, index: dict[str, int], dofs: list[list[s
                            min(len(w) - 1, n + 1) if len(w) - 1 > n else len(w) - 1)
         cur[i] = ln.numbers(1, n, f"{w[0]!r}")
     if not frames:
-        raise AsfAmcError("expected at least one frame (a frame number line), found none", None, None, p)
+        raise _end_of_file(lines, "expected at least one frame (a frame number line), found none", p)
     out = []
     for i in range(B):
         n = len(dofs[i])
