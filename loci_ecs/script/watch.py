@@ -4,21 +4,29 @@ No threads: the frame loop calls :meth:`ScriptWatcher.poll`, which costs one ``s
 (and of its clip files) when nothing changed. A broken edit never replaces the running script:
 the watcher keeps the last good version, records the error in ``last_error``, reports it once
 (to ``stream``), and tries again on the next change.
+
+Only a regular file is read: a path that is (or becomes) a FIFO, a device or a directory is
+reported as a :class:`ScriptError` naming the path, checked with ``os.stat`` before opening (and
+the file is then opened non-blocking and checked again), so ``poll()`` never blocks the frame loop.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import stat
 import sys
 from pathlib import Path
 from typing import Sequence, TextIO
 
+from loci_ecs.io.mocap import read_file_bytes
 from loci_ecs.script.clips import ClipLoader, DefaultClipLoader
 from loci_ecs.script.errors import ScriptError
 from loci_ecs.script.parser import ActorScript, load_script
 
 __all__ = ["ScriptWatcher"]
+
+_MAX_SCRIPT_BYTES = 1 << 30  # a runaway file is refused rather than read into memory
 
 
 def _stat(path: Path) -> tuple[int, int] | None:
@@ -69,10 +77,19 @@ class ScriptWatcher:
             return None
         self._signature = signature
         try:
-            data = self.path.read_bytes()
-        except OSError as exc:  # e.g. mid-save by an editor that replaces the file: try again next frame
+            mode = os.stat(self.path).st_mode
+        except OSError:
+            mode = None  # reported by the read below
+        if mode is not None and not stat.S_ISREG(mode):
+            # reading a FIFO or a device would block the frame loop: refuse, and look again when it changes
+            self._report(ScriptError("Cannot read the script: not a regular file (a FIFO, a device or a "
+                                     "directory).", self.path))
+            return None
+        try:
+            data, _ = read_file_bytes(self.path, ScriptError, _MAX_SCRIPT_BYTES)
+        except ScriptError as exc:  # e.g. mid-save by an editor that replaces the file: try again next frame
             self._signature = None
-            self._report(ScriptError(f"Cannot read the script: {exc.strerror or exc}.", self.path))
+            self._report(ScriptError(f"Cannot read the script: {exc.message}.", self.path))
             return None
         # Same bytes and same clip files (a mere touch): nothing to do.
         key = (hashlib.sha1(data).digest(), signature[1:])
