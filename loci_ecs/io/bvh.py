@@ -586,7 +586,7 @@ def _parse_motion(src: _Text, start: int, declared: int, joints: list[BvhJoint],
             declared = rows
     rest = src.text[start:]
     need = declared * C
-    if need and not rest.isspace():
+    if need and rest and not rest.isspace():
         # the common case: one row per frame, exactly the declared frames (any line ends)
         try:
             vals = np.loadtxt(rest.splitlines(), dtype=np.float64, comments=None, ndmin=2)
