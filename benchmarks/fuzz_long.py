@@ -156,6 +156,12 @@ class Inputs:
 
 # ----------------------------------------------------------------------------- one input
 
+def _what(exc: BaseException) -> str:
+    """The message without the location (so equal failures group together), digits folded."""
+    import re
+    return re.sub(r"\d+", "N", getattr(exc, "message", str(exc)))[:160]
+
+
 def judge_bvh(data: bytes) -> tuple[str, str]:
     from loci_ecs.errors import LociError
     from loci_ecs.fk import local_to_model
@@ -164,7 +170,7 @@ def judge_bvh(data: bytes) -> tuple[str, str]:
     try:
         mocap = BvhDocument.parse(data).compile()
     except LociError as exc:
-        return ("located" if getattr(exc, "line", None) else "unlocated"), f"{type(exc).__name__}: {str(exc)[:160]}"
+        return ("located" if getattr(exc, "line", None) else "unlocated"), f"{type(exc).__name__}: {_what(exc)}"
     clip = mocap.clip
     f32 = [mocap.skeleton.rest_offsets, clip.root_positions, clip.rotations]
     if clip.translations is not None:
@@ -191,7 +197,7 @@ def judge_asf(asf: bytes, amc: bytes, tmp: Path) -> tuple[str, str]:
     try:
         mocap = load_asf_amc(tmp / "f.asf", tmp / "f.amc")
     except LociError as exc:
-        return ("located" if getattr(exc, "line", None) else "unlocated"), f"{type(exc).__name__}: {str(exc)[:160]}"
+        return ("located" if getattr(exc, "line", None) else "unlocated"), f"{type(exc).__name__}: {_what(exc)}"
     clip = mocap.clip
     if not all(np.isfinite(np.asarray(a, dtype=np.float32)).all()
                for a in (mocap.skeleton.rest_offsets, clip.root_positions, clip.rotations)):

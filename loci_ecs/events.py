@@ -20,8 +20,8 @@ Bounded work for any input: occurrences are counted in closed form (a floor/ceil
 the duration plus at most ``_FIX_STEPS`` rounding corrections), never by stepping k, so the cost per
 marker does not depend on ``dt`` or speed. Counts are exact while the playhead is within 2**52
 durations of 0; beyond that consecutive occurrences are no longer distinct floats and counts and
-times are approximate (still finite, still at most the cap). Non-finite playheads (``inf``/NaN,
-which :class:`Simulation` refuses at its boundary) fire nothing and count nothing. An occurrence
+times are approximate (still finite, still at most the cap). Non-finite playheads (``inf``/NaN;
+the caller, e.g. ``Simulation.step``, should refuse them at its boundary) fire nothing and count nothing. An occurrence
 count that itself overflows (a window of more than 1.8e308 durations) is all dropped.
 """
 
