@@ -7,6 +7,7 @@ frame loop lives in :mod:`loci_ecs.kernels`; this is the general numpy entry poi
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 from typing import Any
 
 import numpy as np
@@ -39,14 +40,14 @@ def local_to_model(
     n = skeleton.n_bones
     rot = np.asarray(local_rotations)
     if rot.shape[-2:] != (n, 4):
-        raise ValueError(f"Expected `local_rotations` to have shape (..., {n}, 4), got {rot.shape}.")
+        raise LociValueError(f"Expected `local_rotations` to have shape (..., {n}, 4), got {rot.shape}.")
     lead = rot.shape[:-2]
     if local_translations is None:
         trans = np.broadcast_to(skeleton.rest_offsets, lead + (n, 3))
     else:
         trans = np.asarray(local_translations)
         if trans.shape[-2:] != (n, 3):
-            raise ValueError(f"Expected `local_translations` to have shape (..., {n}, 3), got {trans.shape}.")
+            raise LociValueError(f"Expected `local_translations` to have shape (..., {n}, 3), got {trans.shape}.")
         trans = np.broadcast_to(trans, lead + (n, 3))
     dtype = np.result_type(rot.dtype, np.float32)
     if out is None:
@@ -55,7 +56,7 @@ def local_to_model(
     else:
         model_rot, model_pos = out
         if model_rot.shape != lead + (n, 4) or model_pos.shape != lead + (n, 3):
-            raise ValueError(
+            raise LociValueError(
                 f"Expected `out` shapes {lead + (n, 4)} and {lead + (n, 3)}, got {model_rot.shape} and {model_pos.shape}."
             )
     model_rot[..., 0, :] = rot[..., 0, :]
@@ -64,7 +65,7 @@ def local_to_model(
     else:
         rp = np.asarray(root_positions)
         if rp.shape[-1:] != (3,):
-            raise ValueError(f"Expected `root_positions` to have shape (..., 3), got {rp.shape}.")
+            raise LociValueError(f"Expected `root_positions` to have shape (..., 3), got {rp.shape}.")
         model_pos[..., 0, :] = rp
     parents = skeleton.parents
     for level in skeleton.levels[1:]:

@@ -21,6 +21,7 @@ Yaw convention: a positive yaw turns +Z towards +X (a right-handed rotation abou
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import numpy as np
 from numba import njit, prange
 
@@ -48,10 +49,10 @@ class RootTracks:
         c = self.offset.size
         for name, arr in (("n_frames", self.n_frames), ("frame_time", self.frame_time), ("duration", self.duration)):
             if arr.shape != (c,):
-                raise ValueError(f"Expected `{name}` to have shape ({c},), got {arr.shape}.")
+                raise LociValueError(f"Expected `{name}` to have shape ({c},), got {arr.shape}.")
         total = int(self.root_yaw.shape[0])
         if self.root_xz.shape != (total, 2):
-            raise ValueError(f"Expected `root_xz` to have shape ({total}, 2), got {self.root_xz.shape}.")
+            raise LociValueError(f"Expected `root_xz` to have shape ({total}, 2), got {self.root_xz.shape}.")
         self.cycle = np.zeros((c, 3))
         for k in range(c):
             self.cycle[k] = _segment(self.offset[k], self.n_frames[k], self.frame_time[k], self.root_xz,

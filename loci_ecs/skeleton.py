@@ -11,6 +11,7 @@ gives an invalid cursor (``valid == False``, ``index == -1``) instead of raising
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociKeyError, LociTypeError, LociValueError
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, Sequence
 
@@ -42,14 +43,14 @@ class Hierarchy:
     def __init__(self, parents: Sequence[int] | np.ndarray):
         p = np.asarray(parents, dtype=np.int64)
         if p.ndim != 1 or p.size == 0:
-            raise ValueError(f"Expected `parents` to have shape (n_bones,) with n_bones >= 1, got {p.shape}.")
+            raise LociValueError(f"Expected `parents` to have shape (n_bones,) with n_bones >= 1, got {p.shape}.")
         if p[0] != -1:
-            raise ValueError(f"Expected parents[0] == -1 (the root), got {int(p[0])}.")
+            raise LociValueError(f"Expected parents[0] == -1 (the root), got {int(p[0])}.")
         idx = np.arange(p.size)
         bad = np.nonzero((p[1:] < 0) | (p[1:] >= idx[1:]))[0]
         if bad.size:
             i = int(bad[0]) + 1
-            raise ValueError(f"Expected 0 <= parents[i] < i, got parents[{i}] = {int(p[i])}.")
+            raise LociValueError(f"Expected 0 <= parents[i] < i, got parents[{i}] = {int(p[i])}.")
         n = p.size
         depth = np.zeros(n, dtype=np.int32)
         subtree_end = np.arange(1, n + 1)
@@ -78,7 +79,7 @@ class Hierarchy:
             while path[-1] != par:
                 path.pop()
                 if not path:
-                    raise ValueError(f"Expected depth-first order: the subtree of bone {par} is not contiguous "
+                    raise LociValueError(f"Expected depth-first order: the subtree of bone {par} is not contiguous "
                                      f"(bone {i} comes after it was left).")
             path.append(i)
         self.parents = _readonly(p.astype(np.int32))
@@ -154,7 +155,7 @@ def traverse(cursor: Cursor, visitor: Callable[[Cursor], Any]) -> None:
 def traverse_with(cursor: Cursor, items: Sequence[Any], visitor: Callable[[Cursor, Any], Any]) -> None:
     """Like :func:`traverse`, also passing ``items[c.index]`` (e.g. a pose's rotations)."""
     if len(items) < len(cursor.hierarchy):
-        raise ValueError(f"Expected `items` to have at least {len(cursor.hierarchy)} entries, got {len(items)}.")
+        raise LociValueError(f"Expected `items` to have at least {len(cursor.hierarchy)} entries, got {len(items)}.")
     traverse(cursor, lambda c: visitor(c, items[c.index]))
 
 
@@ -164,7 +165,7 @@ def _as_rotation(rotation) -> np.ndarray:
         return euler_to_quat(r, "XYZ")
     if r.shape == (4,):
         return quat_normalize(r)
-    raise ValueError(f"Expected a rotation of shape (3,) (Euler XYZ degrees) or (4,) (quaternion xyzw), got {r.shape}.")
+    raise LociValueError(f"Expected a rotation of shape (3,) (Euler XYZ degrees) or (4,) (quaternion xyzw), got {r.shape}.")
 
 
 @dataclass(frozen=True)
@@ -189,7 +190,7 @@ class BonePose:
         if self.offset is not None:
             off = np.asarray(self.offset, dtype=np.float64)
             if off.shape != (3,):
-                raise ValueError(f"Expected `offset` to have shape (3,), got {off.shape}.")
+                raise LociValueError(f"Expected `offset` to have shape (3,), got {off.shape}.")
             return off
         ax = np.asarray(self.axis, dtype=np.float64)
         return ax / np.linalg.norm(ax) * float(self.length)
@@ -214,11 +215,11 @@ class SkeletonBuilder:
 
     def _add(self, parent: int, name: str, pose: BonePose) -> int:
         if not isinstance(name, str) or not name:
-            raise ValueError(f"Expected a non-empty bone name, got {name!r}.")
+            raise LociValueError(f"Expected a non-empty bone name, got {name!r}.")
         if name in self._names:
-            raise ValueError(f"Bone name {name!r} is already used.")
+            raise LociValueError(f"Bone name {name!r} is already used.")
         if not isinstance(pose, BonePose):
-            raise TypeError(f"Expected a BonePose for bone {name!r}, got {type(pose).__name__}.")
+            raise LociTypeError(f"Expected a BonePose for bone {name!r}, got {type(pose).__name__}.")
         pose.rest_offset()
         _as_rotation(pose.rotation)
         self._names.append(name)
@@ -234,16 +235,16 @@ class SkeletonBuilder:
         """Add ``name`` under ``parent`` (a cursor from this builder, an index or a name); returns its cursor."""
         if isinstance(parent, BuilderCursor):
             if parent.builder is not self:
-                raise ValueError("The parent cursor belongs to another builder.")
+                raise LociValueError("The parent cursor belongs to another builder.")
             p = parent.index
         elif isinstance(parent, str):
             if parent not in self._names:
-                raise ValueError(f"Unknown parent bone {parent!r}.")
+                raise LociValueError(f"Unknown parent bone {parent!r}.")
             p = self._names.index(parent)
         else:
             p = int(parent)
         if not (0 <= p < len(self._names)):
-            raise ValueError(f"Invalid parent bone index {p} (have {len(self._names)} bones).")
+            raise LociValueError(f"Invalid parent bone index {p} (have {len(self._names)} bones).")
         return BuilderCursor(self, self._add(p, name, bone_pose or BonePose()))
 
     def __len__(self) -> int:
@@ -303,23 +304,23 @@ class Skeleton:
         n = len(self.hierarchy)
         names = tuple(str(s) for s in names)
         if len(names) != n:
-            raise ValueError(f"Expected {n} bone names, got {len(names)}.")
+            raise LociValueError(f"Expected {n} bone names, got {len(names)}.")
         if len(set(names)) != n:
             dup = next(s for s in names if names.count(s) > 1)
-            raise ValueError(f"Bone name {dup!r} appears more than once.")
+            raise LociValueError(f"Bone name {dup!r} appears more than once.")
         off = np.asarray(rest_offsets, dtype=np.float64)
         if off.shape != (n, 3):
-            raise ValueError(f"Expected `rest_offsets` to have shape ({n}, 3), got {off.shape}.")
+            raise LociValueError(f"Expected `rest_offsets` to have shape ({n}, 3), got {off.shape}.")
         if bind_rotations is None:
             rot = np.zeros((n, 4))
             rot[:, 3] = 1.0
         else:
             rot = np.asarray(bind_rotations, dtype=np.float64)
             if rot.shape != (n, 4):
-                raise ValueError(f"Expected `bind_rotations` to have shape ({n}, 4), got {rot.shape}.")
+                raise LociValueError(f"Expected `bind_rotations` to have shape ({n}, 4), got {rot.shape}.")
             rot = quat_normalize(rot)
         if not (np.all(np.isfinite(off)) and np.all(np.isfinite(rot))):
-            raise ValueError("Skeleton rest offsets and bind rotations must be finite.")
+            raise LociValueError("Skeleton rest offsets and bind rotations must be finite.")
         self.names = names
         self.parents = self.hierarchy.parents
         self.rest_offsets = _readonly(off)
@@ -342,7 +343,7 @@ class Skeleton:
         try:
             return self._index[name]
         except KeyError:
-            raise KeyError(f"No bone named {name!r}; bones are {list(self.names)}.") from None
+            raise LociKeyError(f"No bone named {name!r}; bones are {list(self.names)}.") from None
 
     def root(self) -> Cursor:
         return Cursor(self.hierarchy, 0)

@@ -17,6 +17,7 @@ i.e. an (n_actors, n_bones, 3, 4) float32 array read as ``n_actors * n_bones * 3
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociTypeError, LociValueError
 from typing import NamedTuple
 
 import numpy as np
@@ -51,16 +52,16 @@ def skin_mesh(positions, joints=None, weights=None, normals=None, n_bones: int |
         positions, joints, weights, normals = m.positions, m.joints, m.weights, m.normals
     p = np.ascontiguousarray(positions, dtype=np.float32)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"Expected `positions` to have shape (n_vertices, 3), got {p.shape}.")
+        raise LociValueError(f"Expected `positions` to have shape (n_vertices, 3), got {p.shape}.")
     v = p.shape[0]
     j = np.ascontiguousarray(joints, dtype=np.int32)
     w = np.array(weights, dtype=np.float32)
     if j.ndim != 2 or j.shape[0] != v or j.shape[1] not in (4, 8) or w.shape != j.shape:
-        raise ValueError(f"Expected `joints` and `weights` of shape ({v}, 4 or 8), got {j.shape} and {w.shape}.")
+        raise LociValueError(f"Expected `joints` and `weights` of shape ({v}, 4 or 8), got {j.shape} and {w.shape}.")
     if j.size and (j.min() < 0 or (n_bones is not None and j.max() >= n_bones)):
-        raise ValueError(f"Expected joint indices in 0..{(n_bones or 0) - 1}, got {j.min()}..{j.max()}.")
+        raise LociValueError(f"Expected joint indices in 0..{(n_bones or 0) - 1}, got {j.min()}..{j.max()}.")
     if np.any(w < 0) or not np.all(np.isfinite(w)):
-        raise ValueError("Expected finite, non-negative weights.")
+        raise LociValueError("Expected finite, non-negative weights.")
     s = w.sum(axis=1, keepdims=True)
     empty = s[:, 0] <= 0
     w = np.where(s > 0, w / np.where(s > 0, s, 1), 0).astype(np.float32)
@@ -72,7 +73,7 @@ def skin_mesh(positions, joints=None, weights=None, normals=None, n_bones: int |
     else:
         nrm = np.ascontiguousarray(normals, dtype=np.float32)
         if nrm.shape != (v, 3):
-            raise ValueError(f"Expected `normals` to have shape ({v}, 3), got {nrm.shape}.")
+            raise LociValueError(f"Expected `normals` to have shape ({v}, 3), got {nrm.shape}.")
     return SkinMesh(p, nrm, j, w)
 
 
@@ -121,20 +122,20 @@ def bone_matrices(model_rotations: np.ndarray, model_positions: np.ndarray, inve
     rot = np.asarray(model_rotations, dtype=np.float64)
     pos = np.asarray(model_positions, dtype=np.float64)
     if rot.ndim != 3 or rot.shape[2] != 4:
-        raise ValueError(f"Expected `model_rotations` to have shape (n_actors, n_bones, 4), got {rot.shape}.")
+        raise LociValueError(f"Expected `model_rotations` to have shape (n_actors, n_bones, 4), got {rot.shape}.")
     a, b = rot.shape[:2]
     if pos.shape != (a, b, 3):
-        raise ValueError(f"Expected `model_positions` to have shape ({a}, {b}, 3), got {pos.shape}.")
+        raise LociValueError(f"Expected `model_positions` to have shape ({a}, {b}, 3), got {pos.shape}.")
     ibm = np.ascontiguousarray(inverse_bind, dtype=np.float64)
     if ibm.shape != (b, 4, 4):
-        raise ValueError(f"Expected `inverse_bind` to have shape ({b}, 4, 4), got {ibm.shape}.")
+        raise LociValueError(f"Expected `inverse_bind` to have shape ({b}, 4, 4), got {ibm.shape}.")
     scale = np.ones((a, b)) if model_scales is None else np.asarray(model_scales, dtype=np.float64)
     if scale.shape != (a, b):
-        raise ValueError(f"Expected `model_scales` to have shape ({a}, {b}), got {scale.shape}.")
+        raise LociValueError(f"Expected `model_scales` to have shape ({a}, {b}), got {scale.shape}.")
     if out is None:
         out = np.empty((a, b, 4, 4), dtype=np.float32)
     elif out.shape != (a, b, 4, 4):
-        raise ValueError(f"Expected `out` to have shape ({a}, {b}, 4, 4), got {out.shape}.")
+        raise LociValueError(f"Expected `out` to have shape ({a}, {b}, 4, 4), got {out.shape}.")
     return _bone_matrices(rot, pos, scale, ibm, out)
 
 
@@ -186,20 +187,20 @@ def skin_vertices(palette: np.ndarray, mesh: SkinMesh, out: np.ndarray | None = 
     out_normals : ndarray, shape (n_actors, n_vertices, 3), or None
     """
     if not isinstance(mesh, SkinMesh):
-        raise TypeError(f"Expected a SkinMesh (see skin_mesh), got {type(mesh).__name__}.")
+        raise LociTypeError(f"Expected a SkinMesh (see skin_mesh), got {type(mesh).__name__}.")
     pal = np.asarray(palette)
     if pal.ndim != 4 or pal.shape[2:] != (4, 4):
-        raise ValueError(f"Expected `palette` to have shape (n_actors, n_bones, 4, 4), got {pal.shape}.")
+        raise LociValueError(f"Expected `palette` to have shape (n_actors, n_bones, 4, 4), got {pal.shape}.")
     if mesh.joints.size and mesh.joints.max() >= pal.shape[1]:
-        raise ValueError(f"The mesh uses bone {mesh.joints.max()} but the palette has {pal.shape[1]} bones.")
+        raise LociValueError(f"The mesh uses bone {mesh.joints.max()} but the palette has {pal.shape[1]} bones.")
     a, v = pal.shape[0], mesh.positions.shape[0]
     if out is None:
         out = np.empty((a, v, 3), dtype=pal.dtype)
     elif out.shape != (a, v, 3):
-        raise ValueError(f"Expected `out` to have shape ({a}, {v}, 3), got {out.shape}.")
+        raise LociValueError(f"Expected `out` to have shape ({a}, {v}, 3), got {out.shape}.")
     do_n = out_normals is not None
     if do_n and out_normals.shape != (a, v, 3):
-        raise ValueError(f"Expected `out_normals` to have shape ({a}, {v}, 3), got {out_normals.shape}.")
+        raise LociValueError(f"Expected `out_normals` to have shape ({a}, {v}, 3), got {out_normals.shape}.")
     nrm_out = out_normals if do_n else np.empty((1, 1, 3), dtype=out.dtype)
     _skin(pal, mesh.positions, mesh.normals, mesh.joints, mesh.weights, out, nrm_out, do_n)
     return out
@@ -213,10 +214,10 @@ def pack_palette(palette: np.ndarray, out: np.ndarray | None = None) -> np.ndarr
     """
     pal = np.asarray(palette)
     if pal.ndim != 4 or pal.shape[2:] != (4, 4):
-        raise ValueError(f"Expected `palette` to have shape (n_actors, n_bones, 4, 4), got {pal.shape}.")
+        raise LociValueError(f"Expected `palette` to have shape (n_actors, n_bones, 4, 4), got {pal.shape}.")
     if out is None:
         out = np.empty(pal.shape[:2] + (3, 4), dtype=np.float32)
     elif out.shape != pal.shape[:2] + (3, 4):
-        raise ValueError(f"Expected `out` to have shape {pal.shape[:2] + (3, 4)}, got {out.shape}.")
+        raise LociValueError(f"Expected `out` to have shape {pal.shape[:2] + (3, 4)}, got {out.shape}.")
     out[...] = pal[:, :, :3, :]
     return out

@@ -302,6 +302,10 @@ class Simulation:
         tint : RGB in [0, 1] for the renderer (default: from a small palette).
         fields : user field values (see :meth:`add_field`); the others take their defaults.
         """
+        for arg, value in (("params", params), ("fields", fields)):
+            if value is not None and not isinstance(value, Mapping):
+                raise LociTypeError(f"spawn: `{arg}` expects a mapping of name -> value, got "
+                                    f"{type(value).__name__} {value!r:.60}.")
         pos = np.asarray(position, dtype=np.float64).reshape(1, -1)
         tints = None if tint is None else np.asarray(tint, dtype=np.float64).reshape(1, -1)
         ids = self.spawn_actors(skeleton, tree, 1, positions=pos, headings=[heading], tints=tints, clips=clips,

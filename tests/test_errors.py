@@ -121,7 +121,7 @@ def test_tree_errors_carry_the_failing_node(content):
 
     lib = ClipLibrary(skeleton, clips)
     bad_leaf = Clip("nosuch")
-    err = _raises(lambda: compile_tree(Tree(Blend((Clip("walk"), bad_leaf))), lib), loci.TreeError, ValueError)
+    err = _raises(lambda: compile_tree(Tree(Blend((Clip("walk"), bad_leaf), weights=(0.5, 0.5))), lib), loci.TreeError, ValueError)
     assert err.node_path == "root.children[1]" and err.node_kind == "Clip" and err.node is bad_leaf
 
 

@@ -79,6 +79,7 @@ Speed
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociTypeError, LociValueError
 import bisect
 import itertools
 import os
@@ -277,7 +278,7 @@ class BvhDocument:
             return cls.parse_file(source)
         read = getattr(source, "read", None)
         if read is None:
-            raise TypeError(f"Expected BVH text, bytes, a path or a stream, got {type(source).__name__}.")
+            raise LociTypeError(f"Expected BVH text, bytes, a path or a stream, got {type(source).__name__}.")
         try:
             data = read(MAX_FILE_BYTES + 1)
         except (OSError, UnicodeDecodeError) as exc:
@@ -807,7 +808,7 @@ def mocap_to_document(mocap: Mocap) -> BvhDocument:
         chans = []
         for c in mocap.channels[i]:
             if c.lower() not in _CHANNELS:
-                raise ValueError(f"Expected channel names among {sorted(_CHANNELS.values())}, got {c!r}.")
+                raise LociValueError(f"Expected channel names among {sorted(_CHANNELS.values())}, got {c!r}.")
             chans.append(_CHANNELS[c.lower()])
         j = BvhJoint(name=sk.names[i], offset=np.array(mocap.offsets[i]), channels=chans,
                      parent=int(sk.parents[i]))

@@ -32,6 +32,7 @@ accessors, data URIs, external ``.bin`` files).
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociKeyError, LociValueError
 import base64
 import json
 import os
@@ -270,7 +271,7 @@ class GltfAsset:
             for a in self.animations:
                 if a.name == which:
                     return a
-            raise KeyError(f"No animation named {which!r}; animations are {[a.name for a in self.animations]}.")
+            raise LociKeyError(f"No animation named {which!r}; animations are {[a.name for a in self.animations]}.")
         return self.animations[int(which)]
 
     def node_trs(self, animation: int | str | GltfAnimation | None, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -333,7 +334,7 @@ class GltfAsset:
             rate = 30.0 if not dt else 1.0 / dt
         rate = float(rate)
         if not (np.isfinite(rate) and rate > 0.0):
-            raise ValueError(f"Expected `rate` > 0 frames per second, got {rate!r}.")
+            raise LociValueError(f"Expected `rate` > 0 frames per second, got {rate!r}.")
         end = anim.end
         n = max(int(round(end * rate)) + 1, 1)
         if n == 1:
@@ -960,7 +961,7 @@ def save_gltf(path: str | os.PathLike, skeleton: Skeleton, clips: Sequence[Sampl
     n = skeleton.n_bones
     for c in clips:
         if not isinstance(c, SampledClip) or c.n_bones != n:
-            raise ValueError(f"Expected SampledClips with {n} bones, got {type(c).__name__} "
+            raise LociValueError(f"Expected SampledClips with {n} bones, got {type(c).__name__} "
                              f"with {getattr(c, 'n_bones', '?')}.")
     blob = _Blob()
     parents = skeleton.parents
@@ -1040,9 +1041,9 @@ def _write_mesh(blob: _Blob, mesh: GltfMesh, n_bones: int) -> tuple[list, list]:
         j = np.asarray(mesh.joints)
         w = np.asarray(mesh.weights, dtype=np.float32)
         if j.shape != (nv, j.shape[1]) or j.shape[1] not in (4, 8) or w.shape != j.shape:
-            raise ValueError(f"Expected joints and weights of shape ({nv}, 4 or 8), got {j.shape} and {w.shape}.")
+            raise LociValueError(f"Expected joints and weights of shape ({nv}, 4 or 8), got {j.shape} and {w.shape}.")
         if j.min() < 0 or j.max() >= n_bones:
-            raise ValueError(f"Expected joint indices in 0..{n_bones - 1}, got {j.min()}..{j.max()}.")
+            raise LociValueError(f"Expected joint indices in 0..{n_bones - 1}, got {j.min()}..{j.max()}.")
         for k in range(j.shape[1] // 4):
             attrs[f"JOINTS_{k}"] = blob.add(j[:, 4 * k:4 * k + 4].astype(np.uint16), "VEC4", 5123, target=34962)
             attrs[f"WEIGHTS_{k}"] = blob.add(w[:, 4 * k:4 * k + 4], "VEC4", 5126, target=34962)

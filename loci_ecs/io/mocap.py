@@ -11,6 +11,7 @@ would turn into inf/NaN after loading).
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociValueError
 import os
 import stat
 from dataclasses import dataclass, field
@@ -108,17 +109,17 @@ class Mocap:
     def __post_init__(self):
         n = self.skeleton.n_bones
         if self.clip.n_bones != n:
-            raise ValueError(f"Expected a clip with {n} bones to match the skeleton, got {self.clip.n_bones}.")
+            raise LociValueError(f"Expected a clip with {n} bones to match the skeleton, got {self.clip.n_bones}.")
         if self.channels is None:
             self.channels = default_channels(n, self.clip.translations is not None)
         self.channels = tuple(tuple(c) for c in self.channels)
         if len(self.channels) != n:
-            raise ValueError(f"Expected `channels` for {n} bones, got {len(self.channels)}.")
+            raise LociValueError(f"Expected `channels` for {n} bones, got {len(self.channels)}.")
         if self.offsets is None:
             self.offsets = np.array(self.skeleton.rest_offsets, dtype=np.float64)
         self.offsets = np.asarray(self.offsets, dtype=np.float64)
         if self.offsets.shape != (n, 3):
-            raise ValueError(f"Expected `offsets` to have shape ({n}, 3), got {self.offsets.shape}.")
+            raise LociValueError(f"Expected `offsets` to have shape ({n}, 3), got {self.offsets.shape}.")
 
     @property
     def n_frames(self) -> int:

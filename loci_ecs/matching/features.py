@@ -26,6 +26,7 @@ a pure function of one clip, so it runs in any worker process and merges determi
 
 from __future__ import annotations
 
+from loci_ecs.errors import LociTypeError, LociValueError
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +69,7 @@ def foot_bones(skeleton: Skeleton) -> tuple[int, int]:
     """The two foot bones (left, right) found by name (:func:`loci_ecs.contacts.find_feet`)."""
     feet = find_feet(skeleton)
     if len(feet) < 2:
-        raise ValueError(f"Expected two feet on the skeleton, found {[f.bone for f in feet]}.")
+        raise LociValueError(f"Expected two feet on the skeleton, found {[f.bone for f in feet]}.")
     return int(feet[0].joints[0]), int(feet[1].joints[0])
 
 
@@ -120,12 +121,12 @@ def clip_features(skeleton: Skeleton, clip: SampledClip, loop: bool, feet: tuple
                   ) -> ClipFeatures:
     """Features and playback tables of one clip (see the module docstring)."""
     if not isinstance(clip, SampledClip):
-        raise TypeError(f"Expected a SampledClip, got {type(clip).__name__}.")
+        raise LociTypeError(f"Expected a SampledClip, got {type(clip).__name__}.")
     if clip.n_bones != skeleton.n_bones:
-        raise ValueError(f"Clip {clip.name!r} has {clip.n_bones} bones, the skeleton has {skeleton.n_bones}.")
+        raise LociValueError(f"Clip {clip.name!r} has {clip.n_bones} bones, the skeleton has {skeleton.n_bones}.")
     n = clip.n_frames
     if n < 2:
-        raise ValueError(f"Clip {clip.name!r}: expected at least 2 frames, got {n}.")
+        raise LociValueError(f"Clip {clip.name!r}: expected at least 2 frames, got {n}.")
     ft = clip.frame_time
     lf, rf = foot_bones(skeleton) if feet is None else feet
     q = quat_normalize(clip.rotations)
