@@ -1,0 +1,118 @@
+"""Aim / look-at over a chain of joints (spine, neck, head) with a limit cone.
+
+For a chain ``j_0 .. j_m`` (each an ancestor of the next; the last one carries the eyes):
+
+1. The aim origin is the last joint plus ``eye`` (its local frame) and the aim direction is the
+   last joint's local ``axis`` in world space (the animated forward ``f``).
+2. The wanted direction ``v`` points from the origin to the target. It is clamped to the **limit
+   cone**: at most ``limit`` radians from ``f``, turning in the plane of ``f`` and ``v`` (for a
+   target straight behind, about world up), and scaled by ``weight``.
+3. The turn is spread over the chain: joint ``k`` turns by ``fraction_k`` of the angle about the
+   same world axis (fractions sum to 1), so the head's total turn is the whole angle. Because a
+   turn of the neck also moves the head, a second pass measures the head's new forward from its
+   new position and puts the small remaining correction on the last joint, still inside the cone.
+
+Turning joint ``k`` by a world rotation ``R`` about axis ``u`` is, in local terms,
+``L_k <- R(conj(W_parent) u, angle) * L_k`` with ``W_parent`` the parent's world rotation before
+the turn (the chain's earlier turns share the axis and commute with it).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from loci_ecs.ik._vec import (
+    _J, add, any_orthogonal, cross, dot, qaxis_angle, qconj, qmul, qrot, scale, sub, unit,
+)
+
+__all__ = ["clamp_to_cone", "solve_aim"]
+
+
+@njit(**_J)
+def _angle(u, v):
+    # atan2 of |u x v| and u.v: accurate at small angles, unlike acos
+    return math.atan2(math.sqrt(max(dot(cross(u, v), cross(u, v)), 0.0)), dot(u, v))
+
+
+@njit(**_J)
+def clamp_to_cone(f, v, limit, weight):
+    """Unit direction turned from unit f towards unit v by ``weight * min(angle, limit)``."""
+    ang = _angle(f, v)
+    axis = unit(cross(f, v), (0.0, 0.0, 0.0))
+    if axis[0] == 0.0 and axis[1] == 0.0 and axis[2] == 0.0:
+        if dot(f, v) > 0.0:
+            return f
+        # straight behind: turn about world up (made orthogonal to f), a head's natural turn
+        up = (0.0, 1.0, 0.0)
+        axis = unit(sub(up, scale(f, dot(up, f))), any_orthogonal(f))
+    return qrot(qaxis_angle(axis, weight * min(ang, limit)), f)
+
+
+@njit(**_J)
+def solve_aim(wr, wp, slots, parent_slots, fractions, axis_local, eye, limit, target, weight,
+              local_rot, a, joints):
+    """Aim one actor's chain at ``target``; writes ``local_rot[a, joints[k]]``.
+
+    wr (K, 4), wp (K, 3) : world rotations / positions of the FK scratch; slots (M,),
+    parent_slots (M,) : each chain joint's slot and its parent's slot in that scratch;
+    fractions (M,) : shares of the turn; axis_local, eye : in the last joint's frame.
+    """
+    m = slots.shape[0]
+    if m == 0 or weight <= 0.0:
+        return
+    h = slots[m - 1]
+    wh = (wr[h, 0], wr[h, 1], wr[h, 2], wr[h, 3])
+    ph = (wp[h, 0], wp[h, 1], wp[h, 2])
+    f = unit(qrot(wh, axis_local), (0.0, 0.0, 1.0))
+    origin = add(ph, qrot(wh, eye))
+    v = unit(sub(target, origin), f)
+    want = clamp_to_cone(f, v, limit, weight)
+    theta = _angle(f, want)
+    if theta < 1e-9:
+        return
+    axis = unit(cross(f, want), any_orthogonal(f))
+    # pass 1: spread the turn; track the chain's new positions and rotations
+    cum = 0.0
+    prev_p = (wp[slots[0], 0], wp[slots[0], 1], wp[slots[0], 2])
+    new_p = prev_p
+    w_par_new = (0.0, 0.0, 0.0, 1.0)
+    for k in range(m):
+        s = slots[k]
+        ps = parent_slots[k]
+        wpar = (wr[ps, 0], wr[ps, 1], wr[ps, 2], wr[ps, 3])
+        pk = (wp[s, 0], wp[s, 1], wp[s, 2])
+        if k > 0:
+            new_p = add(new_p, qrot(qaxis_angle(axis, theta * cum), sub(pk, prev_p)))
+        prev_p = pk
+        j = joints[k]
+        lq = (float(local_rot[a, j, 0]), float(local_rot[a, j, 1]), float(local_rot[a, j, 2]),
+              float(local_rot[a, j, 3]))
+        turn = qaxis_angle(qrot(qconj(wpar), axis), theta * fractions[k])
+        lq = qmul(turn, lq)
+        if k == m - 1:
+            w_par_new = qmul(qaxis_angle(axis, theta * cum), wpar)
+        cum += fractions[k]
+        local_rot[a, j, 0] = lq[0]
+        local_rot[a, j, 1] = lq[1]
+        local_rot[a, j, 2] = lq[2]
+        local_rot[a, j, 3] = lq[3]
+    # pass 2: re-aim from the head's new position, correction on the last joint only
+    wh_new = qmul(qaxis_angle(axis, theta), wh)
+    f_new = unit(qrot(wh_new, axis_local), f)
+    origin_new = add(new_p, qrot(wh_new, eye))
+    v2 = unit(sub(target, origin_new), f)
+    want2 = clamp_to_cone(f, v2, limit, weight)
+    r_ang = _angle(f_new, want2)
+    if r_ang < 1e-12:
+        return
+    r_axis = unit(cross(f_new, want2), axis)
+    j = joints[m - 1]
+    lq = (float(local_rot[a, j, 0]), float(local_rot[a, j, 1]), float(local_rot[a, j, 2]),
+          float(local_rot[a, j, 3]))
+    lq = qmul(qaxis_angle(qrot(qconj(w_par_new), r_axis), r_ang), lq)
+    local_rot[a, j, 0] = lq[0]
+    local_rot[a, j, 1] = lq[1]
+    local_rot[a, j, 2] = lq[2]
+    local_rot[a, j, 3] = lq[3]

@@ -1,0 +1,201 @@
+"""Foot planting: per-foot lock state, terrain-following targets and the pelvis drop.
+
+Each foot has a few **sole points** (heel and ball) fixed in the ankle's frame, and per actor a
+small state: ``locked``, the lock position (the world point the foot is held at), ``alpha`` (how
+much of the lock is shown, 1 while locked) and ``pivot`` (which sole point the lock holds).
+
+Per frame and foot, from the animated ankle ``c`` and foot rotation ``R``:
+
+* **Clearances.** Each sole point's animated height above the actor's base plane
+  (``world_pos.y``), ``clear_k >= 0``: the animation's own heel-off and swing lift.
+* **Surface alignment.** Pitch follows the chord of the ground between heel and ball (so a rigid
+  sole rests on both, also on curved ground) where it agrees with the normal midway between them
+  within 3 degrees, and that normal where they disagree by more than 6 (a step edge under the
+  foot); roll follows the normal. Split into pitch (about the foot's lateral axis) and roll (about its forward axis) in
+  the foot's heading frame, each clamped to the rig's limits: ``R' = tilt(align * clamped) * R``.
+  (Stairs have a +Y normal everywhere, so a foot over a step edge stays level on the higher tread.)
+* **Lock.** When the caller's contact flag turns on, the foot locks *where it is shown*, holding
+  the world position of its lowest sole point (the pivot: the heel at heel strike, the ball once
+  the heel rises; a switch re-anchors at the current pose, so it cannot pop; a 0.5 mm hysteresis
+  keeps a flat foot from flickering). While locked the ankle is ``pivot_world - R' p_pivot``
+  horizontally: the foot rolls about the pivot and the pivot does not slide. When the flag turns
+  off, ``alpha`` falls to 0 over ``unlock_time`` (smoothstep), blending the ankle from the lock to
+  the animation. A lock that falls more than ``max_stretch`` behind the animation is released.
+* **Height.** The ankle is raised so every sole point keeps at least its animated clearance above
+  the terrain under it: ``y = max_k(h(s_k) + clear_k - (R' p_k).y)`` — the foot rests on its
+  highest support and never sinks into the ground (with flat terrain at the base height this
+  reproduces the animated height exactly).
+* **Pelvis.** The root is lowered by the least amount that brings every foot target within
+  ``soft * L`` of its hip (``max_drop`` at most), at once when it must go down and easing back
+  up with time constant ``rise_time``. Targets still out of reach give a straight leg.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from loci_ecs.ik._vec import _J, dot, qarc, qmul, qnlerp, qrot, smoothstep, unit
+from loci_ecs.terrain import terrain_height_normal
+
+__all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop"]
+
+SOLE_POINTS = 2  # heel, ball
+
+
+@njit(**_J)
+def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, unlock_time, stretch,
+               hysteresis, locked, lock, alpha, pivot, a):
+    """Target ankle position and foot world rotation of foot ``f`` of actor ``a``; updates the
+    state arrays ``locked (n, F)``, ``lock (n, F, 3)``, ``alpha (n, F)``, ``pivot (n, F)`` in place.
+
+    sole : (F, P, 3) sole points in the ankle frame; limits : (F, 2) max pitch, roll (radians).
+    Returns (target (3,), foot rotation (4,)).
+    """
+    npts = sole.shape[1]
+    # animated sole clearances and the foot's heading frame
+    clear = (0.0, 0.0, 0.0, 0.0)
+    for k in range(min(npts, 4)):
+        rp = qrot(w_foot, (sole[f, k, 0], sole[f, k, 1], sole[f, k, 2]))
+        ck = max(c[1] + rp[1] - base, 0.0)
+        if k == 0:
+            clear = (ck, clear[1], clear[2], clear[3])
+        elif k == 1:
+            clear = (clear[0], ck, clear[2], clear[3])
+        elif k == 2:
+            clear = (clear[0], clear[1], ck, clear[3])
+        else:
+            clear = (clear[0], clear[1], clear[2], ck)
+    heel = qrot(w_foot, (sole[f, 0, 0], sole[f, 0, 1], sole[f, 0, 2]))
+    ball = qrot(w_foot, (sole[f, npts - 1, 0], sole[f, npts - 1, 1], sole[f, npts - 1, 2]))
+    fwd = unit((ball[0] - heel[0], 0.0, ball[2] - heel[2]), qrot(w_foot, (0.0, 0.0, 1.0)))
+    fwd = unit((fwd[0], 0.0, fwd[2]), (0.0, 0.0, 1.0))
+    lat = (fwd[2], 0.0, -fwd[0])  # cross(up, fwd)
+    was_locked = locked[a, f] != 0
+    al = float(alpha[a, f])
+    pv = min(max(int(pivot[a, f]), 0), npts - 1)
+    # surface alignment, clamped in pitch and roll; the normal is read where the foot is shown
+    qx = c[0]
+    qz = c[2]
+    if al > 0.0:
+        s = smoothstep(al)
+        r0 = qrot(w_foot, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+        qx = c[0] + (lock[a, f, 0] - r0[0] - c[0]) * s
+        qz = c[2] + (lock[a, f, 2] - r0[2] - c[2]) * s
+    # the normal midway between heel and ball (on smooth ground its slope is the chord's between
+    # them, exactly so for quadratic ground), in the foot's heading frame
+    _h, nx, ny, nz = terrain_height_normal(terrain, qx + 0.5 * (heel[0] + ball[0]), qz + 0.5 * (heel[2] + ball[2]))
+    hh, _a, _b, _c = terrain_height_normal(terrain, qx + heel[0], qz + heel[2])
+    hb, _a, _b, _c = terrain_height_normal(terrain, qx + ball[0], qz + ball[2])
+    span = max(math.sqrt((ball[0] - heel[0]) ** 2 + (ball[2] - heel[2]) ** 2), 1e-6)
+    nrm = (nx, ny, nz)
+    nu = max(ny, 1e-6)
+    p_normal = math.atan2(dot(nrm, fwd), nu)
+    p_chord = -math.atan2(hb - hh, span)
+    # the chord where it agrees with the normal (curved ground), the normal where it does not
+    # (a step edge between heel and ball): blended over 3 to 6 degrees of disagreement
+    t = min(max((abs(p_chord - p_normal) - 0.05) / 0.05, 0.0), 1.0)
+    pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
+    roll = min(max(math.atan2(dot(nrm, lat), nu), -limits[f, 1]), limits[f, 1])
+    tp = math.tan(pitch)
+    tr = math.tan(roll)
+    nc = unit((fwd[0] * tp + lat[0] * tr, 1.0, fwd[2] * tp + lat[2] * tr), (0.0, 1.0, 0.0))
+    tilt = qnlerp((0.0, 0.0, 0.0, 1.0), qarc((0.0, 1.0, 0.0), nc, (1.0, 0.0, 0.0)), align)
+    r = qmul(tilt, w_foot)
+    # where the foot is shown now, before this frame's state change
+    rpv = qrot(r, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+    x = c[0]
+    z = c[2]
+    if al > 0.0:
+        s = smoothstep(al)
+        x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
+        z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
+    if contact:
+        y, gap_best, k_best, gap_pv = _height(terrain, r, sole, f, npts, clear, x, z, pv)
+        if not was_locked:
+            pv = k_best  # lock where the foot is shown, holding the sole point that touches
+            rpv = qrot(r, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+            lock[a, f, 0] = x + rpv[0]
+            lock[a, f, 2] = z + rpv[2]
+            locked[a, f] = 1
+        elif k_best != pv and gap_best < gap_pv - hysteresis:
+            rnew = qrot(r, (sole[f, k_best, 0], sole[f, k_best, 1], sole[f, k_best, 2]))
+            lock[a, f, 0] = x + rnew[0]  # re-anchor at the shown pose: no jump
+            lock[a, f, 2] = z + rnew[2]
+            pv = k_best
+            rpv = rnew
+        al = 1.0
+        x = lock[a, f, 0] - rpv[0]
+        z = lock[a, f, 2] - rpv[2]
+        ex = x - c[0]
+        ez = z - c[2]
+        if ex * ex + ez * ez > stretch * stretch:
+            locked[a, f] = 0
+            al = 1.0 - dt / unlock_time
+    elif was_locked:
+        locked[a, f] = 0
+        al = 1.0 - dt / unlock_time
+    else:
+        al = al - dt / unlock_time
+    al = min(max(al, 0.0), 1.0)
+    alpha[a, f] = al
+    pivot[a, f] = pv
+    if al < 1.0:
+        x = c[0]
+        z = c[2]
+        if al > 0.0:
+            s = smoothstep(al)
+            x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
+            z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
+    y, _g, _k, _gp = _height(terrain, r, sole, f, npts, clear, x, z, pv)
+    if locked[a, f] != 0:
+        lock[a, f, 1] = y + rpv[1]
+    return (x, y, z), r
+
+
+@njit(**_J)
+def _height(terrain, r, sole, f, npts, clear, x, z, pv):
+    """Ankle height that keeps every sole point at least its clearance above the terrain under it,
+    and the resulting gaps: returns (y, smallest gap, its point, gap of point pv)."""
+    y = -1e300
+    hs = (0.0, 0.0, 0.0, 0.0)
+    ry = (0.0, 0.0, 0.0, 0.0)
+    for k in range(min(npts, 4)):
+        rp = qrot(r, (sole[f, k, 0], sole[f, k, 1], sole[f, k, 2]))
+        hk, _nx, _ny, _nz = terrain_height_normal(terrain, x + rp[0], z + rp[2])
+        y = max(y, hk + clear[k] - rp[1])
+        if k == 0:
+            hs = (hk, hs[1], hs[2], hs[3])
+            ry = (rp[1], ry[1], ry[2], ry[3])
+        elif k == 1:
+            hs = (hs[0], hk, hs[2], hs[3])
+            ry = (ry[0], rp[1], ry[2], ry[3])
+        elif k == 2:
+            hs = (hs[0], hs[1], hk, hs[3])
+            ry = (ry[0], ry[1], rp[1], ry[3])
+        else:
+            hs = (hs[0], hs[1], hs[2], hk)
+            ry = (ry[0], ry[1], ry[2], rp[1])
+    best = 1e300
+    kb = 0
+    gpv = 0.0
+    for k in range(min(npts, 4)):
+        g = y + ry[k] - hs[k]
+        if g < best - 1e-9:
+            best = g
+            kb = k
+        if k == pv:
+            gpv = g
+    return y, best, kb, gpv
+
+
+@njit(**_J)
+def pelvis_drop(hip, target, reach, max_drop):
+    """How far the hip must come down (>= 0) for ``target`` to lie within ``reach`` of it."""
+    dx = target[0] - hip[0]
+    dz = target[2] - hip[2]
+    horiz2 = dx * dx + dz * dz
+    if horiz2 >= reach * reach:
+        return max_drop
+    return max(hip[1] - target[1] - math.sqrt(reach * reach - horiz2), 0.0)
