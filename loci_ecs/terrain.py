@@ -11,8 +11,8 @@ Kinds:
 * :class:`Heightfield` — a regular grid of heights ``heights[iz, ix]`` at
   ``origin + (ix * dx, iz * dz)``; heights are **bilinear** between grid points and the normal is
   that of the bilinear surface (``normalize(-dh/dx, 1, -dh/dz)``, continuous inside a cell, as the
-  surface's slope is). Points outside the grid take the height of the nearest edge (clamped) and a
-  +Y normal beyond it. Built from an array, from a greyscale image (PIL, optional) or by
+  surface's slope is). Points outside the grid take the height of the nearest edge (clamped), so the
+  surface is flat across the edge and the normal keeps only the slope along it. Built from an array, from a greyscale image (PIL, optional) or by
   :func:`hills` and :func:`slope` (a plane is exact under bilinear interpolation).
 * :class:`Stairs` — analytic steps with **exact** edges (a heightfield would smear every edge
   over one cell and tilt the normal there): along the ascent direction ``s`` (metres from the
@@ -53,7 +53,7 @@ class TerrainTable(NamedTuple):
     params: np.ndarray
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def terrain_height_normal(t, x, z):
     """Height and unit normal of terrain table ``t`` at (x, z): returns (h, nx, ny, nz)."""
     if t.kind == KIND_HEIGHTFIELD:

@@ -15,6 +15,8 @@ __all__ = []
 # fast-math without nnan/ninf: the zero-length guards must stay real
 _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
 _J = dict(cache=True, error_model="numpy", fastmath=_FAST)
+# numba-level inlining for the per-actor helpers: no call overhead or array refcounting per call
+_JI = dict(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 
 
 @njit(**_J)

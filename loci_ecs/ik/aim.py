@@ -24,19 +24,20 @@ import math
 from numba import njit
 
 from loci_ecs.ik._vec import (
+    _JI,
     _J, add, any_orthogonal, cross, dot, qaxis_angle, qconj, qmul, qrot, scale, sub, unit,
 )
 
 __all__ = ["clamp_to_cone", "solve_aim"]
 
 
-@njit(**_J)
+@njit(**_JI)
 def _angle(u, v):
     # atan2 of |u x v| and u.v: accurate at small angles, unlike acos
     return math.atan2(math.sqrt(max(dot(cross(u, v), cross(u, v)), 0.0)), dot(u, v))
 
 
-@njit(**_J)
+@njit(**_JI)
 def clamp_to_cone(f, v, limit, weight):
     """Unit direction turned from unit f towards unit v by ``weight * min(angle, limit)``."""
     ang = _angle(f, v)
@@ -50,7 +51,7 @@ def clamp_to_cone(f, v, limit, weight):
     return qrot(qaxis_angle(axis, weight * min(ang, limit)), f)
 
 
-@njit(**_J)
+@njit(**_JI)
 def solve_aim(wr, wp, slots, parent_slots, fractions, axis_local, eye, limit, target, weight,
               local_rot, a, joints):
     """Aim one actor's chain at ``target``; writes ``local_rot[a, joints[k]]``.

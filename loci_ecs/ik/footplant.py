@@ -36,7 +36,7 @@ import math
 
 from numba import njit
 
-from loci_ecs.ik._vec import _J, dot, qarc, qmul, qnlerp, qrot, smoothstep, unit
+from loci_ecs.ik._vec import _J, _JI, dot, qarc, qmul, qnlerp, qrot, smoothstep, unit
 from loci_ecs.terrain import terrain_height_normal
 
 __all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop"]
@@ -44,7 +44,7 @@ __all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop"]
 SOLE_POINTS = 2  # heel, ball
 
 
-@njit(**_J)
+@njit(**_JI)
 def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, unlock_time, stretch,
                hysteresis, locked, lock, alpha, pivot, a):
     """Target ankle position and foot world rotation of foot ``f`` of actor ``a``; updates the
@@ -154,7 +154,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     return (x, y, z), r
 
 
-@njit(**_J)
+@njit(**_JI)
 def _height(terrain, r, sole, f, npts, clear, x, z, pv):
     """Ankle height that keeps every sole point at least its clearance above the terrain under it,
     and the resulting gaps: returns (y, smallest gap, its point, gap of point pv)."""
@@ -190,7 +190,7 @@ def _height(terrain, r, sole, f, npts, clear, x, z, pv):
     return y, best, kb, gpv
 
 
-@njit(**_J)
+@njit(**_JI)
 def pelvis_drop(hip, target, reach, max_drop):
     """How far the hip must come down (>= 0) for ``target`` to lie within ``reach`` of it."""
     dx = target[0] - hip[0]

@@ -27,7 +27,7 @@ from numba import njit
 
 from loci_ecs.errors import LociValueError
 from loci_ecs.fk import local_to_model
-from loci_ecs.ik._vec import _J, qconj, qmul, qnlerp, qrot
+from loci_ecs.ik._vec import _J, _JI, qconj, qmul, qnlerp, qrot
 from loci_ecs.ik.aim import solve_aim
 from loci_ecs.ik.footplant import SOLE_POINTS, pelvis_drop, plant_foot
 from loci_ecs.ik.twobone import solve_two_bone
@@ -121,7 +121,7 @@ class IKPose(NamedTuple):
     world_yaw: np.ndarray
 
 
-@njit(**_J)
+@njit(**_JI)
 def _fk(rig, pose, a, wr, wp):
     """World rotations/positions of rig.fk_joints for actor a into wr (K, 4), wp (K, 3)."""
     lr = pose.local_rot
@@ -151,7 +151,7 @@ def _fk(rig, pose, a, wr, wp):
         wp[k, 2] = p[2]
 
 
-@njit(**_J)
+@njit(**_JI)
 def _chain(rig, pose, a, wr, wp, ci, target, pole, weight, foot_rot, set_foot):
     """Two-bone solve of chain ci; writes the upper and middle locals (and the end's when set_foot)."""
     lr = pose.local_rot

@@ -28,13 +28,14 @@ import math
 from numba import njit
 
 from loci_ecs.ik._vec import (
+    _JI,
     _J, add, any_orthogonal, cross, dot, norm, qarc, qconj, qmul, qnlerp, qrot, scale, sub, unit,
 )
 
 __all__ = ["solve_two_bone"]
 
 
-@njit(**_J)
+@njit(**_JI)
 def solve_two_bone(a, b, c, w_parent, w_upper, w_mid, l_upper, l_mid, off_mid, off_end,
                    target, pole, hinge_local, soft, weight):
     """One two-bone chain; all vectors world space, quaternions (x, y, z, w) tuples.
