@@ -75,7 +75,11 @@ def contact_windows(flags: np.ndarray) -> list[tuple[int, int]]:
 
 
 def support_drift(run: Run, rig, terrain, foot: int, rest_clearance: float = 0.0) -> list[float]:
-    """Per contact window of ``foot``: path length (m) of its lowest sole point, horizontally."""
+    """Per contact window of ``foot``: horizontal path length (m) of its support point.
+
+    The support point is the sole point lowest above the terrain; a frame-to-frame step counts
+    when the same point is the support at both frames (when the support passes from heel to
+    ball, the ball was still in the air on the frame before)."""
     pts = sole_world(run, rig, foot)
     t, p, _ = pts.shape
     h = terrain.height(pts.reshape(-1, 3)).reshape(t, p)
@@ -86,6 +90,8 @@ def support_drift(run: Run, rig, terrain, foot: int, rest_clearance: float = 0.0
         if e - s < 2:
             continue
         frames = np.arange(s + 1, e)
+        k = low[frames]
+        frames = frames[k == low[frames - 1]]
         k = low[frames]
         step = pts[frames, k][:, [0, 2]] - pts[frames - 1, k][:, [0, 2]]
         out.append(float(np.sum(np.linalg.norm(step, axis=1))))

@@ -16,7 +16,7 @@ Per frame and foot, from the animated ankle ``c`` and foot rotation ``R``:
   (Stairs have a +Y normal everywhere, so a foot over a step edge stays level on the higher tread.)
 * **Lock.** When the caller's contact flag turns on, the foot locks *where it is shown*, holding
   the world position of its lowest sole point (the pivot: the heel at heel strike, the ball once
-  the heel rises; a switch re-anchors at the current pose, so it cannot pop; a 0.5 mm hysteresis
+  the heel rises; a switch re-anchors at the current pose, so it cannot pop; a 0.1 mm hysteresis; a flicker would only re-anchor a still foot
   keeps a flat foot from flickering). While locked the ankle is ``pivot_world - R' p_pivot``
   horizontally: the foot rolls about the pivot and the pivot does not slide. When the flag turns
   off, ``alpha`` falls to 0 over ``unlock_time`` (smoothstep), blending the ankle from the lock to

@@ -345,7 +345,7 @@ def build_rig(
     foot_limits: tuple[float, float] = (math.radians(30.0), math.radians(20.0)),
     unlock_time: float = 0.15,
     max_stretch: float = 0.25,
-    hysteresis: float = 0.0005,
+    hysteresis: float = 0.0001,
     max_drop: float = 0.3,
     rise_time: float = 0.1,
     align: float = 1.0,
