@@ -127,3 +127,20 @@ def test_switch_rule(db):
     rows = np.arange(8)
     switch_needed(pb, cur, best, rows, 8, out)
     assert out.tolist() == [False, False, False, True, False, True, True, False]
+
+
+def test_search_order_covers_each_searchable_frame_once(db):
+    rng = np.random.default_rng(11)
+    tables = _tiled(db, 5, rng)
+    order = tables.block_frame
+    real = order[order >= 0]
+    assert order.size % LARGE_BLOCK == 0
+    assert np.array_equal(np.sort(real), np.flatnonzero(tables.frame_tags))   # every searchable frame, once
+    # slots carry their frame's features and tags; padding carries tag 0
+    slots = tables.block_features.transpose(0, 2, 1).reshape(order.size, -1)
+    assert np.array_equal(slots[order >= 0], tables.features[real])
+    assert np.all(tables.block_tags[order < 0] == 0)
+    assert np.array_equal(tables.block_tags[order >= 0], tables.frame_tags[real])
+    # a 64-block holds one tag mask (groups are padded to whole blocks)
+    t = tables.block_tags.reshape(-1, LARGE_BLOCK)
+    assert np.all([np.unique(r[r != 0]).size <= 1 for r in t])

@@ -9,8 +9,11 @@ squared Euclidean distance between normalised rows.
 Tags: a per-frame ``uint64`` bit mask; bit ``k`` is ``tag_names[k]``. A frame that is not searchable
 (no future, or a loop's seam frame) has mask 0, so one test ``frame_tags[i] & query_mask`` covers
 both. Search bounds (axis-aligned boxes over the normalised features of the searchable frames of
-each block of 16 and of 64 consecutive frames, with each block's tag union) are derived on build
-and on load, never stored.
+each block of 16 and of 64 frames, with each block's tag union) are derived on build and on load,
+never stored. The blocks are not runs of consecutive database frames: :func:`search_tables` lays
+the searchable frames out in a search order (grouped by tag mask, then a k-d split of each group
+down to blocks of 16), so a block holds frames that are close in feature space, whatever clip or
+tiled copy they come from, and its box is tight. ``block_frame`` maps that order back to frames.
 
 The .npz holds the packed arrays, the clip list (names, loop flags, rates) and a content hash of
 the inputs (skeleton, clips, loop flags, tags, feature weights). :meth:`MatchingDatabase.load`
@@ -29,7 +32,7 @@ from loci_ecs.matching.features import GROUP_SIZES, GROUPS, N_FEATURES, ClipFeat
 
 __all__ = [
     "SMALL_BLOCK", "LARGE_BLOCK", "ALL_TAGS", "FORMAT_VERSION", "SearchTables", "PlaybackTables",
-    "MatchingDatabase", "normalise_weights", "search_tables",
+    "MatchingDatabase", "normalise_weights", "search_order", "search_tables",
 ]
 
 SMALL_BLOCK = 16
@@ -39,15 +42,26 @@ FORMAT_VERSION = 1
 
 
 class SearchTables(NamedTuple):
-    """What the search kernel reads (F frames, D features).
+    """What the search kernel reads (F database frames, D features, S slots of the search order, a
+    multiple of 64; NS = S / 16 blocks of 16 and NL = S / 64 blocks of 64).
 
-    features : (F, D) float32 normalised ; frame_tags : (F,) uint64 (0 = not searchable)
-    small_min, small_max : (ceil(F / 16), D) float32 ; small_tags : (ceil(F / 16),) uint64
-    large_min, large_max : (ceil(F / 64), D) float32 ; large_tags : (ceil(F / 64),) uint64
+    features : (F, D) float32 normalised ; frame_tags : (F,) uint64 (0 = not searchable) -- database order
+    block_features : (NS, D, 16) float32 -- slot ``16 b + j`` is ``block_features[b, :, j]`` (each
+        block stored feature-major, so one feature of 16 frames is one vector load)
+    block_tags : (S,) uint64 ; block_frame : (S,) int32 -- each slot's tags and database frame
+        (padding slots: tag 0, frame -1, features 0)
+    small_min, small_max : (NL, D, 4) float32 -- boxes of the 4 blocks of 16 in each block of 64
+    small_tags : (NS,) uint64
+    large_min, large_max : (D, NL) float32 -- boxes of the blocks of 64, feature-major
+    large_tags : (NL,) uint64
+    Empty blocks have boxes (inf, -inf) and tag 0.
     """
 
     features: np.ndarray
     frame_tags: np.ndarray
+    block_features: np.ndarray
+    block_tags: np.ndarray
+    block_frame: np.ndarray
     small_min: np.ndarray
     small_max: np.ndarray
     small_tags: np.ndarray
@@ -104,15 +118,67 @@ def _block_bounds(features: np.ndarray, tags: np.ndarray, size: int):
     return np.ascontiguousarray(lo), np.ascontiguousarray(hi), np.ascontiguousarray(union)
 
 
+def _kd_order(features: np.ndarray, rows: np.ndarray) -> list[np.ndarray]:
+    """``rows`` split recursively at the median of their widest feature, cut at a multiple of 64
+    slots (16 below 64), so every aligned run of 16 and of 64 slots is one subtree."""
+    out: list[np.ndarray] = []
+    stack = [rows]
+    while stack:
+        r = stack.pop()
+        if r.size <= SMALL_BLOCK:
+            out.append(r)
+            continue
+        x = features[r]
+        k = int(np.argmax(x.max(axis=0) - x.min(axis=0)))
+        r = r[np.argsort(x[:, k], kind="stable")]
+        unit = LARGE_BLOCK if r.size > LARGE_BLOCK else SMALL_BLOCK
+        cut = max(unit, (r.size // unit + 1) // 2 * unit)
+        if cut >= r.size:
+            cut = (r.size - 1) // SMALL_BLOCK * SMALL_BLOCK
+        stack.append(r[cut:])   # popped after the first half: the halves stay in order
+        stack.append(r[:cut])
+    return out
+
+
+def search_order(features: np.ndarray, frame_tags: np.ndarray) -> np.ndarray:
+    """Search-order slots -> database frame (-1 for padding), shape (S,) int32, S a multiple of 64.
+
+    Searchable frames only, grouped by tag mask (each group padded to whole blocks of 64, so a
+    block's tag union is one mask and tag tests skip whole groups), each group in k-d order.
+    """
+    parts = []
+    for t in np.unique(frame_tags[frame_tags != 0]):
+        rows = np.flatnonzero(frame_tags == t)
+        leaves = _kd_order(features, rows)
+        # pad each 16-leaf to 16 and each run to whole 64s (a leaf is short only at a subtree's end)
+        slots = np.concatenate([np.concatenate([lf, np.full(SMALL_BLOCK - lf.size, -1)]) for lf in leaves])
+        pad = (-slots.size) % LARGE_BLOCK
+        parts.append(np.concatenate([slots, np.full(pad, -1)]))
+    if not parts:
+        return np.full(LARGE_BLOCK, -1, np.int32)
+    return np.concatenate(parts).astype(np.int32)
+
+
 def search_tables(features: np.ndarray, frame_tags: np.ndarray) -> SearchTables:
     """Search tables over normalised ``features (F, D)`` and ``frame_tags (F,) uint64``."""
     feat = np.ascontiguousarray(features, dtype=np.float32)
     tags = np.ascontiguousarray(frame_tags, dtype=np.uint64)
     if feat.ndim != 2 or tags.shape != (feat.shape[0],):
         raise LociValueError(f"Expected features (F, D) and frame_tags (F,), got {feat.shape} and {tags.shape}.")
-    s = _block_bounds(feat, tags, SMALL_BLOCK)
-    big = _block_bounds(feat, tags, LARGE_BLOCK)
-    return SearchTables(feat, tags, *s, *big)
+    order = search_order(feat, tags)
+    real = order >= 0
+    bfeat = np.zeros((order.size, feat.shape[1]), np.float32)
+    bfeat[real] = feat[order[real]]
+    btags = np.zeros(order.size, np.uint64)
+    btags[real] = tags[order[real]]
+    d = feat.shape[1]
+    per = LARGE_BLOCK // SMALL_BLOCK
+    smin, smax, stags = _block_bounds(bfeat, btags, SMALL_BLOCK)
+    lmin, lmax, ltags = _block_bounds(bfeat, btags, LARGE_BLOCK)
+    c = np.ascontiguousarray
+    return SearchTables(feat, tags, c(bfeat.reshape(-1, SMALL_BLOCK, d).transpose(0, 2, 1)), btags, order,
+                        c(smin.reshape(-1, per, d).transpose(0, 2, 1)), c(smax.reshape(-1, per, d).transpose(0, 2, 1)),
+                        stags, c(lmin.T), c(lmax.T), ltags)
 
 
 class MatchingDatabase:

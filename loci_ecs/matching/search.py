@@ -1,12 +1,21 @@
-"""Batched exact nearest-frame search with bounding-box pruning (Holden's two block levels).
+"""Batched exact nearest-frame search with bounding-box pruning (Holden's two block levels, best first).
 
 One kernel call serves every actor of an index list (those whose search timer ran out or whose
-desired trajectory changed sharply). Per actor, the best cost starts at the actor's current
-frame (when that frame is searchable under the actor's tag mask), then blocks of 64 and of 16
-frames whose box (the per-dimension range of their searchable frames) cannot beat the best so far
-are skipped, and a frame's distance stops accumulating once it exceeds the best. Skipping only
-ever drops frames that cannot win, so the result is the exact minimum of the squared distance
-over frames with ``frame_tags & mask != 0``; ties keep the current frame, else the lowest index.
+desired trajectory changed sharply). The frames are searched in the tables' search order (see
+:func:`~loci_ecs.matching.database.search_order`: blocks of 16 and 64 frames that are close in
+feature space). Per actor, the best cost starts at the actor's current frame (when that frame is
+searchable under the actor's tag mask); then the lower bounds of all 64-blocks (the squared
+distance from the query to the block's box) are computed in one vectorised pass, the few blocks
+with the lowest bounds are visited first (a low best early), then every other block whose bound
+does not exceed the best; inside, 16-blocks whose bound exceeds the best are skipped, and the
+costs of a 16-block's frames are computed together (feature-major block storage, so the loop over
+the 16 frames is SIMD; no per-frame early exit, which would stop vectorisation).
+
+Exactness: a box bound and a frame's cost are float32 sums over the features in the same order,
+each bound term is at most the frame's term (rounding is monotone) and so is each partial sum,
+so a skipped block can never hold a cost at or below the best: the result is the exact
+minimum of the float32 squared distance over frames with ``frame_tags & mask != 0``. Ties keep the
+current frame, else the lowest frame index.
 """
 
 from __future__ import annotations
@@ -16,11 +25,14 @@ from numba import njit
 
 from loci_ecs.matching.database import LARGE_BLOCK, SMALL_BLOCK, SearchTables
 
+_FIRST_VISITS = 4   # 64-blocks visited in increasing bound order before the scan in index order
+
 __all__ = ["search_frames", "brute_force_search", "switch_needed"]
 
 
 @njit(cache=True, inline="always")
 def _box_cost(q, lo, hi, d):
+    """Squared distance of ``q (D,)`` to the box ``[lo, hi] (D,)`` (the previous layout's bound)."""
     c = np.float32(0.0)
     for k in range(d):
         v = q[k]
@@ -31,6 +43,57 @@ def _box_cost(q, lo, hi, d):
             e = v - hi[k]
             c += e * e
     return c
+
+
+@njit(cache=True)
+def _box_bounds(q, lo, hi, out):
+    """``out[j]`` = squared distance of ``q (D,)`` to box ``j`` of ``lo, hi (D, M)`` (feature-major, so
+    the inner loop runs over boxes and vectorises); same term order as a frame's cost."""
+    d, m = lo.shape
+    for j in range(m):
+        out[j] = np.float32(0.0)
+    for k in range(d):
+        v = q[k]
+        for j in range(m):
+            e = max(lo[k, j] - v, v - hi[k, j], np.float32(0.0))
+            out[j] += e * e
+    return out
+
+
+@njit(cache=True)
+def _block_costs(q, block, out):
+    """``out[j]`` = squared distance of ``q (D,)`` to frame ``j`` of ``block (D, 16)``, summed in feature order."""
+    d, m = block.shape
+    for j in range(m):
+        out[j] = np.float32(0.0)
+    for k in range(d):
+        v = q[k]
+        for j in range(m):
+            e = v - block[k, j]
+            out[j] += e * e
+    return out
+
+
+@njit(cache=True)
+def _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost):
+    """Visit the 16-blocks of 64-block ``lb``; returns the updated (best, best_i)."""
+    per = LARGE_BLOCK // SMALL_BLOCK
+    _box_bounds(q, tables.small_min[lb], tables.small_max[lb], small_bound)
+    for s_j in range(per):
+        sb = lb * per + s_j
+        if (tables.small_tags[sb] & mask) == 0 or not small_bound[s_j] <= best:
+            continue
+        _block_costs(q, tables.block_features[sb], frame_cost)
+        for j in range(SMALL_BLOCK):
+            i = sb * SMALL_BLOCK + j
+            if (tables.block_tags[i] & mask) == 0:
+                continue
+            c = frame_cost[j]
+            fr = tables.block_frame[i]
+            if c < best or (c == best and best_i != cur and fr < best_i):
+                best = c
+                best_i = fr
+    return best, best_i
 
 
 @njit(cache=True)
@@ -48,7 +111,11 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
     feat = tables.features
     ftags = tables.frame_tags
     f, d = feat.shape
-    n_large = tables.large_min.shape[0]
+    n_large = tables.large_min.shape[1]
+    # scratch, per call (not per actor)
+    bound = np.empty(n_large, np.float32)
+    small_bound = np.empty(LARGE_BLOCK // SMALL_BLOCK, np.float32)
+    frame_cost = np.empty(SMALL_BLOCK, np.float32)
     for a_i in range(n_actors):
         a = actors[a_i]
         q = queries[a]
@@ -63,32 +130,20 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
                 c += e * e
             best = c
             best_i = cur
+        _box_bounds(q, tables.large_min, tables.large_max, bound)
         for lb in range(n_large):
             if (tables.large_tags[lb] & mask) == 0:
-                continue
-            if _box_cost(q, tables.large_min[lb], tables.large_max[lb], d) >= best:
-                continue
-            s0 = lb * (LARGE_BLOCK // SMALL_BLOCK)
-            s1 = min(s0 + LARGE_BLOCK // SMALL_BLOCK, tables.small_min.shape[0])
-            for sb in range(s0, s1):
-                if (tables.small_tags[sb] & mask) == 0:
-                    continue
-                if _box_cost(q, tables.small_min[sb], tables.small_max[sb], d) >= best:
-                    continue
-                i0 = sb * SMALL_BLOCK
-                i1 = min(i0 + SMALL_BLOCK, f)
-                for i in range(i0, i1):
-                    if (ftags[i] & mask) == 0:
-                        continue
-                    c = np.float32(0.0)
-                    for k in range(d):
-                        e = q[k] - feat[i, k]
-                        c += e * e
-                        if c >= best:
-                            break
-                    if c < best:
-                        best = c
-                        best_i = i
+                bound[lb] = np.inf
+        # the most promising blocks first (a low best early prunes the rest), then the others in order
+        for _ in range(_FIRST_VISITS):
+            lb = np.argmin(bound)
+            if not bound[lb] <= best:
+                break
+            best, best_i = _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost)
+            bound[lb] = np.inf
+        for lb in range(n_large):
+            if bound[lb] <= best:
+                best, best_i = _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost)
         out_frame[a] = best_i
         out_cost[a] = best
     return out_frame
