@@ -21,6 +21,12 @@ User fields (``Simulation.add_field``) live in ``bank.fields[name]``, shape (cap
 they grow and swap-remove with every other row array, and ``bank.field(name)`` is the live view
 ``[:n]``. Parameters have the same batched access: ``bank.params["speed"]`` is the view (n,) (or
 (n, width) for a vector parameter) into the anim-tree state.
+
+Pose source: ``bank.pose_source`` is None (the bank's anim tree makes its pose) or the system
+that claimed the bank's pose (set by that system, e.g. motion matching). A claimed bank's local
+pose (``local_rotations``, ``root_positions``), root motion (``position``, ``heading``,
+``linear_velocity``, ``yaw_rate``) and anim events are that system's job: the built-in blend,
+root-motion and anim-event stages skip it (playheads still advance; world pose still runs).
 """
 
 from __future__ import annotations
@@ -158,6 +164,7 @@ class ActorBank:
         self.leaf_moves = ~np.asarray(template.leaf_is_delta, dtype=np.bool_)  # additive deltas don't move the root
         self.markers = MarkerTable.from_library(self.library)
         self.activities = None  # an ActivitySet once Simulation.spawn_script fills this bank
+        self.pose_source: Any = None  # the system that makes this bank's pose instead of its tree (module docstring)
         self.params = ParamViews(self)
         for spec in fields:
             self.add_field(spec)

@@ -1,5 +1,8 @@
 """The animation stages as batched systems: playheads, blend, root motion, world pose.
 
+Blend and root motion skip a bank whose ``pose_source`` is set (a system that claimed its pose;
+see components/bank.py).
+
 Each is thin: one batched call per bank over rows [0, n). The maths lives in loci_ecs.
 (Anim events have their own module, systems/events.py, because they also dispatch.)
 """
@@ -28,6 +31,8 @@ class BlendSystem(BankSystem):
     """Samples the active leaves and accumulates their weighted contributions into ONE local pose."""
 
     def process_bank(self, bank, dt: float) -> None:
+        if bank.pose_source is not None:  # another system makes this bank's pose
+            return
         bank.template.blend(bank.state, bank.n, bank.local_rotations, bank.root_positions)
 
 
@@ -35,6 +40,8 @@ class RootMotionSystem(BankSystem):
     """Blends the leaves' root deltas with the pose weights and integrates them into Transform."""
 
     def process_bank(self, bank, dt: float) -> None:
+        if bank.pose_source is not None:  # another system moves this bank's roots
+            return
         tr = bank.root_tracks
         t = bank.template
         s = bank.state

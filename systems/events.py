@@ -2,7 +2,8 @@
 
 Detection is one kernel call per bank (:func:`loci_ecs.events.find_crossings`, whose docstring
 states the exact firing rules). Delivery is one :class:`EventBatch` per event name per bank per step,
-through esper's own event registry (``esper.set_handler(name, fn)`` works, and so does
+through esper's own event registry (banks whose pose another system claimed, ``bank.pose_source``,
+are skipped: their tree's leaves are not what they show) (``esper.set_handler(name, fn)`` works, and so does
 ``sim.on_event``). Batches carry entity ids, not rows, so a handler may despawn actors freely.
 """
 
@@ -98,7 +99,7 @@ class AnimEventSystem(BankSystem):
     def process(self, dt: float) -> None:
         batches: list[EventBatch] = []
         for bank in self.sim.banks:
-            if not bank.n or bank.markers.time.size == 0:
+            if not bank.n or bank.markers.time.size == 0 or bank.pose_source is not None:
                 continue
             found = self._detect(bank)
             if not found:

@@ -19,6 +19,8 @@ The extension contract (what users and the package's own features build on):
 - ``sim.params(bank)["speed"]`` is the batched view of a parameter;
 - ``sim.add_system(system, before="playheads" | after="root_motion" | ...)`` places a
   :class:`~loci_ecs.systems.base.BankSystem` or a plain esper processor by slot name;
+- a system that makes a bank's pose itself claims it with ``bank.pose_source = system``: the
+  built-in blend, root-motion and anim-event stages then skip that bank (components/bank.py);
 - handlers given to ``sim.on_event`` are held strongly (esper alone holds weak references).
 """
 

@@ -249,3 +249,33 @@ def test_param_views_are_live_and_batched(content):
     assert np.allclose(views["w"], [[0.25, 0.75]] * 4)
     with pytest.raises(loci_ecs.LociKeyError):
         views["nosuch"]
+
+
+# -- pose source -----------------------------------------------------------------------------
+@pytest.mark.parametrize("claim", [True, False])
+def test_a_bank_whose_pose_a_system_claimed_is_not_blended_moved_or_evented(content, claim):
+    skeleton, clips = content
+    sim = Simulation()
+    e = sim.spawn_actor(skeleton, _walk_tree(), clips=clips)
+    bank = sim.actor(e).bank
+    fixed = np.zeros((skeleton.n_bones, 4), np.float32)
+    fixed[:, 1] = 1.0   # 180 degrees about +Y for every bone: no clip frame looks like this
+
+    class Puppet(loci_ecs.BankSystem):
+        def process_bank(self, bank, dt):
+            bank.local_rotations[: bank.n] = fixed
+            bank.position[: bank.n] = (3.0, 0.0, -2.0)
+
+    puppet = sim.add_system(Puppet(), before="blend")
+    if claim:
+        bank.pose_source = puppet
+    fired = []
+    sim.on_event("foot_down", lambda b: fired.append(len(b)))
+    for _ in range(90):
+        sim.step(1 / 30)
+    row = sim.actor(e).index
+    kept = np.array_equal(bank.local_rotations[row], fixed) and np.array_equal(bank.position[row], (3.0, 0.0, -2.0))
+    assert kept == claim            # unclaimed (the control), blend and root motion overwrite the puppet
+    assert (not fired) == claim     # and the walk's footsteps fire only for the tree-driven bank
+    # world pose still runs on a claimed bank
+    assert np.isfinite(bank.model_positions[row]).all() and np.any(bank.model_positions[row] != 0)

@@ -1,0 +1,252 @@
+"""Motion matching as an ECS stage: per-actor fields plus one :class:`MatchingSystem`.
+
+    from loci_ecs.systems.matching import attach_motion_matching
+    mm = attach_motion_matching(sim, database, skeleton, clips)
+    ids = mm.spawn(100, positions=xz, headings=yaw)
+    sim.field(ids[0], "desired_velocity")[:] = (0.0, 1.4)   # world units/s
+    sim.step(1 / 60)
+
+Everything goes through the public contract (systems/simulation.py's module docstring):
+
+- per-actor state lives in user fields (``sim.add_field``), so it moves with its actor on
+  swap-remove: the inputs ``desired_velocity (2,) f64``, ``desired_yaw () f64``, ``halflife ()
+  f64`` (inertialization, s), ``tag_mask () u64``, and the ``mm_*`` state (playhead, frame, search
+  timer, character root, trajectory spring, shown root channels, inertialization offsets);
+- the system is a :class:`~loci_ecs.systems.base.BankSystem` placed ``before="blend"``; the shown
+  local pose is written straight into ``bank.local_rotations`` / ``bank.root_positions``, the
+  root motion into ``bank.position`` / ``bank.heading`` / ``bank.linear_velocity`` /
+  ``bank.yaw_rate``, all from the database clips (so feet and travel agree);
+- the banks it drives are claimed with ``bank.pose_source = system`` (the contract's pose-source
+  claim, see components/bank.py): the built-in blend, root-motion and anim-event stages skip them.
+
+Footsteps: the database's per-frame foot contacts are not clip markers, so the anim-event stage
+cannot see them; :class:`MatchingSystem` dispatches its own batches instead (``"mm_foot_down"``
+and ``"mm_foot_up"``, a :class:`FootBatch` with ``entity (m,)`` and ``foot (m,)`` (0 left, 1
+right)) when the playing frame's contact flag changes, through ``sim.on_event``.
+
+Actors of this stage are spawned by :meth:`MatchingSystem.spawn` with a one-clip placeholder tree
+(its template is the bank key; its leaf playhead advances but nothing reads it).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import esper
+import numpy as np
+
+from loci_ecs.animtree import Clip, Tree
+from loci_ecs.errors import LociValueError
+from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
+from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition,
+                                           inertialize_update, pose_buffers)
+from loci_ecs.matching.player import (ActorState, _dest_heads, _jump, _world_root_velocity, advance_playheads,
+                                      clamp_simulation, sample_frames, select_searchers)
+from loci_ecs.matching.search import search_frames, switch_needed
+from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
+                                          QueryTables, TrajectoryState, build_queries, trajectory_update)
+from loci_ecs.skeleton import Skeleton
+from loci_ecs.systems.base import BankSystem
+
+__all__ = ["attach_motion_matching", "MatchingSystem", "FootBatch", "INPUT_FIELDS"]
+
+INPUT_FIELDS = ("desired_velocity", "desired_yaw", "halflife", "tag_mask")
+
+
+class FootBatch:
+    """Foot contacts that began (``mm_foot_down``) or ended (``mm_foot_up``) this step.
+
+    entity : (m,) int64 ; foot : (m,) int64 (0 left, 1 right) ; bank : the actor bank
+    """
+
+    def __init__(self, name: str, bank: Any, entity: np.ndarray, foot: np.ndarray):
+        self.name, self.bank, self.entity, self.foot = name, bank, entity, foot
+
+    def __len__(self) -> int:
+        return int(self.entity.size)
+
+
+def _fields(n_bones: int) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
+    b = n_bones
+    return {
+        "desired_velocity": ((2,), np.float64, 0.0), "desired_yaw": ((), np.float64, 0.0),
+        "halflife": ((), np.float64, DEFAULT_HALFLIFE), "tag_mask": ((), np.uint64, ALL_TAGS),
+        "mm_position_halflife": ((), np.float64, DEFAULT_POSITION_HALFLIFE),
+        "mm_rotation_halflife": ((), np.float64, DEFAULT_ROTATION_HALFLIFE),
+        "mm_ready": ((), np.bool_, False), "mm_force": ((), np.bool_, False),
+        "mm_playhead": ((), np.float64, 0.0), "mm_frame": ((), np.int32, 0), "mm_timer": ((), np.float64, 0.0),
+        "mm_root_xz": ((2,), np.float64, 0.0), "mm_root_yaw": ((), np.float64, 0.0),
+        "mm_last_velocity": ((2,), np.float64, 0.0), "mm_last_yaw": ((), np.float64, 0.0),
+        "mm_traj_position": ((2,), np.float64, 0.0), "mm_traj_velocity": ((2,), np.float64, 0.0),
+        "mm_traj_acceleration": ((2,), np.float64, 0.0), "mm_traj_yaw": ((), np.float64, 0.0),
+        "mm_traj_yaw_rate": ((), np.float64, 0.0),
+        "mm_angular_velocity": ((b, 3), np.float32, 0.0), "mm_root": ((4,), np.float32, 0.0),
+        "mm_root_rate": ((4,), np.float32, 0.0),
+        "mm_rot_offset": ((b, 3), np.float32, 0.0), "mm_rot_offset_vel": ((b, 3), np.float32, 0.0),
+        "mm_root_offset": ((4,), np.float32, 0.0), "mm_root_offset_vel": ((4,), np.float32, 0.0),
+        "mm_contact": ((2,), np.bool_, False),
+    }
+
+
+class MatchingSystem(BankSystem):
+    """Drives the local pose and root motion of the banks it claimed from a :class:`MatchingDatabase`.
+
+    database : MatchingDatabase ; skeleton : the skeleton its clips belong to
+    search_interval : s between periodic searches ; speed_threshold, yaw_threshold : sharp-change
+        triggers (as :class:`~loci_ecs.matching.MatchingPlayer`) ; sync_distance : Holden's clamp of
+        the simulation to the character (None: off).
+    """
+
+    def __init__(self, database: MatchingDatabase, skeleton: Skeleton, template: Any, *,
+                 search_interval: float = 0.1, speed_threshold: float | None = None,
+                 yaw_threshold: float = np.deg2rad(30.0), sync_distance: float | None = None):
+        self.database = database
+        self.skeleton = skeleton
+        self.template = template
+        self.search_interval = float(search_interval)
+        if speed_threshold is None:
+            speed = np.linalg.norm(database.root_velocity[database.searchable, :2], axis=1)
+            speed_threshold = max(0.25 * float(np.percentile(speed, 90)), 1e-6)
+        self.speed_threshold = float(speed_threshold)
+        self.yaw_threshold = float(yaw_threshold)
+        self.sync_distance = np.inf if sync_distance is None else float(sync_distance)
+        self.start_frame = int(np.flatnonzero(database.searchable)[0])
+        self.query_tables = QueryTables(database.features, database.mean, database.scale, HORIZON_SECONDS.copy())
+        self._scratch: dict[int, dict[str, Any]] = {}
+        self.n_searched = 0
+        self.n_switched = 0
+
+    # -- spawning --------------------------------------------------------------------------------
+    def spawn(self, count: int, *, positions=None, headings=None, fields: Mapping[str, Any] | None = None,
+              tints=None) -> np.ndarray:
+        """Spawn ``count`` motion-matching actors (see :meth:`Simulation.spawn_actors`); returns entity ids.
+
+        Their ``desired_yaw`` starts at their heading unless ``fields`` gives it."""
+        ids = self.sim.spawn_actors(self.skeleton, self.template, count, positions=positions, headings=headings,
+                                    fields=fields, tints=tints)
+        for bank in self.sim.banks:
+            if bank.template is self.template:
+                bank.pose_source = self
+                if not fields or "desired_yaw" not in fields:   # face where they were spawned facing
+                    lo = bank.n - len(ids)   # a batch spawn appends contiguous rows
+                    bank.fields["desired_yaw"][lo:bank.n] = bank.heading[lo:bank.n]
+        return ids
+
+    # -- per step --------------------------------------------------------------------------------
+    def _buffers(self, bank) -> dict[str, Any]:
+        s = self._scratch.get(id(bank))
+        if s is None or s["cap"] < bank.capacity:
+            cap, b, d = bank.capacity, self.database.n_bones, self.database.n_features
+            s = {"cap": cap, "playing": pose_buffers(cap, b), "dest": pose_buffers(cap, b),
+                 "queries": np.zeros((cap, d), np.float32), "best_frame": np.full(cap, -1, np.int32),
+                 "best_cost": np.zeros(cap, np.float32), "switch": np.zeros(cap, np.bool_),
+                 "rows": np.zeros(cap, np.int64), "dest_head": np.zeros(cap), "all": np.arange(cap, dtype=np.int64),
+                 "root_velocity": np.zeros((cap, 3)), "contact": np.zeros((cap, 2), np.bool_)}
+            self._scratch[id(bank)] = s
+        return s
+
+    def _start(self, bank, rows: np.ndarray) -> None:
+        """First step of newly spawned actors: character and simulation at the spawn transform."""
+        f = bank.fields
+        xz = bank.position[rows][:, [0, 2]]
+        f["mm_root_xz"][rows] = xz
+        f["mm_traj_position"][rows] = xz
+        for name in ("mm_root_yaw", "mm_traj_yaw", "mm_last_yaw"):
+            f[name][rows] = bank.heading[rows]
+        f["mm_playhead"][rows] = self.start_frame
+        f["mm_frame"][rows] = self.start_frame
+        f["mm_timer"][rows] = 0.0
+        for name in ("mm_traj_velocity", "mm_traj_acceleration", "mm_traj_yaw_rate", "mm_last_velocity",
+                     "mm_rot_offset", "mm_rot_offset_vel", "mm_root_offset", "mm_root_offset_vel"):
+            f[name][rows] = 0
+        f["mm_force"][rows] = True
+        f["mm_contact"][rows] = self.database.contacts[self.start_frame]
+        f["mm_ready"][rows] = True
+
+    def process_bank(self, bank, dt: float) -> None:
+        if bank.pose_source is not self:
+            return
+        n = bank.n
+        db = self.database
+        v = bank.field
+        fresh = np.flatnonzero(~v("mm_ready"))
+        if fresh.size:
+            self._start(bank, fresh)
+        s = self._buffers(bank)
+        traj = TrajectoryState(v("mm_traj_position"), v("mm_traj_velocity"), v("mm_traj_acceleration"),
+                               v("mm_traj_yaw"), v("mm_traj_yaw_rate"))
+        st = ActorState(v("mm_playhead"), v("mm_frame"), v("mm_timer"), v("mm_root_xz"), v("mm_root_yaw"),
+                        v("mm_last_velocity"), v("mm_last_yaw"))
+        shown = PoseBuffers(bank.local_rotations[:n], v("mm_angular_velocity"), v("mm_root"), v("mm_root_rate"))
+        offsets = InertialState(v("mm_rot_offset"), v("mm_rot_offset_vel"), v("mm_root_offset"),
+                                v("mm_root_offset_vel"))
+        playing = PoseBuffers(*(a[:n] for a in s["playing"]))
+        dest = PoseBuffers(*(a[:n] for a in s["dest"]))
+        dvel, dyaw, ph, rh = v("desired_velocity"), v("desired_yaw"), v("mm_position_halflife"), v("mm_rotation_halflife")
+        if fresh.size:  # a fresh actor shows its start frame before any switch blends from it
+            sample_frames(db.playback, st.playhead, fresh.astype(np.int64), fresh.size, shown)
+        trajectory_update(traj, dvel, dyaw, ph, rh, dt)
+        rows = s["rows"]
+        force = v("mm_force")
+        k = select_searchers(st, db.frame_tags, dvel, dyaw, self.speed_threshold, self.yaw_threshold, dt, force, rows)
+        force[:] = False
+        self.n_searched = k
+        self.n_switched = 0
+        if k:
+            build_queries(self.query_tables, traj, dvel, dyaw, ph, rh, st.root_xz, st.root_yaw, st.frame, rows, k,
+                          s["queries"])
+            search_frames(db.search, s["queries"], rows, k, st.frame, v("tag_mask"), s["best_frame"], s["best_cost"])
+            switch_needed(db.playback, st.frame, s["best_frame"], rows, k, s["switch"])
+            _dest_heads(s["best_frame"], rows, k, s["dest_head"])
+            sample_frames(db.playback, s["dest_head"], rows, k, dest)
+            inertialize_transition(offsets, shown, dest, rows, k, s["switch"])
+            self.n_switched = _jump(st, s["best_frame"], s["switch"], rows, k, self.search_interval, s["dest_head"])
+        advance_playheads(db.playback, st, shown.root, dt)
+        sample_frames(db.playback, st.playhead, s["all"], n, playing)
+        inertialize_update(offsets, v("halflife"), dt, playing, shown)
+        rv = s["root_velocity"][:n]
+        _world_root_velocity(shown.root, st.root_yaw, rv)
+        clamp_simulation(traj, st.root_xz, self.sync_distance)
+        # the bank's root: world transform and in-place root height (x, z stay 0: the root is on its ground point)
+        bank.position[:n, 0] = st.root_xz[:, 0]
+        bank.position[:n, 2] = st.root_xz[:, 1]
+        bank.heading[:n] = st.root_yaw
+        bank.root_positions[:n, 0] = 0.0
+        bank.root_positions[:n, 1] = shown.root[:, 0]
+        bank.root_positions[:n, 2] = 0.0
+        bank.linear_velocity[:n, 0] = rv[:, 0]
+        bank.linear_velocity[:n, 1] = 0.0
+        bank.linear_velocity[:n, 2] = rv[:, 1]
+        bank.yaw_rate[:n] = rv[:, 2]
+        self._footsteps(bank, st.frame)
+
+    def _footsteps(self, bank, frame: np.ndarray) -> None:
+        now = self.database.contacts[frame]          # (n, 2)
+        was = bank.field("mm_contact")
+        for name, changed in (("mm_foot_down", now & ~was), ("mm_foot_up", ~now & was)):
+            r, foot = np.nonzero(changed)
+            if r.size:
+                esper.dispatch_event(name, FootBatch(name, bank, bank.entity[r], foot.astype(np.int64)))
+        was[...] = now
+
+
+def attach_motion_matching(sim: Any, database: MatchingDatabase, skeleton: Skeleton, clips: Mapping[str, Any],
+                           **options: Any) -> MatchingSystem:
+    """Register the motion-matching fields on ``sim`` and add a :class:`MatchingSystem` before "blend".
+
+    skeleton, clips : what ``database`` was built from (the bones must match; the clips give the
+        placeholder tree its library). options : passed to :class:`MatchingSystem`.
+    Returns the system; spawn its actors with :meth:`MatchingSystem.spawn`.
+    """
+    if not isinstance(database, MatchingDatabase):
+        raise LociValueError(f"Expected a MatchingDatabase, got {type(database).__name__}.")
+    if tuple(skeleton.names) != tuple(database.bone_names):
+        raise LociValueError("The skeleton's bones differ from the database's "
+                             f"({skeleton.n_bones} vs {database.n_bones} bones).")
+    first = next(iter(clips))
+    template = sim.template(skeleton, Tree(Clip(first)), clips)
+    for name, (shape, dtype, default) in _fields(database.n_bones).items():
+        sim.add_field(name, shape, dtype, default)
+    system = MatchingSystem(database, skeleton, template, **options)
+    sim.add_system(system, before="blend")
+    return system

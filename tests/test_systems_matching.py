@@ -1,0 +1,115 @@
+"""The motion-matching ECS stage against the pure-core MatchingPlayer run side by side."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from loci_ecs.animtree import Clip, Tree
+from loci_ecs.matching import MatchingPlayer, build_database
+from loci_ecs.procedural import humanoid, locomotion_clips
+from loci_ecs.systems.matching import attach_motion_matching
+from loci_ecs.systems.simulation import Simulation
+
+
+@pytest.fixture(scope="module")
+def content():
+    s = humanoid()
+    clips = locomotion_clips(s)
+    return s, clips, build_database(clips, s, scheduler="serial")
+
+
+def _desires(rng, n, steps):
+    vel = np.zeros((steps, n, 2))
+    yaw = np.zeros((steps, n))
+    for a in range(n):
+        cut = rng.integers(20, steps - 20)
+        v0, v1 = rng.uniform(-1.5, 1.5, 2), rng.uniform(-1.5, 1.5, 2)
+        vel[:cut, a], vel[cut:, a] = v0, v1
+        yaw[:cut, a], yaw[cut:, a] = np.arctan2(v0[0], v0[1]), np.arctan2(v1[0], v1[1])
+    return vel, yaw
+
+
+def test_stage_matches_the_player_and_survives_despawns(content):
+    skeleton, clips, db = content
+    rng = np.random.default_rng(4)
+    n, steps, dt = 6, 150, 1 / 60
+    pos = rng.uniform(-5, 5, (n, 2))
+    head = rng.uniform(-np.pi, np.pi, n)
+    sim = Simulation()
+    mm = attach_motion_matching(sim, db, skeleton, clips)
+    ids = mm.spawn(n, positions=pos, headings=head)
+    other = sim.spawn_actor(skeleton, Tree(Clip("walk")), clips=clips)   # a tree actor in its own bank
+    ref = MatchingPlayer(db, n, positions=pos, yaws=head)
+    ref.state.timer[:] = 0.0
+    ref.force_search[:] = True
+    vel, yaw = _desires(rng, n, steps)
+    alive = list(range(n))
+    for i in range(steps):
+        for a in alive:
+            sim.field(int(ids[a]), "desired_velocity")[:] = vel[i, a]
+            sim.field(int(ids[a]), "desired_yaw")[...] = yaw[i, a]
+        ref.desired_velocity[:] = vel[i]
+        ref.desired_yaw[:] = yaw[i]
+        sim.step(dt)
+        ref.step(dt)
+        if i == 60:   # swap-remove: the last row moves into actor 1's slot
+            sim.despawn(int(ids[1]))
+            alive.remove(1)
+    moved = 0.0
+    for a in alive:
+        e = int(ids[a])
+        pose = sim.pose(e)
+        tr = sim.transform(e)
+        np.testing.assert_allclose(sim.actor(e).bank.local_rotations[sim.actor(e).index], ref.local_rotations[a],
+                                   atol=1e-6)
+        np.testing.assert_allclose([tr.position[0], tr.position[2]], ref.state.root_xz[a], atol=1e-9)
+        assert abs(tr.heading - ref.state.root_yaw[a]) < 1e-9
+        assert int(sim.field(e, "mm_frame")) == int(ref.frame[a])
+        moved += np.linalg.norm(ref.state.root_xz[a] - pos[a])
+        assert pose is not None
+    assert moved > 1.0                       # they travelled: the comparison is not of idle actors
+    # the tree actor still blends and moves by its own clip
+    tr = sim.transform(other)
+    assert np.linalg.norm([tr.position[0], tr.position[2]]) > 0.5
+
+
+def test_tree_actor_is_unaffected_by_the_stage(content):
+    skeleton, clips, db = content
+    a = Simulation()
+    attach_motion_matching(a, db, skeleton, clips).spawn(3)
+    ea = a.spawn_actor(skeleton, Tree(Clip("walk")), clips=clips)
+    b = Simulation()
+    eb = b.spawn_actor(skeleton, Tree(Clip("walk")), clips=clips)
+    for _ in range(40):
+        a.step(1 / 60)
+        b.step(1 / 60)
+    pa, pb = a.actor(ea), b.actor(eb)
+    np.testing.assert_array_equal(pa.bank.local_rotations[pa.index], pb.bank.local_rotations[pb.index])
+    np.testing.assert_array_equal(a.transform(ea).position, b.transform(eb).position)
+
+
+def test_footstep_batches_fire_for_walking_actors(content):
+    skeleton, clips, db = content
+    sim = Simulation()
+    mm = attach_motion_matching(sim, db, skeleton, clips)
+    ids = mm.spawn(4, positions=np.zeros((4, 2)))
+    got = {"mm_foot_down": 0, "mm_foot_up": 0}
+    sim.on_event("mm_foot_down", lambda b: got.__setitem__("mm_foot_down", got["mm_foot_down"] + len(b)))
+    sim.on_event("mm_foot_up", lambda b: got.__setitem__("mm_foot_up", got["mm_foot_up"] + len(b)))
+    for e in ids:
+        sim.field(int(e), "desired_velocity")[:] = (0.0, 1.4)
+    for _ in range(240):
+        sim.step(1 / 60)
+    # 4 s of walking: several steps per actor, each foot touching down and lifting
+    assert got["mm_foot_down"] >= 4 * 3 and got["mm_foot_up"] >= 4 * 3
+
+
+def test_wrong_skeleton_is_refused(content):
+    skeleton, clips, db = content
+    from loci_ecs.errors import LociValueError
+    other = db.__class__.__new__(db.__class__)
+    other.__dict__.update(db.__dict__)
+    other.bone_names = db.bone_names[:-1]
+    with pytest.raises(LociValueError, match="bones differ"):
+        attach_motion_matching(Simulation(), other, skeleton, clips)
