@@ -20,6 +20,7 @@ COMMANDS = {
     "montage": ("loci_ecs.demos.montage", "the seed's XML montage (procedural clips, or --clips DIR for the seed files)"),
     "prototype": ("loci_ecs.demos.prototype", "a keyboard-controlled character (WASD, Shift, Space to jump)"),
     "events": ("loci_ecs.demos.events", "the minimal anim-event subscriber"),
+    "mm": ("loci_ecs.demos.mm", "motion matching tools: 'mm build DIR -o db.npz' builds a database from BVH files"),
 }
 
 
