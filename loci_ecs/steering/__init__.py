@@ -22,13 +22,17 @@ RVO2 library (https://gamma.cs.unc.edu/RVO2/, Apache-2.0; ``Agent.cpp``). Each f
 Everything is batched over arrays whose first axis is the agent, with caller-owned outputs;
 serial kernels are the deterministic default, ``*_parallel`` variants spread rows over numba
 threads with identical results. :class:`CrowdSteering` bundles one frame; ``scenarios`` holds
-standard scenes and a plain stepping helper for tests and reports.
+standard scenes and a plain stepping helper for tests and reports; ``locomotion`` turns a chosen
+velocity into anim-tree parameters and reconciles root motion with it (the ECS systems in
+``loci_ecs.systems.steering`` call it).
 """
 
 from __future__ import annotations
 
 from loci_ecs.steering.crowd import CrowdSteering
 from loci_ecs.steering.goals import FlowField, Goals, flow_towards, no_flow, preferred_velocity, sample_flow
+from loci_ecs.steering.locomotion import (LocomotionTable, ReconcileParams, follow_velocity, locomotion_table,
+                                        measured_clip_motion, reconcile)
 from loci_ecs.steering.grid import (GridBuffers, Neighbours, brute_force_neighbours, build_grid, find_neighbours,
                                     new_grid, new_neighbours, query_neighbours, query_neighbours_parallel)
 from loci_ecs.steering.orca import (RVO_EPSILON, Agents, Obstacles, OrcaScratch, build_obstacles, compute_velocities,
@@ -37,7 +41,8 @@ from loci_ecs.steering.scenarios import (Scenario, SimulationResult, bottleneck,
                                          wander)
 
 __all__ = [
-    "Agents", "CrowdSteering", "FlowField", "Goals", "GridBuffers", "Neighbours", "Obstacles", "OrcaScratch",
+    "Agents", "CrowdSteering", "FlowField", "Goals", "GridBuffers", "LocomotionTable", "Neighbours", "Obstacles",
+    "OrcaScratch", "ReconcileParams", "follow_velocity", "locomotion_table", "measured_clip_motion", "reconcile",
     "RVO_EPSILON", "Scenario", "SimulationResult",
     "bottleneck", "brute_force_neighbours", "build_grid", "build_obstacles", "circle", "compute_velocities",
     "crossing", "find_neighbours", "flow_towards", "new_grid", "new_neighbours", "new_scratch", "no_flow",
