@@ -7,6 +7,11 @@ region. All five pipeline stages run (``sim.step``), so the figure is the whole 
 
 Reports, per N: median ms/frame, ns per joint (ms / (N * 31)), actors that fit in 16.7 ms, bytes of
 per-actor state; for 1 thread and for all cores (numba threads).
+
+The steering row, measured beside B1 in the same run (``--no-steering`` skips it): the crowd
+demo's tree (idle/walk/run blend space plus turn clips) on N actors wandering at 0.25 actors/m^2
+with :func:`loci_ecs.systems.steering.attach_steering`; it reports the whole frame and, timed
+apart, the steering system alone (gather + preferred velocities + neighbours + ORCA + scatter).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import time
 
 import numpy as np
 
-__all__ = ["build_b1", "measure", "add_arguments", "run"]
+__all__ = ["build_b1", "measure", "build_steered", "measure_steering", "add_arguments", "run"]
 
 FRAME_BUDGET_MS = 1000.0 / 60.0
 
@@ -85,17 +90,72 @@ def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
     return result
 
 
+def build_steered(n_actors: int, seed: int = 0):
+    """A Simulation of ``n_actors`` steered crowd actors on the wander scene, and its Steering."""
+    from loci_ecs.demos.crowd import crowd_tree
+    from loci_ecs.procedural import humanoid, locomotion_clips
+    from loci_ecs.steering import wander
+    from loci_ecs.systems.simulation import Simulation
+    from loci_ecs.systems.steering import attach_steering
+
+    skel = humanoid()
+    clips = locomotion_clips(skel)
+    sc = wander(n_actors, seed=seed)
+    sim = Simulation()
+    sim.add_clips(skel, clips)
+    steering = attach_steering(sim)
+    rng = np.random.default_rng(seed)
+    heading = np.arctan2(sc.goal[:, 0] - sc.position[:, 0], sc.goal[:, 1] - sc.position[:, 1])
+    sim.spawn_actors(skel, crowd_tree(), n_actors, positions=sc.position, headings=heading,
+                     params={"speed": 0.0, "phase": rng.uniform(0, clips["walk"].duration, n_actors)},
+                     fields={"steer_goal": sc.goal})
+    return sim, steering
+
+
+def measure_steering(n_actors: int, frames: int, threads: int, warmup: int = 30) -> dict:
+    from loci_ecs.threads import set_threads
+
+    set_threads(threads)
+    sim, steering = build_steered(n_actors)
+    dt = 1.0 / 60.0
+    for _ in range(warmup):
+        sim.step(dt)
+    frame = np.empty(frames)
+    system = np.empty(frames)
+    for k in range(frames):
+        t0 = time.perf_counter()
+        sim.step(dt)
+        t1 = time.perf_counter()
+        steering.steering.process(dt)  # the same solve again, timed on its own
+        t2 = time.perf_counter()
+        frame[k] = t1 - t0
+        system[k] = t2 - t1
+    result = {
+        "actors": n_actors,
+        "threads": set_threads(threads),
+        "frames": frames,
+        "frame_ms": float(np.median(frame) * 1e3),
+        "steering_ms": float(np.median(system) * 1e3),
+        "correction_mean_mm": steering.corrections.mean_mm,
+        "correction_max_mm": steering.corrections.max_mm,
+    }
+    sim.close()
+    return result
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--actors", type=int, nargs="+", default=[1000, 10000, 100000], help="crowd sizes (default: 1k 10k 100k)")
     p.add_argument("--frames", type=int, default=60, help="timed frames per run (median is reported)")
     p.add_argument("--threads", type=int, nargs="+", default=None,
                    help="numba thread counts to run (default: 1 and all cores)")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of a table")
+    p.add_argument("--no-steering", action="store_true", help="skip the steered-crowd row")
 
 
 def run(args: argparse.Namespace) -> int:
     threads = args.threads or sorted({1, os.cpu_count() or 1})
     rows = []
+    steer_rows = []
     for n in args.actors:
         if n < 1:
             print("--actors must be positive", file=sys.stderr)
@@ -106,12 +166,21 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 r = rows[-1]
                 print(f"  measured N={n} threads={r['threads']}: {r['median_ms']:.2f} ms", file=sys.stderr)
+            if not args.no_steering:
+                steer_rows.append(measure_steering(n, frames, th))
     if args.json:
-        print(json.dumps({"benchmark": "B1", "joints": 31, "dt": 1 / 60, "results": rows}, indent=2))
+        print(json.dumps({"benchmark": "B1", "joints": 31, "dt": 1 / 60, "results": rows, "steering": steer_rows},
+                         indent=2))
         return 0
     print("B1 crowd frame (all five stages via Simulation.step; median over timed frames)")
     print(f"{'actors':>8} {'threads':>7} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8}")
     for r in rows:
         print(f"{r['actors']:>8} {r['threads']:>7} {r['median_ms']:>9.2f} {r['ns_per_joint']:>9.1f} "
               f"{r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8}")
+    if steer_rows:
+        print("Steered crowd (crowd tree + attach_steering, wander at 0.25 /m^2; same run)")
+        print(f"{'actors':>8} {'threads':>7} {'frame ms':>9} {'steer ms':>9} {'corr mean mm':>13} {'corr max mm':>12}")
+        for r in steer_rows:
+            print(f"{r['actors']:>8} {r['threads']:>7} {r['frame_ms']:>9.2f} {r['steering_ms']:>9.2f} "
+                  f"{r['correction_mean_mm']:>13.3f} {r['correction_max_mm']:>12.3f}")
     return 0

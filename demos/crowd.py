@@ -1,7 +1,7 @@
-"""Crowd demo: N procedural humanoids wander a plane, blending idle/walk/run by speed and
-turning with root motion; footstep events drive a counter.
+"""Crowd demo: N procedural humanoids steer through a scene with ORCA, blending idle/walk/run by
+speed and turning with root motion; footstep events drive a counter.
 
-``loci-ecs crowd --actors N --seconds S`` runs it. It renders in a window when a display exists,
+``loci-ecs crowd --actors N --seconds S [--scenario wander|circle|crossing|bottleneck]`` runs it. It renders in a window when a display exists,
 headless through EGL otherwise (``--headless`` / ``--window`` force either; ``--no-render`` only
 simulates), writes ``--out`` PNGs when headless, and prints a per-frame timing summary.
 Pass ``--clips DIR`` to use a folder of BVH clips instead (see README).
@@ -20,7 +20,7 @@ import numpy as np
 from loci_ecs.demos.options import add_render_options, headless_choice
 from loci_ecs.demos.sound import beeper
 
-__all__ = ["Crowd", "build_crowd", "add_arguments", "run"]
+__all__ = ["SCENARIOS", "Crowd", "build_crowd", "add_arguments", "run"]
 
 GAITS = (0.0, 1.0, 2.0)  # the "speed" parameter's blend-space points: idle, walk, run
 
@@ -36,34 +36,74 @@ def crowd_tree():
                 params={"speed": 1.0, "phase": 0.0, "turn": (1.0, 0.0, 0.0)})
 
 
+SCENARIOS = ("wander", "circle", "crossing", "bottleneck")
+
+
 class Crowd:
-    """The crowd's simulation plus its wandering behaviour (vectorised over the bank)."""
+    """The crowd's simulation with ORCA steering (:func:`loci_ecs.systems.steering.attach_steering`).
+
+    scenario : "wander" (random goals, redrawn on arrival), "circle" (everyone to the antipode),
+    "crossing" (two blocks crossing at right angles) or "bottleneck" (a doorway in a wall).
+    Lengths and speeds are scaled by the clips' size (``content.scale``), so BVH folders in
+    centimetres steer the same crowd.
+    """
 
     def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None, clips_dir=None,
-                 sound: bool = False):
+                 sound: bool = False, scenario: str = "wander"):
+        from loci_ecs import steering as st
         from loci_ecs.demos.content import locomotion
         from loci_ecs.systems.simulation import Simulation
+        from loci_ecs.systems.steering import Gaits, attach_steering
 
+        if scenario not in SCENARIOS:
+            raise ValueError(f"Unknown scenario {scenario!r}; pick one of {list(SCENARIOS)}.")
         self.rng = np.random.default_rng(seed)
         content = locomotion(clips_dir)
         self.skeleton = content.skeleton
         self.clips = content.clips
         self.sources = content.sources
+        self.scenario_name = scenario
+        k = self.scale = float(content.scale)
+        if scenario == "circle":
+            sc = st.circle(n_actors)
+            sc.position = sc.position + self.rng.uniform(-0.05, 0.05, sc.position.shape)  # break the symmetry
+        elif scenario == "crossing":
+            sc = st.crossing(max(1, n_actors // 2), spacing=1.5, seed=seed)
+        elif scenario == "bottleneck":
+            sc = st.bottleneck(n_actors, seed=seed)
+        else:
+            sc = st.wander(n_actors, density=0.15, seed=seed)
+            sc.pref_speed = self.rng.uniform(0.9, 1.5, sc.n)
+        self.scenario = sc
+        flow = None
+        if sc.flow is not None:
+            flow = st.FlowField(sc.flow.origin * k, sc.flow.cell_size * k, sc.flow.direction)
         self.sim = Simulation()
         self.sim.add_clips(self.skeleton, self.clips)
-        tree = crowd_tree()
-        self.radius = radius or max(4.0, 0.9 * np.sqrt(n_actors)) * content.scale
+        self.steering = attach_steering(
+            self.sim, obstacles=[np.asarray(p) * k for p in sc.obstacles], flow=flow,
+            gaits=Gaits(min_speed=0.05 * k), radius=float(sc.radius[0]) * k, neighbour_dist=sc.neighbour_dist * k,
+            k=sc.k, margin=0.05 * k, max_correction_speed=0.05 * k, max_lag=0.15 * k)
+        self.sim.add_field("arrived_at", (), np.float64, default=np.nan)
+        self.sim.add_field("gate_side", (), np.float64, default=-1.0)
+        self.radius = radius or float(np.abs(sc.position).max()) * k
+        position = sc.position * k
+        goal = sc.goal * k
+        heading = np.arctan2(goal[:, 0] - position[:, 0], goal[:, 1] - position[:, 1])
+        fields = {"steer_goal": goal, "steer_pref_speed": sc.pref_speed * k, "steer_max_speed": sc.max_speed * k,
+                  "steer_radius": sc.radius * k}
+        if sc.gate is not None:
+            gx, gz, nx, nz = sc.gate
+            fields["gate_side"] = np.sign((sc.position[:, 0] - gx) * nx + (sc.position[:, 1] - gz) * nz)
         dur = self.clips["walk"].duration
-        r = self.radius * np.sqrt(self.rng.uniform(size=n_actors))
-        a = self.rng.uniform(-np.pi, np.pi, n_actors)
-        self.sim.spawn_actors(self.skeleton, tree, n_actors, positions=np.stack([r * np.cos(a), r * np.sin(a)], 1),
-                              headings=self.rng.uniform(-np.pi, np.pi, n_actors),
-                              params={"speed": self.rng.uniform(0.0, 2.0, n_actors),
-                                      "phase": self.rng.uniform(0, dur, n_actors)})
+        self.sim.spawn_actors(self.skeleton, crowd_tree(), sc.n, positions=position, headings=heading,
+                              params={"speed": 0.0, "phase": self.rng.uniform(0, dur, sc.n)}, fields=fields)
         self.footsteps = 0
+        self.goals_reached = 0
+        self.gate_times: list[float] = []
+        self.completed_at: float | None = None
         self.beep = beeper() if sound else None
         self.sim.on_event("foot_down", self._on_footstep)
-        self._next_change = np.zeros(0)
         self.time = 0.0
 
     def _on_footstep(self, batch) -> None:
@@ -71,40 +111,64 @@ class Crowd:
         if self.beep is not None and len(batch):
             self.beep("foot_down")  # one tick per step (frame), not one per foot: crowds are loud
 
-    def steer(self, dt: float) -> None:
-        """Every few seconds an actor picks a new speed and turn; actors far out turn back home."""
+    def _after_step(self) -> None:
+        """Arrivals, wander goals redrawn, gate crossings (vectorised over each bank)."""
+        sc = self.scenario
+        k = self.scale
+        done = True
         for bank in self.sim.banks:
             n = bank.n
-            if self._next_change.size != n:
-                self._next_change = self.rng.uniform(0, 4, n)
-            self._next_change -= dt
-            due = np.nonzero(self._next_change <= 0)[0]
-            params = bank.state.params
-            if due.size:
-                params[due, bank.template.param_slice("speed")] = self.rng.choice(
-                    [0.0, 0.7, 1.0, 1.0, 1.5, 2.0], size=(due.size, 1))
-                self._next_change[due] = self.rng.uniform(2, 6, due.size)
-                x = self.rng.uniform(-1, 1, due.size) * (self.rng.uniform(size=due.size) < 0.6)
-                params[due, bank.template.param_slice("turn")] = np.stack(
-                    [1 - np.abs(x), np.maximum(x, 0), np.maximum(-x, 0)], 1)
-            # homing: actors outside the radius turn towards the centre
-            pos = bank.position[:n]
-            far = np.nonzero(pos[:, 0] ** 2 + pos[:, 2] ** 2 > self.radius**2)[0]
-            if far.size:
-                want = np.arctan2(-pos[far, 0], -pos[far, 2])
-                err = (want - bank.heading[far] + np.pi) % (2 * np.pi) - np.pi
-                x = np.clip(err, -1, 1)
-                params[far, bank.template.param_slice("turn")] = np.stack(
-                    [1 - np.abs(x), np.maximum(x, 0), np.maximum(-x, 0)], 1)
+            xz = bank.position[:n][:, [0, 2]]
+            goal = bank.field("steer_goal")
+            close = np.sum((xz - goal) ** 2, axis=1) < (bank.field("steer_radius")) ** 2
+            arrived = bank.field("arrived_at")
+            arrived[close & np.isnan(arrived)] = self.time
+            if sc.wander_box is not None and close.any():
+                self.goals_reached += int(close.sum())
+                x0, z0, x1, z1 = (v * k for v in sc.wander_box)
+                goal[close] = self.rng.uniform((x0, z0), (x1, z1), (int(close.sum()), 2))
+            done = done and not np.isnan(arrived).any()
+            if sc.gate is not None:
+                gx, gz, nx, nz = sc.gate
+                side = np.sign((xz[:, 0] - gx * k) * nx + (xz[:, 1] - gz * k) * nz)
+                crossed = (bank.field("gate_side") < 0) & (side >= 0)
+                self.gate_times.extend([self.time] * int(crossed.sum()))
+                bank.field("gate_side")[:] = np.where(side >= 0, 1.0, -1.0)
+        if done and sc.wander_box is None and self.completed_at is None:
+            self.completed_at = self.time
 
     def step(self, dt: float) -> None:
-        self.steer(dt)
         self.sim.step(dt)
         self.time += dt
+        self._after_step()
+
+    def report(self) -> list[str]:
+        """Time to complete / throughput and reconciliation, as lines to print."""
+        lines = []
+        n = self.sim.n_actors
+        if self.scenario.wander_box is not None:
+            rate = 60.0 * self.goals_reached / self.time if self.time else 0.0
+            lines.append(f"  wander: {self.goals_reached} goals reached in {self.time:.1f} s ({rate:.1f} per minute)")
+        elif self.completed_at is not None:
+            lines.append(f"  {self.scenario_name}: all {n} actors arrived after {self.completed_at:.2f} s")
+        else:
+            arrived = sum(int(np.count_nonzero(~np.isnan(b.field("arrived_at")))) for b in self.sim.banks)
+            lines.append(f"  {self.scenario_name}: {arrived} of {n} actors arrived within {self.time:.2f} s")
+        if self.scenario.gate is not None:
+            g = np.asarray(self.gate_times)
+            if g.size >= 2:
+                lines.append(f"  doorway: {g.size} passed, {(g.size - 1) / (g[-1] - g[0]):.2f} per second "
+                             f"(first {g[0]:.1f} s, last {g[-1]:.1f} s)")
+            else:
+                lines.append(f"  doorway: {g.size} passed")
+        c = self.steering.corrections
+        lines.append(f"  reconciliation: mean {c.mean_mm:.3f} mm, max {c.max_mm:.3f} mm per actor per frame "
+                     f"(bound {1e3 * self.steering.reconcile.params.values[1] / 60:.3f} mm at 60 fps)")
+        return lines
 
 
-def build_crowd(n_actors: int, seed: int = 0, clips_dir=None, sound: bool = False) -> Crowd:
-    return Crowd(n_actors, seed, clips_dir=clips_dir, sound=sound)
+def build_crowd(n_actors: int, seed: int = 0, clips_dir=None, sound: bool = False, scenario: str = "wander") -> Crowd:
+    return Crowd(n_actors, seed, clips_dir=clips_dir, sound=sound, scenario=scenario)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -112,6 +176,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds (default 10)")
     p.add_argument("--fps", type=float, default=60.0, help="simulation rate (default 60)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", choices=SCENARIOS, default="wander",
+                   help="wander (default): random goals; circle: to the antipode; crossing: two blocks; "
+                        "bottleneck: a doorway")
     p.add_argument("--clips", type=Path, default=None,
                    help="folder of BVH clips (idle/walk/run/turn by file name) instead of the procedural set")
     add_render_options(p, "crowd")
@@ -127,6 +194,8 @@ def _summary(frame_ms: list[float], crowd: Crowd, label: str) -> None:
     if a.size:
         print(f"  frame ms: median {np.median(a):.3f}  p90 {np.percentile(a, 90):.3f}  max {a.max():.3f}")
     print(f"  footsteps: {crowd.footsteps}")
+    for line in crowd.report():
+        print(line)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -134,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
         print("crowd: --actors, --seconds and --fps must be positive", file=sys.stderr)
         return 2
     try:
-        crowd = build_crowd(args.actors, args.seed, args.clips, sound=args.sound)
+        crowd = build_crowd(args.actors, args.seed, args.clips, sound=args.sound, scenario=args.scenario)
     except (FileNotFoundError, ValueError) as err:
         print(f"crowd: {err}", file=sys.stderr)
         return 1
