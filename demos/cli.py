@@ -30,6 +30,11 @@ def main(argv: list[str] | None = None) -> int:
     for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] in (["--version"], ["-V"]):
+        from loci_ecs import __version__
+
+        print(f"loci-ecs {__version__}")
+        return 0
     if not argv or argv[0] not in COMMANDS:
         args = parser.parse_args(argv)  # prints help / errors for unknown commands
         parser.print_help()

@@ -57,3 +57,10 @@ def test_crowd_falls_back_to_simulation_when_no_renderer_starts(monkeypatch, cap
     captured = capsys.readouterr()
     assert "simulating only" in captured.err and "footsteps:" in captured.out
     assert main(["crowd", "--actors", "5", "--seconds", "0.5", "--headless"]) == 1  # forced: an error
+
+
+def test_version(capsys):
+    from loci_ecs import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"loci-ecs {__version__}"
