@@ -1,13 +1,13 @@
 """Writing what the renderer drew: PNG screenshots, numbered PNG sequences, and MP4/GIF.
 
 PNG goes through Pillow when it is installed, else pyglet's own image codecs. A sequence can also
-be encoded: ``.mp4`` with ``ffmpeg`` on PATH (preferred) or imageio with its ffmpeg plugin, and
+be encoded: ``.mp4`` with ``ffmpeg`` (on PATH, else the binary shipped by imageio-ffmpeg), and
 ``.gif`` with Pillow. :func:`encoders` says which of these this machine has.
 """
 
 from __future__ import annotations
 
-from loci_ecs.errors import LociValueError
+from loci_ecs.errors import LociRuntimeError, LociValueError
 import importlib.util
 import shutil
 import subprocess
@@ -50,13 +50,26 @@ def frame_path(pattern: str, index: int) -> Path:
     raise LociValueError(f"Expected a numbered pattern like 'frame_%05d.png' or 'frame_{{:05d}}.png', got {pattern!r}.")
 
 
+def ffmpeg_exe() -> str | None:
+    """The ffmpeg to run: the one on PATH, else the binary the imageio-ffmpeg package ships (a
+    dependency, so MP4 works on a fresh machine), else None."""
+    found = shutil.which("ffmpeg")
+    if found:
+        return found
+    if importlib.util.find_spec("imageio_ffmpeg"):
+        try:
+            import imageio_ffmpeg
+
+            return imageio_ffmpeg.get_ffmpeg_exe()
+        except (RuntimeError, OSError):
+            return None
+    return None
+
+
 def encoders() -> dict[str, str | None]:
-    """Which encoder serves each container here: {'mp4': 'ffmpeg'|'imageio'|None, 'gif': 'pillow'|None}."""
-    mp4 = "ffmpeg" if shutil.which("ffmpeg") else None
-    if mp4 is None and importlib.util.find_spec("imageio") and importlib.util.find_spec("imageio_ffmpeg"):
-        mp4 = "imageio"
+    """Which encoder serves each container here: {'mp4': ffmpeg path | None, 'gif': 'pillow' | None}."""
     gif = "pillow" if importlib.util.find_spec("PIL") else None
-    return {"mp4": mp4, "gif": gif}
+    return {"mp4": ffmpeg_exe(), "gif": gif}
 
 
 def encode_video(frames: Sequence[Path], path, fps: float = 30.0) -> Path:
@@ -67,7 +80,7 @@ def encode_video(frames: Sequence[Path], path, fps: float = 30.0) -> Path:
     if kind not in have:
         raise LociValueError(f"Expected a .mp4 or .gif output, got {path.name!r}.")
     if have[kind] is None:
-        need = "ffmpeg on PATH or imageio + imageio-ffmpeg" if kind == "mp4" else "Pillow"
+        need = "ffmpeg on PATH or the imageio-ffmpeg package" if kind == "mp4" else "Pillow"
         raise LociValueError(f"Cannot write {path.name}: no {kind} encoder ({need}) is installed.")
     path.parent.mkdir(parents=True, exist_ok=True)
     if have[kind] == "pillow":
@@ -75,19 +88,15 @@ def encode_video(frames: Sequence[Path], path, fps: float = 30.0) -> Path:
 
         images = [Image.open(f).convert("RGB") for f in frames]
         images[0].save(path, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
-    elif have[kind] == "ffmpeg":
+    else:
         listing = path.with_suffix(".frames.txt")
         listing.write_text("".join(f"file '{Path(f).resolve()}'\nduration {1.0 / fps}\n" for f in frames))
-        subprocess.run(["ffmpeg", "-y", "-loglevel", "error", "-f", "concat", "-safe", "0", "-i", str(listing),
-                        "-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-r", str(fps), str(path)],
-                       check=True)
+        done = subprocess.run([have[kind], "-y", "-loglevel", "error", "-f", "concat", "-safe", "0", "-i", str(listing),
+                               "-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-r", str(fps),
+                               str(path)], capture_output=True, text=True)
         listing.unlink()
-    else:
-        import imageio.v2 as imageio
-
-        with imageio.get_writer(path, fps=fps) as writer:
-            for f in frames:
-                writer.append_data(imageio.imread(f))
+        if done.returncode != 0:
+            raise LociRuntimeError(f"ffmpeg could not write {path}: {done.stderr.strip()[-500:]}")
     return path
 
 
