@@ -24,6 +24,10 @@ COMMANDS = {
 }
 
 
+# commands that step a Simulation: their first frame would otherwise stall silently on a cold cache
+WARM_UP = {"play", "crowd", "script", "montage", "prototype", "events"}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="loci-ecs", description="Human-figure animation as an ECS.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -40,6 +44,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     module = importlib.import_module(COMMANDS[argv[0]][0])
+    if argv[0] in WARM_UP and not any(a in ("-h", "--help") for a in argv[1:]):
+        from loci_ecs.systems.warmup import warm_up
+
+        warm_up()  # says "compiling kernels (first run only)" when numba's cache is cold
     sub_parser = argparse.ArgumentParser(prog=f"loci-ecs {argv[0]}", description=COMMANDS[argv[0]][1])
     module.add_arguments(sub_parser)
     args = sub_parser.parse_args(argv[1:])
