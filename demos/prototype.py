@@ -148,13 +148,16 @@ def _install_keys(proto: Prototype):
                         proto.keys.discard("W")
                 return None
 
-        renderer.window.push_handlers(Keys())
+        # pyglet holds pushed handlers weakly: keep the object alive as long as the prototype
+        proto.key_handler = Keys()
+        renderer.window.push_handlers(proto.key_handler)
 
     return setup
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seconds", type=float, default=6.0, help="headless: seconds of the scripted run")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="seconds to run (default: headless 6 s of the scripted run; a window until closed)")
     p.add_argument("--fps", type=float, default=30.0)
     add_render_options(p, "prototype")
     p.add_argument("--sound", action="store_true", help="beep on events when audio is available")
@@ -164,7 +167,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     proto = Prototype(sound=args.sound, verbose=not args.quiet)
     dt = 1.0 / args.fps
-    frames = max(1, int(round(args.seconds * args.fps)))
+    frames = max(1, int(round((6.0 if args.seconds is None else args.seconds) * args.fps)))
     if args.no_render:
         for _ in range(frames):
             proto.scripted_step(dt)
@@ -174,8 +177,11 @@ def run(args: argparse.Namespace) -> int:
 
     window = args.window or (not args.headless and display_available())
     step = proto.step if window else proto.scripted_step
+    if window and args.seconds is None:
+        frames = 0  # until the window is closed
     return run_scene(proto.sim, step=step, frames=frames, dt=dt, headless=not window, out_dir=args.out,
-                     every=args.every, title="prototype", follow=0, setup=_install_keys(proto) if window else None)
+                     every=args.every, title="prototype", follow=0, setup=_install_keys(proto) if window else None,
+                     controls="W walk, Shift+W run, A/D turn, S stop, Space jump")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -47,14 +47,23 @@ class RenderSystem(esper.Processor):
     """Submit all banks of ``sim`` (anything with a ``banks`` iterable) and draw, once per process().
 
     frame_on_first : aim the camera at the actors the first time there are any.
+    keep_in_view : afterwards, whenever a corner of the actors' bounds leaves the picture (or comes
+        within ``KEEP_MARGIN`` of its edge), ease the camera towards a framing of them again, so
+        actors that walk away stay in shot. Off while the camera follows one actor.
     """
 
-    def __init__(self, renderer: Renderer, sim: Any, frame_on_first: bool = True, zoom: float = 1.0):
+    KEEP_MARGIN = 0.04   # fraction of the picture kept clear at each edge
+    KEEP_RATE = 0.2      # fraction of the way to the new framing taken per frame
+
+    def __init__(self, renderer: Renderer, sim: Any, frame_on_first: bool = True, zoom: float = 1.0,
+                 keep_in_view: bool = True):
         super().__init__()
         self.renderer = renderer
         self.sim = sim
         self.frame_on_first = bool(frame_on_first)
         self.zoom = float(zoom)  # applied after the first framing (<1 moves in)
+        self.keep_in_view = bool(keep_in_view)
+        self.following = False   # set by run_scene / the viewer while the camera tracks an actor
         self._framed = False
 
     def process(self, *args: Any, **kwargs: Any) -> None:
@@ -64,7 +73,30 @@ class RenderSystem(esper.Processor):
             if self.zoom != 1.0:
                 self.renderer.camera.zoom(self.zoom)
             self._framed = True
+        elif n and self.keep_in_view and self._framed and not self.following:
+            self._keep_actors_in_view()
         self.renderer.draw()
+
+    def _keep_actors_in_view(self) -> None:
+        r = self.renderer
+        bounds = r.scene_bounds()
+        if bounds is None:
+            return
+        lo, hi = bounds
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        w, h = r.size
+        cam = r.camera
+        xy, _ = project_points(corners, cam.view_matrix(), cam.projection_matrix(w / max(h, 1)), w, h)
+        m = self.KEEP_MARGIN
+        inside = np.all((xy[:, 0] >= m * w) & (xy[:, 0] <= (1 - m) * w) & (xy[:, 1] >= m * h) & (xy[:, 1] <= (1 - m) * h))
+        if inside:
+            return
+        goal = OrbitCamera(target=cam.target, yaw=cam.yaw, pitch=cam.pitch, distance=cam.distance, fov_y=cam.fov_y,
+                           near=cam.near, far=cam.far)
+        goal.frame(lo, hi, aspect=w / max(h, 1))
+        k = self.KEEP_RATE
+        cam.target = cam.target + k * (goal.target - cam.target)
+        cam.zoom((cam.distance + k * (goal.distance - cam.distance)) / cam.distance)
 
 
 def actor_root(banks: Any, actor: int) -> np.ndarray | None:
@@ -82,15 +114,17 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
               size: tuple[int, int] = (1280, 720), title: str = "loci-ecs",
               on_finish: Callable[[list[float]], None] | None = None, follow: int | None = None,
               setup: Callable[[Renderer], None] | None = None, zoom: float = 1.0,
-              window_frames: int | None = None, **renderer_options: Any) -> int:
+              window_frames: int | None = None, controls: str | None = None, **renderer_options: Any) -> int:
     """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
     headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
     one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
     ``on_finish`` gets the per-frame step+draw times in ms. ``follow``: the camera tracks that live
     actor (counted across banks) from the start. ``setup(renderer)`` runs once the renderer (and, in
     window mode, the viewer with its key handlers) exists, e.g. to push a demo's own key handlers.
-    ``zoom`` scales the camera distance after the first automatic framing. ``window_frames``: in
-    window mode, close after that many frames (None: when the user closes the window).
+    ``zoom`` scales the camera distance after the first automatic framing. In window mode the window
+    closes after ``frames * dt`` simulated seconds (when ``frames > 0``), after ``window_frames``
+    frames, or when the user closes it; ``controls`` adds a demo's own keys to the printed and
+    on-screen help. Ctrl-C ends either mode early and still reports (``on_finish``).
     Returns a process exit code.
     """
     mode = "auto" if headless is None else ("headless" if headless else "window")
@@ -100,17 +134,25 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
         print(f"{title}: {err}", file=sys.stderr)
         return 1
     step = step or sim.step
-    sim.add_system(RenderSystem(renderer, sim, zoom=zoom), at="render")
+    render_system = RenderSystem(renderer, sim, zoom=zoom)
+    render_system.following = follow is not None
+    sim.add_system(render_system, at="render")
     frame_ms: list[float] = []
     try:
         if renderer.mode == "window":
-            def timed(_: float) -> None:
+            viewer = Viewer(renderer, None, follow=lambda a: actor_root(sim.banks, a), fixed_dt=dt,
+                            controls=controls)
+            viewer.follow_actor = follow
+
+            def timed(_: float) -> None:  # every shown frame advances the scene by the fixed dt
+                render_system.following = viewer.follow_actor is not None
                 t0 = time.perf_counter()
                 step(dt)
                 frame_ms.append((time.perf_counter() - t0) * 1e3)
+                if 0 < frames <= len(frame_ms):  # --seconds reached
+                    viewer.stop()
 
-            viewer = Viewer(renderer, timed, follow=lambda a: actor_root(sim.banks, a), fixed_dt=dt)
-            viewer.follow_actor = follow
+            viewer.step = timed
             if setup is not None:
                 setup(renderer)
             viewer.run(max_frames=window_frames)
@@ -140,6 +182,8 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
                 if frames >= 30 and ((i + 1) % shown == 0 or last):
                     print(f"{title}: {i + 1}/{frames} frames", file=sys.stderr, flush=True)
             print(f"{title}: wrote PNG frames to {out}/", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"{title}: interrupted", file=sys.stderr)
     finally:
         renderer.close()
     if on_finish is not None:

@@ -14,7 +14,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["Viewer"]
+__all__ = ["Viewer", "CONTROLS"]
+
+CONTROLS = ("mouse: left-drag orbit, right/shift-drag pan, wheel zoom | keys: F follow, Space pause, "
+            ". step, R re-frame, J joints, M reflection, Esc quit")
 
 
 class Viewer:
@@ -28,7 +31,7 @@ class Viewer:
 
     def __init__(self, renderer: Any, step: Callable[[float], None] | None = None,
                  follow: Callable[[int], np.ndarray | None] | None = None, fixed_dt: float = 1 / 60,
-                 fixed: bool = False):
+                 fixed: bool = False, controls: str | None = None):
         if renderer.mode != "window":
             raise LociValueError(f"Expected a renderer in window mode, got mode {renderer.mode!r}.")
         self.renderer = renderer
@@ -44,6 +47,10 @@ class Viewer:
         self._quit = False
         pyglet = renderer.pyglet
         self._hud = pyglet.text.Label("", x=8, y=8, anchor_y="bottom", font_size=11, color=(255, 255, 255, 230))
+        self.controls = CONTROLS if controls is None else f"{controls} | {CONTROLS}"
+        self._help = pyglet.text.Label(self.controls, x=8, y=renderer.window.height - 8, anchor_y="top", font_size=10,
+                                       color=(230, 230, 230, 200))
+        self.sim_seconds = 0.0  # simulated time stepped so far
         self._install_handlers()
 
     def _install_handlers(self) -> None:
@@ -95,10 +102,16 @@ class Viewer:
         self._hud.text = (f"{self._fps:5.1f} fps | actors {s.actors} | instances {s.instances} | "
                           f"draw calls {s.draw_calls} | frame {self._sim_ms:5.2f} ms | {state} | follow {follow}")
 
-    def run(self, max_frames: int | None = None) -> int:
-        """Loop until the window closes (or ``max_frames``); returns the number of frames shown."""
+    def stop(self) -> None:
+        """End :meth:`run` after the current frame."""
+        self._quit = True
+
+    def run(self, max_frames: int | None = None, max_seconds: float | None = None) -> int:
+        """Loop until the window closes, Esc, ``max_frames`` frames or ``max_seconds`` of simulated
+        time; returns the number of frames shown. Prints the controls first."""
         r = self.renderer
         window = r.window
+        print(f"controls: {self.controls}", flush=True)
         last = time.perf_counter()
         frames = 0
         smooth = None
@@ -114,7 +127,9 @@ class Viewer:
             before = r.frames_drawn
             if self.step is not None and (not self.paused or self._step_once):
                 t0 = time.perf_counter()
-                self.step(self.fixed_dt if (self.fixed or self._step_once) else min(dt, 0.1))
+                step_dt = self.fixed_dt if (self.fixed or self._step_once) else min(dt, 0.1)
+                self.step(step_dt)
+                self.sim_seconds += step_dt
                 self._sim_ms = (time.perf_counter() - t0) * 1000.0
                 self._step_once = False
             if self.follow_actor is not None and self.follow_fn is not None:
@@ -126,9 +141,15 @@ class Viewer:
                 r.draw()
             self._update_hud()
             self._hud.draw()
+            self._help.y = window.height - 8
+            self._help.draw()
             window.flip()
             frames += 1
+            if self._quit:
+                break
             if max_frames is not None and frames >= max_frames:
+                break
+            if max_seconds is not None and self.sim_seconds >= max_seconds:
                 break
         r.close()
         return frames
