@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from loci_ecs.components.bank import ActorBank, FieldSpec, ParamViews, Row, StaleHandleError
+from loci_ecs.components.bank import BONES, ActorBank, FieldSpec, ParamViews, Row, StaleHandleError
 
-__all__ = ["ActorBank", "FieldSpec", "ParamViews", "Row", "StaleHandleError", "Actor", "Pose", "Velocity", "AnimTree", "Transform"]
+__all__ = ["ActorBank", "BONES", "FieldSpec", "ParamViews", "Row", "StaleHandleError", "Actor", "Pose", "Velocity", "AnimTree", "Transform"]
 
 
 class _Handle:

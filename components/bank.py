@@ -19,7 +19,7 @@ Per-actor arrays (first axis = row, capacity ``cap``; B = bones, L = leaves):
 
 User fields (``Simulation.add_field``) live in ``bank.fields[name]``, shape (cap, *field.shape):
 they grow and swap-remove with every other row array, and ``bank.field(name)`` is the live view
-``[:n]``. Parameters have the same batched access: ``bank.params["speed"]`` is the view (n,) (or
+``[:n]``. A per-bone field (shape naming :data:`BONES`) has this bank's bone count there. Parameters have the same batched access: ``bank.params["speed"]`` is the view (n,) (or
 (n, width) for a vector parameter) into the anim-tree state.
 """
 
@@ -33,7 +33,7 @@ from loci_ecs.errors import LociKeyError, LociLookupError, LociValueError
 from loci_ecs.events import MarkerTable
 from loci_ecs.rootmotion import RootTracks
 
-__all__ = ["ActorBank", "FieldSpec", "ParamViews", "Row", "StaleHandleError"]
+__all__ = ["ActorBank", "BONES", "FieldSpec", "ParamViews", "Row", "StaleHandleError"]
 
 # name -> (per-row shape as a function of (n_bones,), dtype)
 _FIELDS: dict[str, tuple[Any, Any]] = {
@@ -53,35 +53,56 @@ _FIELDS: dict[str, tuple[Any, Any]] = {
 }
 
 
+BONES = "bones"
+"""Stands for the bank's bone count in a field shape: ``sim.add_field("palette", (BONES, 3, 4))``."""
+
+
 class FieldSpec:
-    """A per-actor user field: its name, per-actor shape, dtype and the value new actors start with."""
+    """A per-actor user field: its name, per-actor shape, dtype and the value new actors start with.
+
+    ``shape`` may name the bank's bone count with :data:`BONES` (a *per-bone* field, e.g. a
+    skinning palette): each bank resolves it with :meth:`shape_for`, so banks of different
+    skeletons hold arrays of their own size. ``default`` is then given for one bone (it
+    broadcasts along the bones axis).
+    """
 
     __slots__ = ("name", "shape", "dtype", "default")
 
-    def __init__(self, name: str, shape: tuple[int, ...], dtype: Any, default: Any):
+    def __init__(self, name: str, shape: tuple, dtype: Any, default: Any):
         self.name = name
-        self.shape = tuple(int(d) for d in shape)
+        self.shape = tuple(BONES if d == BONES else int(d) for d in shape)
         self.dtype = np.dtype(dtype)
-        self.default = np.broadcast_to(np.asarray(default, dtype=self.dtype), self.shape).copy()
+        one = tuple(1 if d == BONES else d for d in self.shape)
+        self.default = np.broadcast_to(np.asarray(default, dtype=self.dtype), one).copy()
+
+    @property
+    def per_bone(self) -> bool:
+        return BONES in self.shape
+
+    def shape_for(self, n_bones: int) -> tuple[int, ...]:
+        """The per-actor shape in a bank whose skeleton has ``n_bones`` bones."""
+        return tuple(int(n_bones) if d == BONES else d for d in self.shape)
 
     def __repr__(self) -> str:
         return f"FieldSpec({self.name!r}, shape={self.shape}, dtype={self.dtype.name})"
 
-    def coerce(self, values: Any, count: int, where: str) -> np.ndarray:
+    def coerce(self, values: Any, count: int, where: str, n_bones: int | None = None) -> np.ndarray:
         """``values`` for ``count`` actors as an array (count, *shape): one value for all, or one per actor.
 
+        n_bones : resolves a per-bone shape (required for per-bone fields).
         Raises LociValueError naming ``where`` and the shapes when they do not fit, and for
         non-finite floats."""
+        shape = self.shape_for(n_bones) if self.per_bone else self.shape
         try:
             v = np.asarray(values, dtype=self.dtype)
         except (TypeError, ValueError) as exc:
             raise LociValueError(f"{where}: field {self.name!r} expects {self.dtype.name} values, got {values!r} "
                                  f"({exc}).") from None
-        if v.shape == self.shape:
-            v = np.broadcast_to(v, (count,) + self.shape)
-        if v.shape != (count,) + self.shape:
-            raise LociValueError(f"{where}: expected field {self.name!r} values of shape {self.shape} (one for all) or "
-                                 f"{(count,) + self.shape} (one per actor), got {v.shape}.")
+        if v.shape == shape:
+            v = np.broadcast_to(v, (count,) + shape)
+        if v.shape != (count,) + shape:
+            raise LociValueError(f"{where}: expected field {self.name!r} values of shape {shape} (one for all) or "
+                                 f"{(count,) + shape} (one per actor), got {v.shape}.")
         if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
             raise LociValueError(f"{where}: field {self.name!r} values must be finite.")
         return v
@@ -165,7 +186,7 @@ class ActorBank:
     # -- user fields -----------------------------------------------------------------------
     def add_field(self, spec: FieldSpec) -> None:
         """Give every row (live and future) the field ``spec``; live rows take its default."""
-        arr = np.empty((self.capacity,) + spec.shape, dtype=spec.dtype)
+        arr = np.empty((self.capacity,) + spec.shape_for(self.skeleton.n_bones), dtype=spec.dtype)
         arr[...] = spec.default
         self.field_specs[spec.name] = spec
         self.fields[spec.name] = arr

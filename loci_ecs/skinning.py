@@ -13,6 +13,8 @@ Both kernels are numba ``@njit(cache=True)``, write into caller-owned ``out`` bu
 over actors inside the kernel. :func:`pack_palette` gives the GPU layout: for each actor, for
 each bone, the top three rows of the matrix (12 float32, row-major; the last row is 0 0 0 1),
 i.e. an (n_actors, n_bones, 3, 4) float32 array read as ``n_actors * n_bones * 3`` vec4 texels.
+:func:`bone_palette` writes that layout straight from float32 world poses (the per-frame path of
+the renderer: no float64 copies, nothing allocated).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-__all__ = ["SkinMesh", "skin_mesh", "bone_matrices", "skin_vertices", "pack_palette"]
+__all__ = ["SkinMesh", "skin_mesh", "bone_matrices", "skin_vertices", "pack_palette", "bone_palette"]
 
 
 class SkinMesh(NamedTuple):
@@ -220,3 +222,54 @@ def pack_palette(palette: np.ndarray, out: np.ndarray | None = None) -> np.ndarr
         raise ValueError(f"Expected `out` to have shape {pal.shape[:2] + (3, 4)}, got {out.shape}.")
     out[...] = pal[:, :, :3, :]
     return out
+
+
+@njit(cache=True)
+def _bone_palette(rot, pos, scale, ibm, out):
+    a_n, b_n = rot.shape[0], rot.shape[1]
+    for a in range(a_n):
+        for b in range(b_n):
+            x, y, z, w = rot[a, b, 0], rot[a, b, 1], rot[a, b, 2], rot[a, b, 3]
+            s = scale[b]
+            m00 = (1 - 2 * (y * y + z * z)) * s
+            m01 = 2 * (x * y - z * w) * s
+            m02 = 2 * (x * z + y * w) * s
+            m10 = 2 * (x * y + z * w) * s
+            m11 = (1 - 2 * (x * x + z * z)) * s
+            m12 = 2 * (y * z - x * w) * s
+            m20 = 2 * (x * z - y * w) * s
+            m21 = 2 * (y * z + x * w) * s
+            m22 = (1 - 2 * (x * x + y * y)) * s
+            px, py, pz = pos[a, b, 0], pos[a, b, 1], pos[a, b, 2]
+            for c in range(4):
+                i0, i1, i2, i3 = ibm[b, 0, c], ibm[b, 1, c], ibm[b, 2, c], ibm[b, 3, c]
+                out[a, b, 0, c] = m00 * i0 + m01 * i1 + m02 * i2 + px * i3
+                out[a, b, 1, c] = m10 * i0 + m11 * i1 + m12 * i2 + py * i3
+                out[a, b, 2, c] = m20 * i0 + m21 * i1 + m22 * i2 + pz * i3
+    return out
+
+
+def bone_palette(model_rotations: np.ndarray, model_positions: np.ndarray, inverse_bind: np.ndarray,
+                 out: np.ndarray, bone_scales: np.ndarray | None = None) -> np.ndarray:
+    """The GPU palette (top three rows of ``model(bone) @ inverse_bind(bone)``), written into ``out``.
+
+    model_rotations : ndarray, shape (n_actors, n_bones, 4), float32 — world unit quaternions (x, y, z, w)
+    model_positions : ndarray, shape (n_actors, n_bones, 3), float32 — world joint positions
+    inverse_bind : ndarray, shape (n_bones, 4, 4) — row-major inverse bind matrices
+    out : ndarray, shape (n_actors, n_bones, 3, 4), float32 — written and returned
+    bone_scales : ndarray, shape (n_bones,), or None — accumulated uniform scale per bone (None: 1)
+
+    Same numbers as ``pack_palette(bone_matrices(...))``, without its float64 copies.
+    """
+    a, b = model_rotations.shape[:2]
+    if model_rotations.shape != (a, b, 4) or model_positions.shape != (a, b, 3):
+        raise ValueError(f"Expected rotations (n, B, 4) and positions (n, B, 3), got {model_rotations.shape} "
+                         f"and {model_positions.shape}.")
+    if inverse_bind.shape != (b, 4, 4):
+        raise ValueError(f"Expected `inverse_bind` to have shape ({b}, 4, 4), got {inverse_bind.shape}.")
+    if out.shape != (a, b, 3, 4):
+        raise ValueError(f"Expected `out` to have shape ({a}, {b}, 3, 4), got {out.shape}.")
+    scale = np.ones(b) if bone_scales is None else np.asarray(bone_scales, dtype=np.float64)
+    if scale.shape != (b,):
+        raise ValueError(f"Expected `bone_scales` to have shape ({b},), got {scale.shape}.")
+    return _bone_palette(model_rotations, model_positions, scale, inverse_bind, out)

@@ -35,7 +35,7 @@ from typing import Any, Callable, Mapping
 import esper
 import numpy as np
 
-from loci_ecs.components import Actor, ActorBank, AnimTree, FieldSpec, Pose, Transform, Velocity
+from loci_ecs.components import BONES, Actor, ActorBank, AnimTree, FieldSpec, Pose, Transform, Velocity
 from loci_ecs.activity import ACTIVITY_CLOCK, ACTIVITY_FADE, ACTIVITY_FROM, ACTIVITY_TO, ACTIVITY_WEIGHTS, activity_tree
 from loci_ecs.animtree import Tree, compile_tree
 from loci_ecs.events import DEFAULT_WEIGHT_THRESHOLD
@@ -186,7 +186,9 @@ class Simulation:
                   default: Any = 0) -> FieldSpec:
         """Register a per-actor user field in every bank (now and later); returns its spec.
 
-        shape : per-actor shape (``()`` for a scalar, ``(3,)`` for a vector); dtype : numpy dtype;
+        shape : per-actor shape (``()`` for a scalar, ``(3,)`` for a vector; ``"bones"``
+            (:data:`~loci_ecs.components.BONES`) in it stands for each bank's bone count, so
+            ``(BONES, 3, 4)`` is a per-bone field such as a skinning palette); dtype : numpy dtype;
         default : the value actors start with unless ``fields={name: ...}`` is given at spawn.
         The field grows with the bank and moves with its actor on swap-remove; read and write it
         through ``sim.field(entity, name)`` (a view of one actor's value) or ``bank.field(name)``
@@ -196,8 +198,11 @@ class Simulation:
             raise LociValueError(f"Expected a field name that is a Python identifier, got {name!r}.")
         if name in self._field_specs:
             raise LociValueError(f"Field {name!r} is already registered ({self._field_specs[name]}).")
-        shape_t = (int(shape),) if isinstance(shape, (int, np.integer)) else tuple(shape)
-        if any(int(d) < 1 for d in shape_t):
+        if isinstance(shape, str):
+            shape_t = (shape,)
+        else:
+            shape_t = (int(shape),) if isinstance(shape, (int, np.integer)) else tuple(shape)
+        if any(d != BONES and (not isinstance(d, (int, np.integer)) or int(d) < 1) for d in shape_t):
             raise LociValueError(f"Expected a field shape of positive sizes, got {shape!r}.")
         try:
             spec = FieldSpec(name, shape_t, dtype, default)
@@ -226,7 +231,8 @@ class Simulation:
     def set_field(self, entity: int, name: str, value: Any) -> None:
         """Write one actor's value of user field ``name``."""
         view = self.field(entity, name)
-        view[...] = self._field_specs[name].coerce(value, 1, f"set_field(entity={entity})")[0]
+        view[...] = self._field_specs[name].coerce(value, 1, f"set_field(entity={entity})",
+                                                   self.actor(entity).bank.skeleton.n_bones)[0]
 
     def params(self, bank: ActorBank) -> Any:
         """Batched parameter views of ``bank``: ``sim.params(bank)["speed"]`` has shape (n,) (or
@@ -328,7 +334,8 @@ class Simulation:
         if unknown:
             raise LociKeyError(f"Unknown field(s) {unknown}; registered fields are {sorted(self._field_specs)} "
                                "(sim.add_field registers one).")
-        field_values = {name: self._field_specs[name].coerce(v, count, "spawn") for name, v in given.items()}
+        field_values = {name: self._field_specs[name].coerce(v, count, "spawn", skeleton.n_bones)
+                        for name, v in given.items()}
         bank = self._bank_of_template.get(id(template))
         if bank is None:
             bank = ActorBank(template, fields=self._field_specs.values())
