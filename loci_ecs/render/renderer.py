@@ -1,10 +1,16 @@
-"""The scene renderer: batches of actors in, three draw calls out.
+"""The scene renderer: batches of actors in, a fixed number of draw calls out.
 
 Per frame the caller submits one batch per skeleton (world joint rotations and positions and
 per-actor tints, usually ``[:n]`` views of an actor bank); :meth:`Renderer.draw` turns all batches
 into ONE float32 instance buffer (one kernel call per batch) and issues exactly three draws,
 whatever the number of actors: the mirrored impostors (reflection), the floor quad blended over
 it, then the impostors of every bone and joint of every actor.
+
+Skinned batches (:meth:`Renderer.submit_skinned`: a :class:`~loci_ecs.character.SkinnedCharacter`
+and its actors' palettes) are drawn as meshes skinned in the vertex shader: all palettes and tints
+go up once per frame into two texture buffers, then each mesh part is ONE instanced draw per pass
+(reflection and main), whatever the number of actors. Draw calls per frame: 1 (floor) + 2 (bones,
+when any) + 2 x (mesh parts of the submitted characters).
 
 The same code draws into a window or a headless EGL surface (see :mod:`loci_ecs.render.context`).
 """
@@ -20,8 +26,9 @@ import numpy as np
 from loci_ecs.render.camera import OrbitCamera
 from loci_ecs.render.context import RenderError, create_window
 from loci_ecs.render.instances import FLOATS_PER_INSTANCE, BoneGeometry, build_bone_geometry, write_instances
-from loci_ecs.render.shaders import FLOOR_FS, FLOOR_VS, IMPOSTOR_FS, IMPOSTOR_VS
+from loci_ecs.render.shaders import FLOOR_FS, FLOOR_VS, IMPOSTOR_FS, IMPOSTOR_VS, SKIN_FS, SKIN_VS
 from loci_ecs.skeleton import Skeleton
+from loci_ecs.skinning import skin_vertices
 
 __all__ = ["Renderer", "RenderStats"]
 
@@ -30,7 +37,8 @@ _QUAD = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype=np.float32)
 
 @dataclass
 class RenderStats:
-    """What the last :meth:`Renderer.draw` did."""
+    """What the last :meth:`Renderer.draw` did (``actors``: rows of all submitted batches, so an
+    actor drawn as bones and as a mesh counts twice)."""
 
     actors: int = 0
     instances: int = 0
@@ -45,6 +53,89 @@ class _Batch:
         self.rotations = rotations
         self.positions = positions
         self.tints = tints
+
+
+class _SkinBatch:
+    __slots__ = ("character", "palettes", "tints", "positions")
+
+    def __init__(self, character, palettes, tints, positions):
+        self.character = character
+        self.palettes = palettes
+        self.tints = tints
+        self.positions = positions
+
+
+class _PartGpu:
+    __slots__ = ("vao", "vbo", "ebo", "count", "has_normals", "color")
+
+    def __init__(self, vao, vbo, ebo, count, has_normals, color):
+        self.vao, self.vbo, self.ebo = vao, vbo, ebo
+        self.count, self.has_normals, self.color = count, has_normals, color
+
+
+class _RawProgram:
+    """A GLSL program through plain GL calls, for what pyglet's ShaderProgram cannot introspect
+    (``samplerBuffer`` uniforms). Same surface as pyglet's: ``use``, ``stop``, ``uniforms``, ``[name] = v``."""
+
+    def __init__(self, gl, vertex: str, fragment: str):
+        self.gl = gl
+        shaders = []
+        for src, kind in ((vertex, gl.GL_VERTEX_SHADER), (fragment, gl.GL_FRAGMENT_SHADER)):
+            sh = gl.glCreateShader(kind)
+            buf = ctypes.create_string_buffer(src.encode("utf-8"))
+            ptr = ctypes.cast(ctypes.pointer(ctypes.pointer(buf)), ctypes.POINTER(ctypes.POINTER(gl.GLchar)))
+            gl.glShaderSource(sh, 1, ptr, None)
+            gl.glCompileShader(sh)
+            ok = gl.GLint()
+            gl.glGetShaderiv(sh, gl.GL_COMPILE_STATUS, ctypes.byref(ok))
+            if not ok.value:
+                raise RenderError(f"Skinning shader did not compile: {self._log(sh, gl.glGetShaderInfoLog)}")
+            shaders.append(sh)
+        self.id = gl.glCreateProgram()
+        for sh in shaders:
+            gl.glAttachShader(self.id, sh)
+        gl.glLinkProgram(self.id)
+        ok = gl.GLint()
+        gl.glGetProgramiv(self.id, gl.GL_LINK_STATUS, ctypes.byref(ok))
+        if not ok.value:
+            raise RenderError(f"Skinning program did not link: {self._log(self.id, gl.glGetProgramInfoLog)}")
+        for sh in shaders:
+            gl.glDeleteShader(sh)
+        count = gl.GLint()
+        gl.glGetProgramiv(self.id, gl.GL_ACTIVE_UNIFORMS, ctypes.byref(count))
+        self.uniforms: dict[str, int] = {}
+        name = ctypes.create_string_buffer(256)
+        size, kind, length = gl.GLint(), gl.GLenum(), gl.GLsizei()
+        for i in range(count.value):
+            gl.glGetActiveUniform(self.id, i, 256, ctypes.byref(length), ctypes.byref(size), ctypes.byref(kind),
+                                  ctypes.cast(name, ctypes.POINTER(gl.GLchar)))
+            key = name.value.decode()
+            self.uniforms[key] = gl.glGetUniformLocation(self.id, name)
+
+    @staticmethod
+    def _log(obj, getter) -> str:
+        buf = ctypes.create_string_buffer(4096)
+        getter(obj, 4096, None, ctypes.cast(buf, ctypes.POINTER(ctypes.c_char)))
+        return buf.value.decode(errors="replace")
+
+    def use(self) -> None:
+        self.gl.glUseProgram(self.id)
+
+    def stop(self) -> None:
+        self.gl.glUseProgram(0)
+
+    def __setitem__(self, key: str, value) -> None:
+        gl, loc = self.gl, self.uniforms[key]
+        if isinstance(value, (bool, int, np.integer)):
+            gl.glUniform1i(loc, int(value))
+        elif isinstance(value, (float, np.floating)):
+            gl.glUniform1f(loc, float(value))
+        elif len(value) == 16:
+            gl.glUniformMatrix4fv(loc, 1, gl.GL_FALSE, (gl.GLfloat * 16)(*value))
+        elif len(value) == 3:
+            gl.glUniform3f(loc, *(float(v) for v in value))
+        else:
+            gl.glUniform4f(loc, *(float(v) for v in value))
 
 
 class Renderer:
@@ -81,6 +172,11 @@ class Renderer:
         self._scale = 1.0  # scene scale (an actor's extent), for the floor size and tile
         self._geometry: dict[tuple[int, bool], tuple[Skeleton, BoneGeometry]] = {}
         self._batches: list[_Batch] = []
+        self._skin_batches: list[_SkinBatch] = []
+        self._parts: dict[int, tuple[Any, list[_PartGpu]]] = {}  # id(character) -> (character, GPU parts)
+        self._palette_capacity_bytes = 0
+        self._tint_capacity_bytes = 0
+        self._tint_stage = np.zeros((0, 4), dtype=np.float32)
         self._instances = np.zeros((0, FLOATS_PER_INSTANCE), dtype=np.float32)
         self._instance_capacity_bytes = 0
         self.frames_drawn = 0
@@ -110,6 +206,19 @@ class Renderer:
             gl.glEnableVertexAttribArray(loc)
             gl.glVertexAttribPointer(loc, 4, gl.GL_FLOAT, gl.GL_FALSE, stride, ctypes.c_void_p((loc - 1) * 16))
             gl.glVertexAttribDivisor(loc, 1)
+        self._skin_prog = _RawProgram(gl, SKIN_VS, SKIN_FS)
+        self._palette_buf, self._tint_buf = self._gen_buffer(), self._gen_buffer()
+        self._palette_tex, self._tint_tex = self._gen_texture(), self._gen_texture()
+        for tex, buf in ((self._palette_tex, self._palette_buf), (self._tint_tex, self._tint_buf)):
+            gl.glBindBuffer(gl.GL_TEXTURE_BUFFER, buf)
+            gl.glBufferData(gl.GL_TEXTURE_BUFFER, 16, None, gl.GL_STREAM_DRAW)
+            gl.glBindTexture(gl.GL_TEXTURE_BUFFER, tex)
+            gl.glTexBuffer(gl.GL_TEXTURE_BUFFER, gl.GL_RGBA32F, buf)
+        gl.glBindTexture(gl.GL_TEXTURE_BUFFER, 0)
+        gl.glBindBuffer(gl.GL_TEXTURE_BUFFER, 0)
+        limit = gl.GLint()
+        gl.glGetIntegerv(gl.GL_MAX_TEXTURE_BUFFER_SIZE, ctypes.byref(limit))
+        self.max_palette_texels = int(limit.value)
         self._floor_vao = self._gen_vao()
         gl.glBindVertexArray(self._floor_vao)
         gl.glBindBuffer(gl.GL_ARRAY_BUFFER, self._quad_vbo)
@@ -121,6 +230,11 @@ class Renderer:
     def _gen_buffer(self) -> int:
         h = self.gl.GLuint()
         self.gl.glGenBuffers(1, ctypes.byref(h))
+        return h.value
+
+    def _gen_texture(self) -> int:
+        h = self.gl.GLuint()
+        self.gl.glGenTextures(1, ctypes.byref(h))
         return h.value
 
     def _gen_vao(self) -> int:
@@ -147,6 +261,73 @@ class Renderer:
     def clear(self) -> None:
         """Forget the submitted batches (the next :meth:`draw` shows only the floor)."""
         self._batches.clear()
+        self._skin_batches.clear()
+
+    def mesh_parts(self, character: Any) -> list[_PartGpu]:
+        """The GPU buffers of ``character``'s mesh parts (uploaded on first use, then cached)."""
+        hit = self._parts.get(id(character))
+        if hit is not None and hit[0] is character:
+            return hit[1]
+        gl = self.gl
+        parts = []
+        for part in character.parts:
+            m = part.mesh
+            v = m.positions.shape[0]
+            k = m.joints.shape[1]
+            joints = np.zeros((v, 8), dtype=np.int32)
+            weights = np.zeros((v, 8), dtype=np.float32)
+            joints[:, :k] = m.joints
+            weights[:, :k] = m.weights
+            sections = [np.ascontiguousarray(m.positions, np.float32), np.ascontiguousarray(m.normals, np.float32),
+                        np.ascontiguousarray(joints[:, :4]), np.ascontiguousarray(weights[:, :4]),
+                        np.ascontiguousarray(joints[:, 4:]), np.ascontiguousarray(weights[:, 4:])]
+            blob = b"".join(a.tobytes() for a in sections)
+            vao, vbo, ebo = self._gen_vao(), self._gen_buffer(), self._gen_buffer()
+            gl.glBindVertexArray(vao)
+            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, vbo)
+            gl.glBufferData(gl.GL_ARRAY_BUFFER, len(blob), blob, gl.GL_STATIC_DRAW)
+            offset = 0
+            for loc, a in enumerate(sections):
+                gl.glEnableVertexAttribArray(loc)
+                width = a.shape[1]
+                if a.dtype == np.int32:
+                    gl.glVertexAttribIPointer(loc, width, gl.GL_INT, width * 4, ctypes.c_void_p(offset))
+                else:
+                    gl.glVertexAttribPointer(loc, width, gl.GL_FLOAT, gl.GL_FALSE, width * 4, ctypes.c_void_p(offset))
+                offset += a.nbytes
+            idx = np.ascontiguousarray(part.indices, dtype=np.uint32)
+            gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, ebo)
+            gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, idx.nbytes, idx.ctypes.data, gl.GL_STATIC_DRAW)
+            gl.glBindVertexArray(0)
+            parts.append(_PartGpu(vao, vbo, ebo, int(idx.size), bool(part.has_normals),
+                                  tuple(float(c) for c in np.asarray(part.base_color).reshape(4))))
+        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
+        self._parts[id(character)] = (character, parts)
+        return parts
+
+    def submit_skinned(self, character: Any, palettes: np.ndarray, tints: np.ndarray | None = None,
+                       positions: np.ndarray | None = None) -> None:
+        """Add a batch of skinned actors of one character for the next :meth:`draw` (referenced, not copied).
+
+        character : :class:`~loci_ecs.character.SkinnedCharacter`
+        palettes : ndarray, shape (n, B, 3, 4), float32, C-contiguous — from ``character.palettes``
+        tints : ndarray, shape (n, 3), float32, or None (white: the parts' own colours)
+        positions : ndarray, shape (n, B, 3), or None — world joint positions, only for framing
+        """
+        palettes = np.asarray(palettes)
+        B = character.n_bones
+        if palettes.ndim != 4 or palettes.shape[1:] != (B, 3, 4) or palettes.dtype != np.float32:
+            raise RenderError(f"Expected float32 `palettes` of shape (n, {B}, 3, 4), got {palettes.dtype} "
+                              f"{palettes.shape}.")
+        if not palettes.flags.c_contiguous:
+            raise RenderError("Expected C-contiguous `palettes` (a [:n] view of a bank field is).")
+        n = palettes.shape[0]
+        tints = np.ones((n, 3), dtype=np.float32) if tints is None else np.asarray(tints)
+        if tints.shape != (n, 3):
+            raise RenderError(f"Expected `tints` to have shape ({n}, 3), got {tints.shape}.")
+        if positions is not None and np.shape(positions) != (n, B, 3):
+            raise RenderError(f"Expected `positions` to have shape ({n}, {B}, 3), got {np.shape(positions)}.")
+        self._skin_batches.append(_SkinBatch(character, palettes, tints, positions))
 
     def submit(self, skeleton: Skeleton, rotations: np.ndarray, positions: np.ndarray,
                tints: np.ndarray | None = None) -> None:
@@ -178,6 +359,18 @@ class Renderer:
             if b.positions.shape[0]:
                 lo = np.minimum(lo, b.positions.min(axis=(0, 1)))
                 hi = np.maximum(hi, b.positions.max(axis=(0, 1)))
+        for b in self._skin_batches:
+            if b.positions is not None and b.positions.shape[0]:
+                # the skin reaches past its joints (a head above the head joint, soles below the
+                # ankles): skin actor 0 on the CPU once and widen every actor's joint box by as much
+                pal = np.zeros((1, b.palettes.shape[1], 4, 4), dtype=np.float32)
+                pal[0, :, :3] = b.palettes[0]
+                pal[0, :, 3, 3] = 1.0
+                verts = np.concatenate([skin_vertices(pal, p.mesh)[0] for p in b.character.parts])
+                j0 = b.positions[0]
+                below, above = verts.min(axis=0) - j0.min(axis=0), verts.max(axis=0) - j0.max(axis=0)
+                lo = np.minimum(lo, b.positions.min(axis=(0, 1)) + np.minimum(below, 0))
+                hi = np.maximum(hi, b.positions.max(axis=(0, 1)) + np.maximum(above, 0))
         return None if not np.all(np.isfinite(lo)) else (lo, hi)
 
     def frame_scene(self, floor: bool = True) -> None:
@@ -188,6 +381,9 @@ class Renderer:
             return
         lo, hi = bounds
         ext = max((b.geometry.extent for b in self._batches), default=0.0)
+        for sb in self._skin_batches:
+            if sb.positions is not None and sb.positions.shape[0]:
+                ext = max(ext, float(np.max(np.ptp(sb.positions[0], axis=0))))
         self._scale = float(max(ext, np.max(hi - lo) / 10.0, 1e-6))
         if floor:
             self.floor_height = float(lo[1])
@@ -230,6 +426,7 @@ class Renderer:
         gl.glClearColor(*self.background, 1.0)
         gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
         n_inst = self._fill_instances()
+        n_skinned = self._upload_palettes()
         calls = 0
         view = self.camera.view_matrix()
         proj = self.camera.projection_matrix(w / max(h, 1))
@@ -267,6 +464,9 @@ class Renderer:
                 gl.glDrawArraysInstanced(gl.GL_TRIANGLE_STRIP, 0, 4, n_inst)
                 calls += 1
             prog.stop()
+        if n_skinned and self.reflection:
+            plane_view = np.linalg.inv(view).T @ np.array([0.0, 1.0, 0.0, -self.floor_height])
+            calls += self._draw_skinned(view, proj, light_view, mirror, self.reflection_dim, plane_view)
         if self.floor:
             calls += self._draw_floor(view, proj)
         if n_inst:
@@ -280,14 +480,93 @@ class Renderer:
             gl.glDrawArraysInstanced(gl.GL_TRIANGLE_STRIP, 0, 4, n_inst)
             calls += 1
             prog.stop()
+        if n_skinned:
+            calls += self._draw_skinned(view, proj, light_view, np.eye(4), 1.0, None)
         gl.glBindVertexArray(0)
         gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
         gl.glDisable(gl.GL_DEPTH_TEST)
         gl.glEnable(gl.GL_BLEND)  # pyglet's own drawing (HUD labels) expects blending on
         gl.glBlendFunc(gl.GL_SRC_ALPHA, gl.GL_ONE_MINUS_SRC_ALPHA)
-        self.stats = RenderStats(sum(b.rotations.shape[0] for b in self._batches), n_inst, calls)
+        actors = sum(b.rotations.shape[0] for b in self._batches) + n_skinned
+        self.stats = RenderStats(actors, n_inst, calls)
         self.frames_drawn += 1
         return self.stats
+
+    def _upload_palettes(self) -> int:
+        """All skinned batches' palettes and tints into the two texture buffers; returns the actor count."""
+        batches = [b for b in self._skin_batches if b.palettes.shape[0]]
+        if not batches:
+            return 0
+        gl = self.gl
+        texels = sum(b.palettes.shape[0] * b.palettes.shape[1] * 3 for b in batches)
+        if texels > self.max_palette_texels:
+            raise RenderError(f"{texels} palette texels exceed this GL's texture-buffer limit "
+                              f"({self.max_palette_texels}); draw fewer skinned actors.")
+        actors = sum(b.palettes.shape[0] for b in batches)
+        if self._tint_stage.shape[0] < actors:
+            self._tint_stage = np.zeros((max(actors, 2 * self._tint_stage.shape[0]), 4), dtype=np.float32)
+        gl.glBindBuffer(gl.GL_TEXTURE_BUFFER, self._palette_buf)
+        nbytes = texels * 16
+        if nbytes > self._palette_capacity_bytes:
+            self._palette_capacity_bytes = max(nbytes, 2 * self._palette_capacity_bytes)
+        # orphan, then one write per batch: the driver need not wait for last frame's draws
+        gl.glBufferData(gl.GL_TEXTURE_BUFFER, self._palette_capacity_bytes, None, gl.GL_STREAM_DRAW)
+        offset, row = 0, 0
+        for b in batches:
+            gl.glBufferSubData(gl.GL_TEXTURE_BUFFER, offset, b.palettes.nbytes, b.palettes.ctypes.data)
+            offset += b.palettes.nbytes
+            n = b.palettes.shape[0]
+            self._tint_stage[row:row + n, :3] = b.tints
+            row += n
+        gl.glBindBuffer(gl.GL_TEXTURE_BUFFER, self._tint_buf)
+        tbytes = actors * 16
+        if tbytes > self._tint_capacity_bytes:
+            self._tint_capacity_bytes = max(tbytes, 2 * self._tint_capacity_bytes)
+        gl.glBufferData(gl.GL_TEXTURE_BUFFER, self._tint_capacity_bytes, None, gl.GL_STREAM_DRAW)
+        gl.glBufferSubData(gl.GL_TEXTURE_BUFFER, 0, tbytes, self._tint_stage.ctypes.data)
+        gl.glBindBuffer(gl.GL_TEXTURE_BUFFER, 0)
+        return actors
+
+    def _draw_skinned(self, view, proj, light_view, mirror, dim, plane_view) -> int:
+        gl = self.gl
+        prog = self._skin_prog
+        prog.use()
+        gl.glActiveTexture(gl.GL_TEXTURE0)
+        gl.glBindTexture(gl.GL_TEXTURE_BUFFER, self._palette_tex)
+        gl.glActiveTexture(gl.GL_TEXTURE1)
+        gl.glBindTexture(gl.GL_TEXTURE_BUFFER, self._tint_tex)
+        gl.glActiveTexture(gl.GL_TEXTURE0)
+        self._set(prog, "u_palette", 0)
+        self._set(prog, "u_tints", 1)
+        self._set(prog, "u_view", self._mat(view))
+        self._set(prog, "u_proj", self._mat(proj))
+        self._set(prog, "u_mirror", self._mat(mirror))
+        self._set(prog, "u_light_dir", tuple(float(x) for x in light_view))
+        self._set(prog, "u_ambient", float(self.ambient))
+        self._set(prog, "u_dim", float(dim))
+        self._set(prog, "u_clip", 0 if plane_view is None else 1)
+        if plane_view is not None:
+            self._set(prog, "u_clip_plane", tuple(float(x) for x in plane_view))
+        calls, texel, actor = 0, 0, 0
+        for b in self._skin_batches:
+            n, B = b.palettes.shape[:2]
+            if n == 0:
+                continue
+            self._set(prog, "u_palette_base", texel)
+            self._set(prog, "u_actor_base", actor)
+            self._set(prog, "u_bones", B)
+            for part in self.mesh_parts(b.character):  # one instanced draw per part, all n actors
+                self._set(prog, "u_color", part.color)
+                self._set(prog, "u_has_normals", int(part.has_normals))
+                gl.glBindVertexArray(part.vao)
+                gl.glDrawElementsInstanced(gl.GL_TRIANGLES, part.count, gl.GL_UNSIGNED_INT, ctypes.c_void_p(0), n)
+                calls += 1
+            texel += n * B * 3
+            actor += n
+        gl.glBindVertexArray(0)
+        gl.glBindTexture(gl.GL_TEXTURE_BUFFER, 0)
+        prog.stop()
+        return calls
 
     def _draw_floor(self, view: np.ndarray, proj: np.ndarray) -> int:
         gl = self.gl
