@@ -13,12 +13,13 @@ import sys
 # subcommand -> (module, one-line help)
 COMMANDS = {
     "info": ("loci_ecs.demos.info", "print a BVH or ASF/AMC file's skeleton, frames, rate, channel orders and warnings"),
-    "play": ("loci_ecs.demos.play", "play a BVH file (window, or PNG frames when headless)"),
+    "play": ("loci_ecs.demos.play", "play a BVH file or a glTF character's animations (window, or PNG frames when headless)"),
     "crowd": ("loci_ecs.demos.crowd", "run the crowd demo (procedural humanoids blending idle/walk/run/turns)"),
     "bench": ("loci_ecs.demos.bench", "run the B1 crowd-frame benchmark through the real Simulation"),
     "script": ("loci_ecs.demos.script", "run an XML animation script (hot reload)"),
     "montage": ("loci_ecs.demos.montage", "the seed's XML montage (procedural clips, or --clips DIR for the seed files)"),
     "prototype": ("loci_ecs.demos.prototype", "a keyboard-controlled character (WASD, Shift, Space to jump)"),
+    "convert": ("loci_ecs.demos.convert", "convert a BVH take to glTF (.glb/.gltf): skeleton, skin and animation"),
     "events": ("loci_ecs.demos.events", "the minimal anim-event subscriber"),
 }
 

@@ -4,7 +4,11 @@ turning with root motion; footstep events drive a counter.
 ``loci-ecs crowd --actors N --seconds S`` runs it. It renders in a window when a display exists,
 headless through EGL otherwise (``--headless`` / ``--window`` force either; ``--no-render`` only
 simulates), writes ``--out`` PNGs when headless, and prints a per-frame timing summary.
-Pass ``--clips DIR`` to use a folder of BVH clips instead (see README).
+Pass ``--clips DIR`` to use a folder of BVH clips instead (see README). ``--character model.glb``
+makes every actor that glTF character, skinned on the GPU: the locomotion clips are retargeted
+onto its skin (:meth:`loci_ecs.character.SkinnedCharacter.retarget`); a skin no humanoid table
+fits (e.g. the Fox) plays its own animations, given roles by their names. ``--draw`` picks mesh,
+bones or both.
 """
 
 from __future__ import annotations
@@ -36,11 +40,37 @@ def crowd_tree():
                 params={"speed": 1.0, "phase": 0.0, "turn": (1.0, 0.0, 0.0)})
 
 
+def character_clips(character, content) -> tuple[dict, str]:
+    """The crowd's roles (idle, walk, run, turn_left, turn_right) on ``character``'s skin: the
+    locomotion clips retargeted onto it, or, for a skin no humanoid convention fits, the
+    character's own animations given roles by name (missing roles fall back to walk / any)."""
+    from loci_ecs.demos.content import ROLES, role_of
+    from loci_ecs.errors import LociLookupError
+
+    try:
+        return character.retarget(content.skeleton, content.clips), "retargeted " + next(iter(content.sources.values()))
+    except (LociLookupError, LookupError):
+        pass
+    own = dict(character.clips)
+    if not own:
+        raise LociLookupError("The character fits no humanoid convention and has no animations of its own.")
+    clips = {}
+    for name, clip in own.items():
+        role = role_of(name) or ("idle" if name.lower() in ("survey", "look", "idle") else None)
+        if role is not None and role not in clips:
+            clips[role] = clip
+    first = next(iter(own.values()))
+    for role in ROLES:
+        if role not in clips:
+            clips[role] = clips.get("walk", clips.get("run", first))
+    return clips, "the file's own animations"
+
+
 class Crowd:
     """The crowd's simulation plus its wandering behaviour (vectorised over the bank)."""
 
     def __init__(self, n_actors: int, seed: int = 0, radius: float | None = None, clips_dir=None,
-                 sound: bool = False):
+                 sound: bool = False, character=None):
         from loci_ecs.demos.content import locomotion
         from loci_ecs.systems.simulation import Simulation
 
@@ -49,17 +79,33 @@ class Crowd:
         self.skeleton = content.skeleton
         self.clips = content.clips
         self.sources = content.sources
+        self.character = None
+        scale = content.scale
+        if character is not None:
+            from loci_ecs.contacts import skeleton_size
+
+            self.character = character
+            self.clips, how = character_clips(character, content)
+            self.skeleton = character.skeleton
+            self.sources = {role: how for role in self.clips}
+            scale = skeleton_size(character.skeleton) / 1.75
         self.sim = Simulation()
         self.sim.add_clips(self.skeleton, self.clips)
         tree = crowd_tree()
-        self.radius = radius or max(4.0, 0.9 * np.sqrt(n_actors)) * content.scale
+        self.radius = radius or max(4.0, 0.9 * np.sqrt(n_actors)) * scale
         dur = self.clips["walk"].duration
         r = self.radius * np.sqrt(self.rng.uniform(size=n_actors))
         a = self.rng.uniform(-np.pi, np.pi, n_actors)
-        self.sim.spawn_actors(self.skeleton, tree, n_actors, positions=np.stack([r * np.cos(a), r * np.sin(a)], 1),
-                              headings=self.rng.uniform(-np.pi, np.pi, n_actors),
-                              params={"speed": self.rng.uniform(0.0, 2.0, n_actors),
-                                      "phase": self.rng.uniform(0, dur, n_actors)})
+        spawn = dict(positions=np.stack([r * np.cos(a), r * np.sin(a)], 1),
+                     headings=self.rng.uniform(-np.pi, np.pi, n_actors),
+                     params={"speed": self.rng.uniform(0.0, 2.0, n_actors),
+                             "phase": self.rng.uniform(0, dur, n_actors)})
+        if self.character is not None:
+            from loci_ecs.systems.skinning import spawn_characters
+
+            spawn_characters(self.sim, self.character, tree, n_actors, clips=self.clips, **spawn)
+        else:
+            self.sim.spawn_actors(self.skeleton, tree, n_actors, **spawn)
         self.footsteps = 0
         self.beep = beeper() if sound else None
         self.sim.on_event("foot_down", self._on_footstep)
@@ -103,8 +149,13 @@ class Crowd:
         self.time += dt
 
 
-def build_crowd(n_actors: int, seed: int = 0, clips_dir=None, sound: bool = False) -> Crowd:
-    return Crowd(n_actors, seed, clips_dir=clips_dir, sound=sound)
+def build_crowd(n_actors: int, seed: int = 0, clips_dir=None, sound: bool = False, character=None) -> Crowd:
+    """The crowd; ``character`` is a SkinnedCharacter or a path to a .glb/.gltf (None: bone figures)."""
+    from loci_ecs.character import SkinnedCharacter, load_character
+
+    if character is not None and not isinstance(character, SkinnedCharacter):
+        character = load_character(character)
+    return Crowd(n_actors, seed, clips_dir=clips_dir, sound=sound, character=character)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -114,6 +165,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--clips", type=Path, default=None,
                    help="folder of BVH clips (idle/walk/run/turn by file name) instead of the procedural set")
+    p.add_argument("--character", type=Path, default=None,
+                   help="glTF (.glb/.gltf) skinned character for every actor (clips retargeted onto it)")
+    p.add_argument("--draw", choices=("bones", "mesh", "both"), default="mesh",
+                   help="skinned characters: draw the mesh, the bones, or both (default mesh)")
     add_render_options(p, "crowd")
     p.add_argument("--sound", action="store_true", help="tick on footsteps when audio is available")
     p.add_argument("--screenshot", type=Path, default=None, help="headless: also save the last frame to this PNG")
@@ -134,11 +189,11 @@ def run(args: argparse.Namespace) -> int:
         print("crowd: --actors, --seconds and --fps must be positive", file=sys.stderr)
         return 2
     try:
-        crowd = build_crowd(args.actors, args.seed, args.clips, sound=args.sound)
-    except (FileNotFoundError, ValueError) as err:
+        crowd = build_crowd(args.actors, args.seed, args.clips, sound=args.sound, character=args.character)
+    except (FileNotFoundError, ValueError, LookupError) as err:
         print(f"crowd: {err}", file=sys.stderr)
         return 1
-    if args.clips:
+    if args.clips or args.character:
         for role, src in crowd.sources.items():
             print(f"crowd: {role:10s} <- {src}")
     dt = 1.0 / args.fps
@@ -152,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
             rc = run_scene(crowd.sim, step=crowd.step, frames=frames, dt=dt, headless=headless_choice(args),
                            out_dir=args.out, every=args.every,
                            size=(args.width, args.height), title="loci-ecs crowd",
-                           on_finish=lambda ms: _summary(ms, crowd, "crowd"), zoom=0.6)
+                           on_finish=lambda ms: _summary(ms, crowd, "crowd"), zoom=0.6, draw=args.draw)
             pngs = sorted(Path(args.out).glob("frame_*.png"))
             if rc == 0 and args.screenshot is not None and pngs:
                 args.screenshot.parent.mkdir(parents=True, exist_ok=True)

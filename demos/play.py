@@ -1,4 +1,8 @@
-"""``loci-ecs play FILE.bvh``: play a BVH take in a window, or write PNG frames when headless.
+"""``loci-ecs play FILE``: play a BVH take, or a glTF character's animations, in a window or headless.
+
+A ``.glb`` / ``.gltf`` file is loaded as a skinned character (:func:`loci_ecs.character.load_character`)
+and spawned as one actor of a Simulation playing ``--animation`` (default: the first) on loop,
+drawn skinned on the GPU (``--draw mesh``), as bones (``--draw bones``) or both.
 
 The take's world poses are computed once (local-to-model over all frames); each shown frame
 submits one pose to the renderer. The camera is framed from the take's own extent, so files in
@@ -17,7 +21,10 @@ from loci_ecs.fk import local_to_model
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", help="BVH file to play")
+    parser.add_argument("file", help="BVH file, or glTF (.glb/.gltf) skinned character, to play")
+    parser.add_argument("--draw", choices=("bones", "mesh", "both"), default="mesh",
+                        help="glTF: draw the skinned mesh, the bones, or both (default mesh)")
+    parser.add_argument("--animation", default=None, help="glTF: animation name or index (default: the first)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--headless", action="store_true", help="render offscreen (EGL) and write PNG frames")
     mode.add_argument("--window", action="store_true", help="force a window even without DISPLAY")
@@ -55,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
     if not Path(args.file).is_file():
         print(f"loci-ecs play: no such file: {args.file}", file=sys.stderr)
         return 2
+    if Path(args.file).suffix.lower() in (".glb", ".gltf"):
+        return _play_gltf(args)
     try:
         mocap = _load(args.file)
     except ValueError as err:  # the loaders' own errors say file, line and column
@@ -118,3 +127,46 @@ def run(args: argparse.Namespace) -> int:
     finally:
         renderer.close()
     return 0
+
+
+def _play_gltf(args: argparse.Namespace) -> int:
+    from loci_ecs.animtree import Clip, Tree
+    from loci_ecs.character import load_character
+    from loci_ecs.errors import LociError
+    from loci_ecs.systems.simulation import Simulation
+    from loci_ecs.systems.skinning import spawn_characters
+    from loci_ecs.systems.viewer import run_scene
+
+    try:
+        character = load_character(args.file)
+    except (LociError, ValueError, LookupError) as err:
+        print(f"loci-ecs play: {err}", file=sys.stderr)
+        return 2
+    names = list(character.clips)
+    if not names:
+        print(f"loci-ecs play: {args.file} has no animation for its skin", file=sys.stderr)
+        return 2
+    pick = args.animation
+    if pick is None:
+        name = names[0]
+    elif pick in names:
+        name = pick
+    elif pick.isdigit() and int(pick) < len(names):
+        name = names[int(pick)]
+    else:
+        print(f"loci-ecs play: no animation {pick!r}; the file has {names}", file=sys.stderr)
+        return 2
+    clip = character.clips[name]
+    sim = Simulation()
+    spawn_characters(sim, character, Tree(Clip(name)), 1, clips={name: clip},
+                     tints=[[0.85, 0.55, 0.35] if args.draw == "both" else [1.0, 1.0, 1.0]])
+    frames = clip.n_frames if args.frames is None else int(args.frames)
+    width, height = _size(args.size)
+    print(f"{Path(args.file).name}: {character.n_bones} joints, {sum(p.n_triangles for p in character.parts)} "
+          f"triangles in {len(character.parts)} part(s), animation {name!r} ({clip.duration:.2f} s); "
+          f"animations: {names}", file=sys.stderr)
+    mode = True if args.headless else (False if args.window else None)
+    return run_scene(sim, frames=frames, dt=clip.frame_time / max(args.speed, 1e-6), headless=mode,
+                     out_dir=args.out, every=1, size=(width, height), title=f"loci-ecs play {Path(args.file).name}",
+                     follow=0 if args.follow else None, draw=args.draw, reflection=not args.no_reflection,
+                     floor=not args.no_floor, joints=args.joints)

@@ -116,13 +116,24 @@ class SkinnedCharacter:
     def retarget(self, source: Skeleton, clips: Mapping[str, SampledClip],
                  mapping: Mapping[str, str] | None = None) -> dict[str, SampledClip]:
         """``clips`` of ``source`` retargeted onto this character (:class:`loci_ecs.retarget.Retargeter`,
-        joints paired by the built-in name conventions plus ``mapping``); markers are kept.
+        joints paired by the built-in name conventions plus ``mapping``); markers are kept, their
+        bone renamed to the paired target bone (None where the bone has no pair).
 
         Raises LociLookupError when the two skeletons share no joints (e.g. a quadruped)."""
+        import dataclasses
+
         from loci_ecs.retarget import Retargeter
 
         r = Retargeter(source, self.skeleton, mapping)
-        return {name: r.clip(clip) for name, clip in clips.items()}
+        rename = {source.names[s]: self.skeleton.names[t] for s, t in r.canonical.values()}
+        rename.update(mapping or {})
+        out = {}
+        for name, clip in clips.items():
+            moved = r.clip(clip)
+            markers = [dataclasses.replace(m, bone=rename.get(m.bone)) if m.bone is not None else m
+                       for m in moved.markers]
+            out[name] = dataclasses.replace(moved, markers=markers)
+        return out
 
 
 def _bone_scales(skin) -> np.ndarray:

@@ -6,7 +6,7 @@ rows ``[:n]`` (views, no copies) of its world-space joint rotations, positions a
 re-exports what demos need from the renderer, since demos may not import ``loci_ecs.render``.
 
     renderer = Renderer(1280, 720, mode="auto")
-    sim.add_system(RenderSystem(renderer, sim, zoom=zoom), at="render")
+    sim.add_system(RenderSystem(renderer, sim, zoom=zoom, draw=draw), at="render")
 """
 
 from __future__ import annotations
@@ -24,21 +24,37 @@ from loci_ecs.render import (
 )
 from loci_ecs.render.renderer import Renderer, RenderStats
 from loci_ecs.render.viewer import Viewer
+from loci_ecs.systems.skinning import PALETTE_FIELD, skinned_character
 
 __all__ = ["RenderSystem", "Renderer", "RenderStats", "Viewer", "OrbitCamera", "RenderError", "display_available",
            "resolve_mode", "encoders", "project_points", "build_bone_geometry", "submit_banks", "actor_root",
-           "run_scene"]
+           "run_scene", "DRAW_MODES"]
 
 
-def submit_banks(renderer: Renderer, banks: Any) -> int:
-    """Clear ``renderer`` and submit the live rows of every bank; returns the number of actors."""
+DRAW_MODES = ("bones", "mesh", "both")
+
+
+def submit_banks(renderer: Renderer, banks: Any, draw: str = "mesh", sim: Any = None) -> int:
+    """Clear ``renderer`` and submit the live rows of every bank; returns the number of actors.
+
+    draw : for banks of skinned characters (see :mod:`loci_ecs.systems.skinning`; needs ``sim``):
+        ``"mesh"`` the skinned mesh, ``"bones"`` the bone impostors, ``"both"``. Other banks are
+        always drawn as bones.
+    """
+    if draw not in DRAW_MODES:
+        raise RenderError(f"Expected draw in {DRAW_MODES}, got {draw!r}.")
     renderer.clear()
     total = 0
     for bank in banks:
         n = int(bank.n)
         if n == 0:
             continue
-        renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n])
+        character = None if sim is None else skinned_character(sim, bank)
+        if character is not None and draw != "bones":
+            renderer.submit_skinned(character, bank.fields[PALETTE_FIELD][:n], bank.tints[:n],
+                                    bank.model_positions[:n])
+        if character is None or draw != "mesh":
+            renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n])
         total += n
     return total
 
@@ -47,10 +63,15 @@ class RenderSystem(esper.Processor):
     """Submit all banks of ``sim`` (anything with a ``banks`` iterable) and draw, once per process().
 
     frame_on_first : aim the camera at the actors the first time there are any.
+    draw : ``"mesh"`` / ``"bones"`` / ``"both"`` for skinned characters (see :func:`submit_banks`).
     """
 
-    def __init__(self, renderer: Renderer, sim: Any, frame_on_first: bool = True, zoom: float = 1.0):
+    def __init__(self, renderer: Renderer, sim: Any, frame_on_first: bool = True, zoom: float = 1.0,
+                 draw: str = "mesh"):
         super().__init__()
+        if draw not in DRAW_MODES:
+            raise RenderError(f"Expected draw in {DRAW_MODES}, got {draw!r}.")
+        self.draw = draw
         self.renderer = renderer
         self.sim = sim
         self.frame_on_first = bool(frame_on_first)
@@ -58,7 +79,7 @@ class RenderSystem(esper.Processor):
         self._framed = False
 
     def process(self, *args: Any, **kwargs: Any) -> None:
-        n = submit_banks(self.renderer, self.sim.banks)
+        n = submit_banks(self.renderer, self.sim.banks, self.draw, self.sim)
         if n and self.frame_on_first and not self._framed:
             self.renderer.frame_scene()
             if self.zoom != 1.0:
@@ -82,7 +103,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
               size: tuple[int, int] = (1280, 720), title: str = "loci-ecs",
               on_finish: Callable[[list[float]], None] | None = None, follow: int | None = None,
               setup: Callable[[Renderer], None] | None = None, zoom: float = 1.0,
-              window_frames: int | None = None, **renderer_options: Any) -> int:
+              window_frames: int | None = None, draw: str = "mesh", **renderer_options: Any) -> int:
     """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
     headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
     one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
@@ -91,6 +112,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
     window mode, the viewer with its key handlers) exists, e.g. to push a demo's own key handlers.
     ``zoom`` scales the camera distance after the first automatic framing. ``window_frames``: in
     window mode, close after that many frames (None: when the user closes the window).
+    ``draw``: skinned characters as ``"mesh"``, ``"bones"`` or ``"both"``.
     Returns a process exit code.
     """
     mode = "auto" if headless is None else ("headless" if headless else "window")
@@ -100,7 +122,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
         print(f"{title}: {err}", file=sys.stderr)
         return 1
     step = step or sim.step
-    sim.add_system(RenderSystem(renderer, sim, zoom=zoom), at="render")
+    sim.add_system(RenderSystem(renderer, sim, zoom=zoom, draw=draw), at="render")
     frame_ms: list[float] = []
     try:
         if renderer.mode == "window":
@@ -130,7 +152,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
                         renderer.camera.target = root.copy()
                 step(dt)
                 if renderer.frames_drawn == before:  # a step that bypassed the processors
-                    submit_banks(renderer, sim.banks)
+                    submit_banks(renderer, sim.banks, draw, sim)
                     renderer.draw()
                 renderer.finish()
                 frame_ms.append((time.perf_counter() - t0) * 1e3)
