@@ -159,7 +159,7 @@ def _play_gltf(args: argparse.Namespace) -> int:
     clip = character.clips[name]
     sim = Simulation()
     spawn_characters(sim, character, Tree(Clip(name)), 1, clips={name: clip},
-                     tints=[[0.85, 0.55, 0.35] if args.draw == "both" else [1.0, 1.0, 1.0]])
+                     tints=[[0.85, 0.55, 0.35]])
     frames = clip.n_frames if args.frames is None else int(args.frames)
     width, height = _size(args.size)
     print(f"{Path(args.file).name}: {character.n_bones} joints, {sum(p.n_triangles for p in character.parts)} "

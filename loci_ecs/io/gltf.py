@@ -377,7 +377,14 @@ class GltfAsset:
         sc_b = sc[:, nodes]
         # Above the root: its world transform per frame (nodes above may be animated, e.g. nested skins).
         if sk.root_parent >= 0:
-            above = self.node_world_matrices(anim, times)[:, sk.root_parent]
+            # memoised per (animation, times): a file with many skins (RecursiveSkeletons: 84)
+            # would otherwise evaluate the whole node hierarchy once per skin
+            memo = self.__dict__.setdefault("_world_memo", {})
+            key = (id(anim), times.tobytes())
+            if key not in memo:
+                memo.clear()
+                memo[key] = (anim, self.node_world_matrices(anim, times))
+            above = memo[key][1][:, sk.root_parent]
         else:
             above = np.repeat(np.eye(4)[None], times.size, axis=0)
         a_rot, a_scale, a_pos = _rigid_part(above)
