@@ -6,7 +6,7 @@ rows ``[:n]`` (views, no copies) of its world-space joint rotations, positions a
 re-exports what demos need from the renderer, since demos may not import ``loci_ecs.render``.
 
     renderer = Renderer(1280, 720, mode="auto")
-    sim.add_system(RenderSystem(renderer, sim, zoom=zoom), at="render")
+    sim.add_system(RenderSystem(renderer, sim, zoom=zoom, draw=draw), at="render")
 """
 
 from __future__ import annotations
@@ -24,21 +24,37 @@ from loci_ecs.render import (
 )
 from loci_ecs.render.renderer import Renderer, RenderStats
 from loci_ecs.render.viewer import Viewer
+from loci_ecs.systems.skinning import PALETTE_FIELD, skinned_character
 
 __all__ = ["RenderSystem", "Renderer", "RenderStats", "Viewer", "OrbitCamera", "RenderError", "display_available",
            "resolve_mode", "encoders", "project_points", "build_bone_geometry", "submit_banks", "actor_root",
-           "run_scene"]
+           "run_scene", "DRAW_MODES"]
 
 
-def submit_banks(renderer: Renderer, banks: Any) -> int:
-    """Clear ``renderer`` and submit the live rows of every bank; returns the number of actors."""
+DRAW_MODES = ("bones", "mesh", "both")
+
+
+def submit_banks(renderer: Renderer, banks: Any, draw: str = "mesh", sim: Any = None) -> int:
+    """Clear ``renderer`` and submit the live rows of every bank; returns the number of actors.
+
+    draw : for banks of skinned characters (see :mod:`loci_ecs.systems.skinning`; needs ``sim``):
+        ``"mesh"`` the skinned mesh, ``"bones"`` the bone impostors, ``"both"``. Other banks are
+        always drawn as bones.
+    """
+    if draw not in DRAW_MODES:
+        raise RenderError(f"Expected draw in {DRAW_MODES}, got {draw!r}.")
     renderer.clear()
     total = 0
     for bank in banks:
         n = int(bank.n)
         if n == 0:
             continue
-        renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n])
+        character = None if sim is None else skinned_character(sim, bank)
+        if character is not None and draw != "bones":
+            renderer.submit_skinned(character, bank.fields[PALETTE_FIELD][:n], bank.tints[:n],
+                                    bank.model_positions[:n])
+        if character is None or draw != "mesh":
+            renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n])
         total += n
     return total
 
@@ -50,14 +66,18 @@ class RenderSystem(esper.Processor):
     keep_in_view : afterwards, whenever a corner of the actors' bounds leaves the picture (or comes
         within ``KEEP_MARGIN`` of its edge), ease the camera towards a framing of them again, so
         actors that walk away stay in shot. Off while the camera follows one actor.
+    draw : ``"mesh"`` / ``"bones"`` / ``"both"`` for skinned characters (see :func:`submit_banks`).
     """
 
     KEEP_MARGIN = 0.04   # fraction of the picture kept clear at each edge
     KEEP_RATE = 0.2      # fraction of the way to the new framing taken per frame
 
     def __init__(self, renderer: Renderer, sim: Any, frame_on_first: bool = True, zoom: float = 1.0,
-                 keep_in_view: bool = True):
+                 keep_in_view: bool = True, draw: str = "mesh"):
         super().__init__()
+        if draw not in DRAW_MODES:
+            raise RenderError(f"Expected draw in {DRAW_MODES}, got {draw!r}.")
+        self.draw = draw
         self.renderer = renderer
         self.sim = sim
         self.frame_on_first = bool(frame_on_first)
@@ -67,7 +87,7 @@ class RenderSystem(esper.Processor):
         self._framed = False
 
     def process(self, *args: Any, **kwargs: Any) -> None:
-        n = submit_banks(self.renderer, self.sim.banks)
+        n = submit_banks(self.renderer, self.sim.banks, self.draw, self.sim)
         if n and self.frame_on_first and not self._framed:
             self.renderer.frame_scene()
             if self.zoom != 1.0:
@@ -114,7 +134,8 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
               size: tuple[int, int] = (1280, 720), title: str = "loci-ecs",
               on_finish: Callable[[list[float]], None] | None = None, follow: int | None = None,
               setup: Callable[[Renderer], None] | None = None, zoom: float = 1.0,
-              window_frames: int | None = None, controls: str | None = None, **renderer_options: Any) -> int:
+              window_frames: int | None = None, controls: str | None = None, draw: str = "mesh",
+              **renderer_options: Any) -> int:
     """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
     headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
     one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
@@ -125,6 +146,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
     closes after ``frames * dt`` simulated seconds (when ``frames > 0``), after ``window_frames``
     frames, or when the user closes it; ``controls`` adds a demo's own keys to the printed and
     on-screen help. Ctrl-C ends either mode early and still reports (``on_finish``).
+    ``draw``: skinned characters as ``"mesh"``, ``"bones"`` or ``"both"``.
     Returns a process exit code.
     """
     mode = "auto" if headless is None else ("headless" if headless else "window")
@@ -134,7 +156,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
         print(f"{title}: {err}", file=sys.stderr)
         return 1
     step = step or sim.step
-    render_system = RenderSystem(renderer, sim, zoom=zoom)
+    render_system = RenderSystem(renderer, sim, zoom=zoom, draw=draw)
     render_system.following = follow is not None
     sim.add_system(render_system, at="render")
     frame_ms: list[float] = []
@@ -172,7 +194,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
                         renderer.camera.target = root.copy()
                 step(dt)
                 if renderer.frames_drawn == before:  # a step that bypassed the processors
-                    submit_banks(renderer, sim.banks)
+                    submit_banks(renderer, sim.banks, draw, sim)
                     renderer.draw()
                 renderer.finish()
                 frame_ms.append((time.perf_counter() - t0) * 1e3)
