@@ -52,8 +52,18 @@ def main(argv: list[str] | None = None) -> int:
     sub_parser = argparse.ArgumentParser(prog=f"loci-ecs {argv[0]}", description=COMMANDS[argv[0]][1])
     module.add_arguments(sub_parser)
     args = sub_parser.parse_args(argv[1:])
+    label = f"loci-ecs {argv[0]}"
+    if hasattr(args, "threads"):
+        from loci_ecs.demos.options import apply_threads
+
+        apply_threads(args, label)
     try:
-        return int(module.run(args) or 0)
+        rc = int(module.run(args) or 0)
+        if rc == 0 and hasattr(args, "screenshot"):
+            from loci_ecs.demos.options import save_screenshot
+
+            save_screenshot(args, label)
+        return rc
     except KeyboardInterrupt:  # Ctrl-C outside a scene loop (those report and return themselves)
         print(f"loci-ecs {argv[0]}: interrupted", file=sys.stderr)
         return 130

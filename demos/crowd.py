@@ -14,7 +14,6 @@ bones or both.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -239,9 +238,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skinned characters: draw the mesh, the bones, or both (default mesh)")
     add_render_options(p, "crowd")
     p.add_argument("--sound", action="store_true", help="tick on footsteps when audio is available")
-    p.add_argument("--screenshot", type=Path, default=None, help="headless: also save the last frame to this PNG")
-    p.add_argument("--width", type=int, default=1280)
-    p.add_argument("--height", type=int, default=720)
 
 
 def _summary(frame_ms: list[float], crowd: Crowd, label: str) -> None:
@@ -279,11 +275,6 @@ def run(args: argparse.Namespace) -> int:
                            out_dir=args.out, every=args.every,
                            size=(args.width, args.height), title="loci-ecs crowd",
                            on_finish=lambda ms: _summary(ms, crowd, "crowd"), zoom=0.6, draw=args.draw)
-            pngs = sorted(Path(args.out).glob("frame_*.png"))
-            if rc == 0 and args.screenshot is not None and pngs:
-                args.screenshot.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(pngs[-1], args.screenshot)
-                print(f"crowd: screenshot {args.screenshot}")
             if rc == 0 or args.headless or args.window:
                 return rc
             # auto mode and no OpenGL here at all: the crowd still runs, just without pictures

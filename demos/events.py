@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import loci_ecs as loci
-from loci_ecs.demos.options import add_render_options, headless_choice
+from loci_ecs.demos.options import add_render_options, headless_choice, size_of
 from loci_ecs.animtree import Clip, Tree
 
 __all__ = ["build", "add_arguments", "run", "main"]
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         from loci_ecs.systems.render import run_scene
 
         rc = run_scene(sim, frames=frames, dt=dt, headless=headless_choice(args), out_dir=args.out,
-                       every=args.every, title="events", follow=0)
+                       every=args.every, title="events", follow=0, size=size_of(args))
     print(f"footsteps per foot: {counts}")
     return rc
 

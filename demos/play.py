@@ -17,21 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
+from loci_ecs.demos.options import add_render_options
 from loci_ecs.fk import local_to_model
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", help="BVH file, or glTF (.glb/.gltf) skinned character, to play")
+    parser.add_argument("file", help="BVH file, ASF skeleton (then give the AMC too), or glTF (.glb/.gltf) to play")
+    parser.add_argument("amc", nargs="?", default=None, help="the AMC motion when FILE is an .asf skeleton")
     parser.add_argument("--draw", choices=("bones", "mesh", "both"), default="mesh",
                         help="glTF: draw the skinned mesh, the bones, or both (default mesh)")
     parser.add_argument("--animation", default=None, help="glTF: animation name or index (default: the first)")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--headless", action="store_true", help="render offscreen (EGL) and write PNG frames")
-    mode.add_argument("--window", action="store_true", help="force a window even without DISPLAY")
-    parser.add_argument("--frames", type=int, default=None, help="frames to write headless (default: the whole take)")
-    parser.add_argument("--out", default="play_frames", help="folder for headless PNG frames (default: play_frames)")
-    parser.add_argument("--video", default=None, help="also encode the frames to this .mp4 (ffmpeg) or .gif (Pillow)")
-    parser.add_argument("--size", default="1280x720", help="image or window size WxH (default 1280x720)")
+    add_render_options(parser, "play")
+    parser.add_argument("--seconds", type=float, default=None, help="seconds to play (default: the whole take)")
+    parser.add_argument("--frames", type=int, default=None, help="frames to play (default: the whole take)")
+    parser.add_argument("--record", "--video", dest="record", default=None,
+                        help="headless: encode every frame into this .mp4 (bundled ffmpeg) or .gif (Pillow)")
     parser.add_argument("--speed", type=float, default=1.0, help="playback speed in the window (default 1)")
     parser.add_argument("--joints", action="store_true", help="draw joint spheres")
     parser.add_argument("--no-reflection", action="store_true", help="do not draw the mirrored figure")
@@ -40,20 +40,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keep the camera on the root joint (automatic when the take travels far)")
 
 
-def _load(path: str):
-    try:
-        from loci_ecs.io import load_bvh
-    except ImportError:  # the io package front door not there yet: use the BVH module itself
-        from loci_ecs.io.bvh import load_bvh
+def _load(path: str, amc: str | None):
+    from loci_ecs.io import load_asf_amc, load_bvh
+
+    if Path(path).suffix.lower() == ".asf":
+        if amc is None:
+            raise FileNotFoundError(f"{path} is an ASF skeleton: give its AMC motion too (play 01.asf 01_01.amc)")
+        return load_asf_amc(path, amc)
     return load_bvh(path)
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise SystemExit(f"loci-ecs play: expected --size WxH like 1280x720, got {text!r}") from None
-    return w, h
+def _size(args: argparse.Namespace) -> tuple[int, int]:
+    return int(args.width), int(args.height)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,18 +63,22 @@ def run(args: argparse.Namespace) -> int:
     if Path(args.file).suffix.lower() in (".glb", ".gltf"):
         return _play_gltf(args)
     try:
-        mocap = _load(args.file)
-    except ValueError as err:  # the loaders' own errors say file, line and column
+        mocap = _load(args.file, args.amc)
+    except (ValueError, FileNotFoundError) as err:  # the loaders' own errors say file, line and column
         print(f"loci-ecs play: {err}", file=sys.stderr)
         return 2
     skel, clip = mocap.skeleton, mocap.clip
+    if args.no_render:
+        print(f"{Path(args.file).name}: {skel.n_bones} joints, {clip.n_frames} frames (nothing drawn: --no-render)",
+              file=sys.stderr)
+        return 0
     rot, pos = local_to_model(skel, clip.rotations, clip.translations, clip.root_positions)
     rot = np.ascontiguousarray(rot, dtype=np.float32)
     pos = np.ascontiguousarray(pos, dtype=np.float32)
     n_frames = rot.shape[0]
     tint = np.array([[0.85, 0.55, 0.35]], dtype=np.float32)
     mode = "headless" if args.headless else "window" if args.window else "auto"
-    width, height = _size(args.size)
+    width, height = _size(args)
     try:
         renderer = Renderer(width, height, mode, reflection=not args.no_reflection, floor=not args.no_floor,
                             joints=args.joints, title=f"loci-ecs play {Path(args.file).name}")
@@ -106,14 +108,14 @@ def run(args: argparse.Namespace) -> int:
         renderer.camera.frame(lo, hi, aspect=width / height, margin=1.6)
     print(f"{Path(args.file).name}: {skel.n_bones} joints, {n_frames} frames at {1.0 / clip.frame_time:.1f} fps, "
           f"{renderer.mode} mode", file=sys.stderr)
+    frames = n_frames
+    if args.seconds is not None:
+        frames = max(1, int(round(args.seconds / clip.frame_time)))
+    if args.frames is not None:
+        frames = max(1, int(args.frames))
     try:
         if renderer.mode == "headless":
-            frames = n_frames if args.frames is None else int(args.frames)
-            out = Path(args.out)
-            paths = renderer.record(str(out / "frame_%05d.png"), frames, update=show, video=args.video,
-                                    fps=1.0 / clip.frame_time)
-            print(f"wrote {len(paths)} frames to {out}/" + (f" and {args.video}" if args.video else ""),
-                  file=sys.stderr)
+            _play_headless(renderer, show, frames, args, fps=1.0 / clip.frame_time)
         else:
             state = {"t": 0.0}
 
@@ -127,6 +129,39 @@ def run(args: argparse.Namespace) -> int:
     finally:
         renderer.close()
     return 0
+
+
+def _play_headless(renderer, show, frames: int, args: argparse.Namespace, fps: float) -> None:
+    """Render only what is kept: the last frame (default), every ``--every``-th frame, or every
+    frame when ``--record`` encodes a video (through a temporary folder of PNGs)."""
+    import tempfile
+
+    from loci_ecs.systems.render import encode_video, save_png
+
+    out = Path(args.out)
+    every = max(int(args.every), 0)
+    keep = [i for i in range(frames) if (every and i % every == 0) or i == frames - 1]
+    drawn = range(frames) if args.record else keep
+    video_dir = tempfile.TemporaryDirectory(prefix="loci-play-") if args.record else None
+    video_frames, written = [], 0
+    step = max(len(drawn) // 10, 1)
+    keep_set = set(keep)
+    for k, i in enumerate(drawn):
+        show(i)
+        renderer.draw()
+        pixels = renderer.read_pixels()
+        if i in keep_set:
+            save_png(out / f"frame_{i:05d}.png", pixels)
+            written += 1
+        if video_dir is not None:
+            video_frames.append(save_png(Path(video_dir.name) / f"v_{i:05d}.png", pixels))
+        if len(drawn) >= 30 and ((k + 1) % step == 0 or k + 1 == len(drawn)):
+            print(f"play: {k + 1}/{len(drawn)} frames ({100 * (k + 1) // len(drawn)}%)", file=sys.stderr, flush=True)
+    if video_dir is not None:
+        encode_video(video_frames, args.record, fps)
+        video_dir.cleanup()
+    print(f"play: wrote {written} PNG frame(s) to {out}/" + (f" and {args.record}" if args.record else ""),
+          file=sys.stderr)
 
 
 def _play_gltf(args: argparse.Namespace) -> int:
@@ -161,12 +196,14 @@ def _play_gltf(args: argparse.Namespace) -> int:
     spawn_characters(sim, character, Tree(Clip(name)), 1, clips={name: clip},
                      tints=[[0.85, 0.55, 0.35]])
     frames = clip.n_frames if args.frames is None else int(args.frames)
-    width, height = _size(args.size)
+    if args.seconds is not None and args.frames is None:
+        frames = max(1, int(round(args.seconds / clip.frame_time)))
+    width, height = _size(args)
     print(f"{Path(args.file).name}: {character.n_bones} joints, {sum(p.n_triangles for p in character.parts)} "
           f"triangles in {len(character.parts)} part(s), animation {name!r} ({clip.duration:.2f} s); "
           f"animations: {names}", file=sys.stderr)
     mode = True if args.headless else (False if args.window else None)
     return run_scene(sim, frames=frames, dt=clip.frame_time / max(args.speed, 1e-6), headless=mode,
-                     out_dir=args.out, every=1, size=(width, height), title=f"loci-ecs play {Path(args.file).name}",
+                     out_dir=args.out, every=args.every, size=(width, height), title=f"loci-ecs play {Path(args.file).name}",
                      follow=0 if args.follow else None, draw=args.draw, reflection=not args.no_reflection,
                      floor=not args.no_floor, joints=args.joints)

@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from loci_ecs.demos.options import add_render_options
+from loci_ecs.demos.options import add_render_options, size_of
 from loci_ecs.demos.sound import beeper
 
 __all__ = ["Prototype", "jump_clip", "add_arguments", "run", "main"]
@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         frames = 0  # until the window is closed
     return run_scene(proto.sim, step=step, frames=frames, dt=dt, headless=not window, out_dir=args.out,
                      every=args.every, title="prototype", follow=0, setup=_install_keys(proto) if window else None,
-                     controls="W walk, Shift+W run, A/D turn, S stop, Space jump")
+                     controls="W walk, Shift+W run, A/D turn, S stop, Space jump", size=size_of(args))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from loci_ecs.demos.options import add_render_options, headless_choice
+from loci_ecs.demos.options import add_render_options, headless_choice, size_of
 
 __all__ = ["ScriptRunner", "add_arguments", "run"]
 
@@ -103,7 +103,8 @@ def run(args: argparse.Namespace, title: str = "loci-ecs script") -> int:
 
         return run_scene(runner.sim, step=runner.step, frames=frames, dt=dt, headless=headless_choice(args),
                          out_dir=args.out,
-                         every=args.every, title=title, on_finish=summary, follow=0 if args.actors == 1 else None)
+                         every=args.every, title=title, on_finish=summary, follow=0 if args.actors == 1 else None,
+                         size=size_of(args))
     for _ in range(frames):
         runner.step(dt)
     summary(None)

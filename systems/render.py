@@ -22,13 +22,14 @@ import numpy as np
 from loci_ecs.render import (
     OrbitCamera, RenderError, build_bone_geometry, display_available, encoders, project_points, resolve_mode,
 )
+from loci_ecs.render.output import encode_video, save_png
 from loci_ecs.render.renderer import Renderer, RenderStats
 from loci_ecs.render.viewer import Viewer
 from loci_ecs.systems.skinning import PALETTE_FIELD, skinned_character
 
 __all__ = ["RenderSystem", "Renderer", "RenderStats", "Viewer", "OrbitCamera", "RenderError", "display_available",
            "resolve_mode", "encoders", "project_points", "build_bone_geometry", "submit_banks", "actor_root",
-           "run_scene", "DRAW_MODES"]
+           "run_scene", "DRAW_MODES", "encode_video", "save_png"]
 
 
 DRAW_MODES = ("bones", "mesh", "both")

@@ -309,7 +309,7 @@ def test_play_demo_writes_frames(renderer, bvh_dir, tmp_path):
 
     out = tmp_path / "frames"
     rc = main(["play", str(bvh_dir / "accad_Female1_B03_Walk1.bvh"), "--headless", "--frames", "2",
-               "--out", str(out), "--size", "160x120"])
+               "--out", str(out), "--width", "160", "--height", "120", "--every", "1"])
     assert rc == 0
     pngs = sorted(out.glob("frame_*.png"))
     assert [p.name for p in pngs] == ["frame_00000.png", "frame_00001.png"]
@@ -344,3 +344,23 @@ def test_run_scene_headless_writes_frames(_session_renderer, tmp_path):
                    on_finish=times.extend)
     assert rc == 0 and len(times) == 4
     assert sorted(p.name for p in tmp_path.glob("*.png")) == ["frame_00000.png", "frame_00002.png", "frame_00003.png"]
+
+
+def test_headless_play_keeps_the_last_frame_by_default_and_records_mp4(renderer, bvh_dir, shared_data, tmp_path):
+    import imageio_ffmpeg
+
+    from loci_ecs.demos.cli import main
+
+    walk = str(bvh_dir / "accad_Female1_B03_Walk1.bvh")
+    small = ["--width", "160", "--height", "120"]
+    assert main(["play", walk, "--headless", "--out", str(tmp_path / "a"), *small]) == 0
+    assert len(list((tmp_path / "a").glob("*.png"))) == 1          # the last frame only, not the whole take
+    assert main(["play", walk, "--headless", "--frames", "25", "--every", "10", "--out", str(tmp_path / "b"),
+                 "--record", str(tmp_path / "b.mp4"), *small]) == 0
+    assert sorted(p.name for p in (tmp_path / "b").glob("*.png")) == \
+        ["frame_00000.png", "frame_00010.png", "frame_00020.png", "frame_00024.png"]
+    assert imageio_ffmpeg.count_frames_and_secs(str(tmp_path / "b.mp4"))[0] == 25
+    asf = shared_data / "asfamc"
+    assert main(["play", str(asf / "01.asf"), str(asf / "01_01.amc"), "--headless", "--frames", "2",
+                 "--out", str(tmp_path / "c"), *small]) == 0
+    assert main(["play", str(asf / "01.asf"), "--headless", "--out", str(tmp_path / "d"), *small]) == 2

@@ -241,7 +241,7 @@ def test_play_crowd_and_convert_commands_headless(renderer, gltf_dir, bvh_dir, t
 
     glb = gltf_dir / "CesiumMan/CesiumMan.glb"
     assert main(["play", str(glb), "--headless", "--frames", "2", "--out", str(tmp_path / "p"),
-                 "--size", "320x180"]) == 0
+                 "--width", "320", "--height", "180"]) == 0
     assert _colourful(sorted((tmp_path / "p").glob("*.png"))[-1]) > 100
     assert main(["crowd", "--character", str(glb), "--actors", "4", "--seconds", "0.1", "--headless",
                  "--width", "320", "--height", "180", "--out", str(tmp_path / "c")]) == 0
@@ -250,6 +250,6 @@ def test_play_crowd_and_convert_commands_headless(renderer, gltf_dir, bvh_dir, t
     out = tmp_path / "walk.glb"
     assert main(["convert", str(bvh), str(out), "--validate"]) == 0
     assert main(["play", str(out), "--headless", "--frames", "1", "--draw", "bones", "--out", str(tmp_path / "b"),
-                 "--size", "160x90"]) == 2  # a skeleton-only glTF has no skinned mesh to play
+                 "--width", "160", "--height", "90"]) == 2  # a skeleton-only glTF has no skinned mesh to play
     assert main(["play", str(bvh), "--headless", "--frames", "1", "--out", str(tmp_path / "v"),
-                 "--size", "160x90"]) == 0  # BVH play still works
+                 "--width", "160", "--height", "90"]) == 0  # BVH play still works

@@ -93,7 +93,7 @@ def encode_video(frames: Sequence[Path], path, fps: float = 30.0) -> Path:
         listing.write_text("".join(f"file '{Path(f).resolve()}'\nduration {1.0 / fps}\n" for f in frames))
         done = subprocess.run([have[kind], "-y", "-loglevel", "error", "-f", "concat", "-safe", "0", "-i", str(listing),
                                "-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-r", str(fps),
-                               str(path)], capture_output=True, text=True)
+                               "-frames:v", str(len(frames)), str(path)], capture_output=True, text=True)
         listing.unlink()
         if done.returncode != 0:
             raise LociRuntimeError(f"ffmpeg could not write {path}: {done.stderr.strip()[-500:]}")
