@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     module.add_arguments(sub_parser)
     args = sub_parser.parse_args(argv[1:])
     label = f"loci-ecs {argv[0]}"
-    if hasattr(args, "threads"):
+    if isinstance(getattr(args, "threads", None), int):  # bench takes a list and sets its own
         from loci_ecs.demos.options import apply_threads
 
         apply_threads(args, label)
