@@ -15,7 +15,10 @@ Per-actor arrays (first axis = row, capacity ``cap``; B = bones, L = leaves):
     renderer), position (cap, 3) f64, heading (cap,) f64, linear_velocity (cap, 3) f32,
     yaw_rate (cap,) f32, world_pos32 (cap, 3) f32 / world_yaw32 (cap,) f32 (kernel copies),
     tints (cap, 3) f32, entity (cap,) i64, root_delta (cap, 3) f64 (root-motion scratch), plus the
-    template's AnimState rows.
+    template's AnimState rows. Only when the library has translation tracks (6-channel joints,
+    ``library.n_translated = T > 0``): local_translations (cap, T, 3) f32, the local translations of
+    ``library.translated_bones`` (the other bones use the rest offsets); a 3-channel skeleton's bank
+    has ``local_translations = None`` and no extra per-actor bytes.
 
 User fields (``Simulation.add_field``) live in ``bank.fields[name]``, shape (cap, *field.shape):
 they grow and swap-remove with every other row array, and ``bank.field(name)`` is the live view
@@ -153,6 +156,8 @@ class ActorBank:
         self.fields: dict[str, np.ndarray] = {}
         self.library = template.library
         self.skeleton = self.library.skeleton
+        self.n_translated = int(getattr(self.library, "n_translated", 0))
+        self.local_translations: np.ndarray | None = None
         self.n = 0
         self.capacity = 0
         self.rows: list[Row] = []
@@ -161,6 +166,8 @@ class ActorBank:
         # per-skeleton / per-library tables, built once
         self.parents32 = np.ascontiguousarray(self.skeleton.parents, dtype=np.int32)
         self.rest_offsets32 = np.ascontiguousarray(self.skeleton.rest_offsets, dtype=np.float32)
+        self.translation_slot32 = np.ascontiguousarray(getattr(self.library, "translation_slot",
+                                                               np.full(self.skeleton.n_bones, -1)), dtype=np.int32)
         self.root_tracks = RootTracks.from_library(self.library)
         self.leaf_moves = ~np.asarray(template.leaf_is_delta, dtype=np.bool_)  # additive deltas don't move the root
         self.markers = MarkerTable.from_library(self.library)
@@ -194,6 +201,11 @@ class ActorBank:
             if old is not None:
                 new[: self.n] = old[: self.n]
             setattr(self, name, new)
+        if self.n_translated:
+            new = np.zeros((capacity, self.n_translated, 3), dtype=np.float32)
+            if self.local_translations is not None:
+                new[: self.n] = self.local_translations[: self.n]
+            self.local_translations = new
         for name, old in getattr(self, "fields", {}).items():
             new = np.empty((capacity,) + old.shape[1:], dtype=old.dtype)
             new[: self.n] = old[: self.n]
@@ -207,6 +219,8 @@ class ActorBank:
         """Bytes of per-actor state: bank arrays plus every AnimState array with a row axis (the
         actor axis is first, or second for stacked per-group scratch such as ``bufs``)."""
         total = sum(getattr(self, name).nbytes for name in _FIELDS) / self.capacity
+        if self.local_translations is not None:
+            total += self.local_translations.nbytes / self.capacity
         total += sum(arr.nbytes for arr in self.fields.values()) / self.capacity
         for arr in vars(self.state).values():
             if isinstance(arr, np.ndarray) and self.capacity in arr.shape[:2]:
@@ -241,6 +255,8 @@ class ActorBank:
         self.yaw_rate[lo:hi] = 0.0
         self.local_rotations[lo:hi] = self.skeleton.bind_rotations
         self.root_positions[lo:hi] = self.skeleton.rest_offsets[0]
+        if self.local_translations is not None:
+            self.local_translations[lo:hi] = self.library.rest_translations
         for name, arr in self.fields.items():
             given = (fields or {}).get(name)
             arr[lo:hi] = self.field_specs[name].default if given is None else given
@@ -256,6 +272,8 @@ class ActorBank:
             for name in _FIELDS:
                 arr = getattr(self, name)
                 arr[i] = arr[last]
+            if self.local_translations is not None:
+                self.local_translations[i] = self.local_translations[last]
             for arr in self.fields.values():
                 arr[i] = arr[last]
             self.state.copy_row(last, i)

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from loci_ecs.kernels import local_to_model_kernel, local_to_model_kernel_parallel
+from loci_ecs.kernels import (
+    local_to_model_kernel, local_to_model_kernel_parallel, local_to_model_translated_kernel,
+    local_to_model_translated_kernel_parallel,
+)
 from loci_ecs.rootmotion import integrate_root_motion, root_deltas, root_deltas_parallel
 from loci_ecs.systems.base import BankSystem
 from loci_ecs.threads import parallel_rows
@@ -33,7 +36,7 @@ class BlendSystem(BankSystem):
     def process_bank(self, bank, dt: float) -> None:
         if bank.pose_source is not None:  # another system makes this bank's pose
             return
-        bank.template.blend(bank.state, bank.n, bank.local_rotations, bank.root_positions)
+        bank.template.blend(bank.state, bank.n, bank.local_rotations, bank.root_positions, bank.local_translations)
 
 
 class RootMotionSystem(BankSystem):
@@ -59,6 +62,12 @@ class WorldPoseSystem(BankSystem):
         n = bank.n
         np.copyto(bank.world_pos32[:n], bank.position[:n], casting="same_kind")
         np.copyto(bank.world_yaw32[:n], bank.heading[:n], casting="same_kind")
+        if bank.local_translations is not None:  # 6-channel joints: their animated translations
+            kernel = local_to_model_translated_kernel_parallel if parallel_rows(n) else local_to_model_translated_kernel
+            kernel(bank.parents32, bank.rest_offsets32, bank.translation_slot32, bank.local_translations[:n],
+                   bank.local_rotations[:n], bank.root_positions[:n], bank.world_pos32[:n], bank.world_yaw32[:n],
+                   bank.model_rotations[:n], bank.model_positions[:n])
+            return
         kernel = local_to_model_kernel_parallel if parallel_rows(n) else local_to_model_kernel
         kernel(bank.parents32, bank.rest_offsets32, bank.local_rotations[:n],
                bank.root_positions[:n], bank.world_pos32[:n], bank.world_yaw32[:n],

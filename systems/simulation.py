@@ -259,8 +259,15 @@ class Simulation:
 
     # -- content ------------------------------------------------------------------------------
     def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True,
-                  detect_footsteps: bool = True) -> ClipLibrary:
+                  detect_footsteps: bool = True, motion_root: int | str | None = None) -> ClipLibrary:
         """Register the clips that trees for ``skeleton`` may name; returns the packed library.
+
+        root_motion : store clips in place and drive each actor's Transform from the root track
+            (False: clips play as stored, the actor's Transform stays put).
+        motion_root : the joint that carries the travelling motion (bone name or index; None:
+            detected, the first joint whose translation moves, see
+            :func:`loci_ecs.motion.library.detect_motion_root`). Root motion, in-place storage and
+            ``library.motion_root`` (followed by cameras) use it.
 
         detect_footsteps : sampled clips that carry no markers at all (typical BVH takes) get
             ``foot_down`` / ``foot_up`` markers from :func:`loci_ecs.contacts.detect_foot_contacts`
@@ -269,7 +276,7 @@ class Simulation:
         clips_in = clips
         if detect_footsteps:
             clips = {name: _with_footsteps(skeleton, clip) for name, clip in clips.items()}
-        lib = ClipLibrary(skeleton, clips, root_motion=root_motion)
+        lib = ClipLibrary(skeleton, clips, root_motion=root_motion, motion_root=motion_root)
         self._libraries[id(skeleton)] = (skeleton, lib, dict(clips_in))
         return lib
 

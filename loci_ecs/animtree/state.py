@@ -30,7 +30,8 @@ class AnimState:
     term_w (cap, n_terms) f64, term_on (cap, n_terms) u1, term_bw (cap, n_masked_terms, B) f64 (float64:
     inside the smooth-sign zone a blend amplifies weight rounding, float32 weights cost up to 3e-5),
     group_on (cap, n_groups) u1, add_alpha (cap, n_adds) f64 — the weight stage's outputs
-    bufs (n_groups - 1, cap, B, 4) f64, buf_root (n_groups - 1, cap, 3) f64 — additive-group scratch
+    bufs (n_groups - 1, cap, B, 4) f64, buf_root (n_groups - 1, cap, 3) f64, buf_trans (n_groups - 1,
+    cap, T, 3) f64 (T = the library's translated bones, usually 0) — additive-group scratch
     """
 
     _ROW_FIELDS = ("params", "time", "prev_time", "weight", "seq_time", "term_w", "term_on", "term_bw",
@@ -65,10 +66,12 @@ class AnimState:
         # float64: a group output re-enters a smooth-sign blend, which can amplify float32 rounding ~1000x
         self.bufs = np.zeros((nbuf, cap, b, 4), dtype=np.float64)
         self.buf_root = np.zeros((nbuf, cap, 3), dtype=np.float64)
+        self.buf_trans = np.zeros((nbuf, cap, t.library.n_translated, 3), dtype=np.float64)
         self._rows = np.arange(cap, dtype=np.int64)
         self.capacity = cap
         self.tables = StateTables(self.params, self.time, self.prev_time, self.seq_time, self.weight, self.term_w,
-                                  self.term_on, self.term_bw, self.group_on, self.add_alpha, self.bufs, self.buf_root)
+                                  self.term_on, self.term_bw, self.group_on, self.add_alpha, self.bufs, self.buf_root,
+                                  self.buf_trans)
 
     def grow(self, new_capacity: int) -> None:
         """Enlarge to ``new_capacity`` rows, keeping rows [0, capacity); new rows start reset."""

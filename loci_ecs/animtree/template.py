@@ -39,7 +39,7 @@ from loci_ecs.animtree.state import AnimState
 from loci_ecs.errors import LociKeyError, LociValueError
 from loci_ecs.kernels.animtree import advance_rows, weights_rows
 from loci_ecs.kernels.blending import (
-    HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, blend_group, blend_group_parallel,
+    HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, additive_translations, blend_group, blend_group_parallel,
 )
 from loci_ecs.kernels.tables import (
     ClipTables, GroupTerms, LeafTables, ProgramTables, RestPose, SequenceTables, WeightScratch,
@@ -132,6 +132,8 @@ class Template:
             if self.n_adds else np.zeros((0, b, 4), np.float32)
         self.add_ref_root = np.ascontiguousarray(lib.root_positions[lib.offset[self.add_ref_clip]], dtype=np.float32) \
             if self.n_adds else np.zeros((0, 3), np.float32)
+        self.add_ref_trans = np.ascontiguousarray(lib.translations[lib.offset[self.add_ref_clip]], dtype=np.float32) \
+            if self.n_adds else np.zeros((0, lib.n_translated, 3), np.float32)
         self.max_children = max([len(n.children) for n in nodes] + [1])
         self.rest_rotations = np.ascontiguousarray(lib.rest_rotations, dtype=np.float32)
         self.rest_root = np.ascontiguousarray(lib.rest_root, dtype=np.float32)
@@ -145,6 +147,10 @@ class Template:
         self._kbuf = np.zeros(self.max_children)
         self._wsum = np.zeros(b)
         self._acc = np.zeros((b, 4))
+        self.n_translated = int(lib.n_translated)
+        self._tacc = np.zeros((self.n_translated, 3))
+        self._no_trans = np.zeros((1, 0, 3), np.float32)  # out_translations of a library without tracks
+        self.rest_translations = np.ascontiguousarray(lib.rest_translations, dtype=np.float32).reshape(-1, 3)
         # the named tables the kernels take (views of the arrays above, built once)
         self.program = ProgramTables(
             self.node_kind, self.child_start, self.child_count, self.children, self.node_pcol, self.node_pconst,
@@ -155,7 +161,7 @@ class Template:
                                         self.seq_n_stages, self.stage_start, self.stage_len, self.stage_overlap)
         self.scratch = WeightScratch(self._rate, self._wg, self._gw, self._fb, self._kbuf)
         self.clip_tables = ClipTables(lib.rotations, lib.root_positions, lib.offset, lib.n_frames, lib.frame_time,
-                                      lib.duration)
+                                      lib.duration, lib.translations, lib.translated_bones)
         self.leaves = LeafTables(self.leaf_clip, self.leaf_loop)
         self.group_terms = tuple(GroupTerms(*terms) for terms in self._group_terms)
 
@@ -163,7 +169,8 @@ class Template:
     def rest(self) -> RestPose:
         """The rest pose and blend constants as the blend kernel takes them (``hemisphere_eps`` and
         ``rest_fill_weight`` may be changed on a template, e.g. to study the smooth sign)."""
-        return RestPose(self.rest_rotations, self.rest_root, float(self.rest_fill_weight), float(self.hemisphere_eps))
+        return RestPose(self.rest_rotations, self.rest_root, float(self.rest_fill_weight), float(self.hemisphere_eps),
+                        self.rest_translations)
 
     def __repr__(self) -> str:
         return (f"Template({self.n_nodes} nodes, {self.n_leaves} leaves, {self.n_groups} groups, "
@@ -218,11 +225,25 @@ class Template:
         n = self._check(state, n)
         self._weights_rows(state, state._rows, n)
 
-    def blend(self, state: "AnimState", n: int, out_rotations: np.ndarray, out_root_positions: np.ndarray) -> None:
-        """Sample, accumulate and normalise into ``out_rotations (>=n, B, 4)`` and ``out_root_positions (>=n, 3)``, float32."""
+    def blend(self, state: "AnimState", n: int, out_rotations: np.ndarray, out_root_positions: np.ndarray,
+              out_translations: np.ndarray | None = None) -> None:
+        """Sample, accumulate and normalise into ``out_rotations (>=n, B, 4)``, ``out_root_positions (>=n, 3)``
+        and, when the library has translation tracks, ``out_translations (>=n, T, 3)`` (float32; T =
+        ``library.n_translated``, the bones ``library.translated_bones``). ``out_translations`` may be
+        None only when T == 0."""
         n = self._check(state, n)
         b = self.skeleton.n_bones
-        for name, arr, tail in (("out_rotations", out_rotations, (b, 4)), ("out_root_positions", out_root_positions, (3,))):
+        t = self.n_translated
+        if out_translations is None:
+            if t:
+                raise LociValueError(f"This library has {t} translated bones: pass `out_translations` of shape "
+                                     f"(>={n}, {t}, 3).")
+            out_translations = self._no_trans
+            checks = ()
+        else:
+            checks = (("out_translations", out_translations, (t, 3)),)
+        for name, arr, tail in (("out_rotations", out_rotations, (b, 4)), ("out_root_positions", out_root_positions, (3,))) \
+                + checks:
             if not isinstance(arr, np.ndarray) or arr.dtype != np.float32 or arr.shape[1:] != tail \
                     or arr.shape[0] < n or not arr.flags.c_contiguous:
                 raise LociValueError(f"Expected `{name}` to be a C-contiguous float32 array of shape (>={n}, "
@@ -232,17 +253,20 @@ class Template:
         for kind, i in self._steps:
             if kind == "group":
                 if i == 0:
-                    o_rot, o_root = out_rotations, out_root_positions
+                    o_rot, o_root, o_trans = out_rotations, out_root_positions, out_translations
                 else:
-                    o_rot, o_root = state.bufs[i - 1], state.buf_root[i - 1]
+                    o_rot, o_root, o_trans = state.bufs[i - 1], state.buf_root[i - 1], state.buf_trans[i - 1]
                 group_kernel(n, i, self.clip_tables, self.leaves, self.group_terms[i], state.tables, self.rest,
-                             self._wsum, self._acc, o_rot, o_root)
+                             self._wsum, self._acc, self._tacc, o_rot, o_root, o_trans)
             else:
                 gb = int(self.add_base_group[i])
                 gd = int(self.add_delta_group[i])
                 additive_combine(n, gb, gd, state.group_on, state.add_alpha[:, i], self.add_ref_rot[i],
                                  self.add_ref_root[i], state.bufs[gb - 1], state.buf_root[gb - 1],
                                  state.bufs[gd - 1], state.buf_root[gd - 1])
+                if self.n_translated:
+                    additive_translations(n, gb, gd, state.group_on, state.add_alpha[:, i], self.add_ref_trans[i],
+                                          state.buf_trans[gb - 1], state.buf_trans[gd - 1])
 
     # -- inspection (tests, tools; allocates) ---------------------------------------------------
     def leaf_bone_weights(self, state: "AnimState", n: int) -> np.ndarray:
@@ -280,8 +304,8 @@ def compile_tree(tree: Tree, library: Any) -> Template:
 
 
 def evaluate(template: Template, state: AnimState, n: int, dt: float, out_rotations: np.ndarray,
-             out_root_positions: np.ndarray) -> None:
+             out_root_positions: np.ndarray, out_translations: np.ndarray | None = None) -> None:
     """One frame of rows [0, n): advance, update weights, blend into the caller's float32 buffers."""
     template.advance(state, n, dt)
     template.update_weights(state, n)
-    template.blend(state, n, out_rotations, out_root_positions)
+    template.blend(state, n, out_rotations, out_root_positions, out_translations)

@@ -20,15 +20,20 @@ from loci_ecs.kernels.blending import (
     REST_FILL_WEIGHT,
     WEIGHT_EPS,
     additive_combine,
+    additive_translations,
     blend_group,
     blend_group_parallel,
     smooth_sign,
 )
-from loci_ecs.kernels.fk import local_to_model_kernel, local_to_model_kernel_parallel
+from loci_ecs.kernels.fk import (
+    local_to_model_kernel, local_to_model_kernel_parallel, local_to_model_translated_kernel,
+    local_to_model_translated_kernel_parallel,
+)
 from loci_ecs.kernels.sampling import wrap_time
 
 __all__ = [
     "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
-    "additive_combine", "blend_group", "blend_group_parallel", "smooth_sign",
-    "local_to_model_kernel", "local_to_model_kernel_parallel", "wrap_time",
+    "additive_combine", "additive_translations", "blend_group", "blend_group_parallel", "smooth_sign",
+    "local_to_model_kernel", "local_to_model_kernel_parallel", "local_to_model_translated_kernel",
+    "local_to_model_translated_kernel_parallel", "wrap_time",
 ]

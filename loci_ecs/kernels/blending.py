@@ -17,6 +17,10 @@ is added with weight ``REST_FILL_WEIGHT - W`` (and the rest root position likewi
 whose weights vanish fades continuously into the rest pose instead of normalising noise; an
 accumulator that cancels to ~0 also becomes the rest rotation.
 
+Translations. Bones with a translation track (``clips.trans_bones``, none for 3-channel
+skeletons) blend their local translations as a weighted sum with the same (per-bone) weights as
+their rotations, rest-filled like the root position and divided by the total weight.
+
 Skipping. Contributions whose weight is ``<= 0`` for a bone are not sampled for it; terms whose
 weight is ``<= WEIGHT_EPS`` for an actor are skipped by the template (see ``term_on``).
 """
@@ -34,7 +38,7 @@ from loci_ecs.kernels.sampling import frame_pair
 
 __all__ = [
     "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
-    "smooth_sign", "blend_group", "blend_group_parallel", "additive_combine",
+    "smooth_sign", "blend_group", "blend_group_parallel", "additive_combine", "additive_translations",
 ]
 
 HEMISPHERE_EPS = 0.1
@@ -100,6 +104,22 @@ def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, ws
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill):
+    """Rest fill + divide the translation sums ``tacc (T, 3)`` into row ``a`` of ``out_trans``."""
+    for j in range(tacc.shape[0]):
+        w = wsum[trans_bones[j]]
+        f = fill - w
+        if f > 0.0:
+            tacc[j, 0] += f * rest_trans[j, 0]
+            tacc[j, 1] += f * rest_trans[j, 1]
+            tacc[j, 2] += f * rest_trans[j, 2]
+            w = fill
+        out_trans[a, j, 0] = tacc[j, 0] / w
+        out_trans[a, j, 1] = tacc[j, 1] / w
+        out_trans[a, j, 2] = tacc[j, 2] / w
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _zero(acc, wsum):
     for b in range(acc.shape[0]):
         wsum[b] = 0.0
@@ -110,9 +130,12 @@ def _zero(acc, wsum):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root):
+def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans):
     """:func:`blend_group` for rows [lo, hi) (the shared body of the serial and parallel kernels)."""
     lib_rot, lib_root, clip_offset = clips.rotations, clips.root_positions, clips.offset
+    lib_trans, trans_bones, buf_trans, rest_trans = clips.translations, clips.trans_bones, state.buf_trans, \
+        rest.translations
+    nt = trans_bones.shape[0]
     clip_n_frames, clip_frame_time, clip_duration = clips.n_frames, clips.frame_time, clips.duration
     leaf_clip, leaf_loop = leaves.clip, leaves.loop
     term_kind, term_ref, term_index, term_mslot = terms.kind, terms.ref, terms.index, terms.mslot
@@ -128,6 +151,10 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, o
         r0y = 0.0
         r0z = 0.0
         empty = True
+        for j in range(nt):
+            tacc[j, 0] = 0.0
+            tacc[j, 1] = 0.0
+            tacc[j, 2] = 0.0
         for k in range(nterms):
             ti = term_index[k]
             if term_on[a, ti] == 0:
@@ -196,6 +223,12 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, o
                         acc[b, 2] = az + s * qz
                         acc[b, 3] = aw + s * qw
                         wsum[b] += w
+                for j in range(nt):
+                    w = ws if ms < 0 else term_bw[a, ms, trans_bones[j]]
+                    if w > 0.0:
+                        tacc[j, 0] += w * (v * lib_trans[f0, j, 0] + u * lib_trans[f1, j, 0])
+                        tacc[j, 1] += w * (v * lib_trans[f0, j, 1] + u * lib_trans[f1, j, 1])
+                        tacc[j, 2] += w * (v * lib_trans[f0, j, 2] + u * lib_trans[f1, j, 2])
                 w0 = ws if ms < 0 else term_bw[a, ms, 0]
                 if w0 > 0.0:
                     r0x += w0 * (v * lib_root[f0, 0] + u * lib_root[f1, 0])
@@ -224,6 +257,12 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, o
                     acc[b, 2] = az + s * qz
                     acc[b, 3] = aw + s * qw
                     wsum[b] += w
+                for j in range(nt):
+                    w = ws if ms < 0 else term_bw[a, ms, trans_bones[j]]
+                    if w > 0.0:
+                        tacc[j, 0] += w * buf_trans[src, a, j, 0]
+                        tacc[j, 1] += w * buf_trans[src, a, j, 1]
+                        tacc[j, 2] += w * buf_trans[src, a, j, 2]
                 w0 = ws if ms < 0 else term_bw[a, ms, 0]
                 if w0 > 0.0:
                     r0x += w0 * buf_root[src, a, 0]
@@ -233,12 +272,13 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, o
         if empty:
             _zero(acc, wsum)
         _finish_actor(acc, out_rot, out_root, a, r0x, r0y, r0z, wsum, rest_rot, rest_root, fill, eps)
-
+        if nt:
+            _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill)
 
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root):
+def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans):
     """Sample + accumulate + normalise one accumulation group ``g`` of a template, rows [0, n).
 
     clips : ClipTables; leaves : LeafTables; terms : GroupTerms of group ``g``; state : StateTables;
@@ -246,23 +286,26 @@ def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out
     The group's terms (in post-order) are clip leaves (``terms.kind 0``, ``terms.ref`` = leaf) or
     the outputs of additive sub-groups (``kind 1``, ``ref`` = buffer index into ``state.bufs``).
     Rows whose group is inactive (``state.group_on``) are left untouched.
-    wsum : (B,) f64 and acc : (B, 4) f64 scratch (one actor's accumulator, kept in float64).
-    out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64 (may be one of ``state.bufs``).
+    wsum : (B,) f64, acc : (B, 4) f64 and tacc : (T, 3) f64 scratch (one actor's accumulators, float64).
+    out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64, out_trans : (>=n, T, 3) f32 or
+    f64 (may be one of ``state.bufs`` / ``buf_root`` / ``buf_trans``).
     """
-    _blend_group_rows(0, n, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root)
+    _blend_group_rows(0, n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST, parallel=True)
-def blend_group_parallel(n, g, clips, leaves, terms, state, rest, wsum, acc, out_rot, out_root):
+def blend_group_parallel(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans):
     """:func:`blend_group` with rows split into ``PARALLEL_CHUNKS`` chunks shared out over numba's
-    threads; each chunk gets its own ``wsum``/``acc`` scratch (two (B,)-sized arrays per chunk per call, never per actor)."""
+    threads; each chunk gets its own ``wsum``/``acc``/``tacc`` scratch (three (B,)/(T,)-sized arrays per chunk per
+    call, never per actor)."""
     chunks = min(PARALLEL_CHUNKS, max(n, 1))
     for c in prange(chunks):
         lo = c * n // chunks
         hi = (c + 1) * n // chunks
         w = np.empty_like(wsum)
         ac = np.empty_like(acc)
-        _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, w, ac, out_rot, out_root)
+        tc = np.empty_like(tacc)
+        _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, w, ac, tc, out_rot, out_root, out_trans)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -272,7 +315,7 @@ def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_r
 
     alpha : (>=n,) f64 additive weight per actor; ref_rot : (B, 4) f32 and ref_root : (3,) f32, the
     reference clip's first frame; base_rot/delta_rot : (>=n, B, 4); base_root/delta_root : (>=n, 3)
-    (float32 or float64; the maths is float64).
+    (float32 or float64; the maths is float64). Translated bones: :func:`additive_translations`.
     The power is exact (axis-angle scaled by alpha); rows whose delta group is off keep the base.
     """
     nb = base_rot.shape[1]
@@ -327,3 +370,22 @@ def additive_combine(n, base_group, delta_group, group_on, alpha, ref_rot, ref_r
             base_rot[a, b, 3] = ow * inv
         for k in range(3):
             base_root[a, k] = np.float64(base_root[a, k]) + al * (np.float64(delta_root[a, k]) - np.float64(ref_root[k]))
+
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def additive_translations(n, base_group, delta_group, group_on, alpha, ref_trans, base_trans, delta_trans):
+    """The translation part of :func:`additive_combine`: ``trans += alpha (delta_trans - ref_trans)``.
+
+    ref_trans : (T, 3) f32, the reference clip's first frame; base_trans/delta_trans : (>=n, T, 3)
+    (float32 or float64). Called only for libraries with translation tracks (T > 0).
+    """
+    nt = ref_trans.shape[0]
+    for a in range(n):
+        if group_on[a, base_group] == 0 or group_on[a, delta_group] == 0:
+            continue
+        al = np.float64(alpha[a])
+        for j in range(nt):
+            for k in range(3):
+                base_trans[a, j, k] = np.float64(base_trans[a, j, k]) + al * (np.float64(delta_trans[a, j, k])
+                                                                              - np.float64(ref_trans[j, k]))

@@ -3,6 +3,10 @@
 Bones are processed in index order; ``parents[i] < i`` (depth-first skeletons) guarantees every
 parent is finished first. Each actor's world transform is a yaw about +Y followed by a
 translation (``world = T(world_pos) * R_y(world_yaw) * model``), applied at the root.
+
+Translated bones (6-channel joints): :func:`local_to_model_translated_kernel` takes the actors'
+local translations of the bones that have a translation track (``trans_slot[b] >= 0``) instead of
+their rest offsets. It is a separate kernel so 3-channel skeletons keep the plain loop.
 """
 
 from __future__ import annotations
@@ -14,59 +18,85 @@ from numba import njit, prange
 _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
 PARALLEL_CHUNKS = 64  # row chunks of the *_parallel kernels (a constant keeps them cacheable)
 
-__all__ = ["local_to_model_kernel", "local_to_model_kernel_parallel"]
+__all__ = ["local_to_model_kernel", "local_to_model_kernel_parallel", "local_to_model_translated_kernel",
+           "local_to_model_translated_kernel_parallel"]
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
+def _root(a, local_rot, root_pos, world_pos, world_yaw, out_model_rot, out_model_pos):
+    """Row ``a``'s root joint: yaw (0, sy, 0, cy) * local_rot[0] at world_pos + R_y(yaw) root_pos."""
+    two = np.float32(2.0)  # float32 throughout: a float64 literal would promote every joint's maths
+    h = 0.5 * np.float64(world_yaw[a])
+    sy = np.float32(np.sin(h))
+    cy = np.float32(np.cos(h))
+    lx = local_rot[a, 0, 0]
+    ly = local_rot[a, 0, 1]
+    lz = local_rot[a, 0, 2]
+    lw = local_rot[a, 0, 3]
+    out_model_rot[a, 0, 0] = cy * lx + sy * lz
+    out_model_rot[a, 0, 1] = cy * ly + sy * lw
+    out_model_rot[a, 0, 2] = cy * lz - sy * lx
+    out_model_rot[a, 0, 3] = cy * lw - sy * ly
+    c = cy * cy - sy * sy
+    s = two * sy * cy
+    px = root_pos[a, 0]
+    pz = root_pos[a, 2]
+    out_model_pos[a, 0, 0] = world_pos[a, 0] + c * px + s * pz
+    out_model_pos[a, 0, 1] = world_pos[a, 1] + root_pos[a, 1]
+    out_model_pos[a, 0, 2] = world_pos[a, 2] - s * px + c * pz
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
+def _joint(a, b, p, vx, vy, vz, local_rot, out_model_rot, out_model_pos):
+    """Row ``a``'s joint ``b`` from its parent ``p`` and its local translation ``(vx, vy, vz)``."""
+    two = np.float32(2.0)
+    qx = out_model_rot[a, p, 0]
+    qy = out_model_rot[a, p, 1]
+    qz = out_model_rot[a, p, 2]
+    qw = out_model_rot[a, p, 3]
+    bx = local_rot[a, b, 0]
+    by = local_rot[a, b, 1]
+    bz = local_rot[a, b, 2]
+    bw = local_rot[a, b, 3]
+    out_model_rot[a, b, 0] = qw * bx + qx * bw + qy * bz - qz * by
+    out_model_rot[a, b, 1] = qw * by - qx * bz + qy * bw + qz * bx
+    out_model_rot[a, b, 2] = qw * bz + qx * by - qy * bx + qz * bw
+    out_model_rot[a, b, 3] = qw * bw - qx * bx - qy * by - qz * bz
+    # v + 2w (u x v) + 2 u x (u x v)
+    tx = two * (qy * vz - qz * vy)
+    ty = two * (qz * vx - qx * vz)
+    tz = two * (qx * vy - qy * vx)
+    out_model_pos[a, b, 0] = out_model_pos[a, p, 0] + vx + qw * tx + (qy * tz - qz * ty)
+    out_model_pos[a, b, 1] = out_model_pos[a, p, 1] + vy + qw * ty + (qz * tx - qx * tz)
+    out_model_pos[a, b, 2] = out_model_pos[a, p, 2] + vz + qw * tz + (qx * ty - qy * tx)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _l2m_rows(lo, hi, parents, rest_offsets, local_rot, root_pos, world_pos, world_yaw, out_model_rot, out_model_pos):
     """Rows [lo, hi) of :func:`local_to_model_kernel`."""
     nb = local_rot.shape[1]
-    two = np.float32(2.0)  # float32 throughout: a float64 literal would promote every joint's maths
     for a in range(lo, hi):
-        h = 0.5 * np.float64(world_yaw[a])
-        sy = np.float32(np.sin(h))
-        cy = np.float32(np.cos(h))
-        # root: yaw (0, sy, 0, cy) * local_rot[0]
-        lx = local_rot[a, 0, 0]
-        ly = local_rot[a, 0, 1]
-        lz = local_rot[a, 0, 2]
-        lw = local_rot[a, 0, 3]
-        out_model_rot[a, 0, 0] = cy * lx + sy * lz
-        out_model_rot[a, 0, 1] = cy * ly + sy * lw
-        out_model_rot[a, 0, 2] = cy * lz - sy * lx
-        out_model_rot[a, 0, 3] = cy * lw - sy * ly
-        # root position: world_pos + R_y(yaw) root_pos
-        c = cy * cy - sy * sy
-        s = two * sy * cy
-        px = root_pos[a, 0]
-        pz = root_pos[a, 2]
-        out_model_pos[a, 0, 0] = world_pos[a, 0] + c * px + s * pz
-        out_model_pos[a, 0, 1] = world_pos[a, 1] + root_pos[a, 1]
-        out_model_pos[a, 0, 2] = world_pos[a, 2] - s * px + c * pz
+        _root(a, local_rot, root_pos, world_pos, world_yaw, out_model_rot, out_model_pos)
         for b in range(1, nb):
-            p = parents[b]
-            qx = out_model_rot[a, p, 0]
-            qy = out_model_rot[a, p, 1]
-            qz = out_model_rot[a, p, 2]
-            qw = out_model_rot[a, p, 3]
-            bx = local_rot[a, b, 0]
-            by = local_rot[a, b, 1]
-            bz = local_rot[a, b, 2]
-            bw = local_rot[a, b, 3]
-            out_model_rot[a, b, 0] = qw * bx + qx * bw + qy * bz - qz * by
-            out_model_rot[a, b, 1] = qw * by - qx * bz + qy * bw + qz * bx
-            out_model_rot[a, b, 2] = qw * bz + qx * by - qy * bx + qz * bw
-            out_model_rot[a, b, 3] = qw * bw - qx * bx - qy * by - qz * bz
-            vx = rest_offsets[b, 0]
-            vy = rest_offsets[b, 1]
-            vz = rest_offsets[b, 2]
-            # v + 2w (u x v) + 2 u x (u x v)
-            tx = two * (qy * vz - qz * vy)
-            ty = two * (qz * vx - qx * vz)
-            tz = two * (qx * vy - qy * vx)
-            out_model_pos[a, b, 0] = out_model_pos[a, p, 0] + vx + qw * tx + (qy * tz - qz * ty)
-            out_model_pos[a, b, 1] = out_model_pos[a, p, 1] + vy + qw * ty + (qz * tx - qx * tz)
-            out_model_pos[a, b, 2] = out_model_pos[a, p, 2] + vz + qw * tz + (qx * ty - qy * tx)
+            _joint(a, b, parents[b], rest_offsets[b, 0], rest_offsets[b, 1], rest_offsets[b, 2], local_rot,
+                   out_model_rot, out_model_pos)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _l2m_translated_rows(lo, hi, parents, rest_offsets, trans_slot, local_trans, local_rot, root_pos, world_pos,
+                         world_yaw, out_model_rot, out_model_pos):
+    """Rows [lo, hi) of :func:`local_to_model_translated_kernel`."""
+    nb = local_rot.shape[1]
+    for a in range(lo, hi):
+        _root(a, local_rot, root_pos, world_pos, world_yaw, out_model_rot, out_model_pos)
+        for b in range(1, nb):
+            j = trans_slot[b]
+            if j >= 0:
+                _joint(a, b, parents[b], local_trans[a, j, 0], local_trans[a, j, 1], local_trans[a, j, 2], local_rot,
+                       out_model_rot, out_model_pos)
+            else:
+                _joint(a, b, parents[b], rest_offsets[b, 0], rest_offsets[b, 1], rest_offsets[b, 2], local_rot,
+                       out_model_rot, out_model_pos)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -97,4 +127,30 @@ def local_to_model_kernel_parallel(parents, rest_offsets, local_rot, root_pos, w
     for c in prange(chunks):
         _l2m_rows(c * n // chunks, (c + 1) * n // chunks, parents, rest_offsets, local_rot, root_pos, world_pos,
                   world_yaw, out_model_rot, out_model_pos)
+    return out_model_rot
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def local_to_model_translated_kernel(parents, rest_offsets, trans_slot, local_trans, local_rot, root_pos, world_pos,
+                                     world_yaw, out_model_rot, out_model_pos):
+    """:func:`local_to_model_kernel` where bones with ``trans_slot[b] >= 0`` use ``local_trans[:, trans_slot[b]]``.
+
+    trans_slot : (B,) int32 — slot of each bone in ``local_trans``, -1: its rest offset
+    local_trans : (n, T, 3) f32 — local translations of the translated bones, in the parent's frame
+    (other arguments as :func:`local_to_model_kernel`).
+    """
+    _l2m_translated_rows(0, local_rot.shape[0], parents, rest_offsets, trans_slot, local_trans, local_rot, root_pos,
+                         world_pos, world_yaw, out_model_rot, out_model_pos)
+    return out_model_rot
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, parallel=True)
+def local_to_model_translated_kernel_parallel(parents, rest_offsets, trans_slot, local_trans, local_rot, root_pos,
+                                              world_pos, world_yaw, out_model_rot, out_model_pos):
+    """:func:`local_to_model_translated_kernel` over numba's threads (same result)."""
+    n = local_rot.shape[0]
+    chunks = min(PARALLEL_CHUNKS, max(n, 1))
+    for c in prange(chunks):
+        _l2m_translated_rows(c * n // chunks, (c + 1) * n // chunks, parents, rest_offsets, trans_slot, local_trans,
+                             local_rot, root_pos, world_pos, world_yaw, out_model_rot, out_model_pos)
     return out_model_rot

@@ -6,7 +6,9 @@ which numba passes by field. The template (``loci_ecs.animtree.template``) build
 tables once at compile time; ``AnimState`` owns the per-actor ones.
 
 Shapes: N = nodes, L = leaves, T = terms, M = masked terms, G = groups, S = sequences,
-P = stages of all sequences, B = bones, C = clips, F = frames of all clips, cap = actor rows.
+P = stages of all sequences, B = bones, C = clips, F = frames of all clips, cap = actor rows,
+T = bones with a translation track (0 for 3-channel skeletons: the translation loops run no
+iterations and the translation arrays hold no data).
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ class StateTables(NamedTuple):
     add_alpha: np.ndarray     # (cap, n_adds) f64
     bufs: np.ndarray          # (G - 1, cap, B, 4) f64 additive-group outputs
     buf_root: np.ndarray      # (G - 1, cap, 3) f64
+    buf_trans: np.ndarray     # (G - 1, cap, T, 3) f64 additive-group translations
 
 
 class WeightScratch(NamedTuple):
@@ -91,6 +94,8 @@ class ClipTables(NamedTuple):
     n_frames: np.ndarray      # (C,)
     frame_time: np.ndarray    # (C,) f64
     duration: np.ndarray      # (C,) f64
+    translations: np.ndarray  # (F, T, 3) f32 local translations of the translated bones
+    trans_bones: np.ndarray   # (T,) i32 bone index of each translation slot
 
 
 class LeafTables(NamedTuple):
@@ -112,3 +117,4 @@ class RestPose(NamedTuple):
     root: np.ndarray          # (3,) f32
     fill: float               # REST_FILL_WEIGHT
     eps: float                # HEMISPHERE_EPS
+    translations: np.ndarray  # (T, 3) f32 rest offsets of the translated bones

@@ -14,8 +14,20 @@ integrates each actor's world transform. With ``root_motion=False`` clips are st
 Packing also makes every bone's track hemisphere-continuous (``dot(f_k, f_k+1) >= 0``), so the
 sampling kernel lerps neighbouring frames without a sign test. Motions that are not
 :class:`SampledClip` (e.g. :class:`KeyedMotion`, user motions) are resampled at ``resample_rate``
-Hz with their own interpolation. Per-bone translations of sampled clips (6-channel joints) are
-not packed: the run-time pose uses the skeleton's rest offsets.
+Hz with their own interpolation.
+
+Per-bone translations (6-channel joints). A non-root bone whose ``SampledClip.translations``
+differ from its rest offset in any clip (by more than ``TRANSLATION_TOL`` x the skeleton's size)
+gets a translation track: ``translated_bones (T,)`` lists those bones and ``translations
+(total_frames, T, 3)`` holds their local translations (clips without a track for such a bone
+repeat its rest offset). Every other bone uses the rest offset, so a 3-channel skeleton has
+``T == 0`` and pays nothing.
+
+Motion root. Some rigs carry the travelling motion on a joint below a static top joint (the
+Bandai files: a fixed ``joint_Root`` above the moving ``Hips``). ``motion_root`` (a bone name or
+index, default: detected, see :func:`detect_motion_root`) is the joint whose model-space path is
+the root track and whose heading/planar position is removed for in-place storage; when it is not
+bone 0 it must have a translation track (its local translation is what moves).
 """
 
 from __future__ import annotations
@@ -26,14 +38,18 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from loci_ecs.math import heading_angle, quat_conjugate, quat_multiply, quat_normalize, swing_twist
+from loci_ecs.math import heading_angle, quat_conjugate, quat_multiply, quat_normalize, quat_rotate, swing_twist
 from loci_ecs.motion.interpolate import make_continuous
 from loci_ecs.motion.markers import Marker
 from loci_ecs.motion.protocol import Motion
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["ClipLibrary", "resample_motion", "root_track", "remove_root_heading"]
+__all__ = ["ClipLibrary", "resample_motion", "root_track", "remove_root_heading", "detect_motion_root",
+           "TRANSLATION_TOL", "MOTION_ROOT_TOL"]
+
+TRANSLATION_TOL = 1e-7  # x skeleton size: a translation closer than this to the rest offset is the offset
+MOTION_ROOT_TOL = 1e-3  # x skeleton size: a joint "moves" when its translation spans more than this
 
 
 def resample_motion(motion: Motion, n_bones: int, rate: float) -> SampledClip:
@@ -68,6 +84,55 @@ def remove_root_heading(root_rotations: np.ndarray) -> np.ndarray:
     return quat_normalize(quat_multiply(quat_conjugate(twist), q))
 
 
+def _size(skeleton: Skeleton) -> float:
+    from loci_ecs.contacts import skeleton_size
+
+    return max(float(skeleton_size(skeleton)), 1e-12)
+
+
+def _local_translations(skeleton: Skeleton, clip: SampledClip) -> np.ndarray:
+    """(F, B, 3) local translations of every bone (row 0 = root_positions)."""
+    if clip.translations is None:
+        t = np.repeat(np.asarray(skeleton.rest_offsets)[None], clip.n_frames, axis=0)
+    else:
+        t = np.array(clip.translations, dtype=np.float64)
+    t[:, 0] = clip.root_positions
+    return t
+
+
+def detect_motion_root(skeleton: Skeleton, clips: Any) -> int:
+    """The first bone (in index order, i.e. down the hierarchy) whose local translation moves.
+
+    clips : a SampledClip or an iterable of them. A translation "moves" when its range over the
+    frames of some clip exceeds ``MOTION_ROOT_TOL`` x the skeleton's size. Returns 0 when nothing
+    moves (or only the root does).
+    """
+    items = [clips] if isinstance(clips, SampledClip) else [c for c in clips if isinstance(c, SampledClip)]
+    tol = MOTION_ROOT_TOL * _size(skeleton)
+    best = None
+    for c in items:
+        t = _local_translations(skeleton, c)
+        moving = np.nonzero(np.ptp(t, axis=0).max(axis=1) > tol)[0]
+        if moving.size and (best is None or int(moving[0]) < best):
+            best = int(moving[0])
+    return 0 if best is None else best
+
+
+def _chain_above(skeleton: Skeleton, m: int, rot: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Model rotation (F, 4) and position (F, 3) of the parent of bone ``m`` (> 0) per frame."""
+    chain = []
+    b = int(skeleton.parents[m])
+    while b >= 0:
+        chain.append(b)
+        b = int(skeleton.parents[b])
+    q = rot[:, chain[-1]].copy()
+    p = trans[:, chain[-1]].copy()
+    for b in reversed(chain[:-1]):
+        p = p + quat_rotate(q, trans[:, b])
+        q = quat_multiply(q, rot[:, b])
+    return q, p
+
+
 class ClipLibrary:
     """Packed clips of one skeleton.
 
@@ -79,10 +144,14 @@ class ClipLibrary:
     marker_bone : (M,) int32 (-1 = none) ; marker_names : list[str] ; marker_payload : list
     (markers sorted by clip, then time)
     rest_rotations : (B, 4) float32 (bind pose) ; rest_root : (3,) float32 (rest root; x = z = 0 in place)
+    translated_bones : (T,) int32 non-root bones with a translation track (T = 0: none) ;
+    translations : (total_frames, T, 3) float32 their local translations ; rest_translations : (T, 3)
+    float32 their rest offsets ; translation_slot : (B,) int32 slot in ``translated_bones``, -1 = rest
+    offset ; motion_root : int, the bone that carries the travelling motion (module docstring)
     """
 
     def __init__(self, skeleton: Skeleton, clips: Mapping[str, Any], root_motion: bool = True,
-                 resample_rate: float = 60.0):
+                 resample_rate: float = 60.0, motion_root: int | str | None = None):
         if not isinstance(skeleton, Skeleton):
             raise LociValueError(f"Expected a Skeleton, got {type(skeleton).__name__}.")
         if not isinstance(clips, Mapping) or not clips:
@@ -120,31 +189,99 @@ class ClipLibrary:
         self.frame_time = np.array([s.frame_time for s in sampled], dtype=np.float64)
         self.duration = np.array([s.duration for s in sampled], dtype=np.float64)
         total = int(self.n_frames.sum())
+        self._pick_translated(sampled)
+        self.motion_root = self._pick_motion_root(sampled, motion_root)
+        m = self.motion_root
+        tb = self.translated_bones
         rot = np.empty((total, b, 4))
         root = np.empty((total, 3))
+        tr = np.empty((total, tb.size, 3))
         self.root_xz = np.empty((total, 2))
         self.root_yaw = np.empty(total)
         for k, s in enumerate(sampled):
             sl = slice(int(self.offset[k]), int(self.offset[k] + self.n_frames[k]))
             q = quat_normalize(s.rotations)
-            xz, yaw = root_track(q[:, 0], s.root_positions)
+            t = _local_translations(skeleton, s)
+            if m == 0:
+                mq, mp = q[:, 0], t[:, 0]
+            else:  # the motion root's model transform: parent chain (static by detection) x local
+                pq, pp = _chain_above(skeleton, m, q, t)
+                mq = quat_multiply(pq, q[:, m])
+                mp = pp + quat_rotate(pq, t[:, m])
+            xz, yaw = root_track(mq, mp)
             self.root_xz[sl] = xz
             self.root_yaw[sl] = yaw
-            p = s.root_positions.copy()
             if self.root_motion:
                 q = q.copy()
-                q[:, 0] = remove_root_heading(q[:, 0])
-                p[:, [0, 2]] = 0.0
+                t = t.copy()
+                if m == 0:
+                    q[:, 0] = remove_root_heading(q[:, 0])
+                    t[:, 0, [0, 2]] = 0.0
+                else:  # model' = (heading and planar position removed); local' = parent^-1 model'
+                    mp = mp.copy()
+                    mp[:, [0, 2]] = 0.0
+                    pinv = quat_conjugate(pq)
+                    q[:, m] = quat_normalize(quat_multiply(pinv, remove_root_heading(mq)))
+                    t[:, m] = quat_rotate(pinv, mp - pp)
             rot[sl] = make_continuous(q)
-            root[sl] = p
+            root[sl] = t[:, 0]
+            tr[sl] = t[:, tb]
         self.rotations = np.ascontiguousarray(rot, dtype=np.float32)
         self.root_positions = np.ascontiguousarray(root, dtype=np.float32)
+        self.translations = np.ascontiguousarray(tr, dtype=np.float32)
         self.rest_rotations = np.ascontiguousarray(skeleton.bind_rotations, dtype=np.float32)
         rr = np.array(skeleton.rest_offsets[0], dtype=np.float64)
         if self.root_motion:
             rr[[0, 2]] = 0.0
         self.rest_root = rr.astype(np.float32)
         self._pack_markers(sampled)
+
+    def _pick_translated(self, sampled: list[SampledClip]) -> None:
+        """``translated_bones``: non-root bones whose translation leaves the rest offset in some clip."""
+        sk = self.skeleton
+        rest = np.asarray(sk.rest_offsets, dtype=np.float64)
+        tol = TRANSLATION_TOL * _size(sk)
+        moved = np.zeros(sk.n_bones, dtype=bool)
+        for s in sampled:
+            if s.translations is not None:
+                moved |= np.abs(s.translations - rest[None]).max(axis=(0, 2)) > tol
+        moved[0] = False  # the root has root_positions
+        self.translated_bones = np.nonzero(moved)[0].astype(np.int32)
+        self.translation_slot = np.full(sk.n_bones, -1, dtype=np.int32)
+        self.translation_slot[self.translated_bones] = np.arange(self.translated_bones.size, dtype=np.int32)
+        self.rest_translations = np.ascontiguousarray(rest[self.translated_bones], dtype=np.float32).reshape(-1, 3)
+
+    def _pick_motion_root(self, sampled: list[SampledClip], motion_root: int | str | None) -> int:
+        sk = self.skeleton
+        if motion_root is None:
+            m = detect_motion_root(sk, sampled)
+        elif isinstance(motion_root, str):
+            try:
+                m = sk.index(motion_root)
+            except KeyError:
+                close = difflib.get_close_matches(motion_root, sk.names, n=3)
+                raise LociKeyError(f"No bone named {motion_root!r} for `motion_root`"
+                                   f"{'; did you mean ' + str(close) + '?' if close else '.'}") from None
+        elif isinstance(motion_root, (int, np.integer)) and not isinstance(motion_root, bool):
+            m = int(motion_root)
+            if not (0 <= m < sk.n_bones):
+                raise LociValueError(f"Expected `motion_root` in [0, {sk.n_bones}), got {m}.")
+        else:
+            raise LociValueError(f"Expected `motion_root` as a bone name, index or None, got {motion_root!r}.")
+        if m != 0 and self.translation_slot[m] < 0:
+            # the bone's translation is its rest offset in every clip: give it a track so in-place
+            # storage can move it (a user-named root above a static joint)
+            tb = np.sort(np.append(self.translated_bones, np.int32(m))).astype(np.int32)
+            self.translated_bones = tb
+            self.translation_slot[:] = -1
+            self.translation_slot[tb] = np.arange(tb.size, dtype=np.int32)
+            self.rest_translations = np.ascontiguousarray(sk.rest_offsets[tb], dtype=np.float32).reshape(-1, 3)
+        return m
+
+    @property
+    def n_translated(self) -> int:
+        """Number of bones with a translation track (0 for 3-channel skeletons)."""
+        return int(self.translated_bones.size)
 
     def _pack_markers(self, sampled: list[SampledClip]) -> None:
         rows = []
@@ -215,4 +352,5 @@ class ClipLibrary:
 
     def __repr__(self) -> str:
         return (f"ClipLibrary({self.n_clips} clips, {self.rotations.shape[0]} frames, {self.n_bones} bones, "
+                f"{self.n_translated} translated, motion_root={self.skeleton.names[self.motion_root]!r}, "
                 f"root_motion={self.root_motion})")
