@@ -48,7 +48,8 @@ from loci_ecs.skeleton import Skeleton
 __all__ = ["ClipLibrary", "resample_motion", "root_track", "remove_root_heading", "detect_motion_root",
            "TRANSLATION_TOL", "MOTION_ROOT_TOL"]
 
-TRANSLATION_TOL = 1e-7  # x skeleton size: a translation closer than this to the rest offset is the offset
+TRANSLATION_TOL = 1e-5  # x skeleton size: a translation closer than this to the rest offset is the offset
+# (text rounding: the swat and elephant files repeat their OFFSETs in the channels to ~1e-6 x size)
 MOTION_ROOT_TOL = 1e-3  # x skeleton size: a joint "moves" when its translation spans more than this
 
 
