@@ -15,6 +15,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bind-first-frame", action="store_true", help="BVH: use frame 0 as the bind pose")
 
 
+def _units_lines(mocap) -> list[str]:
+    """Detected length unit, scale to metres, standing height, motion root and animated translations."""
+    from loci_ecs.io.units import detect_unit
+    from loci_ecs.motion.library import ClipLibrary
+
+    g = detect_unit(mocap)
+    if g.unit == "unknown":
+        unit = (f"units: unknown (standing height {g.height:.4g} file units fits no usual unit as a human; "
+                f"load_bvh(scale='auto') keeps file units)")
+    else:
+        unit = (f"units: detected {g.unit} (scale {g.scale:.6g} to metres; standing height {g.height:.4g} "
+                f"file units = {g.height_m:.2f} m)")
+    lib = ClipLibrary(mocap.skeleton, {"take": mocap.clip}, root_motion=False)
+    sk = mocap.skeleton
+    moving = ", ".join(sk.names[int(b)] for b in lib.translated_bones[:8]) + (" ..." if lib.n_translated > 8 else "")
+    return [unit, f"motion root: {sk.names[lib.motion_root]} (bone {lib.motion_root})",
+            f"joints with animated translations: {lib.n_translated}" + (f" ({moving})" if lib.n_translated else "")]
+
+
 def describe(mocap) -> list[str]:
     """The report lines for a loaded Mocap (also used by tests)."""
     sk, clip = mocap.skeleton, mocap.clip
@@ -26,6 +45,7 @@ def describe(mocap) -> list[str]:
              f"duration {clip.duration:.3f} s",
              "rotation orders: " + ", ".join(f"{o} x{n}" for o, n in orders.most_common()),
              f"non-root joints with position channels: {n_pos}",
+             *_units_lines(mocap),
              "skeleton:"]
     lines += ["  " + s for s in sk.tree_lines()]
     lines.append(f"warnings: {len(mocap.warnings)}")

@@ -96,7 +96,7 @@ from loci_ecs.math import euler_to_quat, quat_to_euler
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["BvhDocument", "BvhJoint", "BvhEndSite", "BvhError", "load_bvh", "save_bvh", "mocap_to_document",
+__all__ = ["BvhDocument", "BvhJoint", "BvhEndSite", "BvhError", "load_bvh", "save_bvh", "mocap_to_document", "apply_scale",
            "MAX_FILE_BYTES", "MAX_DEPTH", "MAX_FRAME_VALUES"]
 
 MAX_FILE_BYTES = 1 << 30
@@ -839,9 +839,36 @@ def mocap_to_document(mocap: Mocap) -> BvhDocument:
 
 # --------------------------------------------------------------------------- one-call forms
 
-def load_bvh(path: Source, *, first_frame_as_bind_pose: bool = False) -> Mocap:
-    """Read a BVH file (path, text, bytes or stream) into a :class:`Mocap`; raises :class:`BvhError`."""
-    return BvhDocument.parse(path).compile(first_frame_as_bind_pose=first_frame_as_bind_pose)
+def load_bvh(path: Source, *, first_frame_as_bind_pose: bool = False, scale: float | str = 1.0) -> Mocap:
+    """Read a BVH file (path, text, bytes or stream) into a :class:`Mocap`; raises :class:`BvhError`.
+
+    scale : multiply every length by this factor (e.g. 0.01 for a file in centimetres, to get
+        metres), or ``"auto"``: detect the file's unit from the figure's standing height
+        (:func:`loci_ecs.io.units.detect_unit`) and convert to metres; a take whose unit is not
+        recognised (e.g. an elephant) stays in file units (``mocap.detected_unit == "unknown"``,
+        ``mocap.unit is None``). ``mocap.scale`` records the factor applied.
+    """
+    mocap = BvhDocument.parse(path).compile(first_frame_as_bind_pose=first_frame_as_bind_pose)
+    return apply_scale(mocap, scale)
+
+
+def apply_scale(mocap: Mocap, scale: float | str) -> Mocap:
+    """``mocap`` scaled by a factor, or converted to metres by ``"auto"`` (see :func:`load_bvh`)."""
+    from loci_ecs.io.units import detect_unit
+
+    if isinstance(scale, str):
+        if scale != "auto":
+            raise LociValueError(f"Expected `scale` as a number or 'auto', got {scale!r}.")
+        guess = detect_unit(mocap)
+        out = mocap.scaled(guess.scale) if guess.scale != 1.0 else mocap
+        out.detected_unit = guess.unit
+        out.unit = "m" if guess.unit != "unknown" else None
+        return out
+    try:
+        f = float(scale)
+    except (TypeError, ValueError):
+        raise LociValueError(f"Expected `scale` as a number or 'auto', got {scale!r}.") from None
+    return mocap if f == 1.0 else mocap.scaled(f)
 
 
 def save_bvh(mocap_or_document: Mocap | BvhDocument, path: str | os.PathLike, precision: int = 6) -> None:

@@ -96,6 +96,13 @@ class Mocap:
         What was tolerated while loading (frame-count mismatches, dropped trailing text, ...).
     source : str or None
         The path the take was loaded from.
+    unit : str or None
+        The length unit the take is now in when a loader scaled it (``"m"`` after
+        ``load_bvh(..., scale="auto")`` found a unit), else None (file units).
+    scale : float
+        Metres per file unit that were applied when loading (1.0: unscaled file units).
+    detected_unit : str or None
+        The file's unit as ``scale="auto"`` detected it (``"cm"``, ``"in"``, ``"unknown"``, ...).
     """
 
     skeleton: Skeleton
@@ -105,6 +112,9 @@ class Mocap:
     end_sites: dict[int, np.ndarray] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     source: str | None = None
+    unit: str | None = None
+    scale: float = 1.0
+    detected_unit: str | None = None
 
     def __post_init__(self):
         n = self.skeleton.n_bones
@@ -128,6 +138,24 @@ class Mocap:
     @property
     def frame_time(self) -> float:
         return self.clip.frame_time
+
+    def scaled(self, factor: float) -> "Mocap":
+        """A copy with every length (rest offsets, OFFSETs, End Sites, root positions, translations)
+        multiplied by ``factor`` (> 0); rotations are unchanged. ``scale`` accumulates the factor."""
+        import dataclasses
+
+        f = float(factor)
+        if not (np.isfinite(f) and f > 0.0):
+            raise LociValueError(f"Expected a scale factor > 0, got {factor!r}.")
+        sk = self.skeleton
+        skel = Skeleton(sk.names, sk.parents, np.asarray(sk.rest_offsets) * f, sk.bind_rotations)
+        c = self.clip
+        clip = dataclasses.replace(c, root_positions=c.root_positions * f,
+                                   translations=None if c.translations is None else c.translations * f,
+                                   markers=list(c.markers))
+        return dataclasses.replace(self, skeleton=skel, clip=clip, offsets=self.offsets * f,
+                                   end_sites={k: np.asarray(v) * f for k, v in self.end_sites.items()},
+                                   scale=self.scale * f, warnings=list(self.warnings))
 
     def rotation_orders(self) -> list[str]:
         """Per joint, the rotation channel axes in file order (``"ZXY"``, ``""`` when none)."""
