@@ -38,7 +38,8 @@ def submit_banks(renderer: Renderer, banks: Any) -> int:
         n = int(bank.n)
         if n == 0:
             continue
-        renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n])
+        renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n],
+                        getattr(getattr(bank, "library", None), "translated_bones", ()))
         total += n
     return total
 

@@ -9,6 +9,12 @@ no per-frame square roots) maps the unit sphere onto that spheroid:
 - semi-axis ``L / 2`` along ``rest_offset[b]`` (``L`` its length), so the tips touch both joints;
 - semi-axes ``thickness * L / 2`` across (``thickness = 0.3``: the bone is 0.3 of its length wide).
 
+Animated bones (``stretch``: bones whose local translation is animated, i.e. a clip library's
+``translated_bones``) are not rigid: each frame their spheroid is rebuilt between the two joints'
+actual world positions (same thickness ratio; the spheroid is symmetric about its axis, so any
+perpendicular basis draws the same shape). Only those bones pay the per-frame square roots; a
+3-channel skeleton has none.
+
 Optional joint spheres are instances too (radius ``joint_radius`` per joint), so bones and joints
 of every actor of every skeleton share ONE instance buffer and one draw call.
 
@@ -19,7 +25,7 @@ Instance record (16 float32, the GPU layout): three rows ``[A | c]`` of the worl
 from __future__ import annotations
 
 from loci_ecs.errors import LociValueError
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -42,6 +48,8 @@ class BoneGeometry:
     joints : ndarray, shape (J,), int32 — joints that get a sphere (empty when disabled)
     joint_radius : ndarray, shape (J,), float32
     extent : float — largest rest-pose distance of a joint from the root (scene scale)
+    stretch : ndarray, shape (S,), int32 — rows of ``bones`` drawn at their animated length
+    thickness : float — full width of a bone as a fraction of its length
     """
 
     bones: np.ndarray
@@ -50,6 +58,8 @@ class BoneGeometry:
     joints: np.ndarray
     joint_radius: np.ndarray
     extent: float
+    stretch: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    thickness: float = 0.3
 
     @property
     def per_actor(self) -> int:
@@ -58,11 +68,13 @@ class BoneGeometry:
 
 
 def build_bone_geometry(skeleton: Skeleton, thickness: float = 0.3, joints: bool = False,
-                        joint_scale: float = 0.7) -> BoneGeometry:
+                        joint_scale: float = 0.7, stretch=()) -> BoneGeometry:
     """Precompute the spheroid of every bone of ``skeleton`` (see the module docstring).
 
     thickness : full width of a bone as a fraction of its length.
     joints : also draw a sphere at every joint, of radius ``joint_scale * thickness * median_length / 2``.
+    stretch : bone indices whose length is animated (drawn between their joints' actual positions,
+        even when their rest offset is zero).
     """
     if not (thickness > 0.0):
         raise LociValueError(f"Expected thickness > 0, got {thickness}.")
@@ -70,12 +82,21 @@ def build_bone_geometry(skeleton: Skeleton, thickness: float = 0.3, joints: bool
     lengths = np.linalg.norm(offsets, axis=1)
     lengths[0] = 0.0
     scale = float(lengths.max()) if lengths.size else 0.0
-    drawn = np.nonzero(lengths > max(scale, 1e-12) * 1e-6)[0]
+    animated = np.zeros(skeleton.n_bones, dtype=bool)
+    st = np.asarray(stretch, dtype=np.int64).reshape(-1)
+    if st.size and (st.min() < 1 or st.max() >= skeleton.n_bones):
+        raise LociValueError(f"Expected `stretch` bones in [1, {skeleton.n_bones}), got {st.tolist()[:8]}.")
+    animated[st] = True
+    drawn = np.nonzero((lengths > max(scale, 1e-12) * 1e-6) | animated)[0]
     drawn = drawn[drawn > 0].astype(np.int32)
+    stretch_rows = np.nonzero(animated[drawn])[0].astype(np.int32)
+    # zero-rest animated bones get a placeholder rigid frame (rebuilt every frame anyway)
+    geo_len = np.where(lengths > 0.0, lengths, 1.0)
+    geo_off = np.where(lengths[:, None] > 0.0, offsets, np.array([0.0, 1.0, 0.0]))
     local = np.zeros((drawn.size, 3, 4), dtype=np.float64)
     if drawn.size:
-        o = offsets[drawn]
-        L = lengths[drawn]
+        o = geo_off[drawn]
+        L = geo_len[drawn]
         e1 = o / L[:, None]
         # A stable perpendicular: cross with the world axis least aligned with the bone.
         helper = np.eye(3)[np.argmin(np.abs(e1), axis=1)]
@@ -99,7 +120,67 @@ def build_bone_geometry(skeleton: Skeleton, thickness: float = 0.3, joints: bool
         jidx = np.zeros(0, dtype=np.int32)
         jrad = np.zeros(0, dtype=np.float32)
     return BoneGeometry(drawn, skeleton.parents[drawn].astype(np.int32), local.astype(np.float32),
-                        jidx, jrad, extent)
+                        jidx, jrad, extent, stretch_rows, float(thickness))
+
+
+@njit(cache=True)
+def _stretch_kernel(pos, bones, bone_parents, stretch, thickness, per, out):
+    """Rebuild the rows of animated bones between their joints' world positions (see module docstring)."""
+    n = pos.shape[0]
+    half_t = 0.5 * thickness
+    for a in range(n):
+        for s in range(stretch.shape[0]):
+            k = stretch[s]
+            c = bones[k]
+            p = bone_parents[k]
+            dx = pos[a, c, 0] - pos[a, p, 0]
+            dy = pos[a, c, 1] - pos[a, p, 1]
+            dz = pos[a, c, 2] - pos[a, p, 2]
+            L = np.sqrt(dx * dx + dy * dy + dz * dz)
+            row = a * per + k
+            if L <= 1e-30:
+                for j in range(3):
+                    out[row, j] = 0.0
+                    out[row, 4 + j] = 0.0
+                    out[row, 8 + j] = 0.0
+            else:
+                ex = dx / L
+                ey = dy / L
+                ez = dz / L
+                # perpendicular: cross with the world axis least aligned with the bone
+                ax = abs(ex)
+                ay = abs(ey)
+                az = abs(ez)
+                if ax <= ay and ax <= az:
+                    hx, hy, hz = 1.0, 0.0, 0.0
+                elif ay <= az:
+                    hx, hy, hz = 0.0, 1.0, 0.0
+                else:
+                    hx, hy, hz = 0.0, 0.0, 1.0
+                fx = ey * hz - ez * hy
+                fy = ez * hx - ex * hz
+                fz = ex * hy - ey * hx
+                fn = np.sqrt(fx * fx + fy * fy + fz * fz)
+                fx /= fn
+                fy /= fn
+                fz /= fn
+                gx = ey * fz - ez * fy
+                gy = ez * fx - ex * fz
+                gz = ex * fy - ey * fx
+                h = 0.5 * L
+                w = half_t * L
+                out[row, 0] = ex * h
+                out[row, 4] = ey * h
+                out[row, 8] = ez * h
+                out[row, 1] = fx * w
+                out[row, 5] = fy * w
+                out[row, 9] = fz * w
+                out[row, 2] = gx * w
+                out[row, 6] = gy * w
+                out[row, 10] = gz * w
+            out[row, 3] = pos[a, p, 0] + 0.5 * dx
+            out[row, 7] = pos[a, p, 1] + 0.5 * dy
+            out[row, 11] = pos[a, p, 2] + 0.5 * dz
 
 
 @njit(cache=True)
@@ -195,4 +276,7 @@ def write_instances(geometry: BoneGeometry, rotations: np.ndarray, positions: np
     _instances_kernel(rotations.astype(np.float32, copy=False), positions.astype(np.float32, copy=False),
                       tints.astype(np.float32, copy=False), geometry.bone_parents, geometry.local,
                       geometry.joints, geometry.joint_radius, np.float32(JOINT_DARKEN), out)
+    if geometry.stretch.size:
+        _stretch_kernel(positions.astype(np.float32, copy=False), geometry.bones, geometry.bone_parents,
+                        geometry.stretch, np.float32(geometry.thickness), geometry.per_actor, out)
     return out

@@ -135,12 +135,14 @@ class Renderer:
         w, h = self.window.get_framebuffer_size()
         return int(w), int(h)
 
-    def geometry(self, skeleton: Skeleton) -> BoneGeometry:
-        """The cached :class:`BoneGeometry` of ``skeleton`` (built on first use)."""
-        key = (id(skeleton), self.joints)
+    def geometry(self, skeleton: Skeleton, stretch=()) -> BoneGeometry:
+        """The cached :class:`BoneGeometry` of ``skeleton`` (built on first use); ``stretch``: bones
+        with animated length (a clip library's ``translated_bones``)."""
+        st = tuple(int(b) for b in np.asarray(stretch).reshape(-1))
+        key = (id(skeleton), self.joints, st)
         hit = self._geometry.get(key)
         if hit is None or hit[0] is not skeleton:
-            hit = (skeleton, build_bone_geometry(skeleton, self.thickness, joints=self.joints))
+            hit = (skeleton, build_bone_geometry(skeleton, self.thickness, joints=self.joints, stretch=st))
             self._geometry[key] = hit
         return hit[1]
 
@@ -149,12 +151,13 @@ class Renderer:
         self._batches.clear()
 
     def submit(self, skeleton: Skeleton, rotations: np.ndarray, positions: np.ndarray,
-               tints: np.ndarray | None = None) -> None:
+               tints: np.ndarray | None = None, stretch=()) -> None:
         """Add one batch for the next :meth:`draw`; arrays are referenced, not copied.
 
         rotations : ndarray, shape (n, B, 4), float32 — world joint rotations (x, y, z, w)
         positions : ndarray, shape (n, B, 3), float32 — world joint positions
         tints : ndarray, shape (n, 3), float32, or None (a neutral light grey)
+        stretch : bones drawn at their animated length (``library.translated_bones``; default none)
         """
         rotations = np.asarray(rotations)
         positions = np.asarray(positions)
@@ -169,7 +172,7 @@ class Renderer:
         tints = np.asarray(tints)
         if tints.shape != (n, 3):
             raise RenderError(f"Expected `tints` to have shape ({n}, 3), got {tints.shape}.")
-        self._batches.append(_Batch(self.geometry(skeleton), rotations, positions, tints))
+        self._batches.append(_Batch(self.geometry(skeleton, stretch), rotations, positions, tints))
 
     def scene_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Axis-aligned bounds (lo (3,), hi (3,)) of every submitted joint, or None when empty."""
