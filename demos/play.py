@@ -30,15 +30,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-reflection", action="store_true", help="do not draw the mirrored figure")
     parser.add_argument("--no-floor", action="store_true", help="do not draw the checker floor")
     parser.add_argument("--follow", action="store_true",
-                        help="keep the camera on the root joint (automatic when the take travels far)")
+                        help="keep the camera on the motion root (automatic when the take travels far)")
+    parser.add_argument("--motion-root", default=None,
+                        help="joint that carries the travelling motion (default: the first joint whose translation moves)")
+    parser.add_argument("--file-units", action="store_true",
+                        help="BVH: keep the file's units (default: metres when the unit is recognised)")
 
 
-def _load(path: str):
+def _load(path: str, scale="auto"):
     try:
         from loci_ecs.io import load_bvh
     except ImportError:  # the io package front door not there yet: use the BVH module itself
         from loci_ecs.io.bvh import load_bvh
-    return load_bvh(path)
+    return load_bvh(path, scale=scale)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -56,11 +60,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"loci-ecs play: no such file: {args.file}", file=sys.stderr)
         return 2
     try:
-        mocap = _load(args.file)
+        mocap = _load(args.file, 1.0 if getattr(args, "file_units", False) else "auto")
     except ValueError as err:  # the loaders' own errors say file, line and column
         print(f"loci-ecs play: {err}", file=sys.stderr)
         return 2
     skel, clip = mocap.skeleton, mocap.clip
+    from loci_ecs.motion.library import ClipLibrary
+
+    try:
+        lib = ClipLibrary(skel, {"take": clip}, root_motion=False, motion_root=getattr(args, "motion_root", None))
+    except (KeyError, ValueError) as err:
+        print(f"loci-ecs play: {err}", file=sys.stderr)
+        return 2
+    mroot, stretch = lib.motion_root, lib.translated_bones
+    hide = (mroot,) if mroot else ()  # the link from a static top joint down to the moving motion root
+    body_joints = np.ones(skel.n_bones, dtype=bool)  # the figure: not the static joints above the motion root
+    b = int(skel.parents[mroot])
+    while b >= 0:
+        body_joints[b] = False
+        b = int(skel.parents[b])
     rot, pos = local_to_model(skel, clip.rotations, clip.translations, clip.root_positions)
     rot = np.ascontiguousarray(rot, dtype=np.float32)
     pos = np.ascontiguousarray(pos, dtype=np.float32)
@@ -78,21 +96,25 @@ def run(args: argparse.Namespace) -> int:
     def show(frame: int) -> None:
         f = frame % n_frames
         renderer.clear()
-        renderer.submit(skel, rot[f:f + 1], pos[f:f + 1], tint)
+        renderer.submit(skel, rot[f:f + 1], pos[f:f + 1], tint, stretch, hide)
         if args.follow:
-            target = pos[f, 0].astype(np.float64)
+            target = pos[f, mroot].astype(np.float64)
             target[1] = renderer.camera.target[1]  # follow over the ground, not the hips' bob
             renderer.camera.target = target
 
     # Frame the whole take (not just frame 0), so a walk stays in view.
-    renderer.submit(skel, rot, pos, np.repeat(tint, n_frames, axis=0))
+    # (frame the figure only: a static top joint above the motion root may sit metres away)
+    frame_pos = pos.copy()
+    frame_pos[:, ~body_joints] = pos[:, mroot:mroot + 1]
+    renderer.submit(skel, rot, frame_pos, np.repeat(tint, n_frames, axis=0), stretch, hide)
     renderer.frame_scene()
     # A take that travels far (a walk) is followed; one that stays put (a dance) is framed whole.
-    body = float(np.max(pos[0].max(axis=0) - pos[0].min(axis=0)))
-    travel = float(np.max(np.ptp(pos[:, 0, [0, 2]], axis=0)))
+    fig = pos[0][body_joints]
+    body = float(np.max(fig.max(axis=0) - fig.min(axis=0)))
+    travel = float(np.max(np.ptp(pos[:, mroot, [0, 2]], axis=0)))
     args.follow = args.follow or travel > 1.5 * body
     if args.follow:
-        lo, hi = pos[0].min(axis=0), pos[0].max(axis=0)
+        lo, hi = fig.min(axis=0), fig.max(axis=0)
         lo[1] = renderer.floor_height
         renderer.camera.frame(lo, hi, aspect=width / height, margin=1.6)
     print(f"{Path(args.file).name}: {skel.n_bones} joints, {n_frames} frames at {1.0 / clip.frame_time:.1f} fps, "
@@ -113,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
                 show(int(state["t"] / clip.frame_time))
 
             show(0)
-            Viewer(renderer, step, follow=lambda a: pos[int(state["t"] / clip.frame_time) % n_frames, 0],
+            Viewer(renderer, step, follow=lambda a: pos[int(state["t"] / clip.frame_time) % n_frames, mroot],
                    fixed_dt=clip.frame_time).run()
     finally:
         renderer.close()

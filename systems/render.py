@@ -38,8 +38,10 @@ def submit_banks(renderer: Renderer, banks: Any) -> int:
         n = int(bank.n)
         if n == 0:
             continue
+        lib = getattr(bank, "library", None)
+        m = int(getattr(lib, "motion_root", 0))
         renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n],
-                        getattr(getattr(bank, "library", None), "translated_bones", ()))
+                        getattr(lib, "translated_bones", ()), (m,) if m else ())
         total += n
     return total
 

@@ -68,13 +68,15 @@ class BoneGeometry:
 
 
 def build_bone_geometry(skeleton: Skeleton, thickness: float = 0.3, joints: bool = False,
-                        joint_scale: float = 0.7, stretch=()) -> BoneGeometry:
+                        joint_scale: float = 0.7, stretch=(), hide=()) -> BoneGeometry:
     """Precompute the spheroid of every bone of ``skeleton`` (see the module docstring).
 
     thickness : full width of a bone as a fraction of its length.
     joints : also draw a sphere at every joint, of radius ``joint_scale * thickness * median_length / 2``.
     stretch : bone indices whose length is animated (drawn between their joints' actual positions,
         even when their rest offset is zero).
+    hide : bone indices not drawn (e.g. the link from a static top joint down to the motion root,
+        which would span the distance the figure has travelled).
     """
     if not (thickness > 0.0):
         raise LociValueError(f"Expected thickness > 0, got {thickness}.")
@@ -88,7 +90,8 @@ def build_bone_geometry(skeleton: Skeleton, thickness: float = 0.3, joints: bool
         raise LociValueError(f"Expected `stretch` bones in [1, {skeleton.n_bones}), got {st.tolist()[:8]}.")
     animated[st] = True
     drawn = np.nonzero((lengths > max(scale, 1e-12) * 1e-6) | animated)[0]
-    drawn = drawn[drawn > 0].astype(np.int32)
+    drawn = drawn[drawn > 0]
+    drawn = drawn[~np.isin(drawn, np.asarray(hide, dtype=np.int64).reshape(-1))].astype(np.int32)
     stretch_rows = np.nonzero(animated[drawn])[0].astype(np.int32)
     # zero-rest animated bones get a placeholder rigid frame (rebuilt every frame anyway)
     geo_len = np.where(lengths > 0.0, lengths, 1.0)

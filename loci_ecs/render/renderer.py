@@ -135,14 +135,15 @@ class Renderer:
         w, h = self.window.get_framebuffer_size()
         return int(w), int(h)
 
-    def geometry(self, skeleton: Skeleton, stretch=()) -> BoneGeometry:
+    def geometry(self, skeleton: Skeleton, stretch=(), hide=()) -> BoneGeometry:
         """The cached :class:`BoneGeometry` of ``skeleton`` (built on first use); ``stretch``: bones
-        with animated length (a clip library's ``translated_bones``)."""
+        with animated length (a clip library's ``translated_bones``); ``hide``: bones not drawn."""
         st = tuple(int(b) for b in np.asarray(stretch).reshape(-1))
-        key = (id(skeleton), self.joints, st)
+        hd = tuple(int(b) for b in np.asarray(hide).reshape(-1))
+        key = (id(skeleton), self.joints, st, hd)
         hit = self._geometry.get(key)
         if hit is None or hit[0] is not skeleton:
-            hit = (skeleton, build_bone_geometry(skeleton, self.thickness, joints=self.joints, stretch=st))
+            hit = (skeleton, build_bone_geometry(skeleton, self.thickness, joints=self.joints, stretch=st, hide=hd))
             self._geometry[key] = hit
         return hit[1]
 
@@ -151,13 +152,14 @@ class Renderer:
         self._batches.clear()
 
     def submit(self, skeleton: Skeleton, rotations: np.ndarray, positions: np.ndarray,
-               tints: np.ndarray | None = None, stretch=()) -> None:
+               tints: np.ndarray | None = None, stretch=(), hide=()) -> None:
         """Add one batch for the next :meth:`draw`; arrays are referenced, not copied.
 
         rotations : ndarray, shape (n, B, 4), float32 — world joint rotations (x, y, z, w)
         positions : ndarray, shape (n, B, 3), float32 — world joint positions
         tints : ndarray, shape (n, 3), float32, or None (a neutral light grey)
         stretch : bones drawn at their animated length (``library.translated_bones``; default none)
+        hide : bones not drawn (see :func:`~loci_ecs.render.instances.build_bone_geometry`)
         """
         rotations = np.asarray(rotations)
         positions = np.asarray(positions)
@@ -172,7 +174,7 @@ class Renderer:
         tints = np.asarray(tints)
         if tints.shape != (n, 3):
             raise RenderError(f"Expected `tints` to have shape ({n}, 3), got {tints.shape}.")
-        self._batches.append(_Batch(self.geometry(skeleton, stretch), rotations, positions, tints))
+        self._batches.append(_Batch(self.geometry(skeleton, stretch, hide), rotations, positions, tints))
 
     def scene_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Axis-aligned bounds (lo (3,), hi (3,)) of every submitted joint, or None when empty."""
