@@ -55,7 +55,10 @@ def submit_banks(renderer: Renderer, banks: Any, draw: str = "mesh", sim: Any = 
             renderer.submit_skinned(character, bank.fields[PALETTE_FIELD][:n], bank.tints[:n],
                                     bank.model_positions[:n])
         if character is None or draw != "mesh":
-            renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n])
+            lib = getattr(bank, "library", None)
+            m = int(getattr(lib, "motion_root", 0))
+            renderer.submit(bank.skeleton, bank.model_rotations[:n], bank.model_positions[:n], bank.tints[:n],
+                            getattr(lib, "translated_bones", ()), (m,) if m else ())
         total += n
     return total
 
