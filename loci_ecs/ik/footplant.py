@@ -26,8 +26,10 @@ Per frame and foot, from the animated ankle ``c`` and foot rotation ``R``:
   highest support and never sinks into the ground (with flat terrain at the base height this
   reproduces the animated height exactly).
 * **Pelvis.** The root is lowered by the least amount that brings every foot target within
-  ``soft * L`` of its hip (``max_drop`` at most), at once when it must go down and easing back
-  up with time constant ``rise_time``. Targets still out of reach give a straight leg.
+  ``soft * L`` of its hip (``max_drop`` at most): at once for the feet in contact (or they
+  would slide), at most ``drop_rate`` m/s for feet in swing (a swing foot reaching over a dip
+  would jerk the whole upper body in one frame: a pop), easing back up with time constant
+  ``rise_time``. Targets still out of reach give a straight leg.
 """
 
 from __future__ import annotations

@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 # indices into IKRig.settings
-SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time", "align")
+SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time", "align", "drop_rate")
 
 
 class IKRig(NamedTuple):
@@ -207,6 +207,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     max_drop = st[3]
     rise = max(st[4], 1e-6)
     align = st[5]
+    drop_rate = st[6]
     n_reach = rig.chains.shape[0] - nf
     zero = (0.0, 0.0, 0.0)
     for a in range(lo, hi):
@@ -215,6 +216,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
         if nf > 0:
             base = float(pose.world_pos[a, 1])
             need = 0.0
+            need_lock = 0.0  # what the feet in contact need: met at once, or they would slide
             for f in range(nf):
                 s2 = rig.fk_slot[rig.chains[f, 2]]
                 c = (wp[s2, 0], wp[s2, 1], wp[s2, 2])
@@ -236,10 +238,21 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                     rig.rest_offsets[j2, 0] ** 2 + rig.rest_offsets[j2, 1] ** 2 + rig.rest_offsets[j2, 2] ** 2)
                 s0 = rig.fk_slot[rig.chains[f, 0]]
                 hip = (wp[s0, 0], wp[s0, 1], wp[s0, 2])
-                need = max(need, pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop))
-            need = min(need, max_drop) * min(max(w, 0.0), 1.0)
+                nd = pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop)
+                need = max(need, nd)
+                if inputs.contact[a, f]:
+                    need_lock = max(need_lock, nd)
+            wc = min(max(w, 0.0), 1.0)
+            need = min(need, max_drop) * wc
+            need_lock = min(need_lock, max_drop) * wc
             prev = float(state.drop[a])
-            d = need if need >= prev else prev + (need - prev) * (1.0 - math.exp(-dt / rise))
+            # down at once for the feet in contact, else at most drop_rate m/s (a swing foot
+            # reaching over a dip would jerk the whole upper body in one frame); back up easing
+            # with rise_time
+            if need >= prev:
+                d = max(min(need, prev + drop_rate * dt), need_lock)
+            else:
+                d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), need_lock)
             state.drop[a] = d
             if d != 0.0:
                 pose.root_pos[a, 1] -= d
@@ -349,6 +362,7 @@ def build_rig(
     max_drop: float = 0.3,
     rise_time: float = 0.1,
     align: float = 1.0,
+    drop_rate: float = 0.6,
 ) -> IKRig:
     """An :class:`IKRig` for ``skeleton``.
 
@@ -366,6 +380,7 @@ def build_rig(
     max_stretch : metres a lock may trail the animation before it lets go
     max_drop, rise_time : pelvis drop limit (metres) and its easing time constant going back up (s)
     align : 0..1 how much feet follow the surface normal
+    drop_rate : m/s the pelvis may go down at for feet in swing (feet in contact get their need at once)
     """
     n = skeleton.n_bones
     parents = skeleton.parents
@@ -423,7 +438,7 @@ def build_rig(
     limits = np.broadcast_to(np.asarray(foot_limits, dtype=np.float64), (nf, 2)).copy()
     axis = np.asarray(aim_axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
-    settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align], dtype=np.float64)
+    settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align, drop_rate], dtype=np.float64)
     if not np.all(np.isfinite(settings)) or np.any(settings[:5] < 0.0):
         raise LociValueError(f"Expected finite non-negative settings {SETTINGS}, got {settings.tolist()}.")
     aim_slots = fk_slot[np.array(aim_j, dtype=np.int64)].astype(np.int32) if aim_j else np.zeros(0, np.int32)

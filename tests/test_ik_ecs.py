@@ -1,0 +1,188 @@
+"""IK through the real Simulation (systems/ik.py): attach_ik, walking actors on flat ground,
+hills, a slope and stairs, look-at, reach, and a real ACCAD walk.
+
+Every run records the world pose the pipeline produced (``bank.model_positions``) and is
+measured with the helpers of tests/_ik_drive.py against the same run with the IK solve off
+(``ik.solve = False``: ground following and contact flags still run, so both stand on the
+terrain the same way):
+* drift: per contact window, horizontal path length of the foot's support sole point;
+* gap: the lowest sole point's height above the terrain minus its flat-ground value;
+* pops: per joint, the largest per-frame displacement with IK over the same without IK.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from _ik_drive import Run, contact_windows, max_step, sole_gap, sole_world, support_drift
+from loci_ecs import BankSystem, Simulation
+from loci_ecs.animtree import Clip, Tree
+from loci_ecs.errors import LociValueError
+from loci_ecs.ik import build_rig, humanoid_rig
+from loci_ecs.procedural import humanoid, locomotion_clips
+from loci_ecs.skeleton import Skeleton
+from loci_ecs.systems.ik import attach_ik
+from loci_ecs.terrain import FlatTerrain, hills, slope, stairs
+
+SKEL = humanoid()
+CLIPS = locomotion_clips(SKEL, frame_rate=60.0) if "frame_rate" in locomotion_clips.__code__.co_varnames else \
+    locomotion_clips(SKEL)
+RIG = humanoid_rig(SKEL)
+REST = 0.021  # the sole points (Toe joint height) sit this high above the sole on flat ground
+DT = 1.0 / 60.0
+
+
+class Push(BankSystem):
+    """Moves every root ``extra`` x its own root-motion velocity further: the feet skate."""
+
+    def __init__(self, extra: float):
+        self.extra = extra
+
+    def process_bank(self, bank, dt):
+        n = bank.n
+        bank.position[:n, 0] += self.extra * bank.linear_velocity[:n, 0] * dt
+        bank.position[:n, 2] += self.extra * bank.linear_velocity[:n, 2] * dt
+
+
+def simulate(terrain, ik_on=True, frames=300, push=0.0, clip="walk", position=(0.0, 0.0), heading=0.0,
+             skeleton=SKEL, clips=CLIPS, rig_for=humanoid_rig, n_reach=2, setup=None):
+    """One actor playing ``clip`` for ``frames`` steps; returns (Run, sim, ik, entity)."""
+    sim = Simulation()
+    if push:
+        sim.add_system(Push(push), after="root_motion")  # before the IK stage (placed after it)
+    ik = attach_ik(sim, terrain, rig_for, n_reach=n_reach)
+    ik.solve = ik_on
+    e = sim.spawn_actor(skeleton, Tree(Clip(clip)), clips=clips, position=position, heading=heading)
+    if setup is not None:
+        setup(sim, ik, e)
+    b = skeleton.n_bones
+    pos = np.empty((frames, b, 3))
+    rot = np.empty((frames, b, 4))
+    contact = np.empty((frames, 2), bool)
+    base = np.empty(frames)
+    drop = np.empty(frames)
+    pose = sim.pose(e)
+    for i in range(frames):
+        sim.step(DT)
+        pos[i] = pose.model_positions
+        rot[i] = pose.model_rotations
+        contact[i] = sim.field(e, "ik_contact")
+        base[i] = sim.transform(e).position[1]
+        drop[i] = sim.field(e, "ik_drop")
+    return Run(pos, rot, contact, base, drop), sim, ik, e
+
+
+def pair(terrain, **kw):
+    return simulate(terrain, ik_on=False, **kw)[0], simulate(terrain, ik_on=True, **kw)[0]
+
+
+def pops(base: Run, ik: Run) -> float:
+    return float((max_step(ik) / np.maximum(max_step(base), 1e-9)).max())
+
+
+# -- the stage and its fields ----------------------------------------------------------------
+
+def test_fields_and_slot():
+    sim = Simulation()
+    ik = attach_ik(sim)
+    for name in ("ik_contact", "ik_locked", "look_target", "look_weight", "reach_target", "reach_weight"):
+        assert name in sim.fields
+    assert sim.fields["ik_lock"].shape == (2, 3) and sim.fields["reach_target"].shape == (2, 3)
+    order = [type(p).__name__ for p in sim.world_processors()] if hasattr(sim, "world_processors") else None
+    import esper
+
+    with sim.world:
+        names = [type(p).__name__ for p in esper._processors]
+    assert names.index("RootMotionSystem") < names.index("IKSystem") < names.index("AnimEventSystem")
+    assert names.index("IKSystem") < names.index("WorldPoseSystem")
+    with pytest.raises(LociValueError):
+        attach_ik(Simulation(), contacts="guess")
+    with pytest.raises(LociValueError):
+        ik.look_at([1], (0.0, 1.0, 0.0), weight=2.0)
+    del order
+
+
+def test_contacts_follow_clip_markers():
+    run, sim, ik, e = simulate(FlatTerrain(), frames=140)
+    walk = CLIPS["walk"]
+    # independent reference: the markers in time order, state of each foot at each frame's playhead
+    t = (np.arange(1, 141) * DT) % walk.duration
+    for f, bone in enumerate(("LeftFoot", "RightFoot")):
+        ms = sorted((m.time, m.name) for m in walk.markers if m.bone == bone)
+        want = np.empty(t.size, bool)
+        for i, ti in enumerate(t):
+            before = [name for mt, name in ms if mt <= ti + 1e-12]
+            want[i] = (before[-1] if before else ms[-1][1]) == "foot_down"
+        assert 0.2 < want.mean() < 0.9
+        assert np.mean(run.contact[:, f] == want) > 0.98  # float rounding of the playhead at a marker
+    # a standing clip (no foot markers) keeps both feet down
+    idle, *_ = simulate(FlatTerrain(), frames=10, clip="idle")
+    assert idle.contact.all()
+
+
+def test_ground_following_keeps_actor_on_the_surface():
+    terrain = slope(np.radians(10.0))
+    run, sim, ik, e = simulate(terrain, ik_on=False, frames=200)
+    root = run.positions[:, 0]
+    h = terrain.height(root[:, [0, 2]])
+    # the base follows the terrain under the root without lag on a constant slope
+    assert np.abs(run.base[30:] - h[30:]).max() < 5e-3
+    # and without ground following the base stays at the spawn height
+    sim2 = Simulation()
+    attach_ik(sim2, terrain, follow_ground=False)
+    e2 = sim2.spawn_actor(SKEL, Tree(Clip("walk")), clips=CLIPS)
+    for _ in range(100):
+        sim2.step(DT)
+    assert sim2.transform(e2).position[1] == 0.0
+
+
+# -- acceptance: planting, terrain, pops ---------------------------------------------------------
+
+def test_flat_locked_feet_do_not_drift():
+    base, ik = pair(FlatTerrain(), push=0.25)  # the root outruns the clip: the feet skate
+    for f in range(2):
+        d0 = support_drift(base, RIG, FlatTerrain(), f)
+        d1 = support_drift(ik, RIG, FlatTerrain(), f)
+        assert min(d0) > 0.03, d0  # the no-IK baseline really skates
+        assert max(d1) <= 1e-3, d1
+        gap = sole_gap(ik, RIG, FlatTerrain(), f, REST)
+        assert np.abs(gap[ik.contact[:, f]]).max() <= 5e-3
+        assert gap.min() >= -5e-3
+    assert pops(base, ik) <= 1.5
+
+
+def test_flat_baseline_without_push():
+    base, ik = pair(FlatTerrain())
+    for f in range(2):
+        assert max(support_drift(ik, RIG, FlatTerrain(), f)) <= 1e-3
+    assert pops(base, ik) <= 1.5
+
+
+TERRAINS = {
+    "hills": lambda: hills(amplitude=0.25, wavelength=5.0, seed=1),
+    "slope": lambda: slope(np.radians(10.0)),
+    "stairs_up": lambda: stairs(0.15, 0.35, origin=(0.0, 1.0)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(TERRAINS))
+def test_terrain_contact_penetration_and_pops(name):
+    terrain = TERRAINS[name]()
+    base, ik = pair(terrain)
+    for f in range(2):
+        gap = sole_gap(ik, RIG, terrain, f, REST)
+        assert gap.min() >= -5e-3, (f, gap.min())  # no penetration at any frame
+        assert sole_gap(base, RIG, terrain, f, REST).min() < -0.02  # without IK the feet sink in
+        sel = ik.contact[:, f].copy()
+        if name.startswith("stairs"):
+            # heel and ball on one tread (a foot landing across an edge cannot put both down)
+            pts = sole_world(ik, RIG, f)
+            h = terrain.height(pts.reshape(-1, 3)).reshape(pts.shape[:2])
+            sel &= np.abs(h[:, 0] - h[:, 1]) < 1e-9
+            assert sel.sum() > 50
+        assert np.abs(gap[sel]).max() <= 5e-3, (f, np.abs(gap[sel]).max())
+    assert pops(base, ik) <= 1.5
+    assert np.all(np.isfinite(ik.positions))
