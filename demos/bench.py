@@ -81,15 +81,52 @@ def _time_stages(sim, frames: int) -> dict[str, np.ndarray]:
     return out
 
 
-def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
+def _attach_b5_ik(sim, terrain_name: str):
+    """B5 IK on the B1 crowd: two-leg planting on ``terrain_name`` plus look-at for every actor."""
+    from loci_ecs.systems.ik import attach_ik
+    from loci_ecs.terrain import FlatTerrain, hills
+
+    side = float(np.abs(sim.banks[0].position[: sim.banks[0].n, [0, 2]]).max()) + 20.0
+    terrain = FlatTerrain() if terrain_name == "flat" else hills(size=2 * side, origin=(-side, -side), resolution=0.25)
+    ik = attach_ik(sim, terrain)
+    bank = sim.banks[0]
+    rng = np.random.default_rng(1)
+    bank.field("look_target")[:] = bank.position[: bank.n] + rng.normal(0.0, 2.0, (bank.n, 3)) + [0.0, 1.6, 0.0]
+    bank.field("look_weight")[:] = 1.0
+    return ik
+
+
+def _time_system(system, frames: int) -> np.ndarray:
+    row = np.zeros(frames)
+    counter = {"k": 0}
+    inner = system.process
+
+    def timed(dt):
+        t0 = time.perf_counter()
+        inner(dt)
+        k = counter["k"]
+        if k < frames:
+            row[k] = time.perf_counter() - t0
+        counter["k"] = k + 1
+
+    system.process = timed
+    return row
+
+
+def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, ik: str | None = None) -> dict:
+    """B1 for ``n_actors`` on ``threads`` numba threads; ``ik`` ("flat" or "hills") adds the IK
+    stage (B5: planting + look-at), timed on its own as ``stages_ms["ik"]``."""
     from loci_ecs.threads import set_threads
 
     set_threads(threads)
     sim, skel, steps = build_b1(n_actors)
+    ik_system = _attach_b5_ik(sim, ik) if ik else None
     dt = 1.0 / 60.0
     for _ in range(warmup):
         sim.step(dt)
     stage_times = _time_stages(sim, frames)
+    if ik_system is not None:
+        stage_times["ik"] = _time_system(ik_system, frames)
     times = np.empty(frames)
     for k in range(frames):
         t0 = time.perf_counter()
@@ -107,6 +144,7 @@ def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
         "actors_in_16_7ms": int(n_actors * FRAME_BUDGET_MS / med_ms) if med_ms > 0 else 0,
         "bytes_per_actor": bank.bytes_per_actor(),
         "footsteps": steps["n"],
+        "ik": ik,
         "stages_ms": {slot: float(np.median(t) * 1e3) for slot, t in stage_times.items()},
     }
     sim.close()
@@ -119,6 +157,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, nargs="+", default=None,
                    help="numba thread counts to run (default: 1 and all cores)")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of a table")
+    p.add_argument("--ik", choices=("flat", "hills"), default=None,
+                   help="also run each size with the IK stage (B5: two-leg planting + look-at) on this terrain")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -131,6 +171,8 @@ def run(args: argparse.Namespace) -> int:
         for th in threads:
             frames = args.frames if n <= 20000 else max(10, args.frames // 4)
             rows.append(measure(n, frames, th))
+            if getattr(args, "ik", None):
+                rows.append(measure(n, frames, th, ik=args.ik))
             if not args.json:
                 r = rows[-1]
                 print(f"  measured N={n} threads={r['threads']}: {r['median_ms']:.2f} ms", file=sys.stderr)
@@ -138,13 +180,16 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"benchmark": "B1", "joints": 31, "dt": 1 / 60, "results": rows}, indent=2))
         return 0
     print("B1 crowd frame (all five stages via Simulation.step; median over timed frames)")
-    print(f"{'actors':>8} {'threads':>7} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8}")
+    print(f"{'actors':>8} {'threads':>7} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8} {'IK':>6}")
     for r in rows:
         print(f"{r['actors']:>8} {r['threads']:>7} {r['median_ms']:>9.2f} {r['ns_per_joint']:>9.1f} "
-              f"{r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8}")
+              f"{r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8} {r['ik'] or '-':>6}")
     print("per stage, median ms:")
     slots = list(rows[0]["stages_ms"]) if rows else []
+    if any(r["ik"] for r in rows):
+        slots.append("ik")
     print(f"{'actors':>8} {'threads':>7} " + " ".join(f"{s:>11}" for s in slots))
     for r in rows:
-        print(f"{r['actors']:>8} {r['threads']:>7} " + " ".join(f"{r['stages_ms'][s]:>11.3f}" for s in slots))
+        print(f"{r['actors']:>8} {r['threads']:>7} "
+              + " ".join(f"{r['stages_ms'][s]:>11.3f}" if s in r["stages_ms"] else f"{'-':>11}" for s in slots))
     return 0
