@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from loci_ecs.demos.ik import add_ik_arguments, attach_demo_ik
 from loci_ecs.demos.options import add_render_options, headless_choice
 from loci_ecs.demos.sound import beeper
 
@@ -119,6 +120,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--screenshot", type=Path, default=None, help="headless: also save the last frame to this PNG")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
+    add_ik_arguments(p)
 
 
 def _summary(frame_ms: list[float], crowd: Crowd, label: str) -> None:
@@ -143,13 +145,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"crowd: {role:10s} <- {src}")
     dt = 1.0 / args.fps
     frames = max(1, int(round(args.seconds * args.fps)))
+    demo_ik = attach_demo_ik(crowd.sim, args, crowd.step, crowd.radius)  # --terrain / --ik
     if not args.no_render:
         try:
             from loci_ecs.systems.render import run_scene
         except ImportError as exc:  # renderer not available in this install
             print(f"crowd: rendering unavailable ({exc}); simulating only", file=sys.stderr)
         else:
-            rc = run_scene(crowd.sim, step=crowd.step, frames=frames, dt=dt, headless=headless_choice(args),
+            rc = run_scene(crowd.sim, step=demo_ik.step if demo_ik else crowd.step, frames=frames, dt=dt,
+                           headless=headless_choice(args), setup=demo_ik.setup if demo_ik else None,
                            out_dir=args.out, every=args.every,
                            size=(args.width, args.height), title="loci-ecs crowd",
                            on_finish=lambda ms: _summary(ms, crowd, "crowd"), zoom=0.6)

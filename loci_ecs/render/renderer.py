@@ -85,6 +85,7 @@ class Renderer:
         self._instance_capacity_bytes = 0
         self.frames_drawn = 0
         self._closed = False
+        self.terrain = None  # a non-flat ground (render/terrain.py set_terrain): drawn instead of the floor
         self._setup_gl()
 
     # ------------------------------------------------------------------ GL objects
@@ -256,7 +257,7 @@ class Renderer:
             self._set(prog, "u_light_dir", tuple(float(x) for x in light_view))
             self._set(prog, "u_ambient", float(self.ambient))
             gl.glBindVertexArray(self._impostor_vao)
-            if self.reflection:
+            if self.reflection and self.terrain is None:  # no mirror where the ground is not flat
                 # Discard mirrored points above the floor (they are body parts below it).
                 plane_world = np.array([0.0, 1.0, 0.0, -self.floor_height])
                 plane_view = np.linalg.inv(view).T @ plane_world
@@ -267,7 +268,9 @@ class Renderer:
                 gl.glDrawArraysInstanced(gl.GL_TRIANGLE_STRIP, 0, 4, n_inst)
                 calls += 1
             prog.stop()
-        if self.floor:
+        if self.terrain is not None:
+            calls += self.terrain.draw(view, proj)
+        elif self.floor:
             calls += self._draw_floor(view, proj)
         if n_inst:
             prog = self._impostor
