@@ -193,3 +193,122 @@ def test_terrain_contact_penetration_and_pops(name):
         assert 1.5 < ratio < 2.5, ratio  # known; this line fails when it gets fixed or worse
     else:
         assert pops(base, ik) <= 1.5
+
+
+# -- look-at, reach, events, scripts ---------------------------------------------------------
+
+def _head_forward(run, i):
+    from loci_ecs.math import quat_rotate
+
+    return quat_rotate(run.rotations[i, SKEL.index("Head")], np.array([0.0, 0.0, 1.0]))
+
+
+def test_look_at_from_code_turns_the_head():
+    target = np.array([3.0, 1.6, 4.0])  # ahead and to the left (walk heads +Z), inside the 70 degree cone
+
+    def setup(sim, ik, e):
+        ik.look_at([e], target, 1.0)
+
+    base, *_ = simulate(FlatTerrain(), ik_on=False, frames=30)
+    run, sim, ik, e = simulate(FlatTerrain(), frames=30, setup=setup)
+    head = run.positions[-1, SKEL.index("Head")]
+    want = (target - head) / np.linalg.norm(target - head)
+    assert np.dot(_head_forward(run, -1), want) > np.dot(_head_forward(base, -1), want) + 0.2
+    assert np.degrees(np.arccos(np.clip(np.dot(_head_forward(run, -1), want), -1, 1))) < 20.0
+
+
+def test_look_at_camera_and_from_an_event_handler():
+    def setup(sim, ik, e):
+        ik.camera[:] = (-4.0, 1.6, 6.0)
+
+        @sim.on_event("foot_down")
+        def look(batch):  # targets set from an event handler, batched by entity
+            ik.look_at_camera(batch.entity, 1.0)
+
+    run, sim, ik, e = simulate(FlatTerrain(), frames=60, setup=setup)
+    assert sim.field(e, "look_mode") == 1 and sim.field(e, "look_weight") == 1.0
+    head = run.positions[-1, SKEL.index("Head")]
+    want = (ik.camera - head) / np.linalg.norm(ik.camera - head)
+    assert np.dot(_head_forward(run, -1), want) > 0.9
+
+
+def test_reach_met_and_unreachable_is_straight():
+    from loci_ecs.fk import local_to_model
+
+    hand = SKEL.index("LeftHand")
+    captured = {}
+
+    def setup(sim, ik, e):
+        captured["e"] = e
+
+    run0, sim, ik, e = simulate(FlatTerrain(), frames=20, clip="idle", setup=setup)
+    shoulder = run0.positions[-1, SKEL.index("LeftArm")]
+    near = shoulder + np.array([0.25, -0.2, 0.25])
+    ik.reach([e], 0, near, 1.0)
+    for _ in range(3):
+        sim.step(DT)
+    got = sim.pose(e).model_positions[hand]
+    assert np.linalg.norm(got - near) <= 1e-3, np.linalg.norm(got - near)
+    far = shoulder + np.array([2.0, 0.5, 1.0])
+    ik.reach([e], 0, far, 1.0)
+    sim.step(DT)
+    p = sim.pose(e).model_positions
+    assert np.all(np.isfinite(p))
+    a, b, c = p[SKEL.index("LeftArm")], p[SKEL.index("LeftForeArm")], p[hand]
+    u1, u2 = (b - a) / np.linalg.norm(b - a), (c - b) / np.linalg.norm(c - b)
+    assert np.degrees(np.arccos(np.clip(np.dot(u1, u2), -1, 1))) < 10.0  # straight, pointing at it
+    assert np.dot((c - a) / np.linalg.norm(c - a), (far - a) / np.linalg.norm(far - a)) > 0.99
+
+
+def test_script_ik_element(tmp_path):
+    from loci_ecs.script import load_script
+    from loci_ecs.script.errors import ScriptError
+
+    path = tmp_path / "looker.xml"
+    path.write_text("""<actor>
+  <ik look-at="camera" weight="0.5"/>
+  <activities><activity id="walk"><clip name="procedural:walk"/></activity></activities>
+</actor>""")
+    script = load_script(path)
+    assert script.ik.look_at == "camera" and script.ik.weight == 0.5
+    sim = Simulation()
+    ik = attach_ik(sim)
+    e = ik.spawn_script(script)
+    assert sim.field(e, "look_mode") == 1 and sim.field(e, "look_weight") == 0.5
+    path.write_text(path.read_text().replace('"camera" weight="0.5"', '"1, 2, 3"'))
+    assert load_script(path).ik.look_at == (1.0, 2.0, 3.0)
+    for bad in ('look-at="up"', 'weight="2"', 'colour="red"'):
+        path.write_text(f"""<actor><ik {bad}/>
+  <activities><activity id="w"><clip name="procedural:walk"/></activity></activities></actor>""")
+        with pytest.raises(ScriptError) as info:
+            load_script(path)
+        assert info.value.line == 1
+
+
+# -- a real ACCAD walk ----------------------------------------------------------------------------
+
+def test_accad_walk_through_the_simulation(bvh_dir):
+    from loci_ecs import load_bvh
+
+    path = bvh_dir / "accad_Female1_B03_Walk1.bvh"
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    m = load_bvh(path)
+    sk = m.skeleton
+    metres = Skeleton(sk.names, sk.parents, sk.rest_offsets * 0.01, sk.bind_rotations)
+    clip = dataclasses.replace(m.clip, root_positions=m.clip.root_positions * 0.01, markers=[])
+    legs = [(s + "UpLeg", s + "Leg", s + "Foot") for s in ("Left", "Right")]
+    rig = build_rig(metres, legs=legs)
+    frames = int(m.clip.duration / DT) - 2
+    kw = dict(frames=frames, skeleton=metres, clips={"walk": clip}, rig_for=lambda s: build_rig(s, legs=legs),
+              n_reach=0)
+    base = simulate(FlatTerrain(), ik_on=False, **kw)[0]
+    ik = simulate(FlatTerrain(), ik_on=True, **kw)[0]
+    assert ik.contact.any(axis=0).all()  # the contact detector gave both feet windows
+    assert np.all(np.isfinite(ik.positions))
+    for f in range(2):
+        d0 = support_drift(base, rig, FlatTerrain(), f)
+        d1 = support_drift(ik, rig, FlatTerrain(), f)
+        assert max(d0) > 2e-3, d0  # real capture slides
+        assert max(d1) <= 1e-3, d1
+    assert pops(base, ik) <= 1.5

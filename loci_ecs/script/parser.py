@@ -98,6 +98,7 @@ class ActorScript:
     clip_sources: dict[str, str] = field(default_factory=dict)
     source: Path | None = None
     name: str | None = None
+    ik: Any = None  # IKSettings from an <ik> element (loci_ecs/script/ik.py), or None
 
     def tree(self, activity: str | None = None) -> Tree:
         """The Tree of ``activity`` (the default activity when None); KeyError names the choices."""
@@ -205,7 +206,8 @@ class _Compiler:
         return ActorScript(
             activities=activities, fade_ms=fades, default_activity=default, params=dict(self.params), clips=clips,
             skeleton=self.skeleton, events={k: tuple(v) for k, v in events.items()},
-            clip_sources={k: v.source for k, v in self.loaded.items()}, source=self.source, name=root.get("name"))
+            clip_sources={k: v.source for k, v in self.loaded.items()}, source=self.source, name=root.get("name"),
+            ik=_ik_settings(root, self.fail))
 
     def _parse_xml(self):
         parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False,
@@ -547,3 +549,10 @@ def _topology_difference(a: Skeleton, b: Skeleton) -> str:
             return f"bone {i} is {na!r} against {nb!r}"
     i = int(next(i for i in range(a.n_bones) if a.parents[i] != b.parents[i]))
     return f"bone {a.names[i]!r} has parent index {int(a.parents[i])} against {int(b.parents[i])}"
+
+
+def _ik_settings(root, fail):
+    """The script's ``<ik>`` settings (kept apart: loci_ecs/script/ik.py owns the element)."""
+    from loci_ecs.script.ik import parse_ik
+
+    return parse_ik(root.find("ik"), fail)
