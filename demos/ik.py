@@ -45,10 +45,10 @@ class _DemoIK:
         self.renderer = None
 
     def setup(self, renderer: Any) -> None:
-        from loci_ecs.render.terrain import set_terrain
+        from loci_ecs.systems.ik import show_terrain
 
         self.renderer = renderer
-        set_terrain(renderer, self.terrain, half=self.half, resolution=0.06)
+        show_terrain(renderer, self.terrain, half=self.half, resolution=0.06)
 
     def step(self, dt: float) -> None:
         if self.renderer is not None:

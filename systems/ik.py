@@ -44,7 +44,7 @@ from loci_ecs.skeleton import Skeleton
 from loci_ecs.terrain import FlatTerrain, Terrain
 from loci_ecs.systems.base import BankSystem
 
-__all__ = ["attach_ik", "IKSystem", "FIELDS", "LOOK_FIELD", "LOOK_CAMERA"]
+__all__ = ["attach_ik", "IKSystem", "FIELDS", "LOOK_FIELD", "LOOK_CAMERA", "show_terrain"]
 
 LOOK_FIELD = 0   # look_mode: aim at the look_target field
 LOOK_CAMERA = 1  # look_mode: aim at IKSystem.camera
@@ -249,3 +249,11 @@ def attach_ik(sim: Any, terrain: Terrain | None = None, rig_for: Callable[[Skele
         sim.add_field(name, shape, dtype, default)
     system = IKSystem(terrain, rig_for, n_feet, n_reach, feet, contacts, ground_time, follow_ground)
     return sim.add_system(system, after="root_motion")
+
+
+def show_terrain(renderer: Any, terrain: Any, **kwargs: Any) -> Any:
+    """Draw ``terrain`` in ``renderer`` instead of the flat floor (no reflection):
+    :func:`loci_ecs.render.terrain.set_terrain` (demos reach the render package through systems)."""
+    from loci_ecs.render.terrain import set_terrain
+
+    return set_terrain(renderer, terrain, **kwargs)

@@ -92,7 +92,7 @@ CASES = [
     ("doctype", "<!DOCTYPE actor [<!ENTITY x 'y'>]><!--HERE-->\n<actor/>", ScriptSyntaxError, "DOCTYPE"),
     ("unknown-root", "<actr><!--HERE-->\n</actr>", ScriptSchemaError, "root element must be <actor>"),
     ("unknown-in-actor", "<actor>\n<paramz/><!--HERE-->\n<activities><activity id='a'><clip name='x'/></activity></activities></actor>",
-     ScriptSchemaError, "allowed here: <activities>, <define>, <events>, <params>"),
+     ScriptSchemaError, "allowed here: <activities>, <define>, <events>, <ik>, <params>"),
     ("unknown-node", A.format("\n<clap name='x'/><!--HERE-->\n"), ScriptSchemaError, "Unknown element <clap>"),
     ("unknown-attribute", A.format("\n<clip name='x' sped='2'/><!--HERE-->\n"), ScriptSchemaError,
      "Unknown attribute 'sped' on <clip>; allowed attributes: id, loop, name, speed, start"),
