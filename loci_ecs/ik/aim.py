@@ -25,7 +25,7 @@ from numba import njit
 
 from loci_ecs.ik._vec import (
     _JI,
-    _J, add, any_orthogonal, cross, dot, qaxis_angle, qconj, qmul, qrot, scale, sub, unit,
+    add, any_orthogonal, cross, dot, qaxis_angle, qconj, qmul, qrot, scale, sub, unit,
 )
 
 __all__ = ["clamp_to_cone", "solve_aim"]

@@ -29,7 +29,7 @@ from numba import njit
 
 from loci_ecs.ik._vec import (
     _JI,
-    _J, add, any_orthogonal, cross, dot, norm, qarc, qconj, qmul, qnlerp, qrot, scale, sub, unit,
+    add, any_orthogonal, cross, dot, norm, qarc, qconj, qmul, qnlerp, qrot, scale, sub, unit,
 )
 
 __all__ = ["solve_two_bone"]
