@@ -219,11 +219,11 @@ def paths(seconds=10.0, speed=1.4):
     return out
 
 
-def track(db, skeleton, units, label):
+def track(db, skeleton, units, label, sync=None):
     feet = foot_bones(skeleton)
     res = {}
     for name, (vel, yaw) in paths().items():
-        p = MatchingPlayer(db, 1)
+        p = MatchingPlayer(db, 1) if sync is None else MatchingPlayer(db, 1, sync=sync)
         n = vel.shape[0]
         pred = np.zeros((n, 2))
         root = np.zeros((n, 2))

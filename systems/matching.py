@@ -34,14 +34,15 @@ from typing import Any, Mapping
 
 import esper
 import numpy as np
+from numba import njit
 
 from loci_ecs.animtree import Clip, Tree
 from loci_ecs.errors import LociValueError
 from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
 from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition,
                                            inertialize_update, pose_buffers)
-from loci_ecs.matching.player import (ActorState, _dest_heads, _jump, _world_root_velocity, advance_playheads,
-                                      clamp_simulation, sample_frames, select_searchers)
+from loci_ecs.matching.player import (DEFAULT_SYNC, ActorState, SyncParams, _dest_heads, _jump, _world_root_velocity,
+                                      advance_playheads, sample_frames, select_searchers, sync_character)
 from loci_ecs.matching.search import search_frames, switch_needed
 from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
                                           QueryTables, TrajectoryState, build_queries, trajectory_update)
@@ -93,13 +94,14 @@ class MatchingSystem(BankSystem):
 
     database : MatchingDatabase ; skeleton : the skeleton its clips belong to
     search_interval : s between periodic searches ; speed_threshold, yaw_threshold : sharp-change
-        triggers (as :class:`~loci_ecs.matching.MatchingPlayer`) ; sync_distance : Holden's clamp of
-        the simulation to the character (None: off).
+        triggers (as :class:`~loci_ecs.matching.MatchingPlayer`) ; sync : how the character is kept
+        near its simulation (:class:`~loci_ecs.matching.player.SyncParams`, default adjustment by
+        velocity and no clamping; see :func:`~loci_ecs.matching.player.sync_character`).
     """
 
     def __init__(self, database: MatchingDatabase, skeleton: Skeleton, template: Any, *,
                  search_interval: float = 0.1, speed_threshold: float | None = None,
-                 yaw_threshold: float = np.deg2rad(30.0), sync_distance: float | None = None):
+                 yaw_threshold: float = np.deg2rad(30.0), sync: SyncParams = DEFAULT_SYNC):
         self.database = database
         self.skeleton = skeleton
         self.template = template
@@ -109,7 +111,9 @@ class MatchingSystem(BankSystem):
             speed_threshold = max(0.25 * float(np.percentile(speed, 90)), 1e-6)
         self.speed_threshold = float(speed_threshold)
         self.yaw_threshold = float(yaw_threshold)
-        self.sync_distance = np.inf if sync_distance is None else float(sync_distance)
+        if not isinstance(sync, SyncParams):
+            raise LociValueError(f"Expected sync to be a SyncParams (see sync_params), got {type(sync).__name__}.")
+        self.sync = sync
         self.start_frame = int(np.flatnonzero(database.searchable)[0])
         self.query_tables = QueryTables(database.features, database.mean, database.scale, HORIZON_SECONDS.copy())
         self._scratch: dict[int, dict[str, Any]] = {}
@@ -141,7 +145,9 @@ class MatchingSystem(BankSystem):
                  "queries": np.zeros((cap, d), np.float32), "best_frame": np.full(cap, -1, np.int32),
                  "best_cost": np.zeros(cap, np.float32), "switch": np.zeros(cap, np.bool_),
                  "rows": np.zeros(cap, np.int64), "dest_head": np.zeros(cap), "all": np.arange(cap, dtype=np.int64),
-                 "root_velocity": np.zeros((cap, 3)), "contact": np.zeros((cap, 2), np.bool_)}
+                 "root_velocity": np.zeros((cap, 3)), "fresh": np.zeros(cap, np.int64),
+                 "down_row": np.zeros(2 * cap, np.int64), "down_foot": np.zeros(2 * cap, np.int64),
+                 "up_row": np.zeros(2 * cap, np.int64), "up_foot": np.zeros(2 * cap, np.int64)}
             self._scratch[id(bank)] = s
         return s
 
@@ -169,10 +175,10 @@ class MatchingSystem(BankSystem):
         n = bank.n
         db = self.database
         v = bank.field
-        fresh = np.flatnonzero(~v("mm_ready"))
+        s = self._buffers(bank)
+        fresh = s["fresh"][:_not_ready(v("mm_ready"), s["fresh"])]
         if fresh.size:
             self._start(bank, fresh)
-        s = self._buffers(bank)
         traj = TrajectoryState(v("mm_traj_position"), v("mm_traj_velocity"), v("mm_traj_acceleration"),
                                v("mm_traj_yaw"), v("mm_traj_yaw_rate"))
         st = ActorState(v("mm_playhead"), v("mm_frame"), v("mm_timer"), v("mm_root_xz"), v("mm_root_yaw"),
@@ -184,7 +190,7 @@ class MatchingSystem(BankSystem):
         dest = PoseBuffers(*(a[:n] for a in s["dest"]))
         dvel, dyaw, ph, rh = v("desired_velocity"), v("desired_yaw"), v("mm_position_halflife"), v("mm_rotation_halflife")
         if fresh.size:  # a fresh actor shows its start frame before any switch blends from it
-            sample_frames(db.playback, st.playhead, fresh.astype(np.int64), fresh.size, shown)
+            sample_frames(db.playback, st.playhead, fresh, fresh.size, shown)
         trajectory_update(traj, dvel, dyaw, ph, rh, dt)
         rows = s["rows"]
         force = v("mm_force")
@@ -206,7 +212,7 @@ class MatchingSystem(BankSystem):
         inertialize_update(offsets, v("halflife"), dt, playing, shown)
         rv = s["root_velocity"][:n]
         _world_root_velocity(shown.root, st.root_yaw, rv)
-        clamp_simulation(traj, st.root_xz, self.sync_distance)
+        sync_character(traj, st, shown.root, self.sync, dt)
         # the bank's root: world transform and in-place root height (x, z stay 0: the root is on its ground point)
         bank.position[:n, 0] = st.root_xz[:, 0]
         bank.position[:n, 2] = st.root_xz[:, 1]
@@ -218,16 +224,49 @@ class MatchingSystem(BankSystem):
         bank.linear_velocity[:n, 1] = 0.0
         bank.linear_velocity[:n, 2] = rv[:, 1]
         bank.yaw_rate[:n] = rv[:, 2]
-        self._footsteps(bank, st.frame)
+        self._footsteps(bank, st.frame, s)
 
-    def _footsteps(self, bank, frame: np.ndarray) -> None:
-        now = self.database.contacts[frame]          # (n, 2)
-        was = bank.field("mm_contact")
-        for name, changed in (("mm_foot_down", now & ~was), ("mm_foot_up", ~now & was)):
-            r, foot = np.nonzero(changed)
-            if r.size:
-                esper.dispatch_event(name, FootBatch(name, bank, bank.entity[r], foot.astype(np.int64)))
-        was[...] = now
+    def _footsteps(self, bank, frame: np.ndarray, s: dict[str, Any]) -> None:
+        kd, ku = _contact_changes(self.database.contacts, frame, bank.field("mm_contact"), s["down_row"],
+                                  s["down_foot"], s["up_row"], s["up_foot"])
+        for name, k, r, foot in (("mm_foot_down", kd, s["down_row"], s["down_foot"]),
+                                 ("mm_foot_up", ku, s["up_row"], s["up_foot"])):
+            if k:  # the batch owns copies (m,): a handler may keep it past this step
+                esper.dispatch_event(name, FootBatch(name, bank, bank.entity[r[:k]], foot[:k].copy()))
+
+
+@njit(cache=True)
+def _not_ready(ready, out):
+    """Rows whose ``ready (n,) bool`` is False into ``out``; returns their count."""
+    k = 0
+    for a in range(ready.shape[0]):
+        if not ready[a]:
+            out[k] = a
+            k += 1
+    return k
+
+
+@njit(cache=True)
+def _contact_changes(contacts, frame, was, down_row, down_foot, up_row, up_foot):
+    """Feet whose contact flag (``contacts (F, 2) bool`` at ``frame (n,)``) differs from ``was (n, 2)``:
+    rows and feet of new contacts into ``down_*``, of ended ones into ``up_*`` (each (2n,)); ``was``
+    takes the new flags. Returns (number down, number up)."""
+    kd = 0
+    ku = 0
+    for a in range(frame.shape[0]):
+        f = frame[a]
+        for foot in range(2):
+            now = contacts[f, foot]
+            if now and not was[a, foot]:
+                down_row[kd] = a
+                down_foot[kd] = foot
+                kd += 1
+            elif was[a, foot] and not now:
+                up_row[ku] = a
+                up_foot[ku] = foot
+                ku += 1
+            was[a, foot] = now
+    return kd, ku
 
 
 def attach_motion_matching(sim: Any, database: MatchingDatabase, skeleton: Skeleton, clips: Mapping[str, Any],

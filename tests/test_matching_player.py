@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from loci_ecs.errors import LociValueError
-from loci_ecs.matching import MatchingPlayer, build_database, predict_trajectory, trajectory_state, trajectory_update
+from loci_ecs.matching import (MatchingPlayer, build_database, predict_trajectory, sync_character, sync_params,
+                               trajectory_state, trajectory_update)
+from loci_ecs.matching.player import ActorState
 from loci_ecs.procedural import humanoid, locomotion_clips
 
 
@@ -92,3 +94,89 @@ def test_bad_arguments(db):
     p = MatchingPlayer(db, 1)
     with pytest.raises(LociValueError):
         p.step(float("nan"))
+
+
+def _sync_reference(sim_xz, sim_yaw, xz, yaw, root, p, dt):
+    """Plain per-actor loop of Holden's adjust-by-velocity then clamp (independent of the kernel)."""
+    xz, yaw, sim_xz = xz.copy(), yaw.copy(), sim_xz.copy()
+    for a in range(len(yaw)):
+        gap = sim_xz[a] - xz[a]
+        g = np.linalg.norm(gap)
+        adj = gap * max(g - p.dead_distance, 0) / max(g, 1e-12) * (1 - 0.5 ** (dt / (p.position_halflife + 1e-8)))
+        cap = p.max_position_ratio * np.hypot(root[a, 1], root[a, 2]) * dt
+        if np.linalg.norm(adj) > cap:
+            adj = adj / np.linalg.norm(adj) * cap
+        xz[a] += adj
+        d = np.angle(np.exp(1j * (sim_yaw[a] - yaw[a])))
+        d = np.sign(d) * max(abs(d) - p.dead_angle, 0)
+        r = np.clip(d * (1 - 0.5 ** (dt / (p.rotation_halflife + 1e-8))), -p.max_rotation_ratio * abs(root[a, 3]) * dt,
+                    p.max_rotation_ratio * abs(root[a, 3]) * dt)
+        yaw[a] += r
+        off = xz[a] - sim_xz[a]
+        if np.linalg.norm(off) > p.max_distance:
+            xz[a] = sim_xz[a] + off / np.linalg.norm(off) * p.max_distance
+        dy = np.angle(np.exp(1j * (yaw[a] - sim_yaw[a])))
+        if abs(dy) > p.max_angle:
+            yaw[a] = sim_yaw[a] + np.sign(dy) * p.max_angle
+        off = sim_xz[a] - xz[a]
+        if np.linalg.norm(off) > p.sim_max_distance:
+            sim_xz[a] = xz[a] + off / np.linalg.norm(off) * p.sim_max_distance
+    return xz, yaw, sim_xz
+
+
+@pytest.mark.parametrize("kw", [{}, {"max_distance": 0.3, "max_angle": 0.4}, {"sim_max_distance": 0.25},
+                                {"dead_distance": 0.2, "dead_angle": 0.1, "max_position_ratio": 2.0}])
+def test_sync_character_matches_plain_loop(kw):
+    rng = np.random.default_rng(7)
+    n = 40
+    params = sync_params(**kw)
+    traj = trajectory_state(n, rng.normal(0, 0.6, (n, 2)), rng.uniform(-np.pi, np.pi, n))
+    state = ActorState(np.zeros(n), np.zeros(n, np.int32), np.zeros(n), rng.normal(0, 0.6, (n, 2)),
+                       rng.uniform(-np.pi, np.pi, n), np.zeros((n, 2)), np.zeros(n))
+    root = rng.normal(0, 1.5, (n, 4)).astype(np.float32)
+    root[:5, 1:] = 0.0  # standing still: no adjustment at all
+    want = _sync_reference(traj.position, traj.yaw, state.root_xz, state.root_yaw, root.astype(np.float64), params,
+                           1 / 60)
+    before = state.root_xz[:5].copy(), state.root_yaw[:5].copy()
+    sync_character(traj, state, root, params, 1 / 60)
+    np.testing.assert_allclose(state.root_xz, want[0], atol=1e-9)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (state.root_yaw - want[1]))), 0, atol=1e-9)
+    np.testing.assert_allclose(traj.position, want[2], atol=1e-9)
+    if not kw:
+        np.testing.assert_array_equal(state.root_xz[:5], before[0])
+        np.testing.assert_array_equal(state.root_yaw[:5], before[1])
+
+
+def _one_second_error(db, sync, seconds=6.0):
+    p = MatchingPlayer(db, 1, sync=sync)
+    n = int(seconds * 60)
+    pred, root = np.zeros((n, 2)), np.zeros((n, 2))
+    pos, yw = np.zeros((1, 1, 2)), np.zeros((1, 1))
+    for i in range(n):
+        p.desired_velocity[0] = (0.0, 1.4)
+        p.step(1 / 60)
+        predict_trajectory(p.trajectory, p.desired_velocity, p.desired_yaw, p.position_halflife,
+                           p.rotation_halflife, np.array([1.0]), pos, yw)
+        pred[i], root[i] = pos[0, 0], p.state.root_xz[0]
+    return float(np.linalg.norm(pred[120:-60] - root[180:], axis=1).mean())
+
+
+def test_character_catches_up_with_its_simulation(db):
+    """A start from idle lags (no start clips): without adjustment the simulation stays ~0.85 m ahead
+    for good; adjustment by velocity closes the gap, so the 1 s prediction comes true."""
+    assert _one_second_error(db, sync_params()) < 0.15
+    assert _one_second_error(db, sync_params(max_position_ratio=0, max_rotation_ratio=0)) > 0.5  # control
+
+
+def test_tight_simulation_clamp_stalls_without_start_clips(db):
+    """Why the simulation clamp is off by default: pinned within 0.2 m of a standing character, the
+    query's trajectory never outweighs the pose features that keep it in idle (a fixed point)."""
+    p = MatchingPlayer(db, 1, sync=sync_params(0, 0, 0, 0, sim_max_distance=0.2))
+    for _ in range(180):
+        p.desired_velocity[0] = (0.0, 1.4)
+        p.step(1 / 60)
+    assert db.frame_clip[p.frame[0]] == db.clip_names.index("idle")
+    with pytest.raises(LociValueError):
+        sync_params(max_distance=-1.0)
+    with pytest.raises(LociValueError):
+        MatchingPlayer(db, 1, sync=(0.1, 0.2))

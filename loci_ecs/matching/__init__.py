@@ -17,13 +17,14 @@ from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase, PlaybackTable
 from loci_ecs.matching.features import GROUPS, N_FEATURES, clip_features, group_slices, horizon_frames
 from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertial_state,
                                            inertialize_transition, inertialize_update, pose_buffers)
-from loci_ecs.matching.player import MatchingPlayer, sample_frames
+from loci_ecs.matching.player import (DEFAULT_SYNC, MatchingPlayer, SyncParams, sample_frames, sync_character,
+                                      sync_params)
 from loci_ecs.matching.search import brute_force_search, search_frames, switch_needed
 from loci_ecs.matching.trajectory import (HORIZON_SECONDS, QueryTables, TrajectoryState, build_queries,
                                           predict_trajectory, trajectory_state, trajectory_update)
 
 __all__ = [
-    "ALL_TAGS", "DEFAULT_HALFLIFE", "GROUPS", "HORIZON_SECONDS", "InertialState", "MatchingDatabase",
+    "ALL_TAGS", "DEFAULT_HALFLIFE", "DEFAULT_SYNC", "SyncParams", "sync_character", "sync_params", "GROUPS", "HORIZON_SECONDS", "InertialState", "MatchingDatabase",
     "MatchingPlayer", "N_FEATURES", "PlaybackTables", "PoseBuffers", "QueryTables", "SearchTables",
     "TrajectoryState", "brute_force_search", "build_database", "build_queries", "clip_features", "clip_loops",
     "expected_hash", "group_slices", "horizon_frames", "inertial_state", "inertialize_transition",

@@ -13,7 +13,9 @@ One :meth:`MatchingPlayer.step` (``dt`` seconds):
 5. playheads advance (loops wrap over their seam, other clips clamp at their last frame); the
    database pose is sampled (nlerp between frames), offsets decay and are applied, and the
    character's root integrates the database root motion (heading-frame velocity and yaw rate);
-6. the simulation is clamped to within ``sync_distance`` of the character (Holden's clamping).
+6. the character is pulled towards its simulation, by at most half its own speed (Holden's
+   adjustment by velocity), and optionally clamped to it (:class:`SyncParams`,
+   :func:`sync_character`).
 
 Outputs per actor: ``local_rotations (N, B, 4)`` (root heading removed, as the clip library
 stores clips), ``root_height (N,)``, ``root_velocity (N, 3)`` (world vx, vz and yaw rate), and the
@@ -37,7 +39,8 @@ from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROT
                                           QueryTables, build_queries, trajectory_state, trajectory_update,
                                           wrap_angle)
 
-__all__ = ["MatchingPlayer", "ActorState", "sample_frames", "advance_playheads", "select_searchers", "clamp_simulation"]
+__all__ = ["MatchingPlayer", "ActorState", "sample_frames", "advance_playheads", "select_searchers", "SyncParams",
+           "DEFAULT_SYNC", "sync_params", "sync_character"]
 
 
 class ActorState(NamedTuple):
@@ -191,19 +194,118 @@ def _dest_heads(best_frame, rows, n_rows, dest_head):
     return dest_head
 
 
+class SyncParams(NamedTuple):
+    """How the character is kept near its simulation (Holden's adjustment and clamping); floats.
+
+    position_halflife, rotation_halflife : s -- the character's root moves towards the simulation's
+        position / yaw with these half-lives ...
+    max_position_ratio, max_rotation_ratio : ... but by at most this fraction of its own speed /
+        yaw rate times dt (so a standing character is not dragged: no foot skate), 0 turns it off
+    max_distance, max_angle : m, rad -- the character is then clamped to within these of the
+        simulation (inf: off; this one may skate)
+    sim_max_distance : m -- and the simulation to within this of the character (inf: off)
+    dead_distance, dead_angle : m, rad -- gaps up to these are left alone (the root's own sway
+        and pelvis twist about the path are motion, not drift), only the excess is adjusted
+    """
+
+    position_halflife: float
+    rotation_halflife: float
+    max_position_ratio: float
+    max_rotation_ratio: float
+    max_distance: float
+    max_angle: float
+    sim_max_distance: float
+    dead_distance: float
+    dead_angle: float
+
+
+DEFAULT_SYNC = SyncParams(0.1, 0.2, 0.5, 0.5, np.inf, np.inf, np.inf, 0.0, 0.0)
+"""Adjustment by velocity on (Holden's defaults: 0.1 s, 0.2 s, ratio 0.5), both clamps off."""
+
+
+def sync_params(position_halflife: float = 0.1, rotation_halflife: float = 0.2, max_position_ratio: float = 0.5,
+                max_rotation_ratio: float = 0.5, max_distance: float | None = None, max_angle: float | None = None,
+                sim_max_distance: float | None = None, dead_distance: float = 0.0,
+                dead_angle: float = 0.0) -> SyncParams:
+    """A validated :class:`SyncParams` (None: that clamp off)."""
+    vals = [position_halflife, rotation_halflife, max_position_ratio, max_rotation_ratio]
+    vals += [np.inf if v is None else v for v in (max_distance, max_angle, sim_max_distance)]
+    vals += [dead_distance, dead_angle]
+    out = []
+    for name, v in zip(SyncParams._fields, vals):
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            f = float("nan")
+        if not f >= 0.0:  # NaN fails too
+            raise LociValueError(f"Expected {name} >= 0, got {v!r}.")
+        out.append(f)
+    return SyncParams(*out)
+
+
 @njit(cache=True)
-def clamp_simulation(trajectory, root_xz, max_distance):
-    """Keep each actor's simulation within ``max_distance`` of its character (Holden's clamping), so
-    the desired trajectory cannot run away from a character that lags (after a start, say)."""
-    for a in range(root_xz.shape[0]):
-        dx = trajectory.position[a, 0] - root_xz[a, 0]
-        dz = trajectory.position[a, 1] - root_xz[a, 1]
+def sync_character(trajectory, state, shown_root, params, dt):
+    """Pull each character towards its simulation, then clamp (Holden's ``adjust_character_*_by_velocity``,
+    ``clamp_character_*``, and optionally the simulation to the character).
+
+    Without this the simulation runs ahead of a character that started late (a start from idle
+    takes a few tenths of a second in the data) and nothing brings the two back together: the
+    query then asks for a future the character never reaches. The adjustment moves the root
+    (``state.root_xz``, ``state.root_yaw``) by ``1 - exp(-ln2 dt / halflife)`` of the gap, capped
+    at ``ratio * speed * dt`` (``ratio * |yaw rate| * dt``), so it hides in the motion.
+
+    trajectory : TrajectoryState (position, yaw read; position written by the simulation clamp)
+    state : ActorState (root_xz, root_yaw updated) ; shown_root : (N, 4) float32 -- the shown
+    root channels (height, vx, vz heading frame, yaw rate) ; params : SyncParams ; dt : s
+    """
+    kp = 1.0 - np.exp(-0.69314718056 * dt / (params.position_halflife + 1e-8))
+    kr = 1.0 - np.exp(-0.69314718056 * dt / (params.rotation_halflife + 1e-8))
+    for a in range(state.root_yaw.shape[0]):
+        # position
+        dx = trajectory.position[a, 0] - state.root_xz[a, 0]
+        dz = trajectory.position[a, 1] - state.root_xz[a, 1]
+        g = np.sqrt(dx * dx + dz * dz)
+        excess = max(g - params.dead_distance, 0.0) / max(g, 1e-12)
+        ax = dx * excess * kp
+        az = dz * excess * kp
+        speed = np.sqrt(shown_root[a, 1] * shown_root[a, 1] + shown_root[a, 2] * shown_root[a, 2])
+        cap = params.max_position_ratio * speed * dt
+        m = np.sqrt(ax * ax + az * az)
+        if m > cap:
+            ax *= cap / m
+            az *= cap / m
+        state.root_xz[a, 0] += ax
+        state.root_xz[a, 1] += az
+        # yaw
+        dr = wrap_angle(trajectory.yaw[a] - state.root_yaw[a])
+        if dr > params.dead_angle:
+            ar = (dr - params.dead_angle) * kr
+        elif dr < -params.dead_angle:
+            ar = (dr + params.dead_angle) * kr
+        else:
+            ar = 0.0
+        cap = params.max_rotation_ratio * abs(shown_root[a, 3]) * dt
+        if abs(ar) > cap:
+            ar = cap if ar > 0.0 else -cap
+        state.root_yaw[a] += ar
+        # clamp the character to the simulation
+        dx = state.root_xz[a, 0] - trajectory.position[a, 0]
+        dz = state.root_xz[a, 1] - trajectory.position[a, 1]
         d = np.sqrt(dx * dx + dz * dz)
-        if d > max_distance:
-            k = max_distance / d
-            trajectory.position[a, 0] = root_xz[a, 0] + dx * k
-            trajectory.position[a, 1] = root_xz[a, 1] + dz * k
-    return trajectory
+        if d > params.max_distance:
+            k = params.max_distance / d
+            state.root_xz[a, 0] = trajectory.position[a, 0] + dx * k
+            state.root_xz[a, 1] = trajectory.position[a, 1] + dz * k
+            d = params.max_distance
+        dr = wrap_angle(state.root_yaw[a] - trajectory.yaw[a])
+        if abs(dr) > params.max_angle:
+            state.root_yaw[a] = trajectory.yaw[a] + (params.max_angle if dr > 0.0 else -params.max_angle)
+        # clamp the simulation to the character
+        if d > params.sim_max_distance:
+            k = params.sim_max_distance / d
+            trajectory.position[a, 0] = state.root_xz[a, 0] - dx * k
+            trajectory.position[a, 1] = state.root_xz[a, 1] - dz * k
+    return state
 
 
 @njit(cache=True)
@@ -223,6 +325,8 @@ class MatchingPlayer:
     Per-actor inputs (arrays, set in place by the caller between steps):
     ``desired_velocity (N, 2)`` world units/s, ``desired_yaw (N,)`` radians, ``halflife (N,)``
     inertialization half-life in s (default 0.1), ``tag_mask (N,) uint64`` (default all tags).
+    sync : how the character is kept near its simulation (:class:`SyncParams`; default
+    :data:`DEFAULT_SYNC`, adjustment by velocity, no clamping).
     """
 
     def __init__(self, database: MatchingDatabase, n_actors: int, positions: np.ndarray | None = None,
@@ -231,7 +335,7 @@ class MatchingPlayer:
                  position_halflife: float = DEFAULT_POSITION_HALFLIFE,
                  rotation_halflife: float = DEFAULT_ROTATION_HALFLIFE,
                  speed_threshold: float | None = None, yaw_threshold: float = np.deg2rad(30.0),
-                 sync_distance: float | None = None):
+                 sync: SyncParams = DEFAULT_SYNC):
         n = int(n_actors)
         if n < 1:
             raise LociValueError(f"Expected n_actors >= 1, got {n_actors!r}.")
@@ -264,9 +368,9 @@ class MatchingPlayer:
         if speed_threshold is None:
             speed = np.linalg.norm(db.root_velocity[db.searchable, :2], axis=1)
             speed_threshold = max(0.25 * float(np.percentile(speed, 90)), 1e-6)
-        # None: no clamping. Clamping to 0.1 s at a fast speed made the procedural straight walk stall in
-        # idle in the tracking report (open issue), so it stays opt-in until that is understood.
-        self.sync_distance = np.inf if sync_distance is None else float(sync_distance)
+        if not isinstance(sync, SyncParams):
+            raise LociValueError(f"Expected sync to be a SyncParams (see sync_params), got {type(sync).__name__}.")
+        self.sync = sync
         self.speed_threshold = float(speed_threshold)
         self.yaw_threshold = float(yaw_threshold)
         self.query_tables = QueryTables(db.features, db.mean, db.scale, HORIZON_SECONDS.copy())
@@ -334,4 +438,4 @@ class MatchingPlayer:
         sample_frames(db.playback, st.playhead, self._all, self.n_actors, self._playing)
         inertialize_update(self.offsets, self.halflife, dt, self._playing, self.shown)
         _world_root_velocity(self.shown.root, st.root_yaw, self.root_velocity)
-        clamp_simulation(self.trajectory, st.root_xz, self.sync_distance)
+        sync_character(self.trajectory, st, self.shown.root, self.sync, dt)
