@@ -113,3 +113,49 @@ def test_wrong_skeleton_is_refused(content):
     other.bone_names = db.bone_names[:-1]
     with pytest.raises(LociValueError, match="bones differ"):
         attach_motion_matching(Simulation(), other, skeleton, clips)
+
+
+def _frame_peaks(content, n, frames=6):
+    import tracemalloc
+
+    skeleton, clips, db = content
+    rng = np.random.default_rng(9)
+    sim = Simulation()
+    mm = attach_motion_matching(sim, db, skeleton, clips)
+    mm.spawn(n, positions=rng.uniform(-50, 50, (n, 2)), headings=rng.uniform(-np.pi, np.pi, n))
+    bank = sim.banks[0]
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    bank.field("desired_velocity")[:] = 1.4 * np.stack([np.sin(yaw), np.cos(yaw)], 1)
+    bank.field("desired_yaw")[:] = yaw
+    batch_bytes = [0]
+
+    def count(batch):
+        batch_bytes[0] += batch.entity.nbytes + batch.foot.nbytes
+
+    sim.on_event("mm_foot_down", count)
+    sim.on_event("mm_foot_up", count)
+    for _ in range(90):   # past the spawn frame, the first searches and the start from idle
+        sim.step(1 / 60)
+    peaks, events = [], 0
+    tracemalloc.start()
+    try:
+        for _ in range(frames):
+            batch_bytes[0] = 0
+            tracemalloc.reset_peak()
+            base = tracemalloc.get_traced_memory()[0]
+            sim.step(1 / 60)
+            peaks.append(tracemalloc.get_traced_memory()[1] - base - batch_bytes[0])
+            events += batch_bytes[0]
+    finally:
+        tracemalloc.stop()
+    assert events > 0   # footstep batches were built and dispatched while measuring
+    return max(peaks)
+
+
+def test_steady_frame_allocates_nothing_that_scales_with_actors(content):
+    """8,000 matching actors: beyond the footstep batches' own arrays (copies a handler may keep,
+    sized by the footsteps, subtracted here) a frame allocates small bookkeeping only, never
+    per-actor temporaries (an (n, 2) bool alone is 16 KB here; the old flatnonzero(~ready) and
+    contact comparison made several)."""
+    peak = _frame_peaks(content, 8000)
+    assert peak < 8 * 1024, f"a frame allocated {peak} bytes for 8000 actors besides its event batches"
