@@ -8,7 +8,8 @@
 
 Everything goes through the public contract (systems/simulation.py's module docstring):
 
-- per-actor state lives in user fields (``sim.add_field``), so it moves with its actor on
+- per-actor state lives in user fields (``sim.add_field(..., templates=(its template,))``: only
+  this stage's bank carries them, tree actors pay nothing), so it moves with its actor on
   swap-remove: the inputs ``desired_velocity (2,) f64``, ``desired_yaw () f64``, ``halflife ()
   f64`` (inertialization, s), ``tag_mask () u64``, and the ``mm_*`` state (playhead, frame, search
   timer, character root, trajectory spring, shown root channels, inertialization offsets);
@@ -285,7 +286,7 @@ def attach_motion_matching(sim: Any, database: MatchingDatabase, skeleton: Skele
     first = next(iter(clips))
     template = sim.template(skeleton, Tree(Clip(first)), clips)
     for name, (shape, dtype, default) in _fields(database.n_bones).items():
-        sim.add_field(name, shape, dtype, default)
+        sim.add_field(name, shape, dtype, default, templates=(template,))   # tree actors carry none of it
     system = MatchingSystem(database, skeleton, template, **options)
     sim.add_system(system, before="blend")
     return system

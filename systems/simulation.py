@@ -16,6 +16,7 @@ The extension contract (what users and the package's own features build on):
   ``sim.step`` every processor and event handler already runs inside it;
 - ``sim.add_field(name, shape, dtype, default)`` gives every actor a user array that moves with
   it (``fields={...}`` at spawn, ``sim.field(e, name)``, ``bank.field(name)`` for a whole bank);
+  ``templates=(t, ...)`` gives it to the banks of those compiled templates only;
 - ``sim.params(bank)["speed"]`` is the batched view of a parameter;
 - ``sim.add_system(system, before="playheads" | after="root_motion" | ...)`` places a
   :class:`~loci_ecs.systems.base.BankSystem` or a plain esper processor by slot name;
@@ -132,6 +133,7 @@ class Simulation:
         self.closed = False
         self.handler_errors: list[BaseException] = []  # errors raised by event handlers in the last step
         self._field_specs: dict[str, FieldSpec] = {}
+        self._field_scope: dict[str, tuple[Any, ...] | None] = {}  # name -> templates whose banks carry it (None: all)
         self._placed: dict[tuple[str, str], int] = {}  # (side, slot) -> user systems placed there
         self.banks: list[ActorBank] = []
         self._bank_of_template: dict[int, ActorBank] = {}
@@ -205,11 +207,15 @@ class Simulation:
 
     # -- user fields ---------------------------------------------------------------------------
     def add_field(self, name: str, shape: tuple[int, ...] | int = (), dtype: Any = np.float32,
-                  default: Any = 0) -> FieldSpec:
+                  default: Any = 0, *, templates: Any = None) -> FieldSpec:
         """Register a per-actor user field in every bank (now and later); returns its spec.
 
         shape : per-actor shape (``()`` for a scalar, ``(3,)`` for a vector); dtype : numpy dtype;
         default : the value actors start with unless ``fields={name: ...}`` is given at spawn.
+        templates : None (every bank) or compiled templates (``sim.template(...)``): only the
+            banks of those templates, now and later, carry the field, so a feature's state costs
+            nothing on other actors. Their actors refuse it: ``sim.field`` and ``fields=`` at
+            spawn raise LociKeyError, ``bank.field`` LociLookupError.
         The field grows with the bank and moves with its actor on swap-remove; read and write it
         through ``sim.field(entity, name)`` (a view of one actor's value) or ``bank.field(name)``
         (the view over all live rows, shape (n, *shape)).
@@ -226,10 +232,22 @@ class Simulation:
         except (TypeError, ValueError) as exc:
             raise LociValueError(f"Field {name!r}: default {default!r} does not fit shape {shape_t} and dtype "
                                  f"{dtype!r} ({exc}).") from None
+        if templates is not None:
+            templates = (templates,) if isinstance(templates, Template) else tuple(templates)
+            bad = [t for t in templates if not isinstance(t, Template)]
+            if bad or not templates:
+                raise LociTypeError(f"add_field(templates=...) expects compiled templates (sim.template(skeleton, "
+                                    f"tree, clips)), got {bad[0] if bad else templates!r:.60}.")
         self._field_specs[name] = spec
+        self._field_scope[name] = templates
         for bank in self.banks:
-            bank.add_field(spec)
+            if self._field_applies(name, bank.template):
+                bank.add_field(spec)
         return spec
+
+    def _field_applies(self, name: str, template: Any) -> bool:
+        scope = self._field_scope.get(name)
+        return scope is None or any(t is template for t in scope)
 
     @property
     def fields(self) -> dict[str, FieldSpec]:
@@ -241,6 +259,9 @@ class Simulation:
         actor = self.actor(entity)
         arr = actor.bank.fields.get(name)
         if arr is None:
+            if name in self._field_specs:
+                raise LociKeyError(f"Field {name!r} is registered for other templates' actors only "
+                                   f"(add_field(templates=...)); actor {entity} has none.")
             raise LociKeyError(f"No field {name!r}; registered fields are {sorted(self._field_specs)}.")
         i = actor.index
         return arr[i:i + 1].reshape(arr.shape[1:])
@@ -376,10 +397,15 @@ class Simulation:
         if unknown:
             raise LociKeyError(f"Unknown field(s) {unknown}; registered fields are {sorted(self._field_specs)} "
                                "(sim.add_field registers one).")
+        elsewhere = sorted(name for name in given if not self._field_applies(name, template))
+        if elsewhere:
+            raise LociKeyError(f"Field(s) {elsewhere} are registered for other templates' actors only "
+                               "(add_field(templates=...)).")
         field_values = {name: self._field_specs[name].coerce(v, count, "spawn") for name, v in given.items()}
         bank = self._bank_of_template.get(id(template))
         if bank is None:
-            bank = ActorBank(template, fields=self._field_specs.values())
+            bank = ActorBank(template, fields=[spec for name, spec in self._field_specs.items()
+                                               if self._field_applies(name, template)])
             self._bank_of_template[id(template)] = bank
             self.banks.append(bank)
         rows = bank.add_many(np.full(count, -1), pos, head, tint, dict(params or {}), field_values)

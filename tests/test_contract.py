@@ -279,3 +279,38 @@ def test_a_bank_whose_pose_a_system_claimed_is_not_blended_moved_or_evented(cont
     assert (not fired) == claim     # and the walk's footsteps fire only for the tree-driven bank
     # world pose still runs on a claimed bank
     assert np.isfinite(bank.model_positions[row]).all() and np.any(bank.model_positions[row] != 0)
+
+
+# -- fields on some banks only -------------------------------------------------------------------
+def test_a_field_scoped_to_templates_lives_only_in_their_banks(content):
+    skeleton, clips = content
+    rng = np.random.default_rng(11)
+    sim = Simulation()
+    walk = sim.template(skeleton, _walk_tree(), clips)
+    run = sim.template(skeleton, Tree(Clip("run")), clips)
+    plain = sim.spawn_actors(skeleton, run, 5, clips=clips)             # its bank exists before the field
+    sim.add_field("hp", (4,), np.float32, default=(1, 2, 3, 4), templates=(walk,))
+    sim.add_field("everyone", (), np.int64, default=7)
+    ids = sim.spawn_actors(skeleton, walk, 40, clips=clips, fields={"hp": rng.normal(size=(40, 4))})
+    want = {int(e): sim.field(int(e), "hp").copy() for e in ids}
+    wb, rb = sim.actor(int(ids[0])).bank, sim.actor(int(plain[0])).bank
+    assert "hp" in wb.fields and "hp" not in rb.fields and "everyone" in rb.fields and "everyone" in wb.fields
+    assert wb.bytes_per_actor() - rb.bytes_per_actor() >= 16 - 1   # the 4 float32s, on walkers only
+    with pytest.raises(loci_ecs.errors.LociKeyError, match="other templates"):
+        sim.field(int(plain[0]), "hp")
+    with pytest.raises(loci_ecs.errors.LociLookupError):
+        rb.field("hp")
+    n = sim.n_actors
+    with pytest.raises(loci_ecs.errors.LociKeyError, match="other templates"):
+        sim.spawn_actors(skeleton, run, 3, clips=clips, fields={"hp": 0.0})
+    assert sim.n_actors == n   # nothing spawned
+    for e in rng.choice(ids, 15, replace=False):   # values move with their actor on swap-remove
+        sim.despawn(int(e))
+        del want[int(e)]
+    sim.step(1 / 60)
+    for e, v in want.items():
+        np.testing.assert_array_equal(sim.field(e, "hp"), v)
+    np.testing.assert_array_equal(sim.actor(int(plain[1])).bank.field("everyone"), 7)
+    with pytest.raises(loci_ecs.errors.LociTypeError):
+        sim.add_field("bad", templates=(_walk_tree(),))   # a Tree spec is not a compiled template
+    assert "bad" not in sim.fields

@@ -159,3 +159,18 @@ def test_steady_frame_allocates_nothing_that_scales_with_actors(content):
     contact comparison made several)."""
     peak = _frame_peaks(content, 8000)
     assert peak < 8 * 1024, f"a frame allocated {peak} bytes for 8000 actors besides its event batches"
+
+
+def test_tree_actors_carry_no_matching_state(content):
+    """The mm_* and input fields live in the matching bank only (add_field(templates=...))."""
+    skeleton, clips, db = content
+    plain = Simulation()
+    e0 = plain.spawn_actor(skeleton, Tree(Clip("walk")), clips=clips)
+    sim = Simulation()
+    mm = attach_motion_matching(sim, db, skeleton, clips)
+    ids = mm.spawn(2)
+    e1 = sim.spawn_actor(skeleton, Tree(Clip("walk")), clips=clips)
+    tree_bank, mm_bank = sim.actor(e1).bank, sim.actor(int(ids[0])).bank
+    assert not [name for name in tree_bank.fields if name.startswith("mm_") or name == "desired_velocity"]
+    assert tree_bank.bytes_per_actor() == plain.actor(e0).bank.bytes_per_actor()
+    assert mm_bank.bytes_per_actor() - tree_bank.bytes_per_actor() > 1000   # what a tree actor used to carry
