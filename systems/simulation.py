@@ -133,7 +133,8 @@ class Simulation:
         self.closed = False
         self.handler_errors: list[BaseException] = []  # errors raised by event handlers in the last step
         self._field_specs: dict[str, FieldSpec] = {}
-        self._field_scope: dict[str, tuple[Any, ...] | None] = {}  # name -> templates whose banks carry it (None: all)
+        self._field_scope: dict[str, tuple[Any, ...] | None] = {}
+        self._switcher: Any = None  # the InertialSwitchSystem, added by the first inertial set_activity  # name -> templates whose banks carry it (None: all)
         self._placed: dict[tuple[str, str], int] = {}  # (side, slot) -> user systems placed there
         self.banks: list[ActorBank] = []
         self._bank_of_template: dict[int, ActorBank] = {}
@@ -215,14 +216,15 @@ class Simulation:
         templates : None (every bank) or compiled templates (``sim.template(...)``): only the
             banks of those templates, now and later, carry the field, so a feature's state costs
             nothing on other actors. Their actors refuse it: ``sim.field`` and ``fields=`` at
-            spawn raise LociKeyError, ``bank.field`` LociLookupError.
+            spawn raise LociKeyError, ``bank.field`` LociLookupError. Registering a scoped field
+            again with the same shape, dtype and default and more templates widens its scope.
         The field grows with the bank and moves with its actor on swap-remove; read and write it
         through ``sim.field(entity, name)`` (a view of one actor's value) or ``bank.field(name)``
         (the view over all live rows, shape (n, *shape)).
         """
         if not isinstance(name, str) or not name.isidentifier():
             raise LociValueError(f"Expected a field name that is a Python identifier, got {name!r}.")
-        if name in self._field_specs:
+        if name in self._field_specs and not (templates is not None and self._field_scope.get(name) is not None):
             raise LociValueError(f"Field {name!r} is already registered ({self._field_specs[name]}).")
         shape_t = (int(shape),) if isinstance(shape, (int, np.integer)) else tuple(shape)
         if any(int(d) < 1 for d in shape_t):
@@ -238,6 +240,17 @@ class Simulation:
             if bad or not templates:
                 raise LociTypeError(f"add_field(templates=...) expects compiled templates (sim.template(skeleton, "
                                     f"tree, clips)), got {bad[0] if bad else templates!r:.60}.")
+        old = self._field_specs.get(name)
+        if old is not None:  # a scoped field registered again, identically: widen its scope
+            if (old.shape, old.dtype) != (spec.shape, spec.dtype) or not np.array_equal(old.default, spec.default):
+                raise LociValueError(f"Field {name!r} is already registered as {old}; a scoped field may only be "
+                                     "registered again with the same shape, dtype and default.")
+            new = [t for t in templates if not self._field_applies(name, t)]
+            self._field_scope[name] = self._field_scope[name] + tuple(new)
+            for bank in self.banks:
+                if any(t is bank.template for t in new):
+                    bank.add_field(old)
+            return old
         self._field_specs[name] = spec
         self._field_scope[name] = templates
         for bank in self.banks:
@@ -447,11 +460,25 @@ class Simulation:
             self.set_activity(entity, activity, fade_ms=0.0)
         return entity
 
-    def set_activity(self, entity: int, name: str, fade_ms: float | None = None, restart: bool = True) -> None:
+    def set_activity(self, entity: int, name: str, fade_ms: float | None = None, restart: bool = True,
+                     transition: str = "crossfade", halflife: float | None = None) -> None:
         """Crossfade an actor spawned from a script into activity ``name`` over ``fade_ms``
         (default: the script's fade for that activity). With ``restart`` (default) a different
         activity starts from its beginning (its clips at their start offsets, its sequences at the
-        first stage) while the old one fades out where it is; no events fire for that jump."""
+        first stage) while the old one fades out where it is; no events fire for that jump.
+
+        transition : "crossfade" (the above) or "inertial": switch at once (``fade_ms`` ignored)
+            and hide the jump with offsets that decay with ``halflife`` s (default 0.1), so only
+            the new activity is sampled (systems/transitions.py). The pose's velocity is tracked
+            from the first inertial call on the actor's bank (its fields are added then), so that
+            bank's first switch starts its offsets at rest; ``set_activity(e, its current activity,
+            transition="inertial")`` starts tracking without switching."""
+        if transition not in ("crossfade", "inertial"):
+            raise LociValueError(f"Expected transition 'crossfade' or 'inertial', got {transition!r}.")
+        if transition == "inertial":
+            h = 0.1 if halflife is None else float(halflife)
+            if not (math.isfinite(h) and 0.0 < h <= 10.0):
+                raise LociValueError(f"Expected a halflife in (0, 10] seconds, got {halflife!r}.")
         actor = self.actor(entity)
         bank = actor.bank
         acts = bank.activities
@@ -463,6 +490,16 @@ class Simulation:
             raise LociValueError(f"Expected fade_ms >= 0, got {fade_ms!r}.")
         if acts.cols is None:  # a one-activity script: nothing to switch
             return
+        if transition == "inertial":
+            from loci_ecs.systems.transitions import InertialSwitchSystem
+
+            if self._switcher is None:
+                self._switcher = self.add_system(InertialSwitchSystem(), after="blend")
+            self._switcher.enable(bank)
+            fade_ms = 0.0
+            if self.activity(entity) != name:
+                bank.fields["inert_pending"][actor.index] = True
+                bank.fields["inert_halflife"][actor.index] = h
         row = actor.index
         t = bank.template
         if restart and self.activity(entity) != name:
