@@ -314,3 +314,20 @@ def test_a_field_scoped_to_templates_lives_only_in_their_banks(content):
     with pytest.raises(loci_ecs.errors.LociTypeError):
         sim.add_field("bad", templates=(_walk_tree(),))   # a Tree spec is not a compiled template
     assert "bad" not in sim.fields
+
+
+def test_registering_a_scoped_field_again_widens_its_scope(content):
+    skeleton, clips = content
+    sim = Simulation()
+    walk = sim.template(skeleton, _walk_tree(), clips)
+    run = sim.template(skeleton, Tree(Clip("run")), clips)
+    w = sim.spawn_actors(skeleton, walk, 3, clips=clips)
+    r = sim.spawn_actors(skeleton, run, 3, clips=clips)
+    sim.add_field("hp", (), np.float32, default=5.0, templates=walk)
+    sim.set_field(int(w[0]), "hp", 9.0)
+    sim.add_field("hp", (), np.float32, default=5.0, templates=(run, walk))   # walk again: kept as it is
+    assert float(sim.field(int(w[0]), "hp")) == 9.0 and float(sim.field(int(r[2]), "hp")) == 5.0
+    with pytest.raises(loci_ecs.errors.LociValueError):
+        sim.add_field("hp", (2,), np.float32, default=5.0, templates=(run,))   # not the same field
+    with pytest.raises(loci_ecs.errors.LociValueError):
+        sim.add_field("hp", (), np.float32, default=5.0)                       # unscoped: already registered
