@@ -40,7 +40,12 @@ SCRIPT = ((0.0, 0.8, ""), (0.8, 3.0, "w"), (3.0, 4.5, "wa"), (4.5, 6.0, "W"), (6
 
 def procedural_content(database: str | Path | None = None):
     """(skeleton, clips, database) for the demos: the procedural humanoid and its locomotion cycles,
-    with their database built here (serially, about a second) or loaded from ``database``."""
+    with their database built here (serially, about a second) or loaded from ``database``.
+
+    The trajectory positions weigh double: the procedural cycles have no start clips, so from
+    idle only the trajectory can outweigh the standing pose's feet; with weight 1 a start takes
+    0.9 s, with 2 it takes 0.35 s (and the 1 s tracking error of the procedural paths halves).
+    On the ACCAD takes, which have starts, weight 2 made turns worse, so the library keeps 1."""
     from loci_ecs.matching import MatchingDatabase, build_database
     from loci_ecs.procedural import humanoid, locomotion_clips
 
@@ -49,7 +54,7 @@ def procedural_content(database: str | Path | None = None):
     if database is not None:
         db = MatchingDatabase.load(database)
     else:
-        db = build_database(clips, skeleton, scheduler="serial")
+        db = build_database(clips, skeleton, scheduler="serial", weights={"trajectory_position": 2.0})
     return skeleton, clips, db
 
 
