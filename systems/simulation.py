@@ -133,8 +133,8 @@ class Simulation:
         self.closed = False
         self.handler_errors: list[BaseException] = []  # errors raised by event handlers in the last step
         self._field_specs: dict[str, FieldSpec] = {}
-        self._field_scope: dict[str, tuple[Any, ...] | None] = {}
-        self._switcher: Any = None  # the InertialSwitchSystem, added by the first inertial set_activity  # name -> templates whose banks carry it (None: all)
+        self._field_scope: dict[str, tuple[Any, ...] | None] = {}  # name -> templates whose banks carry it (None: all)
+        self._switcher: Any = None  # the InertialSwitchSystem, added by the first inertial set_activity
         self._placed: dict[tuple[str, str], int] = {}  # (side, slot) -> user systems placed there
         self.banks: list[ActorBank] = []
         self._bank_of_template: dict[int, ActorBank] = {}

@@ -101,9 +101,10 @@ def test_untracked_first_switch_starts_from_rest(script):
     sim.set_activity(a, "b", transition="inertial")
     b = sim.spawn_script(script, activity="b")
     sim.step(DT)
-    off0 = (R.from_quat(prev.astype(np.float64)) * R.from_quat(sim.pose(b).rotations.astype(np.float64)).inv()).as_rotvec()
+    target = R.from_quat(sim.pose(b).rotations.astype(np.float64))
+    off0 = (R.from_quat(prev.astype(np.float64)) * target.inv()).as_rotvec()
     y = 2 * np.log(2) / 0.1
-    want = (R.from_rotvec(np.exp(-y * DT) * off0 * (1 + y * DT)) * R.from_quat(sim.pose(b).rotations.astype(np.float64)))
+    want = R.from_rotvec(np.exp(-y * DT) * off0 * (1 + y * DT)) * target
     assert _angle(sim.pose(a).rotations, want.as_quat()).max() < 2e-3
 
 

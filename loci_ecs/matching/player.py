@@ -201,10 +201,10 @@ class SyncParams(NamedTuple):
         position / yaw with these half-lives ...
     max_position_ratio, max_rotation_ratio : ... but by at most this fraction of its own speed /
         yaw rate times dt (so a standing character is not dragged: no foot skate), 0 turns it off
-    max_distance, max_angle : m, rad -- the character is then clamped to within these of the
+    max_distance, max_angle : world units, rad -- the character is then clamped to within these of the
         simulation (inf: off; this one may skate)
-    sim_max_distance : m -- and the simulation to within this of the character (inf: off)
-    dead_distance, dead_angle : m, rad -- gaps up to these are left alone (the root's own sway
+    sim_max_distance : world units -- and the simulation to within this of the character (inf: off)
+    dead_distance, dead_angle : world units, rad -- gaps up to these are left alone (the root's own sway
         and pelvis twist about the path are motion, not drift), only the excess is adjusted
     """
 
