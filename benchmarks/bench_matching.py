@@ -12,7 +12,9 @@ kernel is serial). Medians over repeats.
 Tracking (``--tracking``): MatchingPlayer on the procedural and ACCAD Female1 databases following
 scripted desired paths (straight, 90-degree turn, stop and go, circle); mean position error at the
 1 s horizon (the predicted 1 s point vs where the character is 1 s later), mean heading error and
-foot skate (horizontal foot speed while the playing frame marks that foot in contact).
+foot skate (horizontal foot speed while the playing frame marks that foot in contact). The player
+runs with its default sync (the character adjusted towards the simulation by velocity, no clamps);
+``track(..., sync=sync_params(0, 0, 0, 0))`` gives the unsynchronised figures.
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_matching.py [--tracking] [--json]
 """
