@@ -21,7 +21,7 @@ COMMANDS = {
     "prototype": ("loci_ecs.demos.prototype", "a keyboard-controlled character (WASD, Shift, Space to jump)"),
     "convert": ("loci_ecs.demos.convert", "convert a BVH take to glTF (.glb/.gltf): skeleton, skin and animation"),
     "events": ("loci_ecs.demos.events", "the minimal anim-event subscriber"),
-    "mm": ("loci_ecs.demos.mm", "motion matching tools: 'mm build DIR -o db.npz' builds a database from BVH files"),
+    "mm": ("loci_ecs.demos.mm", "motion matching: build a database, a keyboard prototype or a goal-seeking crowd"),
 }
 
 

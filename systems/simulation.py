@@ -16,6 +16,7 @@ The extension contract (what users and the package's own features build on):
   ``sim.step`` every processor and event handler already runs inside it;
 - ``sim.add_field(name, shape, dtype, default)`` gives every actor a user array that moves with
   it (``fields={...}`` at spawn, ``sim.field(e, name)``, ``bank.field(name)`` for a whole bank);
+  ``templates=(t, ...)`` gives it to the banks of those compiled templates only;
 - ``sim.params(bank)["speed"]`` is the batched view of a parameter;
 - ``sim.add_system(system, before="playheads" | after="root_motion" | ...)`` places a
   :class:`~loci_ecs.systems.base.BankSystem` or a plain esper processor by slot name;
@@ -132,6 +133,8 @@ class Simulation:
         self.closed = False
         self.handler_errors: list[BaseException] = []  # errors raised by event handlers in the last step
         self._field_specs: dict[str, FieldSpec] = {}
+        self._field_scope: dict[str, tuple[Any, ...] | None] = {}  # name -> templates whose banks carry it (None: all)
+        self._switcher: Any = None  # the InertialSwitchSystem, added by the first inertial set_activity
         self._placed: dict[tuple[str, str], int] = {}  # (side, slot) -> user systems placed there
         self.banks: list[ActorBank] = []
         self._bank_of_template: dict[int, ActorBank] = {}
@@ -205,20 +208,25 @@ class Simulation:
 
     # -- user fields ---------------------------------------------------------------------------
     def add_field(self, name: str, shape: tuple[int, ...] | int = (), dtype: Any = np.float32,
-                  default: Any = 0) -> FieldSpec:
+                  default: Any = 0, *, templates: Any = None) -> FieldSpec:
         """Register a per-actor user field in every bank (now and later); returns its spec.
 
         shape : per-actor shape (``()`` for a scalar, ``(3,)`` for a vector; ``"bones"``
             (:data:`~loci_ecs.components.BONES`) in it stands for each bank's bone count, so
             ``(BONES, 3, 4)`` is a per-bone field such as a skinning palette); dtype : numpy dtype;
         default : the value actors start with unless ``fields={name: ...}`` is given at spawn.
+        templates : None (every bank) or compiled templates (``sim.template(...)``): only the
+            banks of those templates, now and later, carry the field, so a feature's state costs
+            nothing on other actors. Their actors refuse it: ``sim.field`` and ``fields=`` at
+            spawn raise LociKeyError, ``bank.field`` LociLookupError. Registering a scoped field
+            again with the same shape, dtype and default and more templates widens its scope.
         The field grows with the bank and moves with its actor on swap-remove; read and write it
         through ``sim.field(entity, name)`` (a view of one actor's value) or ``bank.field(name)``
         (the view over all live rows, shape (n, *shape)).
         """
         if not isinstance(name, str) or not name.isidentifier():
             raise LociValueError(f"Expected a field name that is a Python identifier, got {name!r}.")
-        if name in self._field_specs:
+        if name in self._field_specs and not (templates is not None and self._field_scope.get(name) is not None):
             raise LociValueError(f"Field {name!r} is already registered ({self._field_specs[name]}).")
         if isinstance(shape, str):
             shape_t = (shape,)
@@ -231,10 +239,33 @@ class Simulation:
         except (TypeError, ValueError) as exc:
             raise LociValueError(f"Field {name!r}: default {default!r} does not fit shape {shape_t} and dtype "
                                  f"{dtype!r} ({exc}).") from None
+        if templates is not None:
+            templates = (templates,) if isinstance(templates, Template) else tuple(templates)
+            bad = [t for t in templates if not isinstance(t, Template)]
+            if bad or not templates:
+                raise LociTypeError(f"add_field(templates=...) expects compiled templates (sim.template(skeleton, "
+                                    f"tree, clips)), got {bad[0] if bad else templates!r:.60}.")
+        old = self._field_specs.get(name)
+        if old is not None:  # a scoped field registered again, identically: widen its scope
+            if (old.shape, old.dtype) != (spec.shape, spec.dtype) or not np.array_equal(old.default, spec.default):
+                raise LociValueError(f"Field {name!r} is already registered as {old}; a scoped field may only be "
+                                     "registered again with the same shape, dtype and default.")
+            new = [t for t in templates if not self._field_applies(name, t)]
+            self._field_scope[name] = self._field_scope[name] + tuple(new)
+            for bank in self.banks:
+                if any(t is bank.template for t in new):
+                    bank.add_field(old)
+            return old
         self._field_specs[name] = spec
+        self._field_scope[name] = templates
         for bank in self.banks:
-            bank.add_field(spec)
+            if self._field_applies(name, bank.template):
+                bank.add_field(spec)
         return spec
+
+    def _field_applies(self, name: str, template: Any) -> bool:
+        scope = self._field_scope.get(name)
+        return scope is None or any(t is template for t in scope)
 
     @property
     def fields(self) -> dict[str, FieldSpec]:
@@ -246,6 +277,9 @@ class Simulation:
         actor = self.actor(entity)
         arr = actor.bank.fields.get(name)
         if arr is None:
+            if name in self._field_specs:
+                raise LociKeyError(f"Field {name!r} is registered for other templates' actors only "
+                                   f"(add_field(templates=...)); actor {entity} has none.")
             raise LociKeyError(f"No field {name!r}; registered fields are {sorted(self._field_specs)}.")
         i = actor.index
         return arr[i:i + 1].reshape(arr.shape[1:])
@@ -389,11 +423,16 @@ class Simulation:
         if unknown:
             raise LociKeyError(f"Unknown field(s) {unknown}; registered fields are {sorted(self._field_specs)} "
                                "(sim.add_field registers one).")
+        elsewhere = sorted(name for name in given if not self._field_applies(name, template))
+        if elsewhere:
+            raise LociKeyError(f"Field(s) {elsewhere} are registered for other templates' actors only "
+                               "(add_field(templates=...)).")
         field_values = {name: self._field_specs[name].coerce(v, count, "spawn", skeleton.n_bones)
                         for name, v in given.items()}
         bank = self._bank_of_template.get(id(template))
         if bank is None:
-            bank = ActorBank(template, fields=self._field_specs.values())
+            bank = ActorBank(template, fields=[spec for name, spec in self._field_specs.items()
+                                               if self._field_applies(name, template)])
             self._bank_of_template[id(template)] = bank
             self.banks.append(bank)
         rows = bank.add_many(np.full(count, -1), pos, head, tint, dict(params or {}), field_values)
@@ -435,11 +474,25 @@ class Simulation:
             self.set_activity(entity, activity, fade_ms=0.0)
         return entity
 
-    def set_activity(self, entity: int, name: str, fade_ms: float | None = None, restart: bool = True) -> None:
+    def set_activity(self, entity: int, name: str, fade_ms: float | None = None, restart: bool = True,
+                     transition: str = "crossfade", halflife: float | None = None) -> None:
         """Crossfade an actor spawned from a script into activity ``name`` over ``fade_ms``
         (default: the script's fade for that activity). With ``restart`` (default) a different
         activity starts from its beginning (its clips at their start offsets, its sequences at the
-        first stage) while the old one fades out where it is; no events fire for that jump."""
+        first stage) while the old one fades out where it is; no events fire for that jump.
+
+        transition : "crossfade" (the above) or "inertial": switch at once (``fade_ms`` ignored)
+            and hide the jump with offsets that decay with ``halflife`` s (default 0.1), so only
+            the new activity is sampled (systems/transitions.py). The pose's velocity is tracked
+            from the first inertial call on the actor's bank (its fields are added then), so that
+            bank's first switch starts its offsets at rest; ``set_activity(e, its current activity,
+            transition="inertial")`` starts tracking without switching."""
+        if transition not in ("crossfade", "inertial"):
+            raise LociValueError(f"Expected transition 'crossfade' or 'inertial', got {transition!r}.")
+        if transition == "inertial":
+            h = 0.1 if halflife is None else float(halflife)
+            if not (math.isfinite(h) and 0.0 < h <= 10.0):
+                raise LociValueError(f"Expected a halflife in (0, 10] seconds, got {halflife!r}.")
         actor = self.actor(entity)
         bank = actor.bank
         acts = bank.activities
@@ -451,6 +504,16 @@ class Simulation:
             raise LociValueError(f"Expected fade_ms >= 0, got {fade_ms!r}.")
         if acts.cols is None:  # a one-activity script: nothing to switch
             return
+        if transition == "inertial":
+            from loci_ecs.systems.transitions import InertialSwitchSystem
+
+            if self._switcher is None:
+                self._switcher = self.add_system(InertialSwitchSystem(), after="blend")
+            self._switcher.enable(bank)
+            fade_ms = 0.0
+            if self.activity(entity) != name:
+                bank.fields["inert_pending"][actor.index] = True
+                bank.fields["inert_halflife"][actor.index] = h
         row = actor.index
         t = bank.template
         if restart and self.activity(entity) != name:
