@@ -471,3 +471,14 @@ def test_blend_with_no_children_is_a_schema_error():
     with pytest.raises(ScriptError) as info:
         parse(text)
     assert info.value.line == 2 and "at least one child node" in info.value.message
+
+
+def test_an_empty_event_name_is_a_located_script_error(tmp_path):
+    """Found by the structural mutation test: the schema allows name="", the marker does not."""
+    from loci_ecs.script import ScriptValueError, parse_script
+
+    text = ('<actor>\n<activities><activity id="a"><clip name="procedural:walk">\n'
+            '<event name="" time="0.1"/></clip></activity></activities>\n</actor>')
+    with pytest.raises(ScriptValueError) as info:
+        parse_script(text, base_dir=tmp_path)
+    assert info.value.line == 3 and "non-empty name" in str(info.value)

@@ -453,6 +453,8 @@ class _Compiler:
             clip = self.loaded[clip_name].clip
             t = self._number(ev, "time", None, lo=0.0, hi=clip.duration, unit=" s")
             bone = self._bone(ev, "bone") if ev.get("bone") is not None else None
+            if not ev.get("name"):
+                raise self.fail(ScriptValueError, "<event> needs a non-empty name.", ev, "name")
             marker = Marker(name=ev.get("name"), time=t, bone=bone, payload=ev.get("payload"))
             if (clip_name, marker) in seen:
                 continue  # the same clip element reached twice (e.g. a define used twice) declares it once
