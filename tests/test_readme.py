@@ -19,12 +19,7 @@ def test_readme_has_the_tutorial_snippets():
 
 
 def test_readme_snippets_run(tmp_path, monkeypatch):
-    from loci_ecs.io import Mocap, save_bvh
-    from loci_ecs.procedural import humanoid, locomotion_clips
-
-    skeleton = humanoid()
-    save_bvh(Mocap(skeleton, locomotion_clips(skeleton)["walk"]), tmp_path / "walk.bvh")
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)  # an empty folder: the tutorial makes its own walk.bvh
     namespace: dict = {}
     for k, code in enumerate(snippets()):
         exec(compile(code, f"README.md snippet {k + 1}", "exec"), namespace)
