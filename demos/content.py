@@ -59,6 +59,10 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
     from loci_ecs.io import BvhError, load_bvh
 
     folder = Path(clips_dir)
+    if not folder.exists():
+        raise FileNotFoundError(f"The clips folder {folder} does not exist.")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"--clips expects a folder of .bvh files; {folder} is a file.")
     files = sorted(p for p in folder.rglob("*") if p.suffix.lower() == ".bvh")
     if not files:
         raise FileNotFoundError(f"No .bvh files under {folder}.")
@@ -77,22 +81,31 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
     chosen = [(r, p, m) for r, p, m in loaded if (m.skeleton.names, tuple(m.skeleton.parents)) == topo]
     skeleton = chosen[0][2].skeleton
     clips, sources = {}, {}
-    for role, path, mocap in chosen:
-        if role in clips:
+    other_skeletons = len(loaded) - len(chosen)
+    for role in ROLES:
+        candidates = [(p, m) for r, p, m in chosen if r == role]
+        if not candidates:
             continue
+        path, mocap = candidates[0]
         clips[role] = mocap.clip
-        sources[role] = str(path)
-    fallback = {"idle": ("walk", "run"), "walk": ("run", "idle"), "run": ("walk", "idle"),
-                "turn_left": ("walk", "run"), "turn_right": ("walk", "run")}
+        why = f"its name says {role.replace('_', ' ')}"
+        if len(candidates) > 1:
+            why += f"; first in name order of {len(candidates)} candidates"
+        sources[role] = f"{path.name} ({why})"
+    missing = [r for r in ("idle", "walk") if r not in clips]
+    if missing:
+        found = ", ".join(f"{r}: {s}" for r, s in sources.items()) or "none"
+        raise FileNotFoundError(
+            f"{folder} has no {' or '.join(missing)} clip of the main skeleton (file names with "
+            f"{' / '.join(_PATTERNS[m].pattern for m in missing)}); found {found}"
+            + (f"; {other_skeletons} file(s) of other skeletons ignored" if other_skeletons else "")
+            + ". The crowd will not stand still with a walk or walk with an idle.")
+    fallback = {"run": ("walk",), "turn_left": ("walk",), "turn_right": ("walk",)}
     for role in ROLES:
         if role not in clips:
-            for alt in fallback[role]:
-                if alt in clips:
-                    clips[role], sources[role] = clips[alt], sources[alt] + f" (as {role})"
-                    break
-    missing = [r for r in ROLES if r not in clips]
-    if missing:
-        only = next(iter(clips))
-        for r in missing:
-            clips[r], sources[r] = clips[only], sources[only] + f" (as {r})"
+            alt = fallback[role][0]
+            clips[role] = clips[alt]
+            sources[role] = f"{sources[alt].split(' (')[0]} (no {role.replace('_', ' ')} clip: the {alt} stands in)"
+    if other_skeletons:
+        print(f"clips: {other_skeletons} file(s) with another skeleton ignored (the most common skeleton is used)")
     return Locomotion(skeleton, clips, sources, skeleton_size(skeleton) / 1.75)

@@ -25,10 +25,12 @@ class ScriptRunner:
         from loci_ecs.script import ScriptWatcher
         from loci_ecs.systems.simulation import Simulation
 
-        self.watcher = ScriptWatcher(path, search_paths=tuple(search_paths), stream=stream)
+        # the first load's error is raised (and printed once, by the caller); later ones are printed
+        self.watcher = ScriptWatcher(path, search_paths=tuple(search_paths), stream=None)
         self.script = self.watcher.poll()
         if self.script is None:  # the first load failed: there is no good version to play
             raise self.watcher.last_error
+        self.watcher.stream = stream
         self.sim = Simulation()
         self.n = int(actors)
         self.spacing = float(spacing)
@@ -96,7 +98,9 @@ def run(args: argparse.Namespace, title: str = "loci-ecs script") -> int:
     frames = max(1, int(round(args.seconds * args.fps)))
 
     def summary(_ms) -> None:
-        print(f"{title}: {runner.sim.frame} frames, reloads {runner.watcher.reloads}, events {runner.events}")
+        reloads = runner.watcher.reloads - 1  # the first load is not a reload
+        print(f"{title}: {runner.sim.frame} frames" + (f", {reloads} reload(s)" if reloads > 0 else "")
+              + f", events {runner.events}")
 
     if not args.no_render:
         from loci_ecs.systems.render import run_scene

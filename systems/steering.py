@@ -53,7 +53,9 @@ import numpy as np
 
 from loci_ecs.errors import LociValueError
 from loci_ecs.steering import Agents, CrowdSteering, FlowField, Goals, build_obstacles
-from loci_ecs.steering.locomotion import ReconcileParams, follow_velocity, locomotion_table, reconcile
+from loci_ecs.steering.locomotion import (
+    ReconcileParams, follow_velocity, locomotion_table, measured_clip_motion, reconcile,
+)
 from loci_ecs.systems.base import BankSystem
 from loci_ecs.threads import parallel_rows
 
@@ -267,8 +269,13 @@ class LocomotionSystem(BankSystem):
             ok = g.speed_param in params and (g.turn_param is None or g.turn_param in params)
             table = None
             if ok:
-                table = locomotion_table(bank.library, g.gait_clips, g.gait_levels,
-                                         g.turn_clips if g.turn_param is not None else None,
+                turns = g.turn_clips if g.turn_param is not None else None
+                if turns is not None:
+                    left = measured_clip_motion(bank.library, turns[0])[1]
+                    right = measured_clip_motion(bank.library, turns[1])[1]
+                    if not left > 0.0 > right:  # stand-in "turn" clips that do not turn (a BVH folder
+                        turns = None            # with no turns): the heading is turned directly instead
+                table = locomotion_table(bank.library, g.gait_clips, g.gait_levels, turns,
                                          turn_gain=g.turn_gain, max_turn_rate=g.max_turn_rate,
                                          max_turn_weight=g.max_turn_weight, min_speed=g.min_speed)
             entry = (bank, table)

@@ -64,3 +64,33 @@ def test_version(capsys):
 
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"loci-ecs {__version__}"
+
+
+def test_clips_folder_messages(tmp_path, capsys, bvh_dir):
+    assert main(["crowd", "--clips", str(tmp_path / "nosuch"), "--no-render"]) == 1
+    assert "does not exist" in capsys.readouterr().err
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    for name in ("accad_Female1_B03_Walk1.bvh", "accad_Female1_C03_Run.bvh"):
+        (mixed / name).symlink_to(bvh_dir / name)
+    assert main(["crowd", "--clips", str(mixed), "--no-render", "--seconds", "0.1"]) == 1
+    err = capsys.readouterr().err
+    assert "no idle clip" in err and "B03_Walk1.bvh (its name says walk)" in err  # refuses, and says why
+    (mixed / "accad_Female1_A01_Stand.bvh").symlink_to(bvh_dir / "accad_Female1_A01_Stand.bvh")
+    assert main(["crowd", "--clips", str(mixed), "--no-render", "--seconds", "0.1", "--actors", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "idle       <- accad_Female1_A01_Stand.bvh (its name says idle)" in out
+    assert "turn_left  <- accad_Female1_B03_Walk1.bvh (no turn left clip: the walk stands in)" in out
+
+
+def test_a_script_error_prints_once_and_no_phantom_reloads(tmp_path, capsys):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<actor>\n  <activities>\n    <activity id='a'><nosuch/></activity>\n  </activities>\n</actor>\n")
+    assert main(["script", str(bad), "--no-render", "--seconds", "0.1"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("bad.xml:3") == 1 and "no version loaded yet" not in err, err
+    good = tmp_path / "good.xml"
+    good.write_text("<actor><activities><activity id='a'><clip name='procedural:walk'/></activity></activities>"
+                    "</actor>")
+    assert main(["script", str(good), "--no-render", "--seconds", "0.2"]) == 0
+    assert "reload" not in capsys.readouterr().out
