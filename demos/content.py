@@ -3,9 +3,10 @@
 ``locomotion(clips_dir=None)`` returns a skeleton and a dict with the roles the demos use
 (``idle``, ``walk``, ``run``, ``turn_left``, ``turn_right``). From a folder, the BVH files of the
 most common skeleton are loaded and given roles by their file names (``Stand``/``Idle`` -> idle,
-``Walk`` -> walk, ``Run`` -> run, ``TurnLeft``/``turn-left`` -> turn_left, ...; transitions such
-as ``WalkToRun`` are skipped); a missing role falls back to the closest one present (no idle:
-the slowest clip). Clips with no markers get ``foot_down``/``foot_up`` when the simulation
+``Walk`` -> walk, ``Run`` -> run, ``TurnLeft``/``turn-left`` -> turn_left, ...; files are loaded in
+metres (``load_bvh(scale="auto")``, units detected from the standing height); transitions such
+as ``WalkToRun`` are skipped). A folder without an idle or a walk clip is refused with the reason;
+missing run or turn clips are stood in for by the walk, and the choice for every role is reported. Clips with no markers get ``foot_down``/``foot_up`` when the simulation
 registers them (``Simulation.add_clips`` runs foot-contact detection), so footsteps need no authoring.
 """
 
@@ -72,7 +73,7 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
         if role is None:
             continue
         try:
-            loaded.append((role, path, load_bvh(path)))
+            loaded.append((role, path, load_bvh(path, scale="auto")))
         except BvhError as err:
             print(f"skipping {path}: {err}")
     if not loaded:

@@ -29,7 +29,7 @@ def build(clip_path: Path | None = None, verbose: bool = True):
         skeleton = humanoid()
         clips = {"walk": locomotion_clips(skeleton)["walk"]}
     else:  # a BVH take has no markers: the simulation detects foot contacts when it registers it
-        mocap = loci.load_bvh(clip_path)
+        mocap = loci.load_bvh(clip_path, scale="auto")
         skeleton, clips = mocap.skeleton, {"walk": mocap.clip}
 
     sim = loci.Simulation()

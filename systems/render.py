@@ -107,6 +107,9 @@ class RenderSystem(esper.Processor):
         if bounds is None:
             return
         lo, hi = bounds
+        lo = lo.copy()
+        if r.reflection and getattr(r, "terrain", None) is None:  # the mirrored figures count too
+            lo[1] = min(lo[1], 2.0 * r.floor_height - hi[1])
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         w, h = r.size
         cam = r.camera
@@ -139,7 +142,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
               on_finish: Callable[[list[float]], None] | None = None, follow: int | None = None,
               setup: Callable[[Renderer], None] | None = None, zoom: float = 1.0,
               window_frames: int | None = None, controls: str | None = None, draw: str = "mesh",
-              **renderer_options: Any) -> int:
+              keep_in_view: bool = True, **renderer_options: Any) -> int:
     """Run ``sim`` with a renderer attached: a window when a display exists (``headless=None``), or
     headless for ``frames`` frames writing PNGs to ``out_dir`` (every ``every``-th frame; 0: the last
     one only). ``step(dt)`` advances the scene (default ``sim.step``); the RenderSystem draws inside it.
@@ -150,7 +153,8 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
     closes after ``frames * dt`` simulated seconds (when ``frames > 0``), after ``window_frames``
     frames, or when the user closes it; ``controls`` adds a demo's own keys to the printed and
     on-screen help. Ctrl-C ends either mode early and still reports (``on_finish``).
-    ``draw``: skinned characters as ``"mesh"``, ``"bones"`` or ``"both"``.
+    ``draw``: skinned characters as ``"mesh"``, ``"bones"`` or ``"both"``. ``keep_in_view``: the
+    camera eases back onto the actors whenever they leave the picture (see :class:`RenderSystem`).
     Returns a process exit code.
     """
     mode = "auto" if headless is None else ("headless" if headless else "window")
@@ -160,7 +164,7 @@ def run_scene(sim: Any, step: Callable[[float], None] | None = None, frames: int
         print(f"{title}: {err}", file=sys.stderr)
         return 1
     step = step or sim.step
-    render_system = RenderSystem(renderer, sim, zoom=zoom, draw=draw)
+    render_system = RenderSystem(renderer, sim, zoom=zoom, draw=draw, keep_in_view=keep_in_view)
     render_system.following = follow is not None
     sim.add_system(render_system, at="render")
     frame_ms: list[float] = []

@@ -36,6 +36,16 @@ def bone_pixels(path: Path) -> int:
     return int(np.count_nonzero(sat > 60))
 
 
+def actor_box(path: Path) -> tuple[int, int, int, int, int, int]:
+    """(left, top, right, bottom, width, height) of the saturated (actor) pixels."""
+    from PIL import Image
+
+    img = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    sat = (img.max(axis=2) - img.min(axis=2)) > 60
+    ys, xs = np.nonzero(sat)
+    return int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()), img.shape[1], img.shape[0]
+
+
 def _last_png(folder: Path) -> Path:
     pngs = sorted(folder.glob("*.png"))
     assert pngs, f"no PNG written to {folder}"
@@ -58,6 +68,8 @@ def test_demo_runs_headless_and_draws_bones(egl, tmp_path, name, argv):
     assert module.run(args) == 0
     png = _last_png(tmp_path)
     assert bone_pixels(png) > 150, f"{name}: {png} shows no actor"
+    left, top, right, bottom, w, h = actor_box(png)  # the actors (and their reflections) are in frame
+    assert left > 1 and top > 1 and right < w - 2 and bottom < h - 2, (name, (left, top, right, bottom), (w, h))
 
 
 def test_bone_pixel_check_can_fail(egl, tmp_path):
@@ -81,3 +93,39 @@ def test_montage_with_the_seed_files(egl, tmp_path, bvh_dir):
                            "--out", str(tmp_path / "out")])
     assert montage.run(args) == 0
     assert bone_pixels(_last_png(tmp_path / "out")) > 150
+
+
+def test_the_framing_check_can_fail(egl, tmp_path):
+    """A camera pushed in onto one actor cuts it at the picture edge: the in-frame check sees that."""
+    from loci_ecs.animtree import Clip, Tree
+    from loci_ecs.procedural import humanoid, locomotion_clips
+    from loci_ecs.systems.render import run_scene
+    from loci_ecs.systems.simulation import Simulation
+
+    skeleton = humanoid()
+    sim = Simulation()
+    sim.spawn_actor(skeleton, Tree(Clip("walk")), clips=locomotion_clips(skeleton))
+    assert run_scene(sim, frames=1, headless=True, out_dir=tmp_path, size=(320, 180), zoom=0.15) == 0
+    left, top, right, bottom, w, h = actor_box(_last_png(tmp_path))
+    assert left <= 1 or top <= 1 or right >= w - 2 or bottom >= h - 2
+
+
+def test_keep_in_view_follows_an_actor_that_walks_away(egl, tmp_path):
+    """20 s of walking in a straight line: without keep-in-view the walker leaves the picture."""
+    from loci_ecs.animtree import Clip, Tree
+    from loci_ecs.procedural import humanoid, locomotion_clips
+    from loci_ecs.systems.render import run_scene
+    from loci_ecs.systems.simulation import Simulation
+
+    skeleton = humanoid()
+    for keep in (True, False):
+        sim = Simulation()
+        sim.spawn_actor(skeleton, Tree(Clip("run")), clips=locomotion_clips(skeleton), heading=1.2)
+        out = tmp_path / str(keep)
+        assert run_scene(sim, frames=240, dt=1 / 12, headless=True, out_dir=out, size=(320, 180),
+                         keep_in_view=keep) == 0
+        if keep:
+            left, top, right, bottom, w, h = actor_box(_last_png(out))
+            assert left > 1 and top > 1 and right < w - 2 and bottom < h - 2
+        else:
+            assert bone_pixels(_last_png(out)) < 50  # gone
