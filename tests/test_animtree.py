@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 from loci_ecs.animtree import (
     Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree, TreeError, compile_tree, evaluate,
 )
-from loci_ecs.motion import ClipLibrary, SampledClip
+from loci_ecs.motion import ClipLibrary, Marker, SampledClip
 from loci_ecs.skeleton import Skeleton
 
 HEMI_EPS = 0.1
@@ -38,8 +38,13 @@ def make_library(seed=0, root_motion=True):
     rng = np.random.default_rng(seed)
     skel = Skeleton(BONES, PARENTS, rng.normal(size=(len(BONES), 3)))
     clips = {}
+    # sync points: walk and run share the cyclic bone order (arm_l, arm_r); wave has one (a K = 1 fallback)
+    marks = {"walk": [Marker("foot_down", 0.3, "arm_l"), Marker("foot_down", 0.85, "arm_r"), Marker("foot_up", 0.5)],
+             "run": [Marker("foot_down", 0.1, "arm_r"), Marker("foot_down", 0.5, "arm_l")],
+             "wave": [Marker("foot_down", 0.4, "arm_r")], "pose": []}
     for name, frames, fps in (("walk", 31, 30.0), ("run", 20, 24.0), ("wave", 12, 10.0), ("pose", 1, 30.0)):
-        clips[name] = SampledClip(1.0 / fps, random_quats(rng, (frames, len(BONES))), rng.normal(size=(frames, 3)))
+        clips[name] = SampledClip(1.0 / fps, random_quats(rng, (frames, len(BONES))), rng.normal(size=(frames, 3)),
+                                  markers=marks[name])
     return ClipLibrary(skel, clips, root_motion=root_motion)
 
 
@@ -145,16 +150,63 @@ class RefTree:
         self.lib = lib
         self.leaves = []  # paths in post-order
         self.seqs = []  # paths in pre-order
-        self._collect(tree.root, "r")
+        self.syncs = []  # paths of blends that drive a sync group, post-order
+        self.members = {}  # sync blend path -> [(child index, knots)]
+        self.member_of = {}  # leaf path -> (sync blend path, knots)
+        self._collect(tree.root, "r", False)
         self.info = {}
 
-    def _collect(self, node, path):
+    def _collect(self, node, path, in_seq):
         if isinstance(node, Sequence):
             self.seqs.append(path)
         for i, ch in enumerate(self._kids(node)):
-            self._collect(ch, f"{path}/{i}")
+            self._collect(ch, f"{path}/{i}", in_seq or isinstance(node, Sequence))
         if isinstance(node, Clip):
             self.leaves.append(path)
+        if isinstance(node, (Blend, BlendSpace1D)) and node.sync:
+            mem = [i for i, ch in enumerate(node.children) if isinstance(ch, Clip) and ch.loop and not in_seq
+                   and self.lib.duration[self.lib.clip_id(ch.clip)] > 0]
+            if len(mem) >= 2:
+                self.syncs.append(path)
+                knots = self.ref_knots([node.children[i].clip for i in mem])
+                self.members[path] = list(zip(mem, knots))
+                for i, k in zip(mem, knots):
+                    self.member_of[f"{path}/{i}"] = (path, k)
+
+    def ref_knots(self, clips):
+        """Sync points per member, straight from the spec's rule (spec.SYNC_DOC)."""
+        lib = self.lib
+        pts = []
+        for name in clips:
+            c = lib.clip_id(name)
+            d = float(lib.duration[c])
+            p = sorted((float(lib.marker_time[m]) % d, int(lib.marker_bone[m])) for m in range(lib.n_markers)
+                       if lib.marker_clip[m] == c and lib.marker_names[lib.marker_name_id[m]] == "foot_down")
+            pts.append((d, p))
+        lead = pts[0][1][0][1] if pts[0][1] else None
+        rot = []
+        for d, p in pts:
+            i = next((j for j, (_, b) in enumerate(p) if b == lead), 0)
+            rot.append((d, p[i:] + p[:i]))
+        order = [b for _, b in rot[0][1]]
+        full = bool(order) and all([b for _, b in p] == order for _, p in rot)
+        out = []
+        for d, p in rot:
+            if not p:
+                ts = [0.0]
+            elif full:
+                ts = [p[0][0]] + [t if t > p[0][0] else t + d for t, _ in p[1:]]
+            else:
+                ts = [p[0][0]]
+            out.append(ts + [ts[0] + d])
+        return out
+
+    @staticmethod
+    def warp(phase, knots):
+        cyc = math.floor(phase)
+        u = (phase - cyc) * (len(knots) - 1)
+        i = min(max(int(math.floor(u)), 0), len(knots) - 2)
+        return cyc * (knots[-1] - knots[0]) + knots[i] + (u - i) * (knots[i + 1] - knots[i])
 
     @staticmethod
     def _kids(node):
@@ -194,9 +246,20 @@ class RefTree:
         return new_t, prev, new_tau
 
     def _adv(self, node, path, rate, encl, P, time, tau, dt):
+        if path in self.members:  # sync group: weight-mean frequency of the members
+            cw = self.child_weights(node, path, P, tau)
+            mem = self.members[path]
+            fr = [self.num(node.children[i].speed, P) / self.lib.duration[self.lib.clip_id(node.children[i].clip)]
+                  for i, _ in mem]
+            ws = [cw[i] for i, _ in mem]
+            f = sum(w * x for w, x in zip(ws, fr)) / sum(ws) if sum(ws) > 1e-12 else sum(fr) / len(fr)
+            tau[path + "#phase"] = tau.get(path + "#phase", 0.0) + dt * rate * f
         if isinstance(node, Clip):
             lr = rate * self.num(node.speed, P)
-            if encl is None:
+            if path in self.member_of:
+                blend, knots = self.member_of[path]
+                time[path] = self.warp(tau[blend + "#phase"], knots)
+            elif encl is None:
                 time[path] = time[path] + dt * lr
             else:
                 time[path] = self.num(node.start, P) + lr * ref_active(tau[encl[0]], encl[1], encl[2])
@@ -344,15 +407,15 @@ def random_trees(draw, max_depth=3):
                     counter[0] += 1
                     params[name] = tuple(fl(0.0, 1.0) for _ in range(n))
                     ranges[name] = (0.0, 1.0, n)
-                    return Blend(kids, name)
-                return Blend(kids, tuple(fl(0.05, 1.0) for _ in range(n)))
+                    return Blend(kids, name, sync=draw(st.booleans()))
+                return Blend(kids, tuple(fl(0.05, 1.0) for _ in range(n)), sync=draw(st.booleans()))
             gaps = [fl(0.1, 1.0) for _ in range(n)]
             th = tuple(float(x) for x in np.cumsum(gaps) - 1.0)
             name = f"p{counter[0]}"
             counter[0] += 1
             params[name] = th[0]
             ranges[name] = (th[0] - 0.5, th[-1] + 0.5, 1)
-            return BlendSpace1D(name, kids, th)
+            return BlendSpace1D(name, kids, th, sync=draw(st.booleans()))
         if k == "mask":
             if draw(st.booleans()):
                 return Mask(node(depth + 1), node(depth + 1), subtree=draw(st.sampled_from(BONES)),
@@ -381,6 +444,7 @@ def randomise_state(tpl, state, n, ranges, rng):
         state.params[:n, tpl.param_slice(name)] = rng.uniform(lo, hi, size=(n, width))
     state.time[:n] = rng.uniform(-2.0, 5.0, size=(n, tpl.n_leaves))
     state.seq_time[:n] = rng.uniform(-0.5, 3.0, size=(n, tpl.n_seqs))
+    state.sync_phase[:n] = rng.uniform(-2.0, 4.0, size=(n, tpl.n_sync))
 
 
 def check_against_reference(tree, ranges, n, steps, seed):
@@ -389,13 +453,15 @@ def check_against_reference(tree, ranges, n, steps, seed):
     rng = np.random.default_rng(seed)
     randomise_state(tpl, state, n, ranges, rng)
     ref = RefTree(tree, LIB)
-    assert len(ref.leaves) == tpl.n_leaves and len(ref.seqs) == tpl.n_seqs
+    assert len(ref.leaves) == tpl.n_leaves and len(ref.seqs) == tpl.n_seqs and len(ref.syncs) == tpl.n_sync
     names = list(tree.params)
     # snapshot the reference's starting state per actor
     actors = []
     for a in range(n):
         P = {nm: state.params[a, tpl.param_slice(nm)].astype(np.float64) for nm in names}
-        actors.append((P, dict(zip(ref.leaves, state.time[a].tolist())), dict(zip(ref.seqs, state.seq_time[a].tolist()))))
+        tau = dict(zip(ref.seqs, state.seq_time[a].tolist()))
+        tau.update({p + "#phase": v for p, v in zip(ref.syncs, state.sync_phase[a].tolist())})
+        actors.append((P, dict(zip(ref.leaves, state.time[a].tolist())), tau))
     out = np.zeros((n + 3, B, 4), np.float32)
     root = np.zeros((n + 3, 3), np.float32)
     dts = rng.uniform(0.0, 0.1, size=steps)
@@ -643,7 +709,8 @@ def test_playheads_are_unwrapped_and_reverse_with_negative_speed():
 
 
 def test_state_rows_copy_reset_grow():
-    tree = Tree(Blend((Clip("walk", start="phase"), Clip("run")), "w"), {"w": (0.3, 0.7), "phase": 0.25})
+    # sync=False: start offsets are per-leaf clocks (a synced group ignores them)
+    tree = Tree(Blend((Clip("walk", start="phase"), Clip("run")), "w", sync=False), {"w": (0.3, 0.7), "phase": 0.25})
     tpl = compile_tree(tree, LIB)
     state = tpl.new_state(2)
     assert state.params.shape == (2, 3) and state.params.dtype == np.float32
@@ -690,3 +757,62 @@ def test_steady_state_frame_allocates_nothing_that_scales_with_actors():
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert peak < 64 * 1024, peak  # one (n, B, 4) float32 buffer alone would be 448 KiB
+
+
+# ---------------------------------------------------------------------------------------------
+# sync groups (spec.SYNC_DOC)
+# ---------------------------------------------------------------------------------------------
+def test_sync_group_aligns_members_on_their_sync_points():
+    tree = Tree(BlendSpace1D("x", (Clip("walk"), Clip("run", speed=1.3), Clip("wave", loop=False)), (0.0, 1.0, 2.0)),
+                {"x": 0.25})
+    tpl = compile_tree(tree, LIB)
+    assert tpl.n_sync == 1 and list(tpl.leaf_sync) == [0, 0, -1]  # the clamped clip keeps its own clock
+    state = tpl.new_state(3)
+    d_walk, d_run = float(LIB.duration[0]), float(LIB.duration[1])
+    # phase 0: each member on its first arm_l foot_down (walk 0.3 s, run 0.5 s)
+    np.testing.assert_allclose(state.time[0, :2], [0.3, 0.5])
+    f = 0.75 / d_walk + 0.25 * 1.3 / d_run
+    phase = 0.5 / (2 * f)  # advance to phase 0.25: halfway to the second sync point
+    tpl.advance(state, 3, 2 * phase)
+    np.testing.assert_allclose(state.sync_phase[0], 0.5, atol=1e-12)
+    np.testing.assert_allclose(state.time[0, :2], [0.85, 0.1 + d_run])  # both on their arm_r foot_down
+    np.testing.assert_allclose(state.time[0, 2], 2 * phase)
+    # reverse through a time scale, and the per-actor reference over random steps
+    for seed in range(3):
+        check_against_reference(Tree(TimeScale(tree.root, "s"), {"x": 0.25, "s": -0.7}), {"x": (-0.5, 2.5, 1)},
+                                40, 5, seed)
+
+
+def test_sync_false_and_reference_without_sync_differ():
+    """Negative control: a synced blend is not what per-leaf clocks give, and sync=False is exactly that."""
+    synced = Tree(Blend((Clip("walk"), Clip("run")), (0.4, 0.6)))
+    free = Tree(Blend((Clip("walk"), Clip("run")), (0.4, 0.6), sync=False))
+    a, b = compile_tree(synced, LIB), compile_tree(free, LIB)
+    assert a.n_sync == 1 and b.n_sync == 0
+    sa, sb = a.new_state(1), b.new_state(1)
+    for _ in range(7):
+        a.advance(sa, 1, 0.05)
+        b.advance(sb, 1, 0.05)
+    np.testing.assert_allclose(sb.time[0], 0.35)
+    assert np.abs(sa.time[0] - 0.35).max() > 0.1
+    check_against_reference(free, {}, 5, 3, 0)
+
+
+def test_restarting_a_synced_leaf_restarts_its_group():
+    tree = Tree(Blend((Clip("walk"), Clip("run"), Clip("wave", loop=False)), (1, 1, 1)))
+    tpl = compile_tree(tree, LIB)
+    state = tpl.new_state(2)
+    tpl.advance(state, 2, 0.4)
+    state.restart_leaves([1], [1])
+    np.testing.assert_allclose(state.sync_phase[:, 0], [state.sync_phase[0, 0], 0.0])
+    np.testing.assert_allclose(state.time[1], [0.3, 0.5, 0.4])
+    assert np.array_equal(state.prev_time[1, :2], state.time[1, :2])
+
+
+def test_a_group_starts_at_its_first_members_start_offset():
+    d = float(LIB.duration[0])
+    tree = Tree(Blend((Clip("walk", start="s"), Clip("run", start=9.0)), (1, 1)), {"s": 0.5 * d})
+    tpl = compile_tree(tree, LIB)
+    state = tpl.new_state(1)
+    np.testing.assert_allclose(state.sync_phase[0], 0.5)
+    np.testing.assert_allclose(state.time[0], [0.85, 0.1 + float(LIB.duration[1])])

@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
+from loci_ecs.animtree.spec import SYNC_MARKER, Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
 from loci_ecs.errors import LociValueError
 from loci_ecs.kernels.animtree import KIND_ADD, KIND_BLEND, KIND_CLIP, KIND_MASK, KIND_SCALE, KIND_SEQ, KIND_SPACE
 
-__all__ = ["TreeError", "Compiler"]
+__all__ = ["TreeError", "Compiler", "sync_knots"]
 
 _KIND_NAMES = {Clip: "Clip", Blend: "Blend", BlendSpace1D: "BlendSpace1D", Mask: "Mask", Additive: "Additive",
                Sequence: "Sequence", TimeScale: "TimeScale"}
@@ -67,6 +67,47 @@ def _label(node: Any, path: str) -> str:
     return f"{kind}{extra} at {path}"
 
 
+def sync_knots(library: Any, clips: list[int], marker: str = SYNC_MARKER) -> list[list[float]]:
+    """Phase-warp knots of the members of one sync group (see ``spec.SYNC_DOC``).
+
+    clips : clip ids of the members, in order. Returns, per member, the clip-local times
+    ``[s_0, ..., s_{K-1}, s_0 + D]`` of its sync points at phases ``k / K`` (and 1).
+    """
+    names = list(library.marker_names)
+    nid = names.index(marker) if marker in names else -1
+    points = []  # per member: [(time mod D, bone)] sorted by time
+    for c in clips:
+        d = float(library.duration[c])
+        sel = (np.asarray(library.marker_clip) == c) & (np.asarray(library.marker_name_id) == nid)
+        ts = np.mod(np.asarray(library.marker_time, dtype=np.float64)[sel], d)
+        ts = np.where(ts >= d, 0.0, ts)
+        bones = np.asarray(library.marker_bone)[sel]
+        order = np.argsort(ts, kind="stable")
+        points.append([(float(ts[i]), int(bones[i])) for i in order])
+    lead_bone = points[0][0][1] if points[0] else None
+
+    def rotated(pts):
+        for i, (_, b) in enumerate(pts):
+            if b == lead_bone:
+                return pts[i:] + pts[:i]
+        return list(pts)
+
+    rot = [rotated(p) for p in points]
+    k = len(rot[0])
+    full = k >= 1 and all(len(p) == k and [b for _, b in p] == [b for _, b in rot[0]] for p in rot)
+    out = []
+    for c, p in zip(clips, rot):
+        d = float(library.duration[c])
+        if not p:
+            ts = [0.0]
+        elif full:
+            ts = [p[0][0]] + [t if t > p[0][0] else t + d for t, _ in p[1:]]
+        else:
+            ts = [p[0][0]]
+        out.append(ts + [ts[0] + d])
+    return out
+
+
 @dataclass
 class _Node:
     kind: int
@@ -85,6 +126,7 @@ class _Node:
     group: int = 0
     encl_seq: int = -1
     encl_stage: int = 0
+    sync: int = -1
 
 
 class Compiler:
@@ -119,6 +161,7 @@ class Compiler:
         self.masks: list[np.ndarray] = []
         self.seqs: list[dict] = []
         self.adds: list[dict] = []
+        self.syncs: list[dict] = []  # node, leaves, knots (one list per member)
         self.n_slots = 0
 
     # -- numbers ----------------------------------------------------------------------------
@@ -281,9 +324,21 @@ class Compiler:
                 pcol = self._param(node.param, f"{where} (param)")
                 pconst = float(self.defaults[pcol])
                 kind = KIND_SPACE
+            sync = getattr(node, "sync", True)
+            if not isinstance(sync, (bool, np.bool_)):
+                raise TreeError(f"{where}: sync must be True or False, got {sync!r}.")
             kids = [self.visit(ch, f"{path}.children[{i}]", group, masked, encl_seq, encl_stage, seq_loops, delta)
                     for i, ch in enumerate(children)]
-            return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, **ctx))
+            sg = -1
+            if sync:
+                members = [self.nodes[k].leaf for k in kids if self.nodes[k].kind == KIND_CLIP
+                           and self.nodes[k].encl_seq < 0 and self.leaves[self.nodes[k].leaf][2]
+                           and float(self.lib.duration[self.leaves[self.nodes[k].leaf][1]]) > 0.0]
+                if len(members) >= 2:
+                    sg = len(self.syncs)
+                    knots = sync_knots(self.lib, [self.leaves[lf][1] for lf in members])
+                    self.syncs.append({"node": len(self.nodes), "leaves": members, "knots": knots})
+            return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, sync=sg, **ctx))
         if isinstance(node, Mask):
             if (node.bone_weights is None) == (node.subtree is None):
                 raise TreeError(f"{where}: give exactly one of bone_weights or subtree.")

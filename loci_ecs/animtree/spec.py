@@ -12,7 +12,34 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Union
 
-__all__ = ["Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
+__all__ = ["SYNC_MARKER", "SYNC_DOC", "Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
+
+SYNC_MARKER = "foot_down"
+"""Name of the clip markers that serve as sync points of a sync group."""
+
+SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=True)``, the default).
+
+* Members: the *direct* children of the blend that are looping :class:`Clip` nodes outside any
+  sequence, with a clip longer than 0 s. A group needs at least two members; other children
+  (non-looping clips, nested blends, sequences, ...) keep their own clocks. A nested blend with
+  ``sync=True`` forms its own group.
+* One normalised phase ``phi`` (cycles, unwrapped) per group and actor. Each step
+  ``phi += dt * r * sum_i w_i * speed_i / duration_i``: ``r`` is the product of the TimeScales above the
+  blend, ``w_i`` the blend weights of the members renormalised over the members (equal when they
+  all vanish). The blended cycle frequency is thus the weight-average of the members' frequencies.
+* Alignment by sync points: the ``foot_down`` markers (:data:`SYNC_MARKER`) of each member clip,
+  authored or detected. When every member has the same number K >= 1 of them with the same
+  cyclic order of bones, member i's playhead is ``floor(phi) * D_i + warp_i(frac(phi))`` with
+  ``warp_i`` piecewise linear through ``(k / K, s_ik)`` and ``(1, s_i0 + D_i)`` (``s_i0`` the first
+  sync point on the bone of the first member's first sync point). Otherwise K = 1 with that bone's
+  first marker (the first marker if a clip lacks the bone, 0 s if it has none).
+* A group starts at ``phi = start_0 / D_0`` (the first member's ``start`` offset in its cycles;
+  the other members' offsets are ignored): with ``start=0`` every member starts on its first sync
+  point. Restarting a member restarts its whole group.
+* Footstep markers (``foot_down``/``foot_up``) of a group fire once per step, from its leading
+  member (the largest weight, the lowest leaf index on ties) while the members' summed weight
+  reaches the event threshold; other markers keep the per-leaf rule (see :mod:`loci_ecs.events`).
+"""
 
 Number = Union[float, str]  # a constant, or the name of a per-actor parameter
 
@@ -30,21 +57,30 @@ class Clip:
 
 @dataclass(frozen=True)
 class Blend:
-    """N-ary blend. ``weights``: constants, or the name of a vector parameter of len(children)."""
+    """N-ary blend. ``weights``: constants, or the name of a vector parameter of len(children).
+
+    ``sync=True`` (the default) makes the looping clip children one *sync group* (see
+    :data:`SYNC_DOC`); ``sync=False`` lets every child keep its own clock.
+    """
 
     children: tuple["Node", ...]
     weights: Union[str, tuple[float, ...]]
     name: str | None = None
+    sync: bool = True
 
 
 @dataclass(frozen=True)
 class BlendSpace1D:
-    """1-D blend space: ``param`` picks a point between sorted ``thresholds`` (one per child)."""
+    """1-D blend space: ``param`` picks a point between sorted ``thresholds`` (one per child).
+
+    ``sync`` as for :class:`Blend`.
+    """
 
     param: str
     children: tuple["Node", ...]
     thresholds: tuple[float, ...]
     name: str | None = None
+    sync: bool = True
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,8 @@ class AnimState:
     time, prev_time (cap, n_leaves) f64 — unwrapped clip-local playheads, before/after the last advance
     weight (cap, n_leaves) f32 — global scalar leaf weights after the last update (module docstring)
     seq_time (cap, n_seqs) f64 — sequence clocks
+    sync_phase (cap, n_sync) f64 — unwrapped phase (cycles) of each sync group (``spec.SYNC_DOC``); a
+    synced leaf's ``time`` is derived from it on every advance
     term_w (cap, n_terms) f64, term_on (cap, n_terms) u1, term_bw (cap, n_masked_terms, B) f64 (float64:
     inside the smooth-sign zone a blend amplifies weight rounding, float32 weights cost up to 3e-5),
     group_on (cap, n_groups) u1, add_alpha (cap, n_adds) f64 — the weight stage's outputs
@@ -34,7 +36,7 @@ class AnimState:
     """
 
     _ROW_FIELDS = ("params", "time", "prev_time", "weight", "seq_time", "term_w", "term_on", "term_bw",
-                   "group_on", "add_alpha")
+                   "group_on", "add_alpha", "sync_phase")
 
     def __init__(self, template: "Template", capacity: int):
         cap = int(capacity)
@@ -54,6 +56,7 @@ class AnimState:
             "seq_time": ((t.n_seqs,), np.float64), "term_w": ((t.n_terms,), np.float64),
             "term_on": ((t.n_terms,), np.uint8), "term_bw": ((t.n_masked_terms, b), np.float64),
             "group_on": ((t.n_groups,), np.uint8), "add_alpha": ((t.n_adds,), np.float64),
+            "sync_phase": ((t.n_sync,), np.float64),
         }
         old = self.capacity
         for name, (shape, dtype) in shapes.items():
@@ -68,7 +71,8 @@ class AnimState:
         self._rows = np.arange(cap, dtype=np.int64)
         self.capacity = cap
         self.tables = StateTables(self.params, self.time, self.prev_time, self.seq_time, self.weight, self.term_w,
-                                  self.term_on, self.term_bw, self.group_on, self.add_alpha, self.bufs, self.buf_root)
+                                  self.term_on, self.term_bw, self.group_on, self.add_alpha, self.bufs, self.buf_root,
+                                  self.sync_phase)
 
     def grow(self, new_capacity: int) -> None:
         """Enlarge to ``new_capacity`` rows, keeping rows [0, capacity); new rows start reset."""
@@ -105,6 +109,7 @@ class AnimState:
             node = int(t.leaf_node[leaf])
             col = int(t.node_scol[node])
             self.time[r, leaf] = self.params[r, col] if col >= 0 else t.node_sconst[node]
+        self._start_groups(r, range(t.n_sync))
         t._advance_rows(self, r, r.size, 0.0)
         self.prev_time[r] = self.time[r]
         t._weights_rows(self, r, r.size)
@@ -120,13 +125,26 @@ class AnimState:
             return
         if sq.size:
             self.seq_time[np.ix_(r, sq)] = 0.0
+        groups = np.unique(t.leaf_sync[lv])
+        groups = groups[groups >= 0]
+        if groups.size:  # a synced leaf restarts its whole group (spec.SYNC_DOC)
+            lv = np.union1d(lv, np.nonzero(np.isin(t.leaf_sync, groups))[0])
         for leaf in lv:
             node = int(t.leaf_node[leaf])
             col = int(t.node_scol[node])
             self.time[r, leaf] = self.params[r, col] if col >= 0 else t.node_sconst[node]
+        self._start_groups(r, groups.tolist())
         t._advance_rows(self, r, r.size, 0.0)  # sequence leaves take their time from the (reset) clocks
         self.prev_time[np.ix_(r, lv)] = self.time[np.ix_(r, lv)]
         t._weights_rows(self, r, r.size)
+
+    def _start_groups(self, r: np.ndarray, groups: Any) -> None:
+        """Group phases of rows ``r`` to ``start / duration`` of each group's first member (``time`` holds
+        the members' start offsets here)."""
+        t = self.template
+        for g in groups:
+            first = int(t.sync_leaves[g][0])
+            self.sync_phase[r, g] = self.time[r, first] / t.leaf_duration[first]
 
     def copy_row(self, src: int, dst: int) -> None:
         """Copy every per-actor field of row ``src`` into row ``dst`` (the bank's swap-remove)."""

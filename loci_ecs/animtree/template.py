@@ -20,7 +20,9 @@ direction); the loop wrap or clamp is applied only when sampling, using ``leaf_l
 inside a sequence stage derive their playhead from the sequence clock (see
 :func:`loci_ecs.kernels.animtree.active_time`); leaves of a looping sequence are sampled looping.
 Such a leaf restarts exactly at each stage start when the stage length equals its clip length /
-speed (the default); otherwise it continues modulo its clip length.
+speed (the default); otherwise it continues modulo its clip length. Looping clips that are
+direct children of a ``sync=True`` blend share their group's phase instead of their own clock
+(:data:`loci_ecs.animtree.spec.SYNC_DOC`).
 
 ``weight`` (cap, n_leaves) is each leaf's *global* scalar weight after the last update: the product
 of the path weights, a masked stretch counted by its weight averaged over the bones, an additive
@@ -54,7 +56,9 @@ class Template:
 
     library : the ClipLibrary it samples; n_leaves ; leaf_clip (n_leaves,) int32 clip ids ;
     leaf_loop (n_leaves,) bool ; leaf_is_delta (n_leaves,) bool (leaves of additive deltas) ;
-    leaf_names : labels of the leaves ; param_names ; param_defaults (n_param_values,) float32.
+    leaf_names : labels of the leaves ; param_names ; param_defaults (n_param_values,) float32 ;
+    n_sync : number of sync groups ; leaf_sync (n_leaves,) int32 group of each leaf (-1: own clock) ;
+    sync_leaves : per group, its member leaves (see ``spec.SYNC_DOC``).
     """
 
     def __init__(self, tree: Tree, library: Any):
@@ -132,6 +136,23 @@ class Template:
             if self.n_adds else np.zeros((0, b, 4), np.float32)
         self.add_ref_root = np.ascontiguousarray(lib.root_positions[lib.offset[self.add_ref_clip]], dtype=np.float32) \
             if self.n_adds else np.zeros((0, 3), np.float32)
+        # sync groups (spec.SYNC_DOC)
+        self.n_sync = len(c.syncs)
+        self.node_sync = np.array([n.sync for n in nodes], dtype=i32)
+        self.leaf_sync = np.full(self.n_leaves, -1, dtype=i32)
+        self.leaf_duration = np.ascontiguousarray(library.duration[self.leaf_clip], dtype=np.float64) \
+            if self.n_leaves else np.zeros(0)
+        self.knot_start = np.zeros(self.n_leaves, dtype=i32)
+        self.knot_count = np.zeros(self.n_leaves, dtype=i32)
+        knots: list[float] = []
+        for g, sg in enumerate(c.syncs):
+            for leaf, ks in zip(sg["leaves"], sg["knots"]):
+                self.leaf_sync[leaf] = g
+                self.knot_start[leaf] = len(knots)
+                self.knot_count[leaf] = len(ks)
+                knots.extend(ks)
+        self.knots = np.array(knots or [0.0], dtype=np.float64)
+        self.sync_leaves = tuple(np.array(sg["leaves"], dtype=i32) for sg in c.syncs)
         self.max_children = max([len(n.children) for n in nodes] + [1])
         self.rest_rotations = np.ascontiguousarray(lib.rest_rotations, dtype=np.float32)
         self.rest_root = np.ascontiguousarray(lib.rest_root, dtype=np.float32)
@@ -150,7 +171,8 @@ class Template:
             self.node_kind, self.child_start, self.child_count, self.children, self.node_pcol, self.node_pconst,
             self.node_scol, self.node_sconst, self.node_vstart, self.values, self.node_leaf, self.node_term,
             self.node_slot, self.node_mask, self.node_seq, self.node_add, self.node_group, self.node_encl_seq,
-            self.node_encl_stage, self.term_mslot, self.masks, self.add_base_group, self.add_delta_group)
+            self.node_encl_stage, self.term_mslot, self.masks, self.add_base_group, self.add_delta_group,
+            self.node_sync, self.leaf_sync, self.leaf_duration, self.knot_start, self.knot_count, self.knots)
         self.sequences = SequenceTables(self.seq_loop, self.seq_period, self.seq_total, self.seq_stage_off,
                                         self.seq_n_stages, self.stage_start, self.stage_len, self.stage_overlap)
         self.scratch = WeightScratch(self._rate, self._wg, self._gw, self._fb, self._kbuf)

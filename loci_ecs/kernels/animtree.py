@@ -15,7 +15,7 @@ from numba import njit
 from loci_ecs.kernels.blending import WEIGHT_EPS
 
 __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KIND_SEQ", "KIND_SCALE",
-           "advance_rows", "weights_rows", "stage_weights", "active_time"]
+           "advance_rows", "weights_rows", "stage_weights", "active_time", "synced_time"]
 
 KIND_CLIP, KIND_BLEND, KIND_SPACE, KIND_MASK, KIND_ADD, KIND_SEQ, KIND_SCALE = range(7)
 
@@ -25,6 +25,55 @@ def _value(params, a, col, const):
     if col < 0:
         return const
     return np.float64(params[a, col])
+
+
+@njit(cache=True, error_model="numpy")
+def _blend_weights(params, a, k, pc, pk, v0, cc, values, kbuf):
+    """Normalised child weights of a Blend (``k == KIND_BLEND``) or BlendSpace1D node into ``kbuf[:cc]``."""
+    if k == KIND_BLEND:
+        tot = 0.0
+        for c in range(cc):
+            v = _value(params, a, pc + c if pc >= 0 else -1, values[v0 + c] if pc < 0 else 0.0)
+            v = v if v > 0.0 else 0.0
+            kbuf[c] = v
+            tot += v
+        for c in range(cc):
+            kbuf[c] = kbuf[c] / tot if tot > 1e-12 else 1.0 / cc
+        return
+    x = _value(params, a, pc, pk)
+    for c in range(cc):
+        kbuf[c] = 0.0
+    if cc == 1 or x <= values[v0]:
+        kbuf[0] = 1.0
+    elif x >= values[v0 + cc - 1]:
+        kbuf[cc - 1] = 1.0
+    else:
+        i = 0
+        while i < cc - 2 and x >= values[v0 + i + 1]:
+            i += 1
+        u = (x - values[v0 + i]) / (values[v0 + i + 1] - values[v0 + i])
+        kbuf[i] = 1.0 - u
+        kbuf[i + 1] = u
+
+
+@njit(cache=True, error_model="numpy")
+def synced_time(phase, knots, start, count):
+    """Unwrapped playhead of a synced leaf at group phase ``phase``: ``floor(phase) * D + warp(frac)``.
+
+    ``knots[start:start + count]`` are the clip times at phases ``0, 1/K, ..., 1`` (``count = K + 1``,
+    the last one is the first plus the clip duration D).
+    """
+    t0 = knots[start]
+    d = knots[start + count - 1] - t0
+    cyc = np.floor(phase)
+    u = (phase - cyc) * (count - 1)
+    i = int(np.floor(u))
+    if i > count - 2:
+        i = count - 2
+    if i < 0:
+        i = 0
+    f = u - i
+    return cyc * d + knots[start + i] + f * (knots[start + i + 1] - knots[start + i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -100,6 +149,8 @@ def advance_rows(rows, m, dt, state, program, sequences, scratch):
     clip speed and every TimeScale above it (negative plays backwards). Sequence clocks advance
     the same way (non-looping ones clamp to [0, total]); a leaf or sequence inside a stage derives
     its playhead from the enclosing sequence's clock: ``start + rate_inside * active_time``.
+    A blend driving a sync group advances the group phase first (parents come before children in
+    the backward walk), and its member leaves take ``synced_time`` of it (``spec.SYNC_DOC``).
     """
     params, time, prev_time, seq_time = state.params, state.time, state.prev_time, state.seq_time
     kind, child_start, child_count, children = program.kind, program.child_start, program.child_count, program.children
@@ -107,7 +158,11 @@ def advance_rows(rows, m, dt, state, program, sequences, scratch):
     node_leaf, node_seq, encl_seq, encl_stage = program.leaf, program.seq, program.encl_seq, program.encl_stage
     seq_loop, seq_period, seq_total = sequences.loop, sequences.period, sequences.total
     seq_stage_off, stage_start, stage_len = sequences.stage_off, sequences.stage_start, sequences.stage_len
-    rate = scratch.rate
+    node_sync, leaf_sync, leaf_duration = program.sync, program.leaf_sync, program.leaf_duration
+    knot_start, knot_count, knots, vstart, values = program.knot_start, program.knot_count, program.knots, \
+        program.vstart, program.values
+    sync_phase = state.sync_phase
+    rate, kbuf = scratch.rate, scratch.kbuf
     nn = kind.shape[0]
     for j in range(m):
         a = rows[j]
@@ -122,7 +177,10 @@ def advance_rows(rows, m, dt, state, program, sequences, scratch):
                 leaf = node_leaf[idx]
                 prev_time[a, leaf] = time[a, leaf]
                 es = encl_seq[idx]
-                if es < 0:
+                sg = leaf_sync[leaf]
+                if sg >= 0:
+                    time[a, leaf] = synced_time(sync_phase[a, sg], knots, knot_start[leaf], knot_count[leaf])
+                elif es < 0:
                     time[a, leaf] = time[a, leaf] + dt * lr
                 else:
                     st = seq_stage_off[es] + encl_stage[idx]
@@ -145,6 +203,24 @@ def advance_rows(rows, m, dt, state, program, sequences, scratch):
             elif k == KIND_SCALE:
                 rate[children[cs]] = r * _value(params, a, pcol[idx], pconst[idx])
             else:
+                sg = node_sync[idx]
+                if sg >= 0:  # phase += dt * r * (member-weighted mean of speed / duration)
+                    _blend_weights(params, a, k, pcol[idx], pconst[idx], vstart[idx], cc, values, kbuf)
+                    wsum = 0.0
+                    fsum = 0.0
+                    nmem = 0
+                    usum = 0.0
+                    for c in range(cc):
+                        ch = children[cs + c]
+                        lf = node_leaf[ch]
+                        if lf >= 0 and leaf_sync[lf] == sg:
+                            fr = _value(params, a, pcol[ch], pconst[ch]) / leaf_duration[lf]
+                            wsum += kbuf[c]
+                            fsum += kbuf[c] * fr
+                            nmem += 1
+                            usum += fr
+                    f = fsum / wsum if wsum > 1e-12 else usum / nmem
+                    sync_phase[a, sg] = sync_phase[a, sg] + dt * r * f
                 for c in range(cc):
                     rate[children[cs + c]] = r
 
@@ -222,32 +298,8 @@ def weights_rows(rows, m, state, program, sequences, scratch):
             if k == KIND_CLIP:
                 meanf = _write_term(a, node_term[idx], w, ps, term_mslot, fb, term_w, term_on, term_bw)
                 weight[a, node_leaf[idx]] = g * meanf
-            elif k == KIND_BLEND:
-                tot = 0.0
-                for c in range(cc):
-                    v = _value(params, a, pcol[idx] + c if pcol[idx] >= 0 else -1, values[vstart[idx] + c] if pcol[idx] < 0 else 0.0)
-                    v = v if v > 0.0 else 0.0
-                    kbuf[c] = v
-                    tot += v
-                for c in range(cc):
-                    v = kbuf[c] / tot if tot > 1e-12 else 1.0 / cc
-                    _give(children[cs + c], w * v, g * v, ps, node_slot, wg, gw, fb)
-            elif k == KIND_SPACE:
-                x = _value(params, a, pcol[idx], pconst[idx])
-                v0 = vstart[idx]
-                for c in range(cc):
-                    kbuf[c] = 0.0
-                if cc == 1 or x <= values[v0]:
-                    kbuf[0] = 1.0
-                elif x >= values[v0 + cc - 1]:
-                    kbuf[cc - 1] = 1.0
-                else:
-                    i = 0
-                    while i < cc - 2 and x >= values[v0 + i + 1]:
-                        i += 1
-                    u = (x - values[v0 + i]) / (values[v0 + i + 1] - values[v0 + i])
-                    kbuf[i] = 1.0 - u
-                    kbuf[i + 1] = u
+            elif k == KIND_BLEND or k == KIND_SPACE:
+                _blend_weights(params, a, k, pcol[idx], pconst[idx], vstart[idx], cc, values, kbuf)
                 for c in range(cc):
                     _give(children[cs + c], w * kbuf[c], g * kbuf[c], ps, node_slot, wg, gw, fb)
             elif k == KIND_MASK:

@@ -6,7 +6,7 @@ which numba passes by field. The template (``loci_ecs.animtree.template``) build
 tables once at compile time; ``AnimState`` owns the per-actor ones.
 
 Shapes: N = nodes, L = leaves, T = terms, M = masked terms, G = groups, S = sequences,
-P = stages of all sequences, B = bones, C = clips, F = frames of all clips, cap = actor rows.
+P = stages of all sequences, KT = knots of all synced leaves, B = bones, C = clips, F = frames of all clips, cap = actor rows.
 """
 
 from __future__ import annotations
@@ -44,6 +44,12 @@ class ProgramTables(NamedTuple):
     masks: np.ndarray         # (n_masks, B) f64 per-bone mask weights
     add_base_group: np.ndarray   # (n_adds,) i32
     add_delta_group: np.ndarray  # (n_adds,) i32
+    sync: np.ndarray          # (N,) i32 sync group a blend node drives, -1 else (see animtree.spec.SYNC_DOC)
+    leaf_sync: np.ndarray     # (L,) i32 sync group of a leaf, -1: own clock
+    leaf_duration: np.ndarray  # (L,) f64 clip duration of each leaf
+    knot_start: np.ndarray    # (L,) i32 first index into ``knots`` of a synced leaf's phase warp
+    knot_count: np.ndarray    # (L,) i32 K + 1 knots (times at phases 0, 1/K, ..., 1), 0 when not synced
+    knots: np.ndarray         # (KT,) f64 clip-local times of the warps' knots
 
 
 class SequenceTables(NamedTuple):
@@ -72,6 +78,7 @@ class StateTables(NamedTuple):
     add_alpha: np.ndarray     # (cap, n_adds) f64
     bufs: np.ndarray          # (G - 1, cap, B, 4) f64 additive-group outputs
     buf_root: np.ndarray      # (G - 1, cap, 3) f64
+    sync_phase: np.ndarray    # (cap, n_sync) f64 unwrapped normalised phase (cycles) of each sync group
 
 
 class WeightScratch(NamedTuple):
