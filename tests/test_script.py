@@ -58,7 +58,7 @@ RICH = """<actor name="hero">
     <event name="hit" clip="punch.bvh" time="0.25" bone="RightHand" payload="heavy"/>
   </events>
   <define id="loco">
-    <blendspace id="bs" param="speed" thresholds="0 1.4 3.5">
+    <blendspace id="bs" param="speed" thresholds="0 1.4 3.5" sync="true">
       <clip name="idle.bvh"/>
       <clip name="walk.bvh" speed="rate" start="0.1">
         <event name="foot" time="0.5" bone="LeftFoot"/>
@@ -80,7 +80,7 @@ RICH = """<actor name="hero">
     <activity id="add">
       <additive reference="idle.bvh" weight="0.5">
         <base><blend weights="0.3 0.7"><clip name="idle.bvh"/><clip name="walk.bvh"/></blend></base>
-        <delta><blend param="mix"><clip name="punch.bvh"/><clip name="run.bvh"/></blend></delta>
+        <delta><blend param="mix" sync="false"><clip name="punch.bvh"/><clip name="run.bvh"/></blend></delta>
       </additive>
     </activity>
     <activity id="tour">
@@ -107,7 +107,7 @@ def test_every_element_compiles_to_the_spec_written_by_hand():
                       weight=0.5),
         "sub": Mask(base=Clip("idle.bvh"), layer=Clip("punch.bvh"), subtree="Spine1", weight="speed"),
         "add": Additive(base=Blend(children=(Clip("idle.bvh"), Clip("walk.bvh")), weights=(0.3, 0.7)),
-                        delta=Blend(children=(Clip("punch.bvh"), Clip("run.bvh")), weights="mix"),
+                        delta=Blend(children=(Clip("punch.bvh"), Clip("run.bvh")), weights="mix", sync=False),
                         reference="idle.bvh", weight=0.5),
         # a clip that is a stage's whole node plays once unless it says loop="true"
         "tour": Sequence(name="seq", loop=True, stages=(

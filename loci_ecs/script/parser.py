@@ -340,9 +340,9 @@ class _Compiler:
                                                       f"weights.", el, "weights")
                 if sum(weights) <= 0.0:
                     raise self.fail(ScriptValueError, "<blend> weights must not all be zero.", el, "weights")
-                return Blend(children=children, weights=weights, name=nid)
+                return Blend(children=children, weights=weights, name=nid, sync=self._flag(el, "sync", True))
             param = self._param_ref(el, "param", vector_len=len(children))
-            return Blend(children=children, weights=param, name=nid)
+            return Blend(children=children, weights=param, name=nid, sync=self._flag(el, "sync", True))
         if tag == "blendspace":
             children = self._children(el, stack)
             thresholds = self._numbers(el, "thresholds")
@@ -352,7 +352,8 @@ class _Compiler:
             if any(b <= a for a, b in zip(thresholds, thresholds[1:])):
                 raise self.fail(ScriptValueError, f"<blendspace> thresholds must increase strictly, got "
                                                   f"{' '.join(f'{t:g}' for t in thresholds)}.", el, "thresholds")
-            return BlendSpace1D(param=self._param_ref(el, "param"), children=children, thresholds=thresholds, name=nid)
+            return BlendSpace1D(param=self._param_ref(el, "param"), children=children, thresholds=thresholds, name=nid,
+                                sync=self._flag(el, "sync", True))
         if tag == "mask":
             base = self._node(_only_node_child(el.find("base")), stack)
             layer = self._node(_only_node_child(el.find("layer")), stack)
