@@ -39,8 +39,10 @@ def make_library(seed=0, root_motion=True):
     skel = Skeleton(BONES, PARENTS, rng.normal(size=(len(BONES), 3)))
     clips = {}
     # sync points: walk and run share the cyclic bone order (arm_l, arm_r); wave has one (a K = 1 fallback)
-    marks = {"walk": [Marker("foot_down", 0.3, "arm_l"), Marker("foot_down", 0.85, "arm_r"), Marker("foot_up", 0.5)],
-             "run": [Marker("foot_down", 0.1, "arm_r"), Marker("foot_down", 0.5, "arm_l")],
+    # run repeats walk's (arm_l, arm_r) pattern twice; "hit" is no sync point
+    marks = {"walk": [Marker("foot_down", 0.3, "arm_l"), Marker("foot_down", 0.85, "arm_r"), Marker("hit", 0.5)],
+             "run": [Marker("foot_down", 0.1, "arm_r"), Marker("foot_down", 0.5, "arm_l"),
+                     Marker("foot_down", 0.55, "arm_r"), Marker("foot_down", 0.7, "arm_l")],
              "wave": [Marker("foot_down", 0.4, "arm_r")], "pose": []}
     for name, frames, fps in (("walk", 31, 30.0), ("run", 20, 24.0), ("wave", 12, 10.0), ("pose", 1, 30.0)):
         clips[name] = SampledClip(1.0 / fps, random_quats(rng, (frames, len(BONES))), rng.normal(size=(frames, 3)),
@@ -180,32 +182,45 @@ class RefTree:
         for name in clips:
             c = lib.clip_id(name)
             d = float(lib.duration[c])
-            p = sorted((float(lib.marker_time[m]) % d, int(lib.marker_bone[m])) for m in range(lib.n_markers)
-                       if lib.marker_clip[m] == c and lib.marker_names[lib.marker_name_id[m]] == "foot_down")
+            p = sorted((float(lib.marker_time[m]) % d, lib.marker_names[lib.marker_name_id[m]], int(lib.marker_bone[m]))
+                       for m in range(lib.n_markers) if lib.marker_clip[m] == c
+                       and lib.marker_names[lib.marker_name_id[m]] in ("foot_down", "foot_up"))
             pts.append((d, p))
-        lead = pts[0][1][0][1] if pts[0][1] else None
-        rot = []
-        for d, p in pts:
-            i = next((j for j, (_, b) in enumerate(p) if b == lead), 0)
-            rot.append((d, p[i:] + p[:i]))
-        order = [b for _, b in rot[0][1]]
-        full = bool(order) and all([b for _, b in p] == order for _, p in rot)
+        marked = [p for _, p in pts if p]
+        lead = marked[0][0][1:] if marked else None
+
+        def rot(p, key):
+            i = next((j for j, x in enumerate(p) if key(x)), 0)
+            return p[i:] + p[:i]
+
+        pattern = []
+        if marked:
+            seq = [x[1:] for x in marked[0]]
+            n = len(seq)
+            per = next(q for q in range(1, n + 1) if n % q == 0 and seq == seq[:q] * (n // q))
+            pattern = seq[:per]
+        seqs = [[x[1:] for x in rot(p, lambda x: x[1:] == lead)] for _, p in pts if p]
+        full = bool(pattern) and all(len(q) % len(pattern) == 0 and q == pattern * (len(q) // len(pattern))
+                                     for q in seqs)
         out = []
-        for d, p in rot:
-            if not p:
-                ts = [0.0]
+        for d, p in pts:
+            if full and p:
+                r = rot(p, lambda x: x[1:] == lead)
+                ts = [r[0][0]] + [x[0] if x[0] > r[0][0] else x[0] + d for x in r[1:]]
             elif full:
-                ts = [p[0][0]] + [t if t > p[0][0] else t + d for t, _ in p[1:]]
+                ts = [d * i / len(pattern) for i in range(len(pattern))]
             else:
-                ts = [p[0][0]]
+                r = rot(p, lambda x: x[2] == lead[1]) if p else []
+                ts = [r[0][0] if r else 0.0]
             out.append(ts + [ts[0] + d])
         return out
 
     @staticmethod
     def warp(phase, knots):
-        cyc = math.floor(phase)
-        u = (phase - cyc) * (len(knots) - 1)
-        i = min(max(int(math.floor(u)), 0), len(knots) - 2)
+        k = len(knots) - 1
+        cyc = math.floor(phase / k)
+        u = phase - cyc * k
+        i = min(max(int(math.floor(u)), 0), k - 1)
         return cyc * (knots[-1] - knots[0]) + knots[i] + (u - i) * (knots[i + 1] - knots[i])
 
     @staticmethod
@@ -249,8 +264,8 @@ class RefTree:
         if path in self.members:  # sync group: weight-mean frequency of the members
             cw = self.child_weights(node, path, P, tau)
             mem = self.members[path]
-            fr = [self.num(node.children[i].speed, P) / self.lib.duration[self.lib.clip_id(node.children[i].clip)]
-                  for i, _ in mem]
+            fr = [self.num(node.children[i].speed, P) * (len(k) - 1)
+                  / self.lib.duration[self.lib.clip_id(node.children[i].clip)] for i, k in mem]
             ws = [cw[i] for i, _ in mem]
             f = sum(w * x for w, x in zip(ws, fr)) / sum(ws) if sum(ws) > 1e-12 else sum(fr) / len(fr)
             tau[path + "#phase"] = tau.get(path + "#phase", 0.0) + dt * rate * f
@@ -769,14 +784,17 @@ def test_sync_group_aligns_members_on_their_sync_points():
     assert tpl.n_sync == 1 and list(tpl.leaf_sync) == [0, 0, -1]  # the clamped clip keeps its own clock
     state = tpl.new_state(3)
     d_walk, d_run = float(LIB.duration[0]), float(LIB.duration[1])
-    # phase 0: each member on its first arm_l foot_down (walk 0.3 s, run 0.5 s)
+    # phase 0: each member on its first arm_l foot_down (walk 0.3 s, run 0.5 s); walk has K = 2
+    # segments, run K = 4 (two patterns of its (arm_l, arm_r) points)
     np.testing.assert_allclose(state.time[0, :2], [0.3, 0.5])
-    f = 0.75 / d_walk + 0.25 * 1.3 / d_run
-    phase = 0.5 / (2 * f)  # advance to phase 0.25: halfway to the second sync point
-    tpl.advance(state, 3, 2 * phase)
-    np.testing.assert_allclose(state.sync_phase[0], 0.5, atol=1e-12)
-    np.testing.assert_allclose(state.time[0, :2], [0.85, 0.1 + d_run])  # both on their arm_r foot_down
-    np.testing.assert_allclose(state.time[0, 2], 2 * phase)
+    np.testing.assert_allclose(tpl.knot_count[:2], [3, 5])
+    f = 0.75 * 2 / d_walk + 0.25 * 1.3 * 4 / d_run  # segments per second
+    tpl.advance(state, 3, 1.5 / f)
+    np.testing.assert_allclose(state.sync_phase[0], 1.5, atol=1e-12)
+    np.testing.assert_allclose(state.time[0, :2], [0.85 + 0.5 * 0.45, 0.55 + 0.5 * 0.15])  # halfway to the 3rd
+    np.testing.assert_allclose(state.time[0, 2], 1.5 / f)
+    tpl.advance(state, 3, 0.5 / f)
+    np.testing.assert_allclose(state.time[0, :2], [0.3 + d_walk, 0.7])  # walk wrapped, run on its 2nd arm_l
     # reverse through a time scale, and the per-actor reference over random steps
     for seed in range(3):
         check_against_reference(Tree(TimeScale(tree.root, "s"), {"x": 0.25, "s": -0.7}), {"x": (-0.5, 2.5, 1)},
@@ -803,6 +821,11 @@ def test_restarting_a_synced_leaf_restarts_its_group():
     tpl = compile_tree(tree, LIB)
     state = tpl.new_state(2)
     tpl.advance(state, 2, 0.4)
+    # an unmarked member gets even knots and keeps the full match of the others
+    marked = compile_tree(Tree(Blend((Clip("walk"), Clip("wave"), Clip("run")), (1, 1, 1))), LIB)
+    assert marked.knots.size == 3 * 2 and marked.knots[2] == 0.4  # walk: K = 1 as wave's one point mismatches
+    even = compile_tree(Tree(Blend((Clip("walk"), Clip("run"), Clip("pose")), (1, 1, 1))), LIB)
+    assert even.n_sync == 1  # pose has duration 0: not a member
     state.restart_leaves([1], [1])
     np.testing.assert_allclose(state.sync_phase[:, 0], [state.sync_phase[0, 0], 0.0])
     np.testing.assert_allclose(state.time[1], [0.3, 0.5, 0.4])
@@ -814,5 +837,5 @@ def test_a_group_starts_at_its_first_members_start_offset():
     tree = Tree(Blend((Clip("walk", start="s"), Clip("run", start=9.0)), (1, 1)), {"s": 0.5 * d})
     tpl = compile_tree(tree, LIB)
     state = tpl.new_state(1)
-    np.testing.assert_allclose(state.sync_phase[0], 0.5)
-    np.testing.assert_allclose(state.time[0], [0.85, 0.1 + float(LIB.duration[1])])
+    np.testing.assert_allclose(state.sync_phase[0], 1.0)
+    np.testing.assert_allclose(state.time[0], [0.85, 0.55])

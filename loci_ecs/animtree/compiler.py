@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from loci_ecs.animtree.spec import SYNC_MARKER, Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
+from loci_ecs.animtree.spec import SYNC_MARKERS, Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
 from loci_ecs.errors import LociValueError
 from loci_ecs.kernels.animtree import KIND_ADD, KIND_BLEND, KIND_CLIP, KIND_MASK, KIND_SCALE, KIND_SEQ, KIND_SPACE
 
@@ -67,43 +67,61 @@ def _label(node: Any, path: str) -> str:
     return f"{kind}{extra} at {path}"
 
 
-def sync_knots(library: Any, clips: list[int], marker: str = SYNC_MARKER) -> list[list[float]]:
+def _period(seq: list) -> int:
+    """Length of the shortest unit that ``seq`` repeats (``len(seq)`` if none)."""
+    n = len(seq)
+    for p in range(1, n):
+        if n % p == 0 and seq == seq[:p] * (n // p):
+            return p
+    return n
+
+
+def sync_knots(library: Any, clips: list[int], names: tuple[str, ...] = SYNC_MARKERS) -> list[list[float]]:
     """Phase-warp knots of the members of one sync group (see ``spec.SYNC_DOC``).
 
     clips : clip ids of the members, in order. Returns, per member, the clip-local times
-    ``[s_0, ..., s_{K-1}, s_0 + D]`` of its sync points at phases ``k / K`` (and 1).
+    ``[s_0, ..., s_{K-1}, s_0 + D]`` of its sync points at phases ``0, 1, ..., K`` (segments).
     """
-    names = list(library.marker_names)
-    nid = names.index(marker) if marker in names else -1
-    points = []  # per member: [(time mod D, bone)] sorted by time
+    ids = [list(library.marker_names).index(n) for n in names if n in library.marker_names]
+    mclip = np.asarray(library.marker_clip)
+    mname = np.asarray(library.marker_name_id)
+    points = []  # per member: [(time mod D, (name, bone))] in time order
     for c in clips:
         d = float(library.duration[c])
-        sel = (np.asarray(library.marker_clip) == c) & (np.asarray(library.marker_name_id) == nid)
+        sel = (mclip == c) & np.isin(mname, ids)
         ts = np.mod(np.asarray(library.marker_time, dtype=np.float64)[sel], d)
         ts = np.where(ts >= d, 0.0, ts)
-        bones = np.asarray(library.marker_bone)[sel]
+        keys = list(zip(mname[sel].tolist(), np.asarray(library.marker_bone)[sel].tolist()))
         order = np.argsort(ts, kind="stable")
-        points.append([(float(ts[i]), int(bones[i])) for i in order])
-    lead_bone = points[0][0][1] if points[0] else None
+        points.append([(float(ts[i]), keys[i]) for i in order])
+    marked = [p for p in points if p]
+    lead = marked[0][0][1] if marked else None
+    lead_bone = lead[1] if lead else None
 
-    def rotated(pts):
-        for i, (_, b) in enumerate(pts):
-            if b == lead_bone:
+    def rotated(pts, match):
+        for i, (_, key) in enumerate(pts):
+            if match(key):
                 return pts[i:] + pts[:i]
         return list(pts)
 
-    rot = [rotated(p) for p in points]
-    k = len(rot[0])
-    full = k >= 1 and all(len(p) == k and [b for _, b in p] == [b for _, b in rot[0]] for p in rot)
+    rot = [rotated(p, lambda key: key == lead) for p in points]
+    pattern: list = []
+    if marked:
+        first = [key for _, key in next(p for p in rot if p)]
+        pattern = first[:_period(first)]
+    full = bool(pattern) and all(len(p) % len(pattern) == 0 and [k for _, k in p] == pattern * (len(p) // len(pattern))
+                                 for p in rot if p)
     out = []
-    for c, p in zip(clips, rot):
+    for c, p in zip(clips, points):
         d = float(library.duration[c])
-        if not p:
-            ts = [0.0]
-        elif full:
-            ts = [p[0][0]] + [t if t > p[0][0] else t + d for t, _ in p[1:]]
+        if full and p:
+            r = rotated(p, lambda key: key == lead)
+            ts = [r[0][0]] + [t if t > r[0][0] else t + d for t, _ in r[1:]]
+        elif full:  # no sync points (an idle): one pattern of even segments
+            ts = [d * i / len(pattern) for i in range(len(pattern))]
         else:
-            ts = [p[0][0]]
+            r = rotated(p, lambda key: key[1] == lead_bone)
+            ts = [r[0][0] if r else 0.0]
         out.append(ts + [ts[0] + d])
     return out
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Union
 
-__all__ = ["SYNC_MARKER", "SYNC_DOC", "Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
+__all__ = ["SYNC_MARKERS", "SYNC_DOC", "Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
 
-SYNC_MARKER = "foot_down"
-"""Name of the clip markers that serve as sync points of a sync group."""
+SYNC_MARKERS = ("foot_down", "foot_up")
+"""Names of the clip markers that serve as sync points of a sync group."""
 
 SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=True)``, the default).
 
@@ -23,19 +23,24 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
   sequence, with a clip longer than 0 s. A group needs at least two members; other children
   (non-looping clips, nested blends, sequences, ...) keep their own clocks. A nested blend with
   ``sync=True`` forms its own group.
-* One normalised phase ``phi`` (cycles, unwrapped) per group and actor. Each step
-  ``phi += dt * r * sum_i w_i * speed_i / duration_i``: ``r`` is the product of the TimeScales above the
-  blend, ``w_i`` the blend weights of the members renormalised over the members (equal when they
-  all vanish). The blended cycle frequency is thus the weight-average of the members' frequencies.
-* Alignment by sync points: the ``foot_down`` markers (:data:`SYNC_MARKER`) of each member clip,
-  authored or detected. When every member has the same number K >= 1 of them with the same
-  cyclic order of bones, member i's playhead is ``floor(phi) * D_i + warp_i(frac(phi))`` with
-  ``warp_i`` piecewise linear through ``(k / K, s_ik)`` and ``(1, s_i0 + D_i)`` (``s_i0`` the first
-  sync point on the bone of the first member's first sync point). Otherwise K = 1 with that bone's
-  first marker (the first marker if a clip lacks the bone, 0 s if it has none).
-* A group starts at ``phi = start_0 / D_0`` (the first member's ``start`` offset in its cycles;
-  the other members' offsets are ignored): with ``start=0`` every member starts on its first sync
-  point. Restarting a member restarts its whole group.
+* Sync points: the ``foot_down`` / ``foot_up`` markers (:data:`SYNC_MARKERS`) of each member
+  clip, authored or detected, as a cyclic sequence of (name, bone) in time order. Each member's
+  sequence is rotated to start at the first marked member's first point. When all marked
+  members repeat one *pattern* (the first marked member's shortest repeating unit, e.g.
+  ``down L, up R, down R, up L``), member i has ``K_i`` segments (its number of points, a whole
+  number of patterns; an unmarked member, e.g. an idle, takes one pattern of even segments).
+  Otherwise every member has one segment from its first point on the leading bone (0 s if none).
+* One phase ``psi`` (segments, unwrapped) per group and actor. Each step
+  ``psi += dt * r * sum_i w_i * speed_i * K_i / D_i``: ``r`` is the product of the TimeScales above
+  the blend, ``w_i`` the members' blend weights renormalised over the members (equal when they
+  all vanish), ``D_i`` the clip durations. The blended step rate is the weight-average of the
+  members' step rates, so the blended cycle length follows the weights.
+* Member i's playhead: ``floor(psi / K_i) * D_i + warp_i(psi mod K_i)``, ``warp_i`` piecewise
+  linear through ``(j, s_ij)`` and ``(K_i, s_i0 + D_i)``: equal segments of all members are the
+  same stretch of the gait (left stance with left stance), so footfalls line up.
+* A group starts at ``psi = K_0 * start_0 / D_0`` (the first member's ``start`` offset; the other
+  members' offsets are ignored): with ``start=0`` every member starts on its first sync point.
+  Restarting a member restarts its whole group.
 * Footstep markers (``foot_down``/``foot_up``) of a group fire once per step, from its leading
   member (the largest weight, the lowest leaf index on ties) while the members' summed weight
   reaches the event threshold; other markers keep the per-leaf rule (see :mod:`loci_ecs.events`).

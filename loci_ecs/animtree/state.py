@@ -27,7 +27,7 @@ class AnimState:
     time, prev_time (cap, n_leaves) f64 — unwrapped clip-local playheads, before/after the last advance
     weight (cap, n_leaves) f32 — global scalar leaf weights after the last update (module docstring)
     seq_time (cap, n_seqs) f64 — sequence clocks
-    sync_phase (cap, n_sync) f64 — unwrapped phase (cycles) of each sync group (``spec.SYNC_DOC``); a
+    sync_phase (cap, n_sync) f64 — unwrapped phase (segments) of each sync group (``spec.SYNC_DOC``); a
     synced leaf's ``time`` is derived from it on every advance
     term_w (cap, n_terms) f64, term_on (cap, n_terms) u1, term_bw (cap, n_masked_terms, B) f64 (float64:
     inside the smooth-sign zone a blend amplifies weight rounding, float32 weights cost up to 3e-5),
@@ -139,12 +139,13 @@ class AnimState:
         t._weights_rows(self, r, r.size)
 
     def _start_groups(self, r: np.ndarray, groups: Any) -> None:
-        """Group phases of rows ``r`` to ``start / duration`` of each group's first member (``time`` holds
-        the members' start offsets here)."""
+        """Group phases of rows ``r`` to ``K * start / duration`` of each group's first member (``time``
+        holds the members' start offsets here)."""
         t = self.template
         for g in groups:
             first = int(t.sync_leaves[g][0])
-            self.sync_phase[r, g] = self.time[r, first] / t.leaf_duration[first]
+            k = int(t.knot_count[first]) - 1
+            self.sync_phase[r, g] = k * self.time[r, first] / t.leaf_duration[first]
 
     def copy_row(self, src: int, dst: int) -> None:
         """Copy every per-actor field of row ``src`` into row ``dst`` (the bank's swap-remove)."""

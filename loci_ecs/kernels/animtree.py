@@ -58,18 +58,20 @@ def _blend_weights(params, a, k, pc, pk, v0, cc, values, kbuf):
 
 @njit(cache=True, error_model="numpy")
 def synced_time(phase, knots, start, count):
-    """Unwrapped playhead of a synced leaf at group phase ``phase``: ``floor(phase) * D + warp(frac)``.
+    """Unwrapped playhead of a synced leaf at group phase ``phase`` (segments):
+    ``floor(phase / K) * D + warp(phase mod K)``.
 
-    ``knots[start:start + count]`` are the clip times at phases ``0, 1/K, ..., 1`` (``count = K + 1``,
-    the last one is the first plus the clip duration D).
+    ``knots[start:start + count]`` are the clip times at phases ``0, 1, ..., K`` (``count = K + 1``;
+    the last is the first plus the clip duration D).
     """
+    k = count - 1
     t0 = knots[start]
-    d = knots[start + count - 1] - t0
-    cyc = np.floor(phase)
-    u = (phase - cyc) * (count - 1)
+    d = knots[start + k] - t0
+    cyc = np.floor(phase / k)
+    u = phase - cyc * k
     i = int(np.floor(u))
-    if i > count - 2:
-        i = count - 2
+    if i > k - 1:
+        i = k - 1
     if i < 0:
         i = 0
     f = u - i
@@ -204,7 +206,7 @@ def advance_rows(rows, m, dt, state, program, sequences, scratch):
                 rate[children[cs]] = r * _value(params, a, pcol[idx], pconst[idx])
             else:
                 sg = node_sync[idx]
-                if sg >= 0:  # phase += dt * r * (member-weighted mean of speed / duration)
+                if sg >= 0:  # phase += dt * r * (member-weighted mean of speed * K / duration)
                     _blend_weights(params, a, k, pcol[idx], pconst[idx], vstart[idx], cc, values, kbuf)
                     wsum = 0.0
                     fsum = 0.0
@@ -214,7 +216,7 @@ def advance_rows(rows, m, dt, state, program, sequences, scratch):
                         ch = children[cs + c]
                         lf = node_leaf[ch]
                         if lf >= 0 and leaf_sync[lf] == sg:
-                            fr = _value(params, a, pcol[ch], pconst[ch]) / leaf_duration[lf]
+                            fr = _value(params, a, pcol[ch], pconst[ch]) * (knot_count[lf] - 1) / leaf_duration[lf]
                             wsum += kbuf[c]
                             fsum += kbuf[c] * fr
                             nmem += 1

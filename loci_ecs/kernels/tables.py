@@ -78,7 +78,7 @@ class StateTables(NamedTuple):
     add_alpha: np.ndarray     # (cap, n_adds) f64
     bufs: np.ndarray          # (G - 1, cap, B, 4) f64 additive-group outputs
     buf_root: np.ndarray      # (G - 1, cap, 3) f64
-    sync_phase: np.ndarray    # (cap, n_sync) f64 unwrapped normalised phase (cycles) of each sync group
+    sync_phase: np.ndarray    # (cap, n_sync) f64 unwrapped phase (sync segments) of each sync group
 
 
 class WeightScratch(NamedTuple):
