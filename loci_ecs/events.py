@@ -13,6 +13,14 @@ Rules (frame-rate independent, exactly once per crossing):
 * A leaf fires only while its blend weight is at least ``threshold``
   (:data:`DEFAULT_WEIGHT_THRESHOLD`), so a faded-out branch stays quiet.
 * Spawning and seeking move ``prev`` together with ``time``: no marker fires for the jump.
+* Sync groups (:func:`find_crossings_grouped`; ``loci_ecs.animtree.spec.SYNC_DOC``): footstep
+  markers (:data:`STEP_MARKERS`) on a leaf of a sync group fire only from the group's *leading*
+  leaf (the largest weight; the lowest leaf index on ties) and only while the group's summed
+  leaf weight is at least ``threshold``, so a blend of synced cycles reports one footstep per
+  step, not one per leaf. Other markers keep the per-leaf rule. The leader's own crossings are
+  reported (its leaf and unwrapped time). Synced leaves reach their ``foot_down`` points at the
+  same group phase, so a change of leader between frames neither repeats nor skips a
+  ``foot_down``; a ``foot_up`` (not a sync point of a walk/run group) can, at that one frame.
 * At most :data:`MAX_CROSSINGS_PER_LEAF` occurrences per leaf per step are reported (a guard
   against absurd ``dt``); the count of dropped ones is returned, saturating at :data:`MAX_DROPPED`.
 
@@ -30,7 +38,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["DEFAULT_WEIGHT_THRESHOLD", "MAX_CROSSINGS_PER_LEAF", "MAX_DROPPED", "MarkerTable", "find_crossings"]
+__all__ = ["DEFAULT_WEIGHT_THRESHOLD", "MAX_CROSSINGS_PER_LEAF", "MAX_DROPPED", "STEP_MARKERS", "MarkerTable",
+           "find_crossings", "find_crossings_grouped"]
+
+STEP_MARKERS = ("foot_down", "foot_up")
 
 DEFAULT_WEIGHT_THRESHOLD = 0.25
 MAX_CROSSINGS_PER_LEAF = 10_000
@@ -44,15 +55,19 @@ class MarkerTable:
     start : ndarray, shape (n_clips + 1,), int64 — markers of clip c are rows start[c]:start[c+1]
     time : ndarray, shape (n_markers,), float64 — clip-local times (mod duration for loops)
     marker_id : ndarray, shape (n_markers,), int64 — index into the library's marker arrays
+    step : ndarray, shape (n_markers,), bool — footstep markers (:data:`STEP_MARKERS`), fired once per
+        sync group (``marker_step`` is given in library order; None: no footsteps)
     """
 
-    def __init__(self, n_clips: int, marker_clip, marker_time, duration):
+    def __init__(self, n_clips: int, marker_clip, marker_time, duration, marker_step=None):
         marker_clip = np.asarray(marker_clip, dtype=np.int64)
         marker_time = np.asarray(marker_time, dtype=np.float64)
         order = np.lexsort((marker_time, marker_clip))
         self.marker_id = np.ascontiguousarray(order, dtype=np.int64)
         self.time = np.ascontiguousarray(marker_time[order])
         self.clip = marker_clip[order]
+        step = np.zeros(marker_clip.shape[0], bool) if marker_step is None else np.asarray(marker_step, dtype=bool)
+        self.step = np.ascontiguousarray(step[order])
         counts = np.bincount(self.clip, minlength=n_clips) if self.clip.size else np.zeros(n_clips, np.int64)
         self.start = np.zeros(n_clips + 1, dtype=np.int64)
         np.cumsum(counts, out=self.start[1:])
@@ -60,7 +75,9 @@ class MarkerTable:
 
     @classmethod
     def from_library(cls, library) -> "MarkerTable":
-        return cls(len(library.duration), library.marker_clip, library.marker_time, library.duration)
+        names = np.array([n in STEP_MARKERS for n in library.marker_names] + [False], dtype=bool)
+        return cls(len(library.duration), library.marker_clip, library.marker_time, library.duration,
+                   names[np.asarray(library.marker_name_id, dtype=np.int64)])
 
 
 @njit(cache=True)
@@ -116,7 +133,7 @@ def _count_reverse(t, d, b, a):
 @njit(cache=True)
 def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_time, time, weight,
                    threshold, n, out_row, out_leaf, out_marker, out_time):
-    """Crossed markers for rows [0, n), written into caller-owned buffers.
+    """Crossed markers for rows [0, n), written into caller-owned buffers (per-leaf rule only).
 
     prev_time, time : (cap, n_leaves) float64 unwrapped playheads; weight : (cap, n_leaves) float32
     out_row, out_leaf, out_marker : (capacity_out,) int64; out_time : (capacity_out,) float64
@@ -124,13 +141,45 @@ def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_t
     Returns (n_found, n_dropped). When ``n_found > capacity_out`` only the first capacity_out are
     written: grow the buffers to ``n_found`` and call again.
     """
+    return _crossings(m_start, m_time, m_id, np.zeros(m_time.shape[0], np.bool_), duration, leaf_clip, leaf_loop,
+                      np.full(leaf_clip.shape[0], -1, np.int32), prev_time, time, weight, threshold, n,
+                      out_row, out_leaf, out_marker, out_time)
+
+
+@njit(cache=True)
+def find_crossings_grouped(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
+                           time, weight, threshold, n, out_row, out_leaf, out_marker, out_time):
+    """:func:`find_crossings` with the sync-group rule for footstep markers (module docstring).
+
+    m_step : (n_markers,) bool, ``MarkerTable.step``; leaf_sync : (n_leaves,) int32 sync group of each
+    leaf, -1 for none (``Template.leaf_sync``). Other arguments and the result as :func:`find_crossings`.
+    """
+    return _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
+                      weight, threshold, n, out_row, out_leaf, out_marker, out_time)
+
+
+@njit(cache=True)
+def _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time, weight,
+               threshold, n, out_row, out_leaf, out_marker, out_time):
     cap = out_row.shape[0]
     found = 0
     dropped = 0
     n_leaves = leaf_clip.shape[0]
     for r in range(n):
         for l in range(n_leaves):
-            if weight[r, l] < threshold:
+            own = weight[r, l] >= threshold  # the per-leaf rule
+            steps = own  # footstep markers: the group's leader, while the group is loud enough
+            g = leaf_sync[l]
+            if g >= 0:
+                lead = True
+                tot = 0.0
+                for o in range(n_leaves):
+                    if leaf_sync[o] == g:
+                        tot += weight[r, o]
+                        if weight[r, o] > weight[r, l] or (weight[r, o] == weight[r, l] and o < l):
+                            lead = False
+                steps = lead and tot >= threshold
+            if not (own or steps):
                 continue
             a = prev_time[r, l]
             b = time[r, l]
@@ -139,6 +188,8 @@ def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_t
             c = leaf_clip[l]
             d = duration[c]
             for j in range(m_start[c], m_start[c + 1]):
+                if not (steps if m_step[j] else own):
+                    continue
                 t = m_time[j]
                 if leaf_loop[l] and d > 0.0:
                     t = t - np.floor(t / d) * d

@@ -1,7 +1,8 @@
 """AnimEventSystem: detect crossed clip markers for every bank and dispatch them in batches.
 
-Detection is one kernel call per bank (:func:`loci_ecs.events.find_crossings`, whose docstring
-states the exact firing rules). Delivery is one :class:`EventBatch` per event name per bank per step,
+Detection is one kernel call per bank (:func:`loci_ecs.events.find_crossings_grouped`; the
+module docstring of :mod:`loci_ecs.events` states the exact firing rules, including one footstep
+per step from a sync group's leading leaf). Delivery is one :class:`EventBatch` per event name per bank per step,
 through esper's own event registry (banks whose pose another system claimed, ``bank.pose_source``,
 are skipped: their tree's leaves are not what they show) (``esper.set_handler(name, fn)`` works, and so does
 ``sim.on_event``). Batches carry entity ids, not rows, so a handler may despawn actors freely.
@@ -15,7 +16,7 @@ from typing import Any, Iterator
 import esper
 import numpy as np
 
-from loci_ecs.events import find_crossings
+from loci_ecs.events import find_crossings_grouped
 from loci_ecs.systems.base import BankSystem
 
 __all__ = ["AnimEventSystem", "Event", "EventBatch"]
@@ -87,12 +88,12 @@ class AnimEventSystem(BankSystem):
 
     def _detect(self, bank):
         t, s, m = bank.template, bank.state, bank.markers
-        args = (m.start, m.time, m.marker_id, m.duration, t.leaf_clip, t.leaf_loop, s.prev_time, s.time,
-                s.weight, float(self.sim.event_weight_threshold), bank.n)
-        found, dropped = find_crossings(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+        args = (m.start, m.time, m.marker_id, m.step, m.duration, t.leaf_clip, t.leaf_loop, t.leaf_sync, s.prev_time,
+                s.time, s.weight, float(self.sim.event_weight_threshold), bank.n)
+        found, dropped = find_crossings_grouped(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
         if found > self.out_row.size:
             self._alloc(max(found, 2 * self.out_row.size))
-            found, dropped = find_crossings(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+            found, dropped = find_crossings_grouped(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
         self.dropped += dropped
         return found
 

@@ -7,18 +7,29 @@ import math
 import numpy as np
 
 
-def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, thr):
+def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, thr, leaf_sync=None,
+          marker_step=None):
+    """Every marker occurrence in each leaf's window. With ``leaf_sync``/``marker_step``: footstep
+    markers of a synced leaf fire only from its group's heaviest leaf (lowest index on ties) while
+    the group's summed weight reaches ``thr`` (loci_ecs.events docstring)."""
     out = []
     for r in range(prev.shape[0]):
         for l in range(len(leaf_clip)):
-            if weight[r, l] < thr:
-                continue
+            own = weight[r, l] >= thr
+            steps = own
+            if leaf_sync is not None and leaf_sync[l] >= 0:
+                mates = [o for o in range(len(leaf_clip)) if leaf_sync[o] == leaf_sync[l]]
+                best = max(mates, key=lambda o: (float(weight[r, o]), -o))
+                steps = best == l and sum(float(weight[r, o]) for o in mates) >= thr
             a, b = prev[r, l], cur[r, l]
             if a == b:
                 continue
             c = leaf_clip[l]
             d = duration[c]
             for m in np.nonzero(marker_clip == c)[0]:
+                is_step = marker_step is not None and bool(marker_step[m])
+                if not (steps if is_step else own):
+                    continue
                 t = marker_time[m]
                 if leaf_loop[l]:
                     t = t - math.floor(t / d) * d

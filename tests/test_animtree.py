@@ -43,7 +43,7 @@ def make_library(seed=0, root_motion=True):
     marks = {"walk": [Marker("foot_down", 0.3, "arm_l"), Marker("foot_down", 0.85, "arm_r"), Marker("hit", 0.5)],
              "run": [Marker("foot_down", 0.1, "arm_r"), Marker("foot_down", 0.5, "arm_l"),
                      Marker("foot_down", 0.55, "arm_r"), Marker("foot_down", 0.7, "arm_l")],
-             "wave": [Marker("foot_down", 0.4, "arm_r")], "pose": []}
+             "wave": [Marker("foot_down", 0.4, "arm_r"), Marker("foot_up", 0.7, "arm_r")], "pose": []}
     for name, frames, fps in (("walk", 31, 30.0), ("run", 20, 24.0), ("wave", 12, 10.0), ("pose", 1, 30.0)):
         clips[name] = SampledClip(1.0 / fps, random_quats(rng, (frames, len(BONES))), rng.normal(size=(frames, 3)),
                                   markers=marks[name])
@@ -177,6 +177,9 @@ class RefTree:
 
     def ref_knots(self, clips):
         """Sync points per member, straight from the spec's rule (spec.SYNC_DOC)."""
+        return self._ref_knots(clips, ("foot_down", "foot_up"), True) or self._ref_knots(clips, ("foot_down",), False)
+
+    def _ref_knots(self, clips, names, strict):
         lib = self.lib
         pts = []
         for name in clips:
@@ -184,7 +187,7 @@ class RefTree:
             d = float(lib.duration[c])
             p = sorted((float(lib.marker_time[m]) % d, lib.marker_names[lib.marker_name_id[m]], int(lib.marker_bone[m]))
                        for m in range(lib.n_markers) if lib.marker_clip[m] == c
-                       and lib.marker_names[lib.marker_name_id[m]] in ("foot_down", "foot_up"))
+                       and lib.marker_names[lib.marker_name_id[m]] in names)
             pts.append((d, p))
         marked = [p for _, p in pts if p]
         lead = marked[0][0][1:] if marked else None
@@ -202,6 +205,8 @@ class RefTree:
         seqs = [[x[1:] for x in rot(p, lambda x: x[1:] == lead)] for _, p in pts if p]
         full = bool(pattern) and all(len(q) % len(pattern) == 0 and q == pattern * (len(q) // len(pattern))
                                      for q in seqs)
+        if strict and not full:
+            return None
         out = []
         for d, p in pts:
             if full and p:

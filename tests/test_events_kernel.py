@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from _reference import brute
-from loci_ecs.events import MAX_CROSSINGS_PER_LEAF, MarkerTable, find_crossings
+from loci_ecs.events import MAX_CROSSINGS_PER_LEAF, MarkerTable, find_crossings, find_crossings_grouped
 
 
 def run_kernel(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, thr, cap=4):
@@ -77,3 +77,63 @@ def test_absurd_dt_is_capped_and_reported():
                                     np.array([True]), np.zeros((1, 1)), np.full((1, 1), 1e7), np.ones((1, 1), np.float32),
                                     0.25, 1, *bufs)
     assert found == MAX_CROSSINGS_PER_LEAF and dropped == 10_000_000 - MAX_CROSSINGS_PER_LEAF
+
+
+def run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight,
+                thr, cap=4):
+    table = MarkerTable(len(duration), marker_clip, marker_time, duration, marker_step)
+    out = []
+    while True:
+        bufs = [np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap)]
+        found, dropped = find_crossings_grouped(table.start, table.time, table.marker_id, table.step, table.duration,
+                                                leaf_clip, leaf_loop, leaf_sync, prev, cur, weight, thr,
+                                                prev.shape[0], *bufs)
+        if found <= cap:
+            break
+        cap = found
+    assert dropped == 0
+    out = sorted(zip(bufs[0][:found].tolist(), bufs[1][:found].tolist(), bufs[2][:found].tolist(),
+                     bufs[3][:found].tolist()))
+    return out
+
+
+@settings(max_examples=120, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([0.01, 0.3, 1.0, 5.0]))
+def test_grouped_footsteps_fire_from_the_leader_only_against_brute_force(seed, scale):
+    rng = np.random.default_rng(seed)
+    n_clips, m, n_leaves, n = 3, 8, 5, 6
+    duration = rng.uniform(0.2, 2.0, n_clips)
+    marker_clip = rng.integers(0, n_clips, m)
+    marker_time = rng.uniform(0, 1, m) * duration[marker_clip]
+    marker_step = rng.random(m) < 0.6
+    leaf_clip = rng.integers(0, n_clips, n_leaves).astype(np.int32)
+    leaf_loop = rng.random(n_leaves) < 0.8
+    leaf_sync = rng.integers(-1, 2, n_leaves).astype(np.int32)
+    prev = rng.normal(0, 3, (n, n_leaves))
+    cur = prev + rng.normal(0, scale, (n, n_leaves))
+    weight = rng.random((n, n_leaves)).astype(np.float32)
+    weight[0, :2] = 0.4  # a tie: the lower leaf leads
+    got = run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur,
+                      weight, 0.25)
+    want = brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, 0.25, leaf_sync,
+                 marker_step)
+    assert [g[:3] for g in got] == [w[:3] for w in want]
+    np.testing.assert_allclose([g[3] for g in got], [w[3] for w in want], atol=1e-9)
+    # no groups: exactly the per-leaf kernel
+    none = np.full(n_leaves, -1, np.int32)
+    assert run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, none, prev, cur,
+                       weight, 0.25) == run_kernel(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev,
+                                                   cur, weight, 0.25)
+
+
+def test_a_synced_pair_reports_one_footstep_and_both_other_markers():
+    # two leaves of one group on clips with a footstep at 0.5 and a plain marker at 0.6
+    mc, mt, ms = np.array([0, 0, 1, 1]), np.array([0.5, 0.6, 0.5, 0.6]), np.array([True, False, True, False])
+    args = (mc, mt, ms, np.array([1.0, 1.0]), np.array([0, 1], np.int32), np.array([True, True]))
+    prev, cur = np.zeros((1, 2)), np.full((1, 2), 0.7)
+    got = run_grouped(*args, np.array([0, 0], np.int32), prev, cur, np.array([[0.45, 0.55]], np.float32), 0.25)
+    assert [(g[1], g[2]) for g in got] == [(0, 1), (1, 2), (1, 3)]  # footstep from leaf 1 only
+    free = run_grouped(*args, np.array([-1, -1], np.int32), prev, cur, np.array([[0.45, 0.55]], np.float32), 0.25)
+    assert len(free) == 4  # negative control: ungrouped, both leaves step
+    quiet = run_grouped(*args, np.array([0, 0], np.int32), prev, cur, np.array([[0.15, 0.2]], np.float32), 0.25)
+    assert [(g[1], g[2]) for g in quiet] == [(1, 2)]  # group loud enough (0.35), leaves are not

@@ -81,13 +81,15 @@ def test_events_fire_exactly_once_against_brute_force(content, seed):
     skel, clips = content
     rng = np.random.default_rng(seed)
     sim = Simulation()
-    tree = Tree(Blend((Clip("walk", speed="speed", start="phase"), Clip("run", speed="speed", start="phase")),
-                      weights="mix"), params={"speed": 1.0, "phase": 0.0, "mix": (0.5, 0.5)})
+    # a synced blend (one footstep per step from the leading leaf) and an unsynced one, side by side
+    trees = [Tree(Blend((Clip("walk", speed="speed", start="phase"), Clip("run", speed="speed", start="phase")),
+                        weights="mix", sync=sync), params={"speed": 1.0, "phase": 0.0, "mix": (0.5, 0.5)})
+             for sync in (True, False)]
     dur = clips["walk"].duration
 
     def spawn():
         x = float(rng.choice([0.0, 0.1, 0.3, 0.5, 1.0]))
-        return sim.spawn_actor(skel, tree, clips=clips, position=tuple(rng.normal(0, 5, 2)),
+        return sim.spawn_actor(skel, trees[int(rng.integers(0, 2))], clips=clips, position=tuple(rng.normal(0, 5, 2)),
                                params={"speed": float(rng.choice([1.0, -1.0, 0.5, 2.0])),
                                        "phase": float(rng.uniform(0, dur)), "mix": (1 - x, x)})
 
@@ -107,9 +109,10 @@ def test_events_fire_exactly_once_against_brute_force(content, seed):
         snap = _record(sim)
         for e, (bank, prev, cur, w) in snap.items():
             lib, t = bank.library, bank.template
+            step = np.isin(np.asarray(lib.marker_names)[np.asarray(lib.marker_name_id)], ["foot_down", "foot_up"])
             for (_, _, m, _) in brute(np.asarray(lib.marker_clip), np.asarray(lib.marker_time), np.asarray(lib.duration),
                                       np.asarray(t.leaf_clip), np.asarray(t.leaf_loop), prev[None], cur[None], w[None],
-                                      sim.event_weight_threshold):
+                                      sim.event_weight_threshold, np.asarray(t.leaf_sync), step):
                 want[(e, m)] = want.get((e, m), 0) + 1
         # random despawns and spawns between steps
         live = sim.entities()
@@ -119,6 +122,7 @@ def test_events_fire_exactly_once_against_brute_force(content, seed):
             spawn()
     assert got == want
     assert sum(got.values()) > 0
+    assert {b.template.n_sync for b in sim.banks} == {0, 1}
 
 
 def test_despawn_inside_an_event_handler(content):

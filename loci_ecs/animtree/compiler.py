@@ -76,12 +76,18 @@ def _period(seq: list) -> int:
     return n
 
 
-def sync_knots(library: Any, clips: list[int], names: tuple[str, ...] = SYNC_MARKERS) -> list[list[float]]:
+def sync_knots(library: Any, clips: list[int]) -> list[list[float]]:
     """Phase-warp knots of the members of one sync group (see ``spec.SYNC_DOC``).
 
     clips : clip ids of the members, in order. Returns, per member, the clip-local times
     ``[s_0, ..., s_{K-1}, s_0 + D]`` of its sync points at phases ``0, 1, ..., K`` (segments).
+    Tries :data:`SYNC_MARKERS` (down and up), then ``foot_down`` alone; then one segment each.
     """
+    out = _knots(library, clips, SYNC_MARKERS, True)
+    return out if out is not None else _knots(library, clips, SYNC_MARKERS[:1], False)
+
+
+def _knots(library: Any, clips: list[int], names: tuple[str, ...], strict: bool) -> list[list[float]] | None:
     ids = [list(library.marker_names).index(n) for n in names if n in library.marker_names]
     mclip = np.asarray(library.marker_clip)
     mname = np.asarray(library.marker_name_id)
@@ -111,6 +117,8 @@ def sync_knots(library: Any, clips: list[int], names: tuple[str, ...] = SYNC_MAR
         pattern = first[:_period(first)]
     full = bool(pattern) and all(len(p) % len(pattern) == 0 and [k for _, k in p] == pattern * (len(p) // len(pattern))
                                  for p in rot if p)
+    if strict and not full:
+        return None
     out = []
     for c, p in zip(clips, points):
         d = float(library.duration[c])

@@ -29,7 +29,9 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
   members repeat one *pattern* (the first marked member's shortest repeating unit, e.g.
   ``down L, up R, down R, up L``), member i has ``K_i`` segments (its number of points, a whole
   number of patterns; an unmarked member, e.g. an idle, takes one pattern of even segments).
-  Otherwise every member has one segment from its first point on the leading bone (0 s if none).
+  When down and up points do not share a pattern (a walk's double support against a run's
+  flight: the cyclic orders differ), the ``foot_down`` points alone are tried; failing that,
+  every member has one segment from its first point on the leading bone (0 s if none).
 * One phase ``psi`` (segments, unwrapped) per group and actor. Each step
   ``psi += dt * r * sum_i w_i * speed_i * K_i / D_i``: ``r`` is the product of the TimeScales above
   the blend, ``w_i`` the members' blend weights renormalised over the members (equal when they
