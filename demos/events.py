@@ -33,7 +33,8 @@ def build(clip_path: Path | None = None, verbose: bool = True):
         skeleton, clips = mocap.skeleton, {"walk": mocap.clip}
 
     sim = loci.Simulation()
-    sim.spawn_actor(skeleton, Tree(Clip("walk")), clips=clips)
+    sim.add_clips(skeleton, clips, loop_seams=clip_path is not None)  # a take's loop seam is cross-faded
+    sim.spawn_actor(skeleton, Tree(Clip("walk")))
     counts: dict[str, int] = {}
 
     @sim.on_event("foot_down")

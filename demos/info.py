@@ -7,12 +7,28 @@ import sys
 from collections import Counter
 
 from loci_ecs.io import MocapFileError, load_asf_amc, load_bvh
+from loci_ecs.motion.seams import measure_seam
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="a .bvh file, or an .asf skeleton (with --amc for its motion)")
     parser.add_argument("--amc", help="AMC motion for an .asf skeleton")
     parser.add_argument("--bind-first-frame", action="store_true", help="BVH: use frame 0 as the bind pose")
+
+
+def seam_line(clip) -> str:
+    """How the clip loops, measured as the library packs it for root motion (heading and planar
+    travel removed; see :mod:`loci_ecs.motion.seams`)."""
+    import numpy as np
+
+    from loci_ecs.math import quat_normalize
+    from loci_ecs.motion.library import remove_root_heading
+
+    q = quat_normalize(np.asarray(clip.rotations, dtype=np.float64))
+    q[:, 0] = remove_root_heading(q[:, 0])
+    rep = measure_seam(q, clip.root_positions)
+    advice = "; play it looped with loop_seams to cross-fade the seam" if rep.bad() else ""
+    return rep.describe() + advice
 
 
 def describe(mocap) -> list[str]:
@@ -26,6 +42,7 @@ def describe(mocap) -> list[str]:
              f"duration {clip.duration:.3f} s",
              "rotation orders: " + ", ".join(f"{o} x{n}" for o, n in orders.most_common()),
              f"non-root joints with position channels: {n_pos}",
+             f"loop: {seam_line(clip)}",
              "skeleton:"]
     lines += ["  " + s for s in sk.tree_lines()]
     lines.append(f"warnings: {len(mocap.warnings)}")

@@ -259,17 +259,20 @@ class Simulation:
 
     # -- content ------------------------------------------------------------------------------
     def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True,
-                  detect_footsteps: bool = True) -> ClipLibrary:
+                  detect_footsteps: bool = True, loop_seams: Any = False, seam_window: float = 0.2) -> ClipLibrary:
         """Register the clips that trees for ``skeleton`` may name; returns the packed library.
 
         detect_footsteps : sampled clips that carry no markers at all (typical BVH takes) get
             ``foot_down`` / ``foot_up`` markers from :func:`loci_ecs.contacts.detect_foot_contacts`
             (on a copy; the caller's clip is not changed), so footstep events need no authoring.
+        loop_seams, seam_window : clips to be played looped (True: all) whose loop seam is bad get it
+            cross-faded over ``seam_window`` seconds at packing time (:mod:`loci_ecs.motion.seams`);
+            every clip's seam is measured either way (``library.seam(name)``).
         """
         clips_in = clips
         if detect_footsteps:
             clips = {name: _with_footsteps(skeleton, clip) for name, clip in clips.items()}
-        lib = ClipLibrary(skeleton, clips, root_motion=root_motion)
+        lib = ClipLibrary(skeleton, clips, root_motion=root_motion, loop_seams=loop_seams, seam_window=seam_window)
         self._libraries[id(skeleton)] = (skeleton, lib, dict(clips_in))
         return lib
 

@@ -31,6 +31,7 @@ from loci_ecs.motion.interpolate import make_continuous
 from loci_ecs.motion.markers import Marker
 from loci_ecs.motion.protocol import Motion
 from loci_ecs.motion.sampled import SampledClip
+from loci_ecs.motion.seams import SEAM_FACTOR, SEAM_WINDOW, SeamReport, close_seam, measure_seam
 from loci_ecs.skeleton import Skeleton
 
 __all__ = ["ClipLibrary", "resample_motion", "root_track", "remove_root_heading"]
@@ -79,10 +80,14 @@ class ClipLibrary:
     marker_bone : (M,) int32 (-1 = none) ; marker_names : list[str] ; marker_payload : list
     (markers sorted by clip, then time)
     rest_rotations : (B, 4) float32 (bind pose) ; rest_root : (3,) float32 (rest root; x = z = 0 in place)
+    seams : tuple of :class:`~loci_ecs.motion.seams.SeamReport`, one per clip (measured on every clip)
+
+    loop_seams : False, True (every clip) or clip names — clips that will be played looped; those
+    whose seam is bad get it closed over ``seam_window`` seconds (:func:`~loci_ecs.motion.seams.close_seam`).
     """
 
     def __init__(self, skeleton: Skeleton, clips: Mapping[str, Any], root_motion: bool = True,
-                 resample_rate: float = 60.0):
+                 resample_rate: float = 60.0, loop_seams: Any = False, seam_window: float = SEAM_WINDOW):
         if not isinstance(skeleton, Skeleton):
             raise LociValueError(f"Expected a Skeleton, got {type(skeleton).__name__}.")
         if not isinstance(clips, Mapping) or not clips:
@@ -119,6 +124,14 @@ class ClipLibrary:
         np.cumsum(self.n_frames[:-1], out=self.offset[1:])
         self.frame_time = np.array([s.frame_time for s in sampled], dtype=np.float64)
         self.duration = np.array([s.duration for s in sampled], dtype=np.float64)
+        if isinstance(loop_seams, (bool, np.bool_)):
+            seam_names = set(names) if loop_seams else set()
+        else:
+            seam_names = {str(x) for x in loop_seams}
+            unknown = seam_names - set(names)
+            if unknown:
+                raise LociValueError(f"loop_seams names unknown clips {sorted(unknown)}; clips: {names}.")
+        seams: list[SeamReport] = []
         total = int(self.n_frames.sum())
         rot = np.empty((total, b, 4))
         root = np.empty((total, 3))
@@ -135,8 +148,14 @@ class ClipLibrary:
                 q = q.copy()
                 q[:, 0] = remove_root_heading(q[:, 0])
                 p[:, [0, 2]] = 0.0
+            seam = measure_seam(q, p)
+            if names[k] in seam_names and seam.bad(SEAM_FACTOR):
+                q, p = close_seam(q, p, s.frame_time, seam_window)
+                seam = SeamReport(seam.pose_error, seam.height_error, seam.max_step_angle, seam.max_step_height, True)
+            seams.append(seam)
             rot[sl] = make_continuous(q)
             root[sl] = p
+        self.seams: tuple[SeamReport, ...] = tuple(seams)
         self.rotations = np.ascontiguousarray(rot, dtype=np.float32)
         self.root_positions = np.ascontiguousarray(root, dtype=np.float32)
         self.rest_rotations = np.ascontiguousarray(skeleton.bind_rotations, dtype=np.float32)
@@ -207,6 +226,10 @@ class ClipLibrary:
             close = difflib.get_close_matches(str(name), self.clip_names, n=3)
             hint = f" Did you mean {close}?" if close else ""
             raise LociKeyError(f"No clip named {name!r} in this library.{hint} Clips: {list(self.clip_names)}.") from None
+
+    def seam(self, clip: int | str) -> SeamReport:
+        """How well ``clip`` loops, as measured when it was packed (before any closing)."""
+        return self.seams[self.clip_id(clip) if isinstance(clip, str) else int(clip)]
 
     def frames(self, clip: int | str) -> slice:
         """Slice of the packed frame axis that belongs to ``clip``."""
