@@ -51,7 +51,8 @@ class Crowd:
         self.sources = content.sources
         self.sim = Simulation()
         # real takes do not loop cleanly: cross-fade their seams when packing (procedural cycles do loop)
-        self.sim.add_clips(self.skeleton, self.clips, loop_seams=clips_dir is not None)
+        real = clips_dir is not None
+        self.sim.add_clips(self.skeleton, self.clips, loop_seams=real, floor_contact=real)
         tree = crowd_tree()
         self.radius = radius or max(4.0, 0.9 * np.sqrt(n_actors)) * content.scale
         dur = self.clips["walk"].duration

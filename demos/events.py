@@ -33,7 +33,8 @@ def build(clip_path: Path | None = None, verbose: bool = True):
         skeleton, clips = mocap.skeleton, {"walk": mocap.clip}
 
     sim = loci.Simulation()
-    sim.add_clips(skeleton, clips, loop_seams=clip_path is not None)  # a take's loop seam is cross-faded
+    real = clip_path is not None  # a take's loop seam is cross-faded, its planted feet kept off the floor
+    sim.add_clips(skeleton, clips, loop_seams=real, floor_contact=real)
     sim.spawn_actor(skeleton, Tree(Clip("walk")))
     counts: dict[str, int] = {}
 

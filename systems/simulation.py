@@ -259,7 +259,8 @@ class Simulation:
 
     # -- content ------------------------------------------------------------------------------
     def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True,
-                  detect_footsteps: bool = True, loop_seams: Any = False, seam_window: float = 0.2) -> ClipLibrary:
+                  detect_footsteps: bool = True, loop_seams: Any = False, seam_window: float = 0.2,
+                  floor_contact: bool = False) -> ClipLibrary:
         """Register the clips that trees for ``skeleton`` may name; returns the packed library.
 
         detect_footsteps : sampled clips that carry no markers at all (typical BVH takes) get
@@ -268,11 +269,14 @@ class Simulation:
         loop_seams, seam_window : clips to be played looped (True: all) whose loop seam is bad get it
             cross-faded over ``seam_window`` seconds at packing time (:mod:`loci_ecs.motion.seams`);
             every clip's seam is measured either way (``library.seam(name)``).
+        floor_contact : resample clips whose planted feet would dip under their recorded height
+            between frames (:mod:`loci_ecs.motion.plant`; ``library.dips`` reports before/after).
         """
         clips_in = clips
         if detect_footsteps:
             clips = {name: _with_footsteps(skeleton, clip) for name, clip in clips.items()}
-        lib = ClipLibrary(skeleton, clips, root_motion=root_motion, loop_seams=loop_seams, seam_window=seam_window)
+        lib = ClipLibrary(skeleton, clips, root_motion=root_motion, loop_seams=loop_seams, seam_window=seam_window,
+                          floor_contact=floor_contact)
         self._libraries[id(skeleton)] = (skeleton, lib, dict(clips_in))
         return lib
 

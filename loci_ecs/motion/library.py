@@ -84,10 +84,14 @@ class ClipLibrary:
 
     loop_seams : False, True (every clip) or clip names — clips that will be played looped; those
     whose seam is bad get it closed over ``seam_window`` seconds (:func:`~loci_ecs.motion.seams.close_seam`).
+    floor_contact : resample clips whose planted feet dip under their recorded height between
+    frames (:func:`~loci_ecs.motion.plant.upsample_for_contacts`); ``dips`` then holds one
+    :class:`~loci_ecs.motion.plant.DipReport` per clip (None per clip when off).
     """
 
     def __init__(self, skeleton: Skeleton, clips: Mapping[str, Any], root_motion: bool = True,
-                 resample_rate: float = 60.0, loop_seams: Any = False, seam_window: float = SEAM_WINDOW):
+                 resample_rate: float = 60.0, loop_seams: Any = False, seam_window: float = SEAM_WINDOW,
+                 floor_contact: bool = False):
         if not isinstance(skeleton, Skeleton):
             raise LociValueError(f"Expected a Skeleton, got {type(skeleton).__name__}.")
         if not isinstance(clips, Mapping) or not clips:
@@ -101,6 +105,7 @@ class ClipLibrary:
         b = skeleton.n_bones
         names: list[str] = []
         sampled: list[SampledClip] = []
+        dips: list[Any] = []
         for name, clip in clips.items():
             if not isinstance(name, str) or not name:
                 raise LociValueError(f"Expected non-empty string clip names, got {name!r}.")
@@ -114,6 +119,12 @@ class ClipLibrary:
                 raise LociValueError(f"Clip {name!r}: expected a SampledClip or a Motion, got {type(clip).__name__}.")
             if sc.n_bones != b:
                 raise LociValueError(f"Clip {name!r} has {sc.n_bones} bones, the skeleton has {b}.")
+            dip = None
+            if floor_contact:
+                from loci_ecs.motion.plant import upsample_for_contacts
+
+                sc, dip = upsample_for_contacts(skeleton, sc)
+            dips.append(dip)
             names.append(name)
             sampled.append(sc)
         self.clip_names: tuple[str, ...] = tuple(names)
@@ -156,6 +167,7 @@ class ClipLibrary:
             rot[sl] = make_continuous(q)
             root[sl] = p
         self.seams: tuple[SeamReport, ...] = tuple(seams)
+        self.dips: tuple[Any, ...] = tuple(dips)
         self.rotations = np.ascontiguousarray(rot, dtype=np.float32)
         self.root_positions = np.ascontiguousarray(root, dtype=np.float32)
         self.rest_rotations = np.ascontiguousarray(skeleton.bind_rotations, dtype=np.float32)
