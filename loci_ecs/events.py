@@ -14,15 +14,14 @@ Rules (frame-rate independent, exactly once per crossing):
   (:data:`DEFAULT_WEIGHT_THRESHOLD`), so a faded-out branch stays quiet.
 * Spawning and seeking move ``prev`` together with ``time``: no marker fires for the jump.
 * Sync groups (:func:`find_crossings_grouped`; ``loci_ecs.animtree.spec.SYNC_DOC``): footstep
-  markers (:data:`STEP_MARKERS`) on a leaf of a sync group fire only from the group's *leading*
-  leaf (the largest weight; the lowest leaf index on ties) and only while the group's summed
-  leaf weight is at least ``threshold``, so a blend of synced cycles reports one footstep per
-  step, not one per leaf. Other markers keep the per-leaf rule. The leader's own crossings are
-  reported (its leaf and unwrapped time). Synced leaves reach their ``foot_down`` points at the
-  same group phase, so a change of leader between frames neither repeats nor skips a
-  ``foot_down``; a ``foot_up`` (not a sync point of a walk/run group) can, at that one frame.
-* At most :data:`MAX_CROSSINGS_PER_LEAF` occurrences per leaf per step are reported (a guard
-  against absurd ``dt``); the count of dropped ones is returned, saturating at :data:`MAX_DROPPED`.
+  markers (:data:`STEP_MARKERS`, ``foot_down``) on a leaf of a sync group fire only from the
+  group's *leading* leaf (the largest weight; the lowest leaf index on ties) and only while the
+  group's summed leaf weight is at least ``threshold``, so a blend of synced cycles reports one
+  footstep per step, not one per leaf. The leader's own crossings are reported (its leaf and
+  unwrapped time). ``foot_down`` points are sync points, so every member reaches them at the same
+  group phase and a change of leader between frames neither repeats nor skips a step. Other
+  markers, ``foot_up`` included, keep the per-leaf rule: in a walk/run blend the first member to
+  lift a foot says so, which is when the blended foot leaves the ground.
 
 Bounded work for any input: occurrences are counted in closed form (a floor/ceil of the window over
 the duration plus at most ``_FIX_STEPS`` rounding corrections), never by stepping k, so the cost per
@@ -41,7 +40,7 @@ from numba import njit
 __all__ = ["DEFAULT_WEIGHT_THRESHOLD", "MAX_CROSSINGS_PER_LEAF", "MAX_DROPPED", "STEP_MARKERS", "MarkerTable",
            "find_crossings", "find_crossings_grouped"]
 
-STEP_MARKERS = ("foot_down", "foot_up")
+STEP_MARKERS = ("foot_down",)
 
 DEFAULT_WEIGHT_THRESHOLD = 0.25
 MAX_CROSSINGS_PER_LEAF = 10_000

@@ -109,7 +109,7 @@ def test_events_fire_exactly_once_against_brute_force(content, seed):
         snap = _record(sim)
         for e, (bank, prev, cur, w) in snap.items():
             lib, t = bank.library, bank.template
-            step = np.isin(np.asarray(lib.marker_names)[np.asarray(lib.marker_name_id)], ["foot_down", "foot_up"])
+            step = np.isin(np.asarray(lib.marker_names)[np.asarray(lib.marker_name_id)], ["foot_down"])
             for (_, _, m, _) in brute(np.asarray(lib.marker_clip), np.asarray(lib.marker_time), np.asarray(lib.duration),
                                       np.asarray(t.leaf_clip), np.asarray(t.leaf_loop), prev[None], cur[None], w[None],
                                       sim.event_weight_threshold, np.asarray(t.leaf_sync), step):

@@ -43,9 +43,10 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
 * A group starts at ``psi = K_0 * start_0 / D_0`` (the first member's ``start`` offset; the other
   members' offsets are ignored): with ``start=0`` every member starts on its first sync point.
   Restarting a member restarts its whole group.
-* Footstep markers (``foot_down``/``foot_up``) of a group fire once per step, from its leading
-  member (the largest weight, the lowest leaf index on ties) while the members' summed weight
-  reaches the event threshold; other markers keep the per-leaf rule (see :mod:`loci_ecs.events`).
+* Footsteps (``foot_down`` markers) of a group fire once per step, from its leading member (the
+  largest weight, the lowest leaf index on ties) while the members' summed weight reaches the
+  event threshold; other markers, ``foot_up`` included, keep the per-leaf rule (see
+  :mod:`loci_ecs.events`).
 """
 
 Number = Union[float, str]  # a constant, or the name of a per-actor parameter
