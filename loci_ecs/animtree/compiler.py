@@ -363,7 +363,11 @@ class Compiler:
                 if len(members) >= 2:
                     sg = len(self.syncs)
                     knots = sync_knots(self.lib, [self.leaves[lf][1] for lf in members])
-                    self.syncs.append({"node": len(self.nodes), "leaves": members, "knots": knots})
+                    lift = getattr(node, "floor_lift", False)
+                    if not isinstance(lift, (bool, np.bool_)):
+                        raise TreeError(f"{where}: floor_lift must be True or False, got {lift!r}.")
+                    self.syncs.append({"node": len(self.nodes), "leaves": members, "knots": knots,
+                                       "lift": bool(lift) and len(members) == len(children)})
             return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, sync=sg, **ctx))
         if isinstance(node, Mask):
             if (node.bone_weights is None) == (node.subtree is None):

@@ -43,6 +43,14 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
 * A group starts at ``psi = K_0 * start_0 / D_0`` (the first member's ``start`` offset; the other
   members' offsets are ignored): with ``start=0`` every member starts on its first sync point.
   Restarting a member restarts its whole group.
+* ``floor_lift=True`` (off by default): a blend of rotations puts a planted foot under the floor
+  even when every member keeps it on the floor (a walk/run blend at 2.4 m/s: 20 mm). When the
+  synced blend is the tree's pose (the root, under TimeScales only) and every child is a member,
+  the compiler tabulates, over the group phase and the blend weight of each neighbouring pair of
+  members, how far the blended feet would go under the members' floor (each foot joint's lowest
+  height in the member clips) and the blend stage raises the root by that much (bilinear
+  lookup). Feet never go under the floor by more than the table's interpolation error; the swing
+  foot rises with the body. Without those conditions the flag does nothing.
 * Footsteps (``foot_down`` markers) of a group fire once per step, from its leading member (the
   largest weight, the lowest leaf index on ties) while the members' summed weight reaches the
   event threshold; other markers, ``foot_up`` included, keep the per-leaf rule (see
@@ -68,20 +76,22 @@ class Blend:
     """N-ary blend. ``weights``: constants, or the name of a vector parameter of len(children).
 
     ``sync=True`` (the default) makes the looping clip children one *sync group* (see
-    :data:`SYNC_DOC`); ``sync=False`` lets every child keep its own clock.
+    :data:`SYNC_DOC`); ``sync=False`` lets every child keep its own clock. ``floor_lift=True`` also
+    keeps the blended feet off the floor (see :data:`SYNC_DOC`).
     """
 
     children: tuple["Node", ...]
     weights: Union[str, tuple[float, ...]]
     name: str | None = None
     sync: bool = True
+    floor_lift: bool = False
 
 
 @dataclass(frozen=True)
 class BlendSpace1D:
     """1-D blend space: ``param`` picks a point between sorted ``thresholds`` (one per child).
 
-    ``sync`` as for :class:`Blend`.
+    ``sync`` and ``floor_lift`` as for :class:`Blend`.
     """
 
     param: str
@@ -89,6 +99,7 @@ class BlendSpace1D:
     thresholds: tuple[float, ...]
     name: str | None = None
     sync: bool = True
+    floor_lift: bool = False
 
 
 @dataclass(frozen=True)

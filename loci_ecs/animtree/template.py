@@ -39,7 +39,7 @@ from loci_ecs.animtree.compiler import Compiler, TreeError
 from loci_ecs.animtree.spec import Tree
 from loci_ecs.animtree.state import AnimState
 from loci_ecs.errors import LociKeyError, LociValueError
-from loci_ecs.kernels.animtree import advance_rows, weights_rows
+from loci_ecs.kernels.animtree import advance_rows, floor_lift_rows, weights_rows
 from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, blend_group, blend_group_parallel,
 )
@@ -153,6 +153,7 @@ class Template:
                 knots.extend(ks)
         self.knots = np.array(knots or [0.0], dtype=np.float64)
         self.sync_leaves = tuple(np.array(sg["leaves"], dtype=i32) for sg in c.syncs)
+        self._sync_lift = tuple(bool(sg["lift"]) for sg in c.syncs)
         self.max_children = max([len(n.children) for n in nodes] + [1])
         self.rest_rotations = np.ascontiguousarray(lib.rest_rotations, dtype=np.float32)
         self.rest_root = np.ascontiguousarray(lib.rest_root, dtype=np.float32)
@@ -180,6 +181,9 @@ class Template:
                                       lib.duration)
         self.leaves = LeafTables(self.leaf_clip, self.leaf_loop)
         self.group_terms = tuple(GroupTerms(*terms) for terms in self._group_terms)
+        from loci_ecs.animtree.lift import build_lift
+
+        self.lift = build_lift(self)  # floor_lift=True on the root sync blend (spec.SYNC_DOC), else None
 
     @property
     def rest(self) -> RestPose:
@@ -265,6 +269,8 @@ class Template:
                 additive_combine(n, gb, gd, state.group_on, state.add_alpha[:, i], self.add_ref_rot[i],
                                  self.add_ref_root[i], state.bufs[gb - 1], state.buf_root[gb - 1],
                                  state.bufs[gd - 1], state.buf_root[gd - 1])
+        if self.lift is not None:
+            floor_lift_rows(n, state.weight, state.sync_phase, self.lift, out_root_positions)
 
     # -- inspection (tests, tools; allocates) ---------------------------------------------------
     def leaf_bone_weights(self, state: "AnimState", n: int) -> np.ndarray:

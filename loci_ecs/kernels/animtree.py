@@ -15,7 +15,7 @@ from numba import njit
 from loci_ecs.kernels.blending import WEIGHT_EPS
 
 __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KIND_SEQ", "KIND_SCALE",
-           "advance_rows", "weights_rows", "stage_weights", "active_time", "synced_time"]
+           "advance_rows", "weights_rows", "stage_weights", "active_time", "synced_time", "floor_lift_rows"]
 
 KIND_CLIP, KIND_BLEND, KIND_SPACE, KIND_MASK, KIND_ADD, KIND_SEQ, KIND_SCALE = range(7)
 
@@ -342,3 +342,43 @@ def weights_rows(rows, m, state, program, sequences, scratch):
                     _give(children[cs + c], w * kbuf[c], g * kbuf[c], ps, node_slot, wg, gw, fb)
             else:  # time scale: weights pass through
                 _give(children[cs], w, g, ps, node_slot, wg, gw, fb)
+
+
+@njit(cache=True, error_model="numpy")
+def floor_lift_rows(n, weight, sync_phase, lift, out_root):
+    """Raise ``out_root[:n, 1]`` by the root sync group's floor lift (``loci_ecs.animtree.lift``).
+
+    weight : (cap, L) f32 leaf weights; sync_phase : (cap, n_sync) f64; lift : LiftTables;
+    out_root : (>= n, 3) f32. The pair is the neighbouring members with the largest summed weight,
+    ``u`` the second's share; the table is read bilinearly in (u, phase mod period).
+    """
+    leaves, table, period, g = lift.leaves, lift.table, lift.period, lift.group
+    npair = table.shape[0]
+    nu = table.shape[1]
+    ns = table.shape[2] - 1
+    for a in range(n):
+        best = -1.0
+        i = 0
+        for p in range(npair):
+            v = weight[a, leaves[p]] + weight[a, leaves[p + 1]]
+            if v > best:
+                best = v
+                i = p
+        u = weight[a, leaves[i + 1]] / best if best > 1e-12 else 0.0
+        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+        x = u * (nu - 1)
+        k = int(np.floor(x))
+        if k > nu - 2:
+            k = nu - 2
+        fu = x - k
+        ph = sync_phase[a, g]
+        y = (ph - np.floor(ph / period) * period) / period * ns
+        s = int(np.floor(y))
+        if s > ns - 1:
+            s = ns - 1
+        if s < 0:
+            s = 0
+        fs = y - s
+        lo = table[i, k, s] + fs * (table[i, k, s + 1] - table[i, k, s])
+        hi = table[i, k + 1, s] + fs * (table[i, k + 1, s + 1] - table[i, k + 1, s])
+        out_root[a, 1] += lo + fu * (hi - lo)

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["ProgramTables", "SequenceTables", "StateTables", "WeightScratch", "ClipTables", "LeafTables",
-           "GroupTerms", "RestPose"]
+           "GroupTerms", "RestPose", "LiftTables"]
 
 
 class ProgramTables(NamedTuple):
@@ -119,3 +119,11 @@ class RestPose(NamedTuple):
     root: np.ndarray          # (3,) f32
     fill: float               # REST_FILL_WEIGHT
     eps: float                # HEMISPHERE_EPS
+
+
+class LiftTables(NamedTuple):
+    """Floor lift of a root sync group (``floor_lift=True``; see ``loci_ecs.animtree.lift``)."""
+    group: np.int32           # the sync group
+    leaves: np.ndarray        # (M,) i32 member leaves in blend order
+    period: float             # phase period of the blended pose (segments)
+    table: np.ndarray         # (M - 1, U, S + 1) f64 root lift per pair, blend weight and phase (last = first)
