@@ -25,8 +25,13 @@ __all__ = ["build_b1", "measure", "add_arguments", "run"]
 FRAME_BUDGET_MS = 1000.0 / 60.0
 
 
-def build_b1(n_actors: int, seed: int = 0):
-    """A Simulation holding the B1 workload with ``n_actors`` actors."""
+def build_b1(n_actors: int, seed: int = 0, sync: bool = True):
+    """A Simulation holding the B1 workload with ``n_actors`` actors.
+
+    B1's tree is a 2-way Blend of walk and run, synced by default like every Blend (one sync
+    group; ``start="phase_walk"`` sets each actor's group phase); ``sync=False`` gives each leaf
+    its own clock (the tree as it was before sync groups).
+    """
     from loci_ecs.animtree import Blend, Clip, Tree
     from loci_ecs.procedural import humanoid, make_cycle
     from loci_ecs.systems.simulation import Simulation
@@ -37,7 +42,7 @@ def build_b1(n_actors: int, seed: int = 0):
         "run": make_cycle("run", skel, frame_rate=30.0, n_frames=121),
     }
     tree = Tree(
-        Blend((Clip("walk", start="phase_walk"), Clip("run", start="phase_run")), weights="mix"),
+        Blend((Clip("walk", start="phase_walk"), Clip("run", start="phase_run")), weights="mix", sync=sync),
         params={"phase_walk": 0.0, "phase_run": 0.0, "mix": (0.5, 0.5)},
     )
     sim = Simulation()
@@ -81,11 +86,11 @@ def _time_stages(sim, frames: int) -> dict[str, np.ndarray]:
     return out
 
 
-def measure(n_actors: int, frames: int, threads: int, warmup: int = 5) -> dict:
+def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, sync: bool = True) -> dict:
     from loci_ecs.threads import set_threads
 
     set_threads(threads)
-    sim, skel, steps = build_b1(n_actors)
+    sim, skel, steps = build_b1(n_actors, sync=sync)
     dt = 1.0 / 60.0
     for _ in range(warmup):
         sim.step(dt)

@@ -91,3 +91,32 @@ def test_continuity_holds_for_other_eps(eps, limit):
     # a narrower zone turns faster inside it (the swing through the boundary is ~1/eps steeper)
     _, steps = sweep(eps)
     assert np.all(_ratios(steps)[1:] <= limit)
+
+
+def test_synced_blend_stays_continuous_while_its_weights_and_cycle_rate_change():
+    """Synced looping leaves: the sweep also changes the group's rate; playheads and pose stay smooth."""
+    lib, _ = _setup()
+    tpl = compile_tree(Tree(Blend((Clip("a"), Clip("b")), "w"), {"w": (1.0, 0.0)}), lib)
+    assert tpl.n_sync == 1
+    state = tpl.new_state(1)
+    out = np.zeros((1, lib.n_bones, 4), np.float32)
+    root = np.zeros((1, 3), np.float32)
+    dt = 1.0 / STEPS
+    poses, times = [], []
+    for k in range(STEPS + 1):
+        w = 0.25 + 0.5 * k / STEPS
+        state.params[0, tpl.param_slice("w")] = (1.0 - w, w)
+        evaluate(tpl, state, 1, dt if k else 0.0, out, root)
+        poses.append(out[0].astype(np.float64).copy())
+        times.append(state.time[0].copy())
+    times = np.array(times)
+    assert times[-1, 1] < lib.duration[1]  # one pass of b, no loop wrap inside the sweep
+    dur = lib.duration
+    rate = np.diff(times, axis=0) / dt  # clip seconds per second, per leaf
+    # both leaves advance at the group's rate times their own duration (one segment each: no markers)
+    np.testing.assert_allclose(rate[:, 0] / dur[0], rate[:, 1] / dur[1], rtol=1e-6)
+    assert np.abs(np.diff(rate, axis=0)).max() < 1e-2  # the rate changes smoothly with the weights
+    poses = np.array(poses)
+    d = np.abs(np.sum(poses[1:] * poses[:-1], -1)).clip(0.0, 1.0)
+    steps = 2.0 * np.arccos(d)
+    assert np.all(_ratios(steps)[1:] <= 4.0) and steps.max() < np.deg2rad(1.0)
