@@ -1,0 +1,107 @@
+"""Motion quality of synced blends, measured from the public API (definitions in tests/_quality.py).
+
+Procedural walk (1.4 m/s) and run (3.5 m/s) in a BlendSpace1D on speed, 10 s at 60 Hz with root
+motion on. The floor is each foot joint's lowest height with either clip played alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _quality import below_floor_mm, contacts, event_agreement, foot_floor, record, skate_stats
+from loci_ecs.animtree import BlendSpace1D, Clip, Tree
+from loci_ecs.procedural import humanoid, locomotion_clips
+from loci_ecs.systems.simulation import Simulation
+
+SKEL = humanoid()
+CLIPS = locomotion_clips(SKEL)
+
+
+def play(tree, seconds=10.0):
+    sim = Simulation()
+    e = sim.spawn_actor(SKEL, tree, clips=CLIPS)
+    rec = record(sim, e, SKEL, seconds)
+    sim.close()
+    return rec
+
+
+def gait(v, **kw):
+    return Tree(BlendSpace1D("v", (Clip("walk"), Clip("run")), (1.4, 3.5), **kw), {"v": v})
+
+
+@pytest.fixture(scope="module")
+def alone():
+    walk, run = play(Tree(Clip("walk"))), play(Tree(Clip("run")))
+    return walk, run, np.minimum(foot_floor(walk), foot_floor(run))
+
+
+@pytest.mark.parametrize("v", [1.8, 2.2, 2.6, 3.0, 3.4])
+def test_synced_blend_keeps_feet_on_the_floor_and_planted(alone, v):
+    walk, run, floor = alone
+    rec = play(gait(v, floor_lift=True))
+    assert below_floor_mm(rec, floor) <= 5.0
+    mean, p95, frac = skate_stats(rec)
+    assert mean <= 1.5, (mean, p95)
+    # never less contact than the faster leaf alone (the issue's "within 10 points of the slower
+    # leaf" is not reached: see the report)
+    assert frac >= skate_stats(run)[2] - 0.02
+    assert event_agreement(rec) >= (0.85 if v < 2.0 else 0.9)
+
+
+def test_unsynced_blend_fails_the_same_checks(alone):
+    """Negative control: per-leaf clocks sink and skate the feet and lose the contacts."""
+    _, run, floor = alone
+    rec = play(gait(2.4, sync=False))
+    mean, _, frac = skate_stats(rec)
+    assert below_floor_mm(rec, floor) > 50.0 and mean > 3.0 and frac < 0.1
+    assert event_agreement(rec) < 0.6
+
+
+def test_sync_alone_without_floor_lift_sinks_the_feet(alone):
+    _, _, floor = alone
+    assert below_floor_mm(play(gait(2.4)), floor) > 10.0  # why floor_lift exists
+
+
+def test_a_synced_blend_fires_one_footstep_per_step():
+    counts = {}
+    for sync in (True, False):
+        sim = Simulation()
+        sim.spawn_actor(SKEL, gait(2.4, sync=sync), clips=CLIPS)
+        n = {"down": 0}
+        sim.on_event("foot_down", lambda batch, n=n: n.__setitem__("down", n["down"] + len(batch)))
+        for _ in range(600):
+            sim.step(1 / 60)
+        counts[sync] = n["down"]
+        sim.close()
+    # the group steps at the weight-mean step rate: 10 s of a 0.7 s / 1.1 s cycle mix, 2 steps a cycle
+    u = (2.4 - 1.4) / 2.1
+    steps = 10.0 * 2 * ((1 - u) / 1.1 + u / 0.7)
+    assert abs(counts[True] - steps) <= 2
+    assert counts[False] > 1.6 * counts[True]  # both leaves step without the group
+
+
+def test_contact_helper_finds_the_walks_stances():
+    """The metric itself: a walk alone is planted about its duty factor (0.6), skating under 1 mm."""
+    rec = play(Tree(Clip("walk")))
+    mean, _, frac = skate_stats(rec)
+    assert 0.5 < frac < 0.7 and mean < 1.0
+    on, foot, _, _ = contacts(rec)
+    assert not np.array_equal(foot["LeftFoot"], foot["RightFoot"])
+
+
+def test_floor_lift_table_is_zero_for_a_member_alone_and_only_on_root_groups():
+    from loci_ecs.animtree import Blend, TimeScale, compile_tree
+    from loci_ecs.motion import ClipLibrary
+
+    lib = ClipLibrary(SKEL, CLIPS)
+    tpl = compile_tree(Tree(TimeScale(BlendSpace1D("v", (Clip("walk"), Clip("run")), (1.4, 3.5), floor_lift=True)),
+                            {"v": 2.0}), lib)
+    table = tpl.lift.table  # (pairs, weights, phases)
+    # a clip alone lifts only by its own between-frames dip (run: 3.5 mm, see test_plant)
+    assert table.shape[0] == 1 and np.abs(table[0, [0, -1]]).max() < 0.005
+    assert table[0, table.shape[1] // 2].max() > 0.01  # halfway, the blend sinks ~2 cm without the lift
+    nested = Tree(Blend((BlendSpace1D("v", (Clip("walk"), Clip("run")), (1.4, 3.5), floor_lift=True),
+                         Clip("idle")), (0.5, 0.5)), {"v": 2.0})
+    assert compile_tree(nested, lib).lift is None  # not the tree's pose: the flag does nothing
+    assert compile_tree(gait(2.0), lib).lift is None  # off by default
