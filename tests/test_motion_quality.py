@@ -105,3 +105,35 @@ def test_floor_lift_table_is_zero_for_a_member_alone_and_only_on_root_groups():
                          Clip("idle")), (0.5, 0.5)), {"v": 2.0})
     assert compile_tree(nested, lib).lift is None  # not the tree's pose: the flag does nothing
     assert compile_tree(gait(2.0), lib).lift is None  # off by default
+
+
+def _accad(bvh_dir, tree, seconds=10.0):
+    from loci_ecs.io import load_bvh
+
+    w = load_bvh(bvh_dir / "accad_Female1_B03_Walk1.bvh")
+    r = load_bvh(bvh_dir / "accad_Female1_C03_Run.bvh")
+    sim = Simulation()
+    lib = sim.add_clips(w.skeleton, {"walk": w.clip, "run": r.clip}, loop_seams=True, floor_contact=True)
+    e = sim.spawn_actor(w.skeleton, tree)
+    rec = record(sim, e, w.skeleton, seconds)
+    tpl = sim.banks[0].template
+    sim.close()
+    return rec, lib, tpl
+
+
+def test_accad_walk_run_half_and_half(bvh_dir):
+    from loci_ecs.animtree import Blend
+
+    from _quality import vertical_pops
+
+    walk, lib, _ = _accad(bvh_dir, Tree(Clip("walk")))
+    run, _, _ = _accad(bvh_dir, Tree(Clip("run")))
+    floor = np.minimum(foot_floor(walk), foot_floor(run))
+    rec, _, tpl = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), floor_lift=True)))
+    assert list(tpl.knot_count) == [11, 3]  # 5 left-right cycles of the walk with 1 of the (trimmed) run
+    assert below_floor_mm(rec, floor) <= 5.0
+    assert event_agreement(rec) >= 0.9
+    own = np.linalg.norm(np.diff(walk.pos[:200], axis=0), axis=-1).max()
+    assert vertical_pops(rec).max() <= 1.5 * own
+    free, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), sync=False)))
+    assert below_floor_mm(free, floor) > 20.0 and event_agreement(free) < 0.8  # negative control

@@ -121,3 +121,21 @@ def test_info_reports_the_loop_seam(bvh_dir, capsys):
     assert main(["info", str(bvh_dir / "accad_Female1_B03_Walk1.bvh")]) == 0
     line = next(s for s in capsys.readouterr().out.splitlines() if s.startswith("loop: "))
     assert "bad" in line and "deg" in line
+
+
+def test_a_take_of_one_and_a_half_cycles_is_trimmed_to_one(bvh_dir):
+    from loci_ecs.io import load_bvh
+    from loci_ecs.motion.seams import trim_to_cycles
+    from loci_ecs.systems.simulation import Simulation
+
+    run = load_bvh(bvh_dir / "accad_Female1_C03_Run.bvh")
+    sim = Simulation()
+    lib = sim.add_clips(run.skeleton, {"run": run.clip}, loop_seams=True)
+    t0, t1 = lib.loop_windows[0]
+    downs = [(lib.marker_time[m], lib.marker_bone[m]) for m in range(lib.n_markers)
+             if lib.marker_names[lib.marker_name_id[m]] == "foot_down"]
+    assert len(downs) == 2 and downs[0][0] == 0.0 and downs[0][1] != downs[1][1]  # left, right: one cycle
+    assert lib.duration[0] == pytest.approx(t1 - t0) and t1 - t0 < run.clip.duration - 0.3
+    same, window = trim_to_cycles(SampledClip(1 / 30, *smooth_clip()))  # no markers: untouched
+    assert window == (0.0, 2.0) and same.n_frames == 61
+    sim.close()

@@ -31,7 +31,7 @@ from loci_ecs.motion.interpolate import make_continuous
 from loci_ecs.motion.markers import Marker
 from loci_ecs.motion.protocol import Motion
 from loci_ecs.motion.sampled import SampledClip
-from loci_ecs.motion.seams import SEAM_FACTOR, SEAM_WINDOW, SeamReport, close_seam, measure_seam
+from loci_ecs.motion.seams import SEAM_FACTOR, SEAM_WINDOW, SeamReport, close_seam, measure_seam, trim_to_cycles
 from loci_ecs.skeleton import Skeleton
 
 __all__ = ["ClipLibrary", "resample_motion", "root_track", "remove_root_heading"]
@@ -83,7 +83,9 @@ class ClipLibrary:
     seams : tuple of :class:`~loci_ecs.motion.seams.SeamReport`, one per clip (measured on every clip)
 
     loop_seams : False, True (every clip) or clip names — clips that will be played looped; those
-    whose seam is bad get it closed over ``seam_window`` seconds (:func:`~loci_ecs.motion.seams.close_seam`).
+    are first cut to whole footfall cycles (:func:`~loci_ecs.motion.seams.trim_to_cycles`; the kept
+    window, in the source clip's seconds, is in ``loop_windows``), then those whose seam is bad get
+    it closed over ``seam_window`` seconds (:func:`~loci_ecs.motion.seams.close_seam`).
     floor_contact : resample clips whose planted feet dip under their recorded height between
     frames (:func:`~loci_ecs.motion.plant.upsample_for_contacts`); ``dips`` then holds one
     :class:`~loci_ecs.motion.plant.DipReport` per clip (None per clip when off).
@@ -103,9 +105,17 @@ class ClipLibrary:
         self.root_motion = bool(root_motion)
         self.resample_rate = rate
         b = skeleton.n_bones
+        if isinstance(loop_seams, (bool, np.bool_)):
+            seam_names = set(clips) if loop_seams else set()
+        else:
+            seam_names = {str(x) for x in loop_seams}
+            unknown = seam_names - set(clips)
+            if unknown:
+                raise LociValueError(f"loop_seams names unknown clips {sorted(unknown)}; clips: {list(clips)}.")
         names: list[str] = []
         sampled: list[SampledClip] = []
         dips: list[Any] = []
+        windows: list[tuple[float, float]] = []
         for name, clip in clips.items():
             if not isinstance(name, str) or not name:
                 raise LociValueError(f"Expected non-empty string clip names, got {name!r}.")
@@ -119,6 +129,10 @@ class ClipLibrary:
                 raise LociValueError(f"Clip {name!r}: expected a SampledClip or a Motion, got {type(clip).__name__}.")
             if sc.n_bones != b:
                 raise LociValueError(f"Clip {name!r} has {sc.n_bones} bones, the skeleton has {b}.")
+            window = (0.0, sc.duration)
+            if name in seam_names:  # a looped take: whole footfall cycles first (motion.seams)
+                sc, window = trim_to_cycles(sc)
+            windows.append(window)
             dip = None
             if floor_contact:
                 from loci_ecs.motion.plant import upsample_for_contacts
@@ -135,13 +149,6 @@ class ClipLibrary:
         np.cumsum(self.n_frames[:-1], out=self.offset[1:])
         self.frame_time = np.array([s.frame_time for s in sampled], dtype=np.float64)
         self.duration = np.array([s.duration for s in sampled], dtype=np.float64)
-        if isinstance(loop_seams, (bool, np.bool_)):
-            seam_names = set(names) if loop_seams else set()
-        else:
-            seam_names = {str(x) for x in loop_seams}
-            unknown = seam_names - set(names)
-            if unknown:
-                raise LociValueError(f"loop_seams names unknown clips {sorted(unknown)}; clips: {names}.")
         seams: list[SeamReport] = []
         total = int(self.n_frames.sum())
         rot = np.empty((total, b, 4))
@@ -168,6 +175,7 @@ class ClipLibrary:
             root[sl] = p
         self.seams: tuple[SeamReport, ...] = tuple(seams)
         self.dips: tuple[Any, ...] = tuple(dips)
+        self.loop_windows: tuple[tuple[float, float], ...] = tuple(windows)
         self.rotations = np.ascontiguousarray(rot, dtype=np.float32)
         self.root_positions = np.ascontiguousarray(root, dtype=np.float32)
         self.rest_rotations = np.ascontiguousarray(skeleton.bind_rotations, dtype=np.float32)

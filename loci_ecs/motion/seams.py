@@ -13,6 +13,12 @@ the clip's units). Each is compared with the clip's own largest per-frame change
 (default :data:`SEAM_FACTOR`) times that step, i.e. the loop jumps by more than the clip ever
 moves in one frame.
 
+Trim (:func:`trim_to_cycles`): a take that holds a whole number of gait cycles loops with its
+footfalls in order; one that holds 1.5 cycles (ACCAD's C03 run: left, right, left) plays two
+lefts in a row at every loop, which no cross-fade hides and which breaks sync groups. Trimming
+keeps the frames from the first ``foot_down`` to the last ``foot_down`` that completes a whole
+number of the clip's own footfall patterns (left, right), so the clip starts on a footfall.
+
 Close (:func:`close_seam`): over the last ``window`` seconds (default :data:`SEAM_WINDOW`) the
 seam's offset is cross-faded in, so the last frame becomes the first: bone ``b`` of frame
 ``k`` becomes ``slerp(1, q0_b * conj(qL_b), s_k) * q_kb`` and the root height ``y_k + s_k (y_0 -
@@ -30,7 +36,7 @@ import numpy as np
 from loci_ecs.errors import LociValueError
 from loci_ecs.math import quat_conjugate, quat_multiply, quat_normalize
 
-__all__ = ["SEAM_WINDOW", "SEAM_FACTOR", "SeamReport", "measure_seam", "close_seam"]
+__all__ = ["SEAM_WINDOW", "SEAM_FACTOR", "SeamReport", "measure_seam", "close_seam", "trim_to_cycles"]
 
 SEAM_WINDOW = 0.2  # seconds
 SEAM_FACTOR = 1.5
@@ -112,3 +118,35 @@ def close_seam(rotations: np.ndarray, root_positions: np.ndarray, frame_time: fl
     out[-1] = q[0]
     p[n - k:, 1] += s * (p[0, 1] - p[-1, 1])
     return out, p
+
+
+def trim_to_cycles(clip, marker: str = "foot_down"):
+    """``clip`` (a SampledClip) cut to whole footfall cycles (module docstring), or ``clip`` itself
+    when it has fewer than one whole cycle of ``marker`` markers or already starts and ends on one.
+
+    Returns (clip, (t0, t1)): the kept window in the original clip's seconds.
+    """
+    import dataclasses
+
+    pts = sorted((m.time, m.bone) for m in clip.markers if m.name == marker)
+    ft = float(clip.frame_time)
+    if not pts:
+        return clip, (0.0, clip.duration)
+    bones = [b for _, b in pts]
+    period = len(set(bones))
+    if any(bones[i] != bones[i % period] for i in range(len(bones))):
+        return clip, (0.0, clip.duration)  # not one repeating footfall order: leave it alone
+    n_cycles = (len(pts) - 1) // period
+    if n_cycles < 1:
+        return clip, (0.0, clip.duration)
+    f0 = int(round(pts[0][0] / ft))
+    f1 = int(round(pts[n_cycles * period][0] / ft))
+    if f1 - f0 < 3 or (f0 == 0 and f1 == clip.n_frames - 1):
+        return clip, (0.0, clip.duration)
+    t0, t1 = f0 * ft, f1 * ft
+    markers = [dataclasses.replace(m, time=min(max(m.time - t0, 0.0), t1 - t0)) for m in clip.markers
+               if t0 - 1e-9 <= m.time < t1 - 1e-9]
+    tr = None if clip.translations is None else clip.translations[f0:f1 + 1]
+    out = dataclasses.replace(clip, rotations=clip.rotations[f0:f1 + 1], root_positions=clip.root_positions[f0:f1 + 1],
+                              translations=tr, markers=markers)
+    return out, (t0, t1)
