@@ -61,9 +61,10 @@ def test_fading_the_turn_out_leaves_only_the_walks_heading(accad):
     assert turn.skeleton.same_topology(walk.skeleton)
     sim = Simulation()
     # start the turn leaf where the take turns fastest, so the blend really turns before it fades
+    # (own clocks: in a sync group only the first member's start offset counts)
     yaw = _heading_scipy(turn.clip.rotations[:, 0])
     fastest = float(np.argmax(np.abs(np.gradient(yaw))) * turn.clip.frame_time)
-    tree = Tree(Blend((Clip("walk"), Clip("turn", start=max(fastest - 0.75, 0.0))), weights="mix"),
+    tree = Tree(Blend((Clip("walk"), Clip("turn", start=max(fastest - 0.75, 0.0))), weights="mix", sync=False),
                 params={"mix": (0.0, 1.0)})
     a = sim.spawn_actor(turn.skeleton, tree, clips={"walk": walk.clip, "turn": turn.clip})
     for k in range(90):
