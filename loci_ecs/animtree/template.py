@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from loci_ecs.animtree.compiler import Compiler, TreeError
+from loci_ecs.animtree.lift import build_lift
 from loci_ecs.animtree.spec import Tree
 from loci_ecs.animtree.state import AnimState
 from loci_ecs.errors import LociKeyError, LociValueError
@@ -181,8 +182,6 @@ class Template:
                                       lib.duration)
         self.leaves = LeafTables(self.leaf_clip, self.leaf_loop)
         self.group_terms = tuple(GroupTerms(*terms) for terms in self._group_terms)
-        from loci_ecs.animtree.lift import build_lift
-
         self.lift = build_lift(self)  # floor_lift=True on the root sync blend (spec.SYNC_DOC), else None
 
     @property
