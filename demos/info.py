@@ -7,6 +7,7 @@ import sys
 from collections import Counter
 
 from loci_ecs.io import MocapFileError, load_asf_amc, load_bvh
+from loci_ecs.motion.seams import measure_seam
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +35,21 @@ def _units_lines(mocap) -> list[str]:
             f"joints with animated translations: {lib.n_translated}" + (f" ({moving})" if lib.n_translated else "")]
 
 
+def seam_line(clip) -> str:
+    """How the clip loops, measured as the library packs it for root motion (heading and planar
+    travel removed; see :mod:`loci_ecs.motion.seams`)."""
+    import numpy as np
+
+    from loci_ecs.math import quat_normalize
+    from loci_ecs.motion.library import remove_root_heading
+
+    q = quat_normalize(np.asarray(clip.rotations, dtype=np.float64))
+    q[:, 0] = remove_root_heading(q[:, 0])
+    rep = measure_seam(q, clip.root_positions)
+    advice = "; play it looped with loop_seams to cross-fade the seam" if rep.bad() else ""
+    return rep.describe() + advice
+
+
 def describe(mocap) -> list[str]:
     """The report lines for a loaded Mocap (also used by tests)."""
     sk, clip = mocap.skeleton, mocap.clip
@@ -46,6 +62,7 @@ def describe(mocap) -> list[str]:
              "rotation orders: " + ", ".join(f"{o} x{n}" for o, n in orders.most_common()),
              f"non-root joints with position channels: {n_pos}",
              *_units_lines(mocap),
+             f"loop: {seam_line(clip)}",
              "skeleton:"]
     lines += ["  " + s for s in sk.tree_lines()]
     lines.append(f"warnings: {len(mocap.warnings)}")

@@ -23,7 +23,7 @@ from loci_ecs.systems.simulation import Simulation
 # files whose non-root position channels leave the OFFSETs (swat_namespaced_6ch repeats its OFFSETs)
 SIX_CHANNEL = ("bandai_dataset-2_walk_normal_001.bvh", "truebones_elephant_idle1_6ch.bvh",
                "cmu_motorcycle_noEndSite.bvh")
-B1_BYTES_PER_ACTOR = 1567  # the B1 figure before translation tracks existed
+B1_BYTES_PER_ACTOR = 1567  # the B1 figure before translation tracks (and sync groups) existed
 
 
 def _frames(n: int) -> list[int]:
@@ -77,7 +77,8 @@ def test_three_channel_skeletons_pay_nothing():
     sim, skel, _ = build_b1(8)
     bank = sim.banks[0]
     assert bank.library.n_translated == 0 and bank.local_translations is None
-    assert bank.bytes_per_actor() == B1_BYTES_PER_ACTOR
+    # the only growth is the blend's sync-group phase (one float64 per group), not translations
+    assert bank.bytes_per_actor() == B1_BYTES_PER_ACTOR + 8 * bank.template.n_sync
 
 
 def test_channels_that_repeat_the_offsets_get_no_track(bvh_dir):

@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
+from loci_ecs.animtree.spec import SYNC_MARKERS, Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
 from loci_ecs.errors import LociValueError
 from loci_ecs.kernels.animtree import KIND_ADD, KIND_BLEND, KIND_CLIP, KIND_MASK, KIND_SCALE, KIND_SEQ, KIND_SPACE
 
-__all__ = ["TreeError", "Compiler"]
+__all__ = ["TreeError", "Compiler", "sync_knots"]
 
 _KIND_NAMES = {Clip: "Clip", Blend: "Blend", BlendSpace1D: "BlendSpace1D", Mask: "Mask", Additive: "Additive",
                Sequence: "Sequence", TimeScale: "TimeScale"}
@@ -67,6 +67,73 @@ def _label(node: Any, path: str) -> str:
     return f"{kind}{extra} at {path}"
 
 
+def _period(seq: list) -> int:
+    """Length of the shortest unit that ``seq`` repeats (``len(seq)`` if none)."""
+    n = len(seq)
+    for p in range(1, n):
+        if n % p == 0 and seq == seq[:p] * (n // p):
+            return p
+    return n
+
+
+def sync_knots(library: Any, clips: list[int]) -> list[list[float]]:
+    """Phase-warp knots of the members of one sync group (see ``spec.SYNC_DOC``).
+
+    clips : clip ids of the members, in order. Returns, per member, the clip-local times
+    ``[s_0, ..., s_{K-1}, s_0 + D]`` of its sync points at phases ``0, 1, ..., K`` (segments).
+    Tries :data:`SYNC_MARKERS` (down and up), then ``foot_down`` alone; then one segment each.
+    """
+    out = _knots(library, clips, SYNC_MARKERS, True)
+    return out if out is not None else _knots(library, clips, SYNC_MARKERS[:1], False)
+
+
+def _knots(library: Any, clips: list[int], names: tuple[str, ...], strict: bool) -> list[list[float]] | None:
+    ids = [list(library.marker_names).index(n) for n in names if n in library.marker_names]
+    mclip = np.asarray(library.marker_clip)
+    mname = np.asarray(library.marker_name_id)
+    points = []  # per member: [(time mod D, (name, bone))] in time order
+    for c in clips:
+        d = float(library.duration[c])
+        sel = (mclip == c) & np.isin(mname, ids)
+        ts = np.mod(np.asarray(library.marker_time, dtype=np.float64)[sel], d)
+        ts = np.where(ts >= d, 0.0, ts)
+        keys = list(zip(mname[sel].tolist(), np.asarray(library.marker_bone)[sel].tolist()))
+        order = np.argsort(ts, kind="stable")
+        points.append([(float(ts[i]), keys[i]) for i in order])
+    marked = [p for p in points if p]
+    lead = marked[0][0][1] if marked else None
+    lead_bone = lead[1] if lead else None
+
+    def rotated(pts, match):
+        for i, (_, key) in enumerate(pts):
+            if match(key):
+                return pts[i:] + pts[:i]
+        return list(pts)
+
+    rot = [rotated(p, lambda key: key == lead) for p in points]
+    pattern: list = []
+    if marked:
+        first = [key for _, key in next(p for p in rot if p)]
+        pattern = first[:_period(first)]
+    full = bool(pattern) and all(len(p) % len(pattern) == 0 and [k for _, k in p] == pattern * (len(p) // len(pattern))
+                                 for p in rot if p)
+    if strict and not full:
+        return None
+    out = []
+    for c, p in zip(clips, points):
+        d = float(library.duration[c])
+        if full and p:
+            r = rotated(p, lambda key: key == lead)
+            ts = [r[0][0]] + [t if t > r[0][0] else t + d for t, _ in r[1:]]
+        elif full:  # no sync points (an idle): one pattern of even segments
+            ts = [d * i / len(pattern) for i in range(len(pattern))]
+        else:
+            r = rotated(p, lambda key: key[1] == lead_bone)
+            ts = [r[0][0] if r else 0.0]
+        out.append(ts + [ts[0] + d])
+    return out
+
+
 @dataclass
 class _Node:
     kind: int
@@ -85,6 +152,7 @@ class _Node:
     group: int = 0
     encl_seq: int = -1
     encl_stage: int = 0
+    sync: int = -1
 
 
 class Compiler:
@@ -119,6 +187,7 @@ class Compiler:
         self.masks: list[np.ndarray] = []
         self.seqs: list[dict] = []
         self.adds: list[dict] = []
+        self.syncs: list[dict] = []  # node, leaves, knots (one list per member)
         self.n_slots = 0
 
     # -- numbers ----------------------------------------------------------------------------
@@ -281,9 +350,25 @@ class Compiler:
                 pcol = self._param(node.param, f"{where} (param)")
                 pconst = float(self.defaults[pcol])
                 kind = KIND_SPACE
+            sync = getattr(node, "sync", True)
+            if not isinstance(sync, (bool, np.bool_)):
+                raise TreeError(f"{where}: sync must be True or False, got {sync!r}.")
             kids = [self.visit(ch, f"{path}.children[{i}]", group, masked, encl_seq, encl_stage, seq_loops, delta)
                     for i, ch in enumerate(children)]
-            return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, **ctx))
+            sg = -1
+            if sync:
+                members = [self.nodes[k].leaf for k in kids if self.nodes[k].kind == KIND_CLIP
+                           and self.nodes[k].encl_seq < 0 and self.leaves[self.nodes[k].leaf][2]
+                           and float(self.lib.duration[self.leaves[self.nodes[k].leaf][1]]) > 0.0]
+                if len(members) >= 2:
+                    sg = len(self.syncs)
+                    knots = sync_knots(self.lib, [self.leaves[lf][1] for lf in members])
+                    lift = getattr(node, "floor_lift", False)
+                    if not isinstance(lift, (bool, np.bool_)):
+                        raise TreeError(f"{where}: floor_lift must be True or False, got {lift!r}.")
+                    self.syncs.append({"node": len(self.nodes), "leaves": members, "knots": knots,
+                                       "lift": bool(lift) and len(members) == len(children)})
+            return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, sync=sg, **ctx))
         if isinstance(node, Mask):
             if (node.bone_weights is None) == (node.subtree is None):
                 raise TreeError(f"{where}: give exactly one of bone_weights or subtree.")

@@ -12,7 +12,50 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Union
 
-__all__ = ["Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
+__all__ = ["SYNC_MARKERS", "SYNC_DOC", "Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
+
+SYNC_MARKERS = ("foot_down", "foot_up")
+"""Names of the clip markers that serve as sync points of a sync group."""
+
+SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=True)``, the default).
+
+* Members: the *direct* children of the blend that are looping :class:`Clip` nodes outside any
+  sequence, with a clip longer than 0 s. A group needs at least two members; other children
+  (non-looping clips, nested blends, sequences, ...) keep their own clocks. A nested blend with
+  ``sync=True`` forms its own group.
+* Sync points: the ``foot_down`` / ``foot_up`` markers (:data:`SYNC_MARKERS`) of each member
+  clip, authored or detected, as a cyclic sequence of (name, bone) in time order. Each member's
+  sequence is rotated to start at the first marked member's first point. When all marked
+  members repeat one *pattern* (the first marked member's shortest repeating unit, e.g.
+  ``down L, up R, down R, up L``), member i has ``K_i`` segments (its number of points, a whole
+  number of patterns; an unmarked member, e.g. an idle, takes one pattern of even segments).
+  When down and up points do not share a pattern (a walk's double support against a run's
+  flight: the cyclic orders differ), the ``foot_down`` points alone are tried; failing that,
+  every member has one segment from its first point on the leading bone (0 s if none).
+* One phase ``psi`` (segments, unwrapped) per group and actor. Each step
+  ``psi += dt * r * sum_i w_i * speed_i * K_i / D_i``: ``r`` is the product of the TimeScales above
+  the blend, ``w_i`` the members' blend weights renormalised over the members (equal when they
+  all vanish), ``D_i`` the clip durations. The blended step rate is the weight-average of the
+  members' step rates, so the blended cycle length follows the weights.
+* Member i's playhead: ``floor(psi / K_i) * D_i + warp_i(psi mod K_i)``, ``warp_i`` piecewise
+  linear through ``(j, s_ij)`` and ``(K_i, s_i0 + D_i)``: equal segments of all members are the
+  same stretch of the gait (left stance with left stance), so footfalls line up.
+* A group starts at ``psi = K_0 * start_0 / D_0`` (the first member's ``start`` offset; the other
+  members' offsets are ignored): with ``start=0`` every member starts on its first sync point.
+  Restarting a member restarts its whole group.
+* ``floor_lift=True`` (off by default): a blend of rotations puts a planted foot under the floor
+  even when every member keeps it on the floor (a walk/run blend at 2.4 m/s: 20 mm). When the
+  synced blend is the tree's pose (the root, under TimeScales only) and every child is a member,
+  the compiler tabulates, over the group phase and the blend weight of each neighbouring pair of
+  members, how far the blended feet would go under the members' floor (each foot joint's lowest
+  height in the member clips) and the blend stage raises the root by that much (bilinear
+  lookup). Feet never go under the floor by more than the table's interpolation error; the swing
+  foot rises with the body. Without those conditions the flag does nothing.
+* Footsteps (``foot_down`` markers) of a group fire once per step, from its leading member (the
+  largest weight, the lowest leaf index on ties) while the members' summed weight reaches the
+  event threshold; other markers, ``foot_up`` included, keep the per-leaf rule (see
+  :mod:`loci_ecs.events`).
+"""
 
 Number = Union[float, str]  # a constant, or the name of a per-actor parameter
 
@@ -30,21 +73,33 @@ class Clip:
 
 @dataclass(frozen=True)
 class Blend:
-    """N-ary blend. ``weights``: constants, or the name of a vector parameter of len(children)."""
+    """N-ary blend. ``weights``: constants, or the name of a vector parameter of len(children).
+
+    ``sync=True`` (the default) makes the looping clip children one *sync group* (see
+    :data:`SYNC_DOC`); ``sync=False`` lets every child keep its own clock. ``floor_lift=True`` also
+    keeps the blended feet off the floor (see :data:`SYNC_DOC`).
+    """
 
     children: tuple["Node", ...]
     weights: Union[str, tuple[float, ...]]
     name: str | None = None
+    sync: bool = True
+    floor_lift: bool = False
 
 
 @dataclass(frozen=True)
 class BlendSpace1D:
-    """1-D blend space: ``param`` picks a point between sorted ``thresholds`` (one per child)."""
+    """1-D blend space: ``param`` picks a point between sorted ``thresholds`` (one per child).
+
+    ``sync`` and ``floor_lift`` as for :class:`Blend`.
+    """
 
     param: str
     children: tuple["Node", ...]
     thresholds: tuple[float, ...]
     name: str | None = None
+    sync: bool = True
+    floor_lift: bool = False
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,8 @@ tables once at compile time; ``AnimState`` owns the per-actor ones.
 Shapes: N = nodes, L = leaves, T = terms, M = masked terms, G = groups, S = sequences,
 P = stages of all sequences, B = bones, C = clips, F = frames of all clips, cap = actor rows,
 T = bones with a translation track (0 for 3-channel skeletons: the translation loops run no
-iterations and the translation arrays hold no data).
+iterations and the translation arrays hold no data);
+KT = knots of all synced leaves.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["ProgramTables", "SequenceTables", "StateTables", "WeightScratch", "ClipTables", "LeafTables",
-           "GroupTerms", "RestPose"]
+           "GroupTerms", "RestPose", "LiftTables"]
 
 
 class ProgramTables(NamedTuple):
@@ -46,6 +47,12 @@ class ProgramTables(NamedTuple):
     masks: np.ndarray         # (n_masks, B) f64 per-bone mask weights
     add_base_group: np.ndarray   # (n_adds,) i32
     add_delta_group: np.ndarray  # (n_adds,) i32
+    sync: np.ndarray          # (N,) i32 sync group a blend node drives, -1 else (see animtree.spec.SYNC_DOC)
+    leaf_sync: np.ndarray     # (L,) i32 sync group of a leaf, -1: own clock
+    leaf_duration: np.ndarray  # (L,) f64 clip duration of each leaf
+    knot_start: np.ndarray    # (L,) i32 first index into ``knots`` of a synced leaf's phase warp
+    knot_count: np.ndarray    # (L,) i32 K + 1 knots (times at phases 0, 1/K, ..., 1), 0 when not synced
+    knots: np.ndarray         # (KT,) f64 clip-local times of the warps' knots
 
 
 class SequenceTables(NamedTuple):
@@ -75,6 +82,7 @@ class StateTables(NamedTuple):
     bufs: np.ndarray          # (G - 1, cap, B, 4) f64 additive-group outputs
     buf_root: np.ndarray      # (G - 1, cap, 3) f64
     buf_trans: np.ndarray     # (G - 1, cap, T, 3) f64 additive-group translations
+    sync_phase: np.ndarray    # (cap, n_sync) f64 unwrapped phase (sync segments) of each sync group
 
 
 class WeightScratch(NamedTuple):
@@ -118,3 +126,11 @@ class RestPose(NamedTuple):
     fill: float               # REST_FILL_WEIGHT
     eps: float                # HEMISPHERE_EPS
     translations: np.ndarray  # (T, 3) f32 rest offsets of the translated bones
+
+
+class LiftTables(NamedTuple):
+    """Floor lift of a root sync group (``floor_lift=True``; see ``loci_ecs.animtree.lift``)."""
+    group: np.int32           # the sync group
+    leaves: np.ndarray        # (M,) i32 member leaves in blend order
+    period: float             # phase period of the blended pose (segments)
+    table: np.ndarray         # (M - 1, U, S + 1) f64 root lift per pair, blend weight and phase (last = first)

@@ -43,6 +43,7 @@ from loci_ecs.motion.interpolate import make_continuous
 from loci_ecs.motion.markers import Marker
 from loci_ecs.motion.protocol import Motion
 from loci_ecs.motion.sampled import SampledClip
+from loci_ecs.motion.seams import SEAM_FACTOR, SEAM_WINDOW, SeamReport, close_seam, measure_seam, trim_to_cycles
 from loci_ecs.skeleton import Skeleton
 
 __all__ = ["ClipLibrary", "resample_motion", "root_track", "remove_root_heading", "detect_motion_root",
@@ -148,11 +149,21 @@ class ClipLibrary:
     translated_bones : (T,) int32 non-root bones with a translation track (T = 0: none) ;
     translations : (total_frames, T, 3) float32 their local translations ; rest_translations : (T, 3)
     float32 their rest offsets ; translation_slot : (B,) int32 slot in ``translated_bones``, -1 = rest
-    offset ; motion_root : int, the bone that carries the travelling motion (module docstring)
+    offset ; motion_root : int, the bone that carries the travelling motion (module docstring) ;
+    seams : tuple of :class:`~loci_ecs.motion.seams.SeamReport`, one per clip (measured on every clip)
+
+    loop_seams : False, True (every clip) or clip names — clips that will be played looped; those
+    are first cut to whole footfall cycles (:func:`~loci_ecs.motion.seams.trim_to_cycles`; the kept
+    window, in the source clip's seconds, is in ``loop_windows``), then those whose seam is bad get
+    it closed over ``seam_window`` seconds (:func:`~loci_ecs.motion.seams.close_seam`).
+    floor_contact : resample clips whose planted feet dip under their recorded height between
+    frames (:func:`~loci_ecs.motion.plant.upsample_for_contacts`); ``dips`` then holds one
+    :class:`~loci_ecs.motion.plant.DipReport` per clip (None per clip when off).
     """
 
     def __init__(self, skeleton: Skeleton, clips: Mapping[str, Any], root_motion: bool = True,
-                 resample_rate: float = 60.0, motion_root: int | str | None = None):
+                 resample_rate: float = 60.0, motion_root: int | str | None = None, loop_seams: Any = False,
+                 seam_window: float = SEAM_WINDOW, floor_contact: bool = False):
         if not isinstance(skeleton, Skeleton):
             raise LociValueError(f"Expected a Skeleton, got {type(skeleton).__name__}.")
         if not isinstance(clips, Mapping) or not clips:
@@ -164,8 +175,17 @@ class ClipLibrary:
         self.root_motion = bool(root_motion)
         self.resample_rate = rate
         b = skeleton.n_bones
+        if isinstance(loop_seams, (bool, np.bool_)):
+            seam_names = set(clips) if loop_seams else set()
+        else:
+            seam_names = {str(x) for x in loop_seams}
+            unknown = seam_names - set(clips)
+            if unknown:
+                raise LociValueError(f"loop_seams names unknown clips {sorted(unknown)}; clips: {list(clips)}.")
         names: list[str] = []
         sampled: list[SampledClip] = []
+        dips: list[Any] = []
+        windows: list[tuple[float, float]] = []
         for name, clip in clips.items():
             if not isinstance(name, str) or not name:
                 raise LociValueError(f"Expected non-empty string clip names, got {name!r}.")
@@ -179,6 +199,16 @@ class ClipLibrary:
                 raise LociValueError(f"Clip {name!r}: expected a SampledClip or a Motion, got {type(clip).__name__}.")
             if sc.n_bones != b:
                 raise LociValueError(f"Clip {name!r} has {sc.n_bones} bones, the skeleton has {b}.")
+            window = (0.0, sc.duration)
+            if name in seam_names:  # a looped take: whole footfall cycles first (motion.seams)
+                sc, window = trim_to_cycles(sc)
+            windows.append(window)
+            dip = None
+            if floor_contact:
+                from loci_ecs.motion.plant import upsample_for_contacts
+
+                sc, dip = upsample_for_contacts(skeleton, sc)
+            dips.append(dip)
             names.append(name)
             sampled.append(sc)
         self.clip_names: tuple[str, ...] = tuple(names)
@@ -189,6 +219,7 @@ class ClipLibrary:
         np.cumsum(self.n_frames[:-1], out=self.offset[1:])
         self.frame_time = np.array([s.frame_time for s in sampled], dtype=np.float64)
         self.duration = np.array([s.duration for s in sampled], dtype=np.float64)
+        seams: list[SeamReport] = []
         total = int(self.n_frames.sum())
         self._pick_translated(sampled)
         self.motion_root = self._pick_motion_root(sampled, motion_root)
@@ -224,9 +255,18 @@ class ClipLibrary:
                     pinv = quat_conjugate(pq)
                     q[:, m] = quat_normalize(quat_multiply(pinv, remove_root_heading(mq)))
                     t[:, m] = quat_rotate(pinv, mp - pp)
+            p = t[:, 0].copy()
+            seam = measure_seam(q, p)
+            if names[k] in seam_names and seam.bad(SEAM_FACTOR):
+                q, p = close_seam(q, p, s.frame_time, seam_window)  # translation tracks are not cross-faded
+                seam = SeamReport(seam.pose_error, seam.height_error, seam.max_step_angle, seam.max_step_height, True)
+            seams.append(seam)
             rot[sl] = make_continuous(q)
-            root[sl] = t[:, 0]
+            root[sl] = p
             tr[sl] = t[:, tb]
+        self.seams: tuple[SeamReport, ...] = tuple(seams)
+        self.dips: tuple[Any, ...] = tuple(dips)
+        self.loop_windows: tuple[tuple[float, float], ...] = tuple(windows)
         self.rotations = np.ascontiguousarray(rot, dtype=np.float32)
         self.root_positions = np.ascontiguousarray(root, dtype=np.float32)
         self.translations = np.ascontiguousarray(tr, dtype=np.float32)
@@ -345,6 +385,10 @@ class ClipLibrary:
             close = difflib.get_close_matches(str(name), self.clip_names, n=3)
             hint = f" Did you mean {close}?" if close else ""
             raise LociKeyError(f"No clip named {name!r} in this library.{hint} Clips: {list(self.clip_names)}.") from None
+
+    def seam(self, clip: int | str) -> SeamReport:
+        """How well ``clip`` loops, as measured when it was packed (before any closing)."""
+        return self.seams[self.clip_id(clip) if isinstance(clip, str) else int(clip)]
 
     def frames(self, clip: int | str) -> slice:
         """Slice of the packed frame axis that belongs to ``clip``."""
