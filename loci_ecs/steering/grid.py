@@ -31,6 +31,10 @@ PARALLEL_CHUNKS = 64  # row chunks of the *_parallel kernels (a constant keeps t
 
 # header slots of GridBuffers.header
 _OX, _OZ, _CELL, _NX, _NZ = 0, 1, 2, 3, 4
+_GUESS_SLACK = 1.15  # first reach of a query: this times the previous agent's k-th distance
+_OWN_SLACK = 1.2  # squared-distance slack on an agent's own k-th distance of the last call
+_GATHER_CAP = 64  # candidate buffer of a query
+_RANK_MAX = 24  # most candidates ranked by counting (quadratic); more go to insertion
 
 
 class GridBuffers(NamedTuple):
@@ -168,115 +172,258 @@ def build_grid(position, n, cell_size, grid):
     return cell
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _insert(idx, dist, cnt, k, j, d):
-    """Insert (d, j) into the sorted list idx/dist of length cnt (capacity k); returns the new count."""
-    if cnt == k:
-        last = k - 1
-        if d > dist[last] or (d == dist[last] and j > idx[last]):
-            return cnt
-        p = last
-    else:
-        p = cnt
-        cnt += 1
-    while p > 0 and (d < dist[p - 1] or (d == dist[p - 1] and j < idx[p - 1])):
-        idx[p] = idx[p - 1]
-        dist[p] = dist[p - 1]
-        p -= 1
-    idx[p] = j
-    dist[p] = d
+@njit(cache=True, error_model="numpy")
+def _scan(s, reach, radius_sq, k, geo, cell_start, order, sp, lj, ld):
+    """Candidates of sorted slot ``s`` within ``reach`` (or nearer than the k-th found so far).
+
+    Visits the columns of cells (``ix`` fixed: one contiguous run of ``sp``) from the agent's
+    own column outwards, each over the z-range where the disk still reaches it; the disk shrinks
+    to the k-th distance once ``k`` candidates are held. ``lj``/``ld``: (k,) the kept original
+    indices / squared distances sorted by (distance, index). Returns the count kept.
+    """
+    x0 = geo[0]
+    z0 = geo[1]
+    cell = geo[2]
+    inv = geo[3]
+    margin = geo[4]
+    nx = int(geo[5])
+    nz = int(geo[6])
+    px = sp[s, 0]
+    pz = sp[s, 1]
+    cx = min(int((px - x0) * inv), nx - 1)
+    reach_sq = reach * reach
+    cnt = 0
+    thr = radius_sq  # strict bound until k are held, then the k-th (distance, index), inclusive
+    left_done = False
+    right_done = False
+    o = 0
+    while not (left_done and right_done):
+        # columns in the order cx, cx + 1, cx - 1, cx + 2, cx - 2, ...
+        if o == 0:
+            ix = cx
+        elif o > 0:
+            if right_done:
+                o = -o
+                continue
+            ix = cx + o
+        else:
+            if left_done:
+                o = -o + 1
+                continue
+            ix = cx + o
+        bound = reach_sq if (cnt < k or thr > reach_sq) else thr
+        r = np.sqrt(bound) + margin
+        if o > 0:
+            dx = x0 + ix * cell - px
+            if ix >= nx or dx - margin > r:
+                right_done = True
+                o = -o
+                continue
+        elif o < 0:
+            dx = px - (x0 + (ix + 1) * cell)
+            if ix < 0 or dx - margin > r:
+                left_done = True
+                o = -o + 1
+                continue
+        else:
+            dx = 0.0
+        dx = max(dx - margin, 0.0)
+        half = np.sqrt(max(r * r - dx * dx, 0.0)) + margin
+        lo = int((pz - half - z0) * inv)
+        hi = int((pz + half - z0) * inv)
+        if lo < 0:
+            lo = 0
+        if hi > nz - 1:
+            hi = nz - 1
+        if lo <= hi:
+            base = ix * nz
+            for t in range(cell_start[base + lo], cell_start[base + hi + 1]):
+                if t == s:
+                    continue
+                ex = sp[t, 0] - px
+                ez = sp[t, 1] - pz
+                d = ex * ex + ez * ez
+                if cnt < k:
+                    if d < radius_sq:
+                        j = order[t]
+                        p = cnt
+                        while p > 0 and (d < ld[p - 1] or (d == ld[p - 1] and j < lj[p - 1])):
+                            lj[p] = lj[p - 1]
+                            ld[p] = ld[p - 1]
+                            p -= 1
+                        lj[p] = j
+                        ld[p] = d
+                        cnt += 1
+                        if cnt == k:
+                            thr = ld[k - 1]
+                elif d <= thr:
+                    j = order[t]
+                    if d < thr or j < lj[k - 1]:
+                        p = k - 1
+                        while p > 0 and (d < ld[p - 1] or (d == ld[p - 1] and j < lj[p - 1])):
+                            lj[p] = lj[p - 1]
+                            ld[p] = ld[p - 1]
+                            p -= 1
+                        lj[p] = j
+                        ld[p] = d
+                        thr = ld[k - 1]
+        if o == 0:
+            o = 1
+        elif o > 0:
+            o = -o
+        else:
+            o = -o + 1
     return cnt
 
 
 @njit(cache=True, error_model="numpy")
-def _query_one(i, px, pz, grid, radius_sq, k, idx, dist):
+def _geometry(grid, radius):
+    """(origin x, origin z, cell, 1 / cell, rounding margin, nx, nz) of a built grid."""
     header = grid.header
-    x0 = header[_OX]
-    z0 = header[_OZ]
-    cell = header[_CELL]
-    nx = int(header[_NX])
-    nz = int(header[_NZ])
+    geo = np.empty(7)
+    geo[0] = header[_OX]
+    geo[1] = header[_OZ]
+    geo[2] = header[_CELL]
+    geo[3] = 1.0 / header[_CELL]
+    # widen every reach by far more than the rounding of the coordinates, so no cell is missed
+    geo[4] = 1e-9 * (1.0 + abs(header[_OX]) + abs(header[_OZ]) + (header[_NX] + header[_NZ]) * header[_CELL]
+                     + radius)
+    geo[5] = header[_NX]
+    geo[6] = header[_NZ]
+    return geo
+
+
+@njit(cache=True, error_model="numpy")
+def _gather(s, tau, geo, cell_start, order, sp, bd, bj):
+    """Every other agent strictly nearer than ``sqrt(tau)`` to sorted slot ``s``, unsorted.
+
+    Walks the square of cells around the disk (each column of cells is one contiguous run of
+    ``sp``) without data-dependent branches: every distance is written, and the write cursor
+    only advances for a candidate. Writes ``bd``/``bj`` (squared distance / original index);
+    returns the candidate count, which may exceed ``bd.shape[0]`` (then the buffers are invalid).
+    """
+    x0 = geo[0]
+    z0 = geo[1]
+    inv = geo[3]
+    margin = geo[4]
+    nx = int(geo[5])
+    nz = int(geo[6])
+    cap = bd.shape[0] - 1
+    px = sp[s, 0]
+    pz = sp[s, 1]
+    reach = np.sqrt(tau) + margin
+    lo_x = max(int((px - reach - x0) * inv), 0)
+    hi_x = min(int((px + reach - x0) * inv), nx - 1)
+    lo_z = max(int((pz - reach - z0) * inv), 0)
+    hi_z = min(int((pz + reach - z0) * inv), nz - 1)
+    c = 0
+    if lo_z > hi_z:
+        return c
+    for ix in range(lo_x, hi_x + 1):
+        base = ix * nz
+        for t in range(cell_start[base + lo_z], cell_start[base + hi_z + 1]):
+            ex = sp[t, 0] - px
+            ez = sp[t, 1] - pz
+            d = ex * ex + ez * ez
+            w = min(c, cap)
+            bd[w] = d
+            bj[w] = order[t]
+            c += (d < tau) & (t != s)
+    return c
+
+
+@njit(cache=True, error_model="numpy")
+def _select(c, k, bd, bj, lj, ld):
+    """The min(c, k) smallest of ``bd[:c]`` by (distance, index) into ``lj``/``ld`` (length k + 1), sorted.
+
+    Each candidate's rank is the number of candidates before it, a branch-free count; ranks are
+    distinct because indices are, so every rank below ``k`` lands in its own slot (slot ``k`` takes
+    the rest).
+    """
+    for a in range(c):
+        da = bd[a]
+        ja = bj[a]
+        r = 0
+        for b in range(c):
+            db = bd[b]
+            r += (db < da) | ((db == da) & (bj[b] < ja))
+        w = min(r, k)
+        lj[w] = ja
+        ld[w] = da
+    return min(c, k)
+
+
+@njit(cache=True, error_model="numpy")
+def _query_rows(lo, hi, grid, geo, radius, index, dist_sq, count, lj, ld, bd, bj):
+    """k nearest of the agents in sorted slots ``lo..hi-1`` into rows ``order[s]`` of the outputs."""
+    k = index.shape[1]
+    radius_sq = radius * radius
     cell_start = grid.cell_start
     order = grid.order
     sp = grid.sorted_position
-    cx = min(max(int((px - x0) / cell), 0), nx - 1)
-    cz = min(max(int((pz - z0) / cell), 0), nz - 1)
-    range_sq = radius_sq
-    cnt = 0
-    max_ring = max(nx, nz)
-    ring = 0
-    while ring <= max_ring:
-        if ring >= 1:
-            lb = (ring - 1) * cell
-            if lb * lb > range_sq:
-                break
-        for ix in range(max(cx - ring, 0), min(cx + ring, nx - 1) + 1):
-            edge_x = ix == cx - ring or ix == cx + ring
-            # on the ring's left/right columns every row is on the ring; elsewhere only the two ends
-            step = 1 if edge_x else 2 * ring
-            if ring == 0:
-                step = 1
-            iz = cz - ring
-            while iz <= cz + ring:
-                if 0 <= iz < nz:
-                    # squared distance from p to the cell's box
-                    bx0 = x0 + ix * cell
-                    bz0 = z0 + iz * cell
-                    dx = max(bx0 - px, 0.0, px - (bx0 + cell))
-                    dz = max(bz0 - pz, 0.0, pz - (bz0 + cell))
-                    if dx * dx + dz * dz <= range_sq:
-                        c = ix * nz + iz
-                        for s in range(cell_start[c], cell_start[c + 1]):
-                            j = order[s]
-                            if j == i:
-                                continue
-                            ex = sp[s, 0] - px
-                            ez = sp[s, 1] - pz
-                            d = ex * ex + ez * ez
-                            if d < radius_sq:
-                                cnt = _insert(idx, dist, cnt, k, j, d)
-                                if cnt == k:
-                                    range_sq = dist[k - 1]
-                iz += step
-        ring += 1
-    for s in range(cnt, k):
-        idx[s] = -1
-        dist[s] = np.inf
-    return cnt
+    cap = bd.shape[0]
+    # the previous slot's k-th distance predicts this one's (cell order keeps them close)
+    guess = radius_sq
+    for s in range(lo, hi):
+        i = order[s]
+        cnt = 0
+        if k > 0:
+            last = dist_sq[i, k - 1]
+            tau = min(radius_sq, last * _OWN_SLACK if last == last else guess)
+            c = _gather(s, tau, geo, cell_start, order, sp, bd, bj)
+            if c < k and tau < radius_sq:
+                # fewer than k nearer than the guess: the k-th lies beyond it
+                tau = radius_sq
+                c = _gather(s, tau, geo, cell_start, order, sp, bd, bj)
+            if c <= cap and c <= _RANK_MAX:
+                cnt = _select(c, k, bd, bj, lj, ld)
+            else:
+                # many candidates (a wide guess in a dense crowd): keep-sorted insertion instead
+                cnt = _scan(s, np.sqrt(tau), tau, k, geo, cell_start, order, sp, lj, ld)
+            if cnt == k:
+                g = np.sqrt(ld[k - 1]) * _GUESS_SLACK
+                guess = g * g
+            else:
+                guess = radius_sq
+        for q in range(cnt):
+            index[i, q] = lj[q]
+            dist_sq[i, q] = ld[q]
+        for q in range(cnt, k):
+            index[i, q] = -1
+            dist_sq[i, q] = np.inf
+        count[i] = cnt
 
 
 @njit(cache=True, error_model="numpy")
 def query_neighbours(position, n, grid, radius, out):
     """k nearest neighbours (k = ``out.index.shape[1]``) strictly within ``radius`` of each agent.
 
-    position : (>=n, 2) f64, the positions the grid was built from; grid : GridBuffers after
-    :func:`build_grid`; out : Neighbours, rows ``0..n-1`` written. Returns ``out``.
+    position : (>=n, 2) f64, the positions the grid was built from (the query reads the grid's
+    ``sorted_position`` copy); grid : GridBuffers after :func:`build_grid`; out : Neighbours,
+    rows ``0..n-1`` written. Returns ``out``.
     """
-    index = out.index
-    dist_sq = out.dist_sq
-    count = out.count
-    k = index.shape[1]
-    r2 = radius * radius
-    order = grid.order
-    for s in range(n):
-        # in cell order: consecutive agents read the same cells, which stay in cache
-        i = order[s]
-        count[i] = _query_one(i, position[i, 0], position[i, 1], grid, r2, k, index[i], dist_sq[i])
+    k = out.index.shape[1]
+    geo = _geometry(grid, radius)
+    _query_rows(0, n, grid, geo, radius, out.index, out.dist_sq, out.count, np.empty(k + 1, np.int64),
+                np.empty(k + 1), np.empty(_GATHER_CAP), np.empty(_GATHER_CAP, np.int64))
     return out
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def query_neighbours_parallel(position, n, grid, radius, out):
-    """:func:`query_neighbours` with agent rows spread over numba threads (identical results)."""
+    """:func:`query_neighbours` with sorted slots spread over numba threads (identical results)."""
     index = out.index
     dist_sq = out.dist_sq
     count = out.count
     k = index.shape[1]
-    r2 = radius * radius
+    geo = _geometry(grid, radius)
     chunk = (n + PARALLEL_CHUNKS - 1) // PARALLEL_CHUNKS
     for c in prange(PARALLEL_CHUNKS):
-        for i in range(c * chunk, min(n, (c + 1) * chunk)):
-            count[i] = _query_one(i, position[i, 0], position[i, 1], grid, r2, k, index[i], dist_sq[i])
+        lo = c * chunk
+        hi = min(n, lo + chunk)
+        if lo < hi:
+            _query_rows(lo, hi, grid, geo, radius, index, dist_sq, count, np.empty(k + 1, np.int64), np.empty(k + 1),
+                        np.empty(_GATHER_CAP), np.empty(_GATHER_CAP, np.int64))
     return out
 
 
