@@ -172,7 +172,7 @@ def build_grid(position, n, cell_size, grid):
     return cell
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _scan(s, reach, radius_sq, k, geo, cell_start, order, sp, lj, ld):
     """Candidates of sorted slot ``s`` within ``reach`` (or nearer than the k-th found so far).
 
@@ -293,7 +293,7 @@ def _geometry(grid, radius):
     return geo
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _gather(s, tau, geo, cell_start, order, sp, bd, bj):
     """Every other agent strictly nearer than ``sqrt(tau)`` to sorted slot ``s``, unsorted.
 
@@ -332,7 +332,7 @@ def _gather(s, tau, geo, cell_start, order, sp, bd, bj):
     return c
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _select(c, k, bd, bj, lj, ld):
     """The min(c, k) smallest of ``bd[:c]`` by (distance, index) into ``lj``/``ld`` (length k + 1), sorted.
 

@@ -140,7 +140,7 @@ def _det(ax, az, bx, bz):
     return ax * bz - az * bx
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _lp1(lines, line_no, radius, opt_x, opt_z, direction_opt, res_x, res_z):
     """RVO2 linearProgram1: optimum on line ``line_no`` subject to lines ``< line_no`` and the disk."""
     px = lines[line_no, 0]
@@ -179,7 +179,7 @@ def _lp1(lines, line_no, radius, opt_x, opt_z, direction_opt, res_x, res_z):
     return True, px + t * dx, pz + t * dz
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _lp2(lines, n_lines, radius, opt_x, opt_z, direction_opt):
     """RVO2 linearProgram2: returns (index of the first failing line or n_lines, result x, z)."""
     if direction_opt:
@@ -202,7 +202,7 @@ def _lp2(lines, n_lines, radius, opt_x, opt_z, direction_opt):
     return n_lines, rx, rz
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _lp3(lines, n_lines, n_obst, begin, radius, rx, rz, proj):
     """RVO2 linearProgram3: least violation of agent lines, obstacle lines kept hard."""
     distance = 0.0
@@ -248,7 +248,7 @@ def _lp3(lines, n_lines, n_obst, begin, radius, rx, rz, proj):
     return rx, rz
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist):
     """Obstacle ORCA lines of agent i into lines[0:]; returns their count."""
     px = agents.position[i, 0]
@@ -488,77 +488,97 @@ def _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist):
     return n_lines
 
 
-@njit(cache=True, error_model="numpy")
-def _agent_velocity(i, agents, neighbours, obstacles, dt, lines, proj, obst_index, obst_dist):
-    """RVO2 computeNewVelocity for agent i; returns the chosen (vx, vz)."""
-    n_obst = _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist)
-    n_lines = n_obst
-    px = agents.position[i, 0]
-    pz = agents.position[i, 1]
-    vx = agents.velocity[i, 0]
-    vz = agents.velocity[i, 1]
+@njit(cache=True, error_model="numpy", inline="always")
+def _agent_lines(i, agents, neighbours, dt, lines, n_lines):
+    """Agent ORCA lines of agent i into lines[n_lines:], in neighbour order; returns the new count.
+
+    Every case (cut-off circle, legs, one-step circle when overlapping) is computed for every
+    neighbour and the right one selected, so the loop has no data-dependent branches; each case
+    repeats RVO2's arithmetic exactly.
+    """
+    position = agents.position
+    velocity = agents.velocity
+    radii = agents.radius
+    index = neighbours.index
+    px = position[i, 0]
+    pz = position[i, 1]
+    vx = velocity[i, 0]
+    vz = velocity[i, 1]
     radius = agents.radius[i]
     inv_t = 1.0 / agents.time_horizon[i]
     inv_dt = 1.0 / dt
-    for q in range(neighbours.count[i]):
-        o = neighbours.index[i, q]
-        rpx = agents.position[o, 0] - px
-        rpz = agents.position[o, 1] - pz
-        rvx = vx - agents.velocity[o, 0]
-        rvz = vz - agents.velocity[o, 1]
+    m = neighbours.count[i]
+    for q in range(m):
+        o = index[i, q]
+        rpx = position[o, 0] - px
+        rpz = position[o, 1] - pz
+        rvx = vx - velocity[o, 0]
+        rvz = vz - velocity[o, 1]
         dist_sq = rpx * rpx + rpz * rpz
-        comb = radius + agents.radius[o]
+        comb = radius + radii[o]
         comb_sq = comb * comb
-        if dist_sq > comb_sq:
-            # no collision: w runs from the cut-off centre to the relative velocity
-            wx = rvx - inv_t * rpx
-            wz = rvz - inv_t * rpz
-            w_len_sq = wx * wx + wz * wz
-            dot1 = wx * rpx + wz * rpz
-            if dot1 < 0.0 and dot1 * dot1 > comb_sq * w_len_sq:
-                # project on the cut-off circle
-                w_len = np.sqrt(w_len_sq)
-                ux = wx / w_len
-                uz = wz / w_len
-                dx = uz
-                dz = -ux
-                f = comb * inv_t - w_len
-                uux = f * ux
-                uuz = f * uz
-            else:
-                # project on the legs
-                leg = np.sqrt(dist_sq - comb_sq)
-                if _det(rpx, rpz, wx, wz) > 0.0:
-                    dx = (rpx * leg - rpz * comb) / dist_sq
-                    dz = (rpx * comb + rpz * leg) / dist_sq
-                else:
-                    dx = -(rpx * leg + rpz * comb) / dist_sq
-                    dz = -(-rpx * comb + rpz * leg) / dist_sq
-                dot2 = rvx * dx + rvz * dz
-                uux = dot2 * dx - rvx
-                uuz = dot2 * dz - rvz
-        else:
-            # collision: project on the cut-off circle of one time step
-            wx = rvx - inv_dt * rpx
-            wz = rvz - inv_dt * rpz
-            w_len = np.sqrt(wx * wx + wz * wz)
-            ux = wx / w_len
-            uz = wz / w_len
+        wx = rvx - inv_t * rpx
+        wz = rvz - inv_t * rpz
+        w_len_sq = wx * wx + wz * wz
+        dot1 = wx * rpx + wz * rpz
+        overlap = not dist_sq > comb_sq
+        circle = overlap or (dot1 < 0.0 and dot1 * dot1 > comb_sq * w_len_sq)
+        # the cut-off circle: of the time horizon, or of one time step when overlapping
+        inv_c = inv_dt if overlap else inv_t
+        cwx = rvx - inv_c * rpx
+        cwz = rvz - inv_c * rpz
+        w_len = np.sqrt(cwx * cwx + cwz * cwz)
+        ux = cwx / w_len
+        uz = cwz / w_len
+        f = comb * inv_c - w_len
+        # the legs (the left one when w is left of the relative position)
+        leg = np.sqrt(max(dist_sq - comb_sq, 0.0))
+        sgn = 1.0 if _det(rpx, rpz, wx, wz) > 0.0 else -1.0
+        ldx = (sgn * rpx * leg - rpz * comb) / dist_sq
+        ldz = (rpx * comb + sgn * rpz * leg) / dist_sq
+        dot2 = rvx * ldx + rvz * ldz
+        if circle:
             dx = uz
             dz = -ux
-            f = comb * inv_dt - w_len
             uux = f * ux
             uuz = f * uz
-        lines[n_lines, 0] = vx + 0.5 * uux
-        lines[n_lines, 1] = vz + 0.5 * uuz
-        lines[n_lines, 2] = dx
-        lines[n_lines, 3] = dz
-        n_lines += 1
-    max_speed = agents.max_speed[i]
-    fail, rx, rz = _lp2(lines, n_lines, max_speed, agents.pref_velocity[i, 0], agents.pref_velocity[i, 1], False)
-    if fail < n_lines:
-        rx, rz = _lp3(lines, n_lines, n_obst, fail, max_speed, rx, rz, proj)
-    return rx, rz
+        else:
+            dx = ldx
+            dz = ldz
+            uux = dot2 * ldx - rvx
+            uuz = dot2 * ldz - rvz
+        lines[n_lines + q, 0] = vx + 0.5 * uux
+        lines[n_lines + q, 1] = vz + 0.5 * uuz
+        lines[n_lines + q, 2] = dx
+        lines[n_lines + q, 3] = dz
+    return n_lines + m
+
+
+@njit(cache=True, error_model="numpy")
+def _velocity_rows(rows, lo, hi, agents, neighbours, obstacles, dt, lines, proj, obst_index, obst_dist, out):
+    """RVO2 computeNewVelocity for agents ``rows[lo:hi]`` (``lo:hi`` when rows is None) into ``out``.
+
+    The per-agent work is inlined here and every array is bound once outside the loop: a call
+    per agent that takes the named tuples (even one that never runs) costs numba reference
+    counting of all their arrays on every iteration, more than the avoidance itself.
+    """
+    n_edges = obstacles.point.shape[0]
+    max_speed = agents.max_speed
+    pref = agents.pref_velocity
+    for s in range(lo, hi):
+        if rows is None:
+            i = s
+        else:
+            i = rows[s]
+        n_obst = 0
+        if n_edges > 0:
+            n_obst = _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist)
+        n_lines = _agent_lines(i, agents, neighbours, dt, lines, n_obst)
+        fail, rx, rz = _lp2(lines, n_lines, max_speed[i], pref[i, 0], pref[i, 1], False)
+        if fail < n_lines:
+            rx, rz = _lp3(lines, n_lines, n_obst, fail, max_speed[i], rx, rz, proj)
+        out[i, 0] = rx
+        out[i, 1] = rz
 
 
 @njit(cache=True, error_model="numpy")
@@ -571,12 +591,8 @@ def orca_velocities(agents, neighbours, obstacles, dt, n, rows, scratch, out):
     ``order`` keeps neighbours' data in cache); scratch : OrcaScratch with at least
     ``k + n_edges`` lines; out : (>=n, 2) f64, written. Returns ``out``.
     """
-    for s in range(n):
-        i = rows[s]
-        rx, rz = _agent_velocity(i, agents, neighbours, obstacles, dt, scratch.lines, scratch.proj,
-                                 scratch.obst_index, scratch.obst_dist)
-        out[i, 0] = rx
-        out[i, 1] = rz
+    _velocity_rows(rows, 0, n, agents, neighbours, obstacles, dt, scratch.lines, scratch.proj, scratch.obst_index,
+                   scratch.obst_dist, out)
     return out
 
 
@@ -593,16 +609,9 @@ def orca_velocities_parallel(agents, neighbours, obstacles, dt, n, out):
     for c in prange(PARALLEL_CHUNKS):
         lo = c * chunk
         hi = min(n, lo + chunk)
-        if lo >= hi:
-            continue
-        lines = np.empty((m + k, 4))
-        proj = np.empty((m + k, 4))
-        oi = np.empty(m, np.int64)
-        od = np.empty(m)
-        for i in range(lo, hi):
-            rx, rz = _agent_velocity(i, agents, neighbours, obstacles, dt, lines, proj, oi, od)
-            out[i, 0] = rx
-            out[i, 1] = rz
+        if lo < hi:
+            _velocity_rows(None, lo, hi, agents, neighbours, obstacles, dt, np.empty((m + k, 4)), np.empty((m + k, 4)),
+                           np.empty(m, np.int64), np.empty(m), out)
     return out
 
 
