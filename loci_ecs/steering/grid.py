@@ -336,19 +336,24 @@ def _gather(s, tau, geo, cell_start, order, sp, bd, bj):
 def _select(c, k, bd, bj, lj, ld):
     """The min(c, k) smallest of ``bd[:c]`` by (distance, index) into ``lj``/``ld`` (length k + 1), sorted.
 
-    Each candidate's rank is the number of candidates before it, a branch-free count; ranks are
-    distinct because indices are, so every rank below ``k`` lands in its own slot (slot ``k`` takes
-    the rest).
+    Each candidate's rank is the number of candidates before it, a branch-free count of nearer
+    ones (plus, only where a distance repeats, the equal ones of lower index); ranks are distinct
+    because indices are, so every rank below ``k`` lands in its own slot (slot ``k`` takes the rest).
     """
     for a in range(c):
         da = bd[a]
-        ja = bj[a]
         r = 0
+        e = 0
         for b in range(c):
             db = bd[b]
-            r += (db < da) | ((db == da) & (bj[b] < ja))
+            r += db < da
+            e += db == da
+        if e > 1:
+            ja = bj[a]
+            for b in range(c):
+                r += (bd[b] == da) & (bj[b] < ja)
         w = min(r, k)
-        lj[w] = ja
+        lj[w] = bj[a]
         ld[w] = da
     return min(c, k)
 
