@@ -32,7 +32,7 @@ PARALLEL_CHUNKS = 64  # row chunks of the *_parallel kernels (a constant keeps t
 # header slots of GridBuffers.header
 _OX, _OZ, _CELL, _NX, _NZ = 0, 1, 2, 3, 4
 _GUESS_SLACK = 1.15  # first reach of a query: this times the previous agent's k-th distance
-_OWN_SLACK = 1.2  # squared-distance slack on an agent's own k-th distance of the last call
+_OWN_SLACK = 1.1  # squared-distance slack on an agent's own k-th distance of the last call
 _GATHER_CAP = 64  # candidate buffer of a query
 _RANK_MAX = 24  # most candidates ranked by counting (quadratic); more go to insertion
 
