@@ -489,12 +489,13 @@ def _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _agent_lines(i, agents, neighbours, dt, lines, n_lines):
+def _agent_lines(i, agents, neighbours, dt, lines, n_lines, soa):
     """Agent ORCA lines of agent i into lines[n_lines:], in neighbour order; returns the new count.
 
-    Every case (cut-off circle, legs, one-step circle when overlapping) is computed for every
-    neighbour and the right one selected, so the loop has no data-dependent branches; each case
-    repeats RVO2's arithmetic exactly.
+    The neighbours' relative state is first gathered into the rows of ``soa`` (shape (9, k)),
+    then every case (cut-off circle, legs, one-step circle when overlapping) is computed for every
+    neighbour and the right one selected: a loop without branches or indirection over contiguous
+    rows, which the compiler turns into vector code. Each case repeats RVO2's arithmetic exactly.
     """
     position = agents.position
     velocity = agents.velocity
@@ -510,19 +511,25 @@ def _agent_lines(i, agents, neighbours, dt, lines, n_lines):
     m = neighbours.count[i]
     for q in range(m):
         o = index[i, q]
-        rpx = position[o, 0] - px
-        rpz = position[o, 1] - pz
-        rvx = vx - velocity[o, 0]
-        rvz = vz - velocity[o, 1]
+        soa[0, q] = position[o, 0] - px
+        soa[1, q] = position[o, 1] - pz
+        soa[2, q] = vx - velocity[o, 0]
+        soa[3, q] = vz - velocity[o, 1]
+        soa[4, q] = radius + radii[o]
+    for q in range(m):
+        rpx = soa[0, q]
+        rpz = soa[1, q]
+        rvx = soa[2, q]
+        rvz = soa[3, q]
+        comb = soa[4, q]
         dist_sq = rpx * rpx + rpz * rpz
-        comb = radius + radii[o]
         comb_sq = comb * comb
         wx = rvx - inv_t * rpx
         wz = rvz - inv_t * rpz
         w_len_sq = wx * wx + wz * wz
         dot1 = wx * rpx + wz * rpz
-        overlap = not dist_sq > comb_sq
-        circle = overlap or (dot1 < 0.0 and dot1 * dot1 > comb_sq * w_len_sq)
+        overlap = dist_sq <= comb_sq
+        circle = overlap | ((dot1 < 0.0) & (dot1 * dot1 > comb_sq * w_len_sq))
         # the cut-off circle: of the time horizon, or of one time step when overlapping
         inv_c = inv_dt if overlap else inv_t
         cwx = rvx - inv_c * rpx
@@ -537,20 +544,19 @@ def _agent_lines(i, agents, neighbours, dt, lines, n_lines):
         ldx = (sgn * rpx * leg - rpz * comb) / dist_sq
         ldz = (rpx * comb + sgn * rpz * leg) / dist_sq
         dot2 = rvx * ldx + rvz * ldz
-        if circle:
-            dx = uz
-            dz = -ux
-            uux = f * ux
-            uuz = f * uz
-        else:
-            dx = ldx
-            dz = ldz
-            uux = dot2 * ldx - rvx
-            uuz = dot2 * ldz - rvz
-        lines[n_lines + q, 0] = vx + 0.5 * uux
-        lines[n_lines + q, 1] = vz + 0.5 * uuz
-        lines[n_lines + q, 2] = dx
-        lines[n_lines + q, 3] = dz
+        dx = uz if circle else ldx
+        dz = -ux if circle else ldz
+        uux = f * ux if circle else dot2 * ldx - rvx
+        uuz = f * uz if circle else dot2 * ldz - rvz
+        soa[5, q] = vx + 0.5 * uux
+        soa[6, q] = vz + 0.5 * uuz
+        soa[7, q] = dx
+        soa[8, q] = dz
+    for q in range(m):
+        lines[n_lines + q, 0] = soa[5, q]
+        lines[n_lines + q, 1] = soa[6, q]
+        lines[n_lines + q, 2] = soa[7, q]
+        lines[n_lines + q, 3] = soa[8, q]
     return n_lines + m
 
 
@@ -565,6 +571,7 @@ def _velocity_rows(rows, lo, hi, agents, neighbours, obstacles, dt, lines, proj,
     n_edges = obstacles.point.shape[0]
     max_speed = agents.max_speed
     pref = agents.pref_velocity
+    soa = np.empty((9, neighbours.index.shape[1]))
     for s in range(lo, hi):
         if rows is None:
             i = s
@@ -573,7 +580,7 @@ def _velocity_rows(rows, lo, hi, agents, neighbours, obstacles, dt, lines, proj,
         n_obst = 0
         if n_edges > 0:
             n_obst = _obstacle_lines(i, agents, obstacles, lines, obst_index, obst_dist)
-        n_lines = _agent_lines(i, agents, neighbours, dt, lines, n_obst)
+        n_lines = _agent_lines(i, agents, neighbours, dt, lines, n_obst, soa)
         fail, rx, rz = _lp2(lines, n_lines, max_speed[i], pref[i, 0], pref[i, 1], False)
         if fail < n_lines:
             rx, rz = _lp3(lines, n_lines, n_obst, fail, max_speed[i], rx, rz, proj)
