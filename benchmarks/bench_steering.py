@@ -7,7 +7,10 @@ grid rebuild + k-nearest query and the ORCA kernel, and moves the agents. Report
 per frame of each stage. ``--circle`` also runs the 500-agent circle and reports its completion
 time and closest approach.
 
-    python benchmarks/bench_steering.py [--agents 1000 10000] [--frames 50] [--circle]
+    python benchmarks/bench_steering.py [--agents 1000 10000] [--frames 50] [--circle] [--clock thread]
+
+``--clock thread`` times with this thread's CPU time, which a shared, loaded machine disturbs far
+less than the wall clock (descheduling does not count; cache and core sharing still do).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from loci_ecs.steering.grid import build_grid, query_neighbours
 from loci_ecs.steering.orca import orca_velocities
 
 
-def bench_wander(n: int, frames: int, warmup: int, dt: float = 0.05) -> dict[str, float]:
+def bench_wander(n: int, frames: int, warmup: int, dt: float = 0.05, clock=time.perf_counter) -> dict[str, float]:
     sc = wander(n, seed=1)
     agents = Agents(sc.position.copy(), np.zeros((n, 2)), np.zeros((n, 2)), sc.radius.copy(), sc.max_speed.copy(),
                     np.full(n, sc.time_horizon), np.full(n, sc.time_horizon_obst))
@@ -36,15 +39,15 @@ def bench_wander(n: int, frames: int, warmup: int, dt: float = 0.05) -> dict[str
     x0, z0, x1, z1 = sc.wander_box
     times = {"preferred": [], "grid": [], "query": [], "orca": [], "neighbours+orca": []}
     for f in range(warmup + frames):
-        t0 = time.perf_counter()
+        t0 = clock()
         preferred_velocity(agents.position, goals, flow, n, agents.pref_velocity)
-        t1 = time.perf_counter()
+        t1 = clock()
         build_grid(agents.position, n, steer.cell_size, steer.grid)
-        t2 = time.perf_counter()
+        t2 = clock()
         query_neighbours(agents.position, n, steer.grid, steer.neighbour_dist, steer.neighbours)
-        t3 = time.perf_counter()
+        t3 = clock()
         orca_velocities(agents, steer.neighbours, steer.obstacles, dt, n, steer.grid.order, steer.scratch, out)
-        t4 = time.perf_counter()
+        t4 = clock()
         agents.velocity[:] = out
         agents.position[:] += out * dt
         close = np.sum((agents.position - goals.point) ** 2, axis=1) < agents.radius ** 2
@@ -66,14 +69,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--warmup", type=int, default=100)
     ap.add_argument("--circle", action="store_true", help="also run the 500-agent circle")
+    ap.add_argument("--clock", choices=("wall", "thread"), default="wall",
+                    help="wall: perf_counter; thread: this thread's CPU time (steadier on a shared machine)")
     args = ap.parse_args(argv)
     numba.set_num_threads(1)
+    clock = time.thread_time if args.clock == "thread" else time.perf_counter
     bench_wander(200, 3, 2)  # compile
     print(f"numba threads: {numba.get_num_threads()}")
     print(f"{'agents':>8} {'pref ms':>8} {'grid ms':>8} {'query ms':>9} {'orca ms':>8} {'nb+orca ms':>11} "
           f"{'ns/agent':>9} {'avg nb':>7}")
     for n in args.agents:
-        r = bench_wander(n, args.frames, args.warmup)
+        r = bench_wander(n, args.frames, args.warmup, clock=clock)
         print(f"{n:>8} {r['preferred']:8.3f} {r['grid']:8.3f} {r['query']:9.3f} {r['orca']:8.3f} "
               f"{r['neighbours+orca']:11.3f} {r['neighbours+orca'] * 1e6 / n:9.0f} {r['mean_neighbours']:7.2f}")
     if args.circle:
