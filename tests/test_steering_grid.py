@@ -42,6 +42,27 @@ def test_clustered_and_duplicate_positions():
         _same(out, ref, len(pos))
 
 
+def test_reused_buffers_with_stale_or_garbage_contents_stay_exact():
+    # the query's first reach comes from the k-th distance already in `out` (last call's); whatever
+    # is there — another scene's lists, zeros, negatives, NaN, huge values — must not change the sets
+    rng = np.random.default_rng(11)
+    grid, out = new_grid(600), new_neighbours(600, 8)
+    scenes = [rng.uniform(0, 40, (600, 2)), rng.uniform(0, 8, (600, 2)), rng.normal(size=(600, 2)) * 3.0,
+              np.round(rng.uniform(0, 10, (600, 2)))]  # sparse, dense, clustered, with many ties
+    fills = [None, 0.0, -1.0, np.nan, 1e300, 1e-12]
+    for pos in scenes:
+        ref = brute_force_neighbours(pos, 2.5, 8)
+        for fill in fills:
+            if fill is not None:
+                out.dist_sq[:] = fill
+            find_neighbours(pos, 2.5, grid, out)
+            _same(out, ref, 600)
+        # and the steady state: the same scene moved a little, buffers kept from the last call
+        moved = pos + rng.normal(size=pos.shape) * 0.05
+        find_neighbours(moved, 2.5, grid, out)
+        _same(out, brute_force_neighbours(moved, 2.5, 8), 600)
+
+
 def test_tiny_cell_budget_enlarges_cells_and_stays_exact():
     rng = np.random.default_rng(4)
     pos = rng.uniform(-500, 500, (300, 2))

@@ -3,10 +3,12 @@
 :func:`build_grid` bins all agents by cell with one counting sort (count, exclusive prefix sum,
 scatter) into the caller-owned buffers of a :class:`GridBuffers`; :func:`query_neighbours` then
 gives every agent its ``k`` nearest other agents strictly within ``radius``, sorted by
-``(distance, index)``. The query visits the agent's own cell and then rings of cells around it,
-and stops as soon as a ring's nearest possible point is farther than the current k-th neighbour
-(RVO2's kd-tree shrinks its search range the same way), so dense crowds cost about ``k``
-candidates per agent rather than everyone within ``radius``.
+``(distance, index)``. Agents are queried in cell order. Each query first guesses how far its
+k-th neighbour is (its own k-th distance of the last call, else the previous agent's, with some
+slack), gathers everyone nearer than that from the square of cells around it without
+data-dependent branches (a column of cells is one contiguous run of the sorted positions), and
+ranks the candidates by counting; when fewer than ``k`` fall inside the guess it looks again out
+to ``radius``. The guess only sets how much is read: the sets are exactly the brute-force ones.
 
 The grid spans the bounding box of the positions of this frame; when that box would need more
 cells than the buffers hold, the cell size is enlarged (the query stays exact, only slower).
@@ -374,7 +376,9 @@ def _query_rows(lo, hi, grid, geo, radius, index, dist_sq, count, lj, ld, bd, bj
         cnt = 0
         if k > 0:
             last = dist_sq[i, k - 1]
-            tau = min(radius_sq, last * _OWN_SLACK if last == last else guess)
+            # this row's k-th distance of the last call (agents move little per frame), else the
+            # previous slot's; either only decides how far to look first, never the result
+            tau = min(radius_sq, last * _OWN_SLACK if last < np.inf else guess)
             c = _gather(s, tau, geo, cell_start, order, sp, bd, bj)
             if c < k and tau < radius_sq:
                 # fewer than k nearer than the guess: the k-th lies beyond it
