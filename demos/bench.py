@@ -25,22 +25,55 @@ import time
 
 import numpy as np
 
-__all__ = ["build_b1", "measure", "build_steered", "measure_steering", "add_arguments", "run"]
+__all__ = ["b1_clips", "build_b1", "measure", "build_steered", "measure_steering", "add_arguments", "run"]
 
 FRAME_BUDGET_MS = 1000.0 / 60.0
 
 
-def build_b1(n_actors: int, seed: int = 0):
-    """A Simulation holding the B1 workload with ``n_actors`` actors."""
+B1_FRAMES = 120          # frames per clip (121 samples, both seam frames)
+B1_DURATION = 4.0        # seconds per clip (BENCHMARKS.md: 120 frames at 30 fps)
+
+
+def b1_clips(skeleton, six_channel: bool = False) -> dict:
+    """The two B1 clips: the procedural walk and run, each ONE cycle sampled at 121 frames and
+    *stretched* in time to 4 s (``frame_time = 4 / 120``; markers moved with it), so they are
+    120-frame 30 fps loops as B1 states. The stretch slows the gait (walk 1.1 s -> 4 s per cycle,
+    run 0.7 s -> 4 s) and its root motion by the same factor; the per-frame work is unchanged.
+
+    ``six_channel``: every non-root bone also gets a translation track (its rest offset scaled
+    by ``1 + 0.03 sin(2 pi k / 120 + b)`` at frame k, periodic so the loop seam is exact), so
+    the library packs 30 translated bones and the blend and local-to-model run their
+    translation paths (a 6-channel skeleton, as 6-channel BVH files give).
+    """
+    from dataclasses import replace
+
+    from loci_ecs.procedural import make_cycle
+
+    ft = B1_DURATION / B1_FRAMES
+    rest = np.asarray(skeleton.rest_offsets, dtype=np.float64)
+    out = {}
+    for kind in ("walk", "run"):
+        c = make_cycle(kind, skeleton, frame_rate=30.0, n_frames=B1_FRAMES + 1)
+        scale = ft / c.frame_time
+        c.frame_time = ft
+        c.markers = [replace(m, time=min(m.time * scale, B1_DURATION)) for m in c.markers]
+        if six_channel:
+            k = np.arange(c.n_frames, dtype=np.float64)[:, None, None]
+            b = np.arange(skeleton.n_bones, dtype=np.float64)[None, :, None]
+            c.translations = rest[None] * (1.0 + 0.03 * np.sin(2.0 * np.pi * k / B1_FRAMES + b))
+        out[kind] = c
+    return out
+
+
+def build_b1(n_actors: int, seed: int = 0, six_channel: bool = False):
+    """A Simulation holding the B1 workload with ``n_actors`` actors (``six_channel``: every
+    bone also plays a translation track, see :func:`b1_clips`)."""
     from loci_ecs.animtree import Blend, Clip, Tree
-    from loci_ecs.procedural import humanoid, make_cycle
+    from loci_ecs.procedural import humanoid
     from loci_ecs.systems.simulation import Simulation
 
     skel = humanoid()
-    clips = {
-        "walk": make_cycle("walk", skel, frame_rate=30.0, n_frames=121),
-        "run": make_cycle("run", skel, frame_rate=30.0, n_frames=121),
-    }
+    clips = b1_clips(skel, six_channel)
     tree = Tree(
         Blend((Clip("walk", start="phase_walk"), Clip("run", start="phase_run")), weights="mix"),
         params={"phase_walk": 0.0, "phase_run": 0.0, "mix": (0.5, 0.5)},
@@ -118,13 +151,15 @@ def _time_system(system, frames: int) -> np.ndarray:
     return row
 
 
-def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, ik: str | None = None) -> dict:
+def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, ik: str | None = None,
+            channels: int = 3) -> dict:
     """B1 for ``n_actors`` on ``threads`` numba threads; ``ik`` ("flat" or "hills") adds the IK
-    stage (B5: planting + look-at), timed on its own as ``stages_ms["ik"]``."""
+    stage (B5: planting + look-at), timed on its own as ``stages_ms["ik"]``; ``channels`` 6 runs
+    the 6-channel variant (every bone with a translation track, :func:`b1_clips`)."""
     from loci_ecs.threads import set_threads
 
     set_threads(threads)
-    sim, skel, steps = build_b1(n_actors)
+    sim, skel, steps = build_b1(n_actors, six_channel=channels == 6)
     ik_system = _attach_b5_ik(sim, ik) if ik else None
     dt = 1.0 / 60.0
     for _ in range(warmup):
@@ -150,6 +185,8 @@ def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, ik: str |
         "bytes_per_actor": bank.bytes_per_actor(),
         "footsteps": steps["n"],
         "ik": ik,
+        "channels": channels,
+        "translated_bones": int(bank.library.n_translated),
         "stages_ms": {slot: float(np.median(t) * 1e3) for slot, t in stage_times.items()},
     }
     sim.close()
@@ -209,11 +246,24 @@ def measure_steering(n_actors: int, frames: int, threads: int, warmup: int = 30)
     return result
 
 
+def _threading_layer() -> str:
+    """numba's threading layer in use ("workqueue", "omp", "tbb"), or "none" before any parallel call."""
+    import numba
+
+    try:
+        return str(numba.threading_layer())
+    except ValueError:
+        return "none"
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--actors", type=int, nargs="+", default=[1000, 10000, 100000], help="crowd sizes (default: 1k 10k 100k)")
     p.add_argument("--frames", type=int, default=60, help="timed frames per run (median is reported)")
     p.add_argument("--threads", type=int, nargs="+", default=None,
                    help="numba thread counts to run (default: 1 and all cores)")
+    p.add_argument("--channels", type=int, nargs="+", choices=(3, 6), default=[3, 6],
+                   help="B1 rows per size and thread count: 3 (rotations only) and/or 6 (every bone also "
+                        "plays a translation track); default both")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of a table")
     p.add_argument("--no-steering", action="store_true", help="skip the steered-crowd row")
     p.add_argument("--ik", choices=("flat", "hills"), default=None,
@@ -230,30 +280,34 @@ def run(args: argparse.Namespace) -> int:
             return 2
         for th in threads:
             frames = args.frames if n <= 20000 else max(10, args.frames // 4)
-            rows.append(measure(n, frames, th))
+            for ch in getattr(args, "channels", None) or [3]:
+                rows.append(measure(n, frames, th, channels=ch))
+                if not args.json:
+                    r = rows[-1]
+                    print(f"  measured N={n} threads={r['threads']} channels={ch}: {r['median_ms']:.2f} ms",
+                          file=sys.stderr)
             if getattr(args, "ik", None):
                 rows.append(measure(n, frames, th, ik=args.ik))
-            if not args.json:
-                r = rows[-1]
-                print(f"  measured N={n} threads={r['threads']}: {r['median_ms']:.2f} ms", file=sys.stderr)
             if not args.no_steering:
                 steer_rows.append(measure_steering(n, frames, th))
     if args.json:
-        print(json.dumps({"benchmark": "B1", "joints": 31, "dt": 1 / 60, "results": rows, "steering": steer_rows},
-                         indent=2))
+        print(json.dumps({"benchmark": "B1", "joints": 31, "dt": 1 / 60, "clip_frames": B1_FRAMES,
+                          "clip_seconds": B1_DURATION, "threading_layer": _threading_layer(), "results": rows,
+                          "steering": steer_rows}, indent=2))
         return 0
     print("B1 crowd frame (all five stages via Simulation.step; median over timed frames)")
-    print(f"{'actors':>8} {'threads':>7} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8} {'IK':>6}")
+    print(f"{'actors':>8} {'threads':>7} {'ch':>3} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8} "
+          f"{'IK':>6}")
     for r in rows:
-        print(f"{r['actors']:>8} {r['threads']:>7} {r['median_ms']:>9.2f} {r['ns_per_joint']:>9.1f} "
+        print(f"{r['actors']:>8} {r['threads']:>7} {r['channels']:>3} {r['median_ms']:>9.2f} {r['ns_per_joint']:>9.1f} "
               f"{r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8} {r['ik'] or '-':>6}")
     print("per stage, median ms:")
     slots = list(rows[0]["stages_ms"]) if rows else []
     if any(r["ik"] for r in rows):
         slots.append("ik")
-    print(f"{'actors':>8} {'threads':>7} " + " ".join(f"{s:>11}" for s in slots))
+    print(f"{'actors':>8} {'threads':>7} {'ch':>3} " + " ".join(f"{s:>11}" for s in slots))
     for r in rows:
-        print(f"{r['actors']:>8} {r['threads']:>7} "
+        print(f"{r['actors']:>8} {r['threads']:>7} {r['channels']:>3} "
               + " ".join(f"{r['stages_ms'][s]:>11.3f}" if s in r["stages_ms"] else f"{'-':>11}" for s in slots))
     if steer_rows:
         print("Steered crowd (crowd tree + attach_steering, wander at 0.25 /m^2; same run)")
