@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+import loci_ecs.threads  # noqa: F401  (sets OMP_WAIT_POLICY before numba's threads start)
 from loci_ecs.errors import (
     LocatedError, LociError, LociKeyError, LociLookupError, LociRuntimeError, LociTypeError, LociValueError,
 )

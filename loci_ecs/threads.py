@@ -4,11 +4,23 @@ Every hot kernel that runs per actor has a serial and a ``*_parallel`` variant (
 over actor rows, bit-identical results). Systems pick the parallel one only when numba has more
 than one thread (``numba.set_num_threads`` or ``NUMBA_NUM_THREADS``) and the batch is big enough
 to pay for waking the workers.
+
+Waiting workers sleep. numba's OpenMP layer (libgomp) by default lets idle workers spin; on a
+machine whose cores are shared with other processes a spinning or descheduled worker turned
+every parallel region of a 1,000-actor B1 frame into a ~16-20 ms stall (two threads: 48-57 ms
+per frame against 1.1 ms on one). ``OMP_WAIT_POLICY=PASSIVE`` (workers block instead) removed the
+stalls; this module sets it *unless the user already chose one*, at import, which is before numba
+loads its threading layer (it does so at the first parallel call). The ``workqueue`` layer
+(``NUMBA_THREADING_LAYER=workqueue``) behaved the same as PASSIVE in that measurement.
 """
 
 from __future__ import annotations
 
-import numba
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before numba's OpenMP layer loads; see above
+
+import numba  # noqa: E402
 
 __all__ = ["PARALLEL_MIN_ROWS", "parallel_rows", "set_threads"]
 
