@@ -38,6 +38,7 @@ from loci_ecs.animtree.spec import Tree
 from loci_ecs.animtree.state import AnimState
 from loci_ecs.errors import LociKeyError, LociValueError
 from loci_ecs.kernels.animtree import advance_rows, weights_rows
+from loci_ecs.kernels.parallel_tree import advance_rows_parallel, weights_rows_parallel
 from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, additive_translations, blend_group, blend_group_parallel,
 )
@@ -207,10 +208,12 @@ class Template:
         return n
 
     def _advance_rows(self, state: "AnimState", rows: np.ndarray, m: int, dt: float) -> None:
-        advance_rows(rows, m, float(dt), state.tables, self.program, self.sequences, self.scratch)
+        kernel = advance_rows_parallel if parallel_rows(m) else advance_rows
+        kernel(rows, m, float(dt), state.tables, self.program, self.sequences, self.scratch)
 
     def _weights_rows(self, state: "AnimState", rows: np.ndarray, m: int) -> None:
-        weights_rows(rows, m, state.tables, self.program, self.sequences, self.scratch)
+        kernel = weights_rows_parallel if parallel_rows(m) else weights_rows
+        kernel(rows, m, state.tables, self.program, self.sequences, self.scratch)
 
     def advance(self, state: "AnimState", n: int, dt: float) -> None:
         """``prev_time = time; time += dt * effective speed`` for rows [0, n) (negative speed: reverse)."""
