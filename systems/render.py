@@ -127,11 +127,13 @@ class RenderSystem(esper.Processor):
 
 
 def actor_root(banks: Any, actor: int) -> np.ndarray | None:
-    """World root position (3,) of the ``actor``-th live actor counting across banks, or None."""
+    """World position (3,) of the motion root (the joint that carries the travel, see
+    ``ClipLibrary.motion_root``) of the ``actor``-th live actor counting across banks, or None."""
     for bank in banks:
         n = int(bank.n)
         if actor < n:
-            return np.asarray(bank.model_positions[actor, 0], dtype=np.float64)
+            root = int(getattr(getattr(bank, "library", None), "motion_root", 0))
+            return np.asarray(bank.model_positions[actor, root], dtype=np.float64)
         actor -= n
     return None
 
