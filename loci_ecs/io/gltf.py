@@ -32,7 +32,7 @@ accessors, data URIs, external ``.bin`` files).
 
 from __future__ import annotations
 
-from loci_ecs.errors import LociKeyError, LociValueError
+from loci_ecs.errors import LociKeyError, LociTypeError, LociValueError
 import base64
 import json
 import os
@@ -954,7 +954,8 @@ def save_gltf(path: str | os.PathLike, skeleton: Skeleton, clips: Sequence[Sampl
               mesh: GltfMesh | None = None) -> None:
     """Write a skeleton, clips and optionally a skinned mesh as .glb (binary) or .gltf (embedded buffer).
 
-    skeleton : Skeleton — one node per bone (rest offsets as translations, bind rotations as rotations)
+    skeleton : Skeleton — one node per bone (rest offsets as translations, bind rotations as rotations);
+        a Mocap stands for its skeleton and clip (``save_gltf("walk.glb", load_bvh("walk.bvh"))``)
     clips : SampledClip or sequence of them (a Mocap is taken for its clip) — each becomes an
         animation with LINEAR keys at ``k * frame_time``: rotations on every bone, the root's
         translation from ``root_positions``, and translations on every bone whose
@@ -962,6 +963,10 @@ def save_gltf(path: str | os.PathLike, skeleton: Skeleton, clips: Sequence[Sampl
     mesh : GltfMesh or None — ``joints`` are bone indices of ``skeleton``; 4 or 8 influences
     """
     path = Path(path)
+    if hasattr(skeleton, "skeleton") and hasattr(skeleton, "clip"):  # save_gltf(path, mocap)
+        skeleton, clips = skeleton.skeleton, (skeleton.clip if not clips else clips)
+    if not isinstance(skeleton, Skeleton):
+        raise LociTypeError(f"save_gltf expects a Skeleton (or a Mocap), got {type(skeleton).__name__}.")
     if isinstance(clips, SampledClip) or hasattr(clips, "clip"):
         clips = [clips]
     clips = [_as_clip(c) for c in clips]
