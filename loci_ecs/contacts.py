@@ -85,9 +85,18 @@ def _bind_positions(skeleton: Skeleton) -> np.ndarray:
     return pos
 
 
-def skeleton_size(skeleton: Skeleton) -> float:
-    """The largest extent of the bind pose's joints, in the skeleton's units (about its height)."""
+def skeleton_size(skeleton: Skeleton, motion_root: int = 0) -> float:
+    """The largest extent of the bind pose's joints, in the skeleton's units (about its height).
+
+    motion_root : only the joints from this bone down count (a static top joint such as Bandai's
+    ``joint_Root``, far from the body, must not inflate the figure's size)."""
     pos = _bind_positions(skeleton)
+    if motion_root:
+        below = np.zeros(skeleton.n_bones, dtype=bool)
+        below[int(motion_root)] = True
+        for b in range(int(motion_root) + 1, skeleton.n_bones):  # parents come first (depth-first order)
+            below[b] = below[int(skeleton.parents[b])]
+        pos = pos[below]
     size = float(np.max(pos.max(axis=0) - pos.min(axis=0)))
     if not size > 0.0:
         raise LociValueError("Expected a skeleton with some extent; all its joints coincide in the bind pose.")
@@ -182,7 +191,9 @@ def foot_contacts(
     found = _resolve_feet(skeleton, feet)
     if not found:
         raise LociValueError("No feet: pass `feet` (bone names) for a skeleton without foot/ankle/toe joints.")
-    size = skeleton_size(skeleton)
+    from loci_ecs.motion.library import detect_motion_root
+
+    size = skeleton_size(skeleton, detect_motion_root(skeleton, clip))  # the moving figure, not a static top joint
     h_thr = 0.025 * size if height_threshold is None else float(height_threshold)
     v_thr = 0.3 * size if speed_threshold is None else float(speed_threshold)
     if not (h_thr > 0.0 and v_thr > 0.0):

@@ -259,3 +259,18 @@ def test_feet_argument_accepts_groups_and_foot_objects():
     up_ankle = next(m.time for m in ankle_only if m.name == "foot_up")
     assert up_ankle < up_group
     assert isinstance(find_feet(skel)[0], Foot)
+
+
+def test_contact_scale_uses_the_moving_figure_not_a_static_top_joint(bvh_dir):
+    """Bandai skeletons hang the body under a static joint_Root: the size that scales the contact
+    thresholds is the moving figure's own (from the motion root down)."""
+    from loci_ecs.contacts import skeleton_size
+    from loci_ecs.io import load_bvh
+    from loci_ecs.motion.library import detect_motion_root
+
+    m = load_bvh(bvh_dir / "bandai_dataset-2_walk_normal_001.bvh")
+    root = detect_motion_root(m.skeleton, m.clip)
+    assert root > 0 and m.skeleton.names[root] != m.skeleton.names[0]
+    body = skeleton_size(m.skeleton, root)
+    assert 0 < body <= skeleton_size(m.skeleton)
+    assert skeleton_size(m.skeleton, 0) == skeleton_size(m.skeleton)
