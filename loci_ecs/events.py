@@ -79,7 +79,7 @@ class MarkerTable:
                    names[np.asarray(library.marker_name_id, dtype=np.int64)])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _last_le(t, d, x):
     """The largest k with ``t + k*d <= x`` (d > 0), those float comparisons being the source of truth.
 
@@ -99,7 +99,7 @@ def _last_le(t, d, x):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _last_lt(t, d, x):
     """The largest k with ``t + k*d < x`` (d > 0); see :func:`_last_le`."""
     k = np.ceil((x - t) / d) - 1.0
@@ -113,7 +113,7 @@ def _last_lt(t, d, x):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _count_forward(t, d, a, b):
     """Number of k with a < t + k*d <= b, and the first such k (d > 0, a <= b)."""
     k0 = _last_le(t, d, a)
@@ -121,7 +121,7 @@ def _count_forward(t, d, a, b):
     return k1 - k0, k0 + 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _count_reverse(t, d, b, a):
     """Number of k with b <= t + k*d < a, and the largest such k (d > 0, b < a)."""
     k1 = _last_lt(t, d, a)
@@ -129,7 +129,7 @@ def _count_reverse(t, d, b, a):
     return k1 - k0 + 1.0, k1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_time, time, weight,
                    threshold, n, out_row, out_leaf, out_marker, out_time):
     """Crossed markers for rows [0, n), written into caller-owned buffers (per-leaf rule only).
@@ -145,7 +145,7 @@ def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_t
                       out_row, out_leaf, out_marker, out_time)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def find_crossings_grouped(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
                            time, weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     """:func:`find_crossings` with the sync-group rule for footstep markers (module docstring).
@@ -157,7 +157,7 @@ def find_crossings_grouped(m_start, m_time, m_id, m_step, duration, leaf_clip, l
                       weight, threshold, n, out_row, out_leaf, out_marker, out_time)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time, weight,
                threshold, n, out_row, out_leaf, out_marker, out_time):
     cap = out_row.shape[0]

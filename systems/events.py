@@ -16,7 +16,7 @@ from typing import Any, Iterator
 import esper
 import numpy as np
 
-from loci_ecs.events import find_crossings_grouped
+from loci_ecs.events import find_crossings, find_crossings_grouped
 from loci_ecs.systems.base import BankSystem
 
 __all__ = ["AnimEventSystem", "Event", "EventBatch"]
@@ -88,12 +88,19 @@ class AnimEventSystem(BankSystem):
 
     def _detect(self, bank):
         t, s, m = bank.template, bank.state, bank.markers
-        args = (m.start, m.time, m.marker_id, m.step, m.duration, t.leaf_clip, t.leaf_loop, t.leaf_sync, s.prev_time,
-                s.time, s.weight, float(self.sim.event_weight_threshold), bank.n)
-        found, dropped = find_crossings_grouped(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+        threshold = float(self.sim.event_weight_threshold)
+        if t.n_sync:  # the sync-group footstep rule
+            kernel = find_crossings_grouped
+            args = (m.start, m.time, m.marker_id, m.step, m.duration, t.leaf_clip, t.leaf_loop, t.leaf_sync,
+                    s.prev_time, s.time, s.weight, threshold, bank.n)
+        else:  # no sync group: every marker by the per-leaf rule (the same result, without the group checks)
+            kernel = find_crossings
+            args = (m.start, m.time, m.marker_id, m.duration, t.leaf_clip, t.leaf_loop, s.prev_time, s.time, s.weight,
+                    threshold, bank.n)
+        found, dropped = kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
         if found > self.out_row.size:
             self._alloc(max(found, 2 * self.out_row.size))
-            found, dropped = find_crossings_grouped(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+            found, dropped = kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
         self.dropped += dropped
         return found
 

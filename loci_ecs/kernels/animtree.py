@@ -20,14 +20,14 @@ __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KI
 KIND_CLIP, KIND_BLEND, KIND_SPACE, KIND_MASK, KIND_ADD, KIND_SEQ, KIND_SCALE = range(7)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _value(params, a, col, const):
     if col < 0:
         return const
     return np.float64(params[a, col])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _blend_weights(params, a, k, pc, pk, v0, cc, values, kbuf):
     """Normalised child weights of a Blend (``k == KIND_BLEND``) or BlendSpace1D node into ``kbuf[:cc]``."""
     if k == KIND_BLEND:
@@ -56,7 +56,7 @@ def _blend_weights(params, a, k, pc, pk, v0, cc, values, kbuf):
         kbuf[i + 1] = u
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def synced_time(phase, knots, start, count):
     """Unwrapped playhead of a synced leaf at group phase ``phase`` (segments):
     ``floor(phase / K) * D + warp(phase mod K)``.
