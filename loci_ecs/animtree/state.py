@@ -75,6 +75,7 @@ class AnimState:
         self.tables = StateTables(self.params, self.time, self.prev_time, self.seq_time, self.weight, self.term_w,
                                   self.term_on, self.term_bw, self.group_on, self.add_alpha, self.bufs, self.buf_root,
                                   self.buf_trans, self.sync_phase)
+        self.plain_tables = tuple(self.tables)  # what the stage calls pass (see Template._plain)
 
     def grow(self, new_capacity: int) -> None:
         """Enlarge to ``new_capacity`` rows, keeping rows [0, capacity); new rows start reset."""

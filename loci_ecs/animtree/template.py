@@ -189,6 +189,11 @@ class Template:
                                       lib.duration, lib.translations, lib.translated_bones)
         self.leaves = LeafTables(self.leaf_clip, self.leaf_loop)
         self.group_terms = tuple(GroupTerms(*terms) for terms in self._group_terms)
+        # the same tables as plain tuples: what the stage calls pass (numba types a NamedTuple
+        # argument field by field on every call; the kernels name them again inside)
+        self._plain = {"program": tuple(self.program), "sequences": tuple(self.sequences),
+                       "scratch": tuple(self.scratch), "clips": tuple(self.clip_tables),
+                       "leaves": tuple(self.leaves), "terms": tuple(tuple(t) for t in self.group_terms)}
         self.lift = build_lift(self)  # floor_lift=True on the root sync blend (spec.SYNC_DOC), else None
 
     @property
@@ -234,11 +239,12 @@ class Template:
 
     def _advance_rows(self, state: "AnimState", rows: np.ndarray, m: int, dt: float) -> None:
         kernel = advance_rows_parallel if parallel_rows(m) else advance_rows
-        kernel(rows, m, float(dt), state.tables, self.program, self.sequences, self.scratch)
+        kernel(rows, m, float(dt), state.plain_tables, self._plain["program"], self._plain["sequences"],
+               self._plain["scratch"])
 
     def _weights_rows(self, state: "AnimState", rows: np.ndarray, m: int) -> None:
         kernel = weights_rows_parallel if parallel_rows(m) else weights_rows
-        kernel(rows, m, state.tables, self.program, self.sequences, self.scratch)
+        kernel(rows, m, state.plain_tables, self._plain["program"], self._plain["sequences"], self._plain["scratch"])
 
     def advance(self, state: "AnimState", n: int, dt: float) -> None:
         """``prev_time = time; time += dt * effective speed`` for rows [0, n) (negative speed: reverse)."""
@@ -284,7 +290,8 @@ class Template:
                     o_rot, o_root, o_trans = out_rotations, out_root_positions, out_translations
                 else:
                     o_rot, o_root, o_trans = state.bufs[i - 1], state.buf_root[i - 1], state.buf_trans[i - 1]
-                group_kernel(n, i, self.clip_tables, self.leaves, self.group_terms[i], state.tables, self.rest,
+                group_kernel(n, i, self._plain["clips"], self._plain["leaves"], self._plain["terms"][i],
+                             state.plain_tables, tuple(self.rest),
                              self._wsum, self._acc, self._tacc, o_rot, o_root, o_trans)
             else:
                 gb = int(self.add_base_group[i])

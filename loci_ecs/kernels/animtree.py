@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from loci_ecs.kernels.blending import WEIGHT_EPS
+from loci_ecs.kernels.tables import ProgramTables, SequenceTables, StateTables, WeightScratch
 
 __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KIND_SEQ", "KIND_SCALE",
            "advance_rows", "weights_rows", "stage_weights", "active_time", "synced_time", "floor_lift_rows"]
@@ -142,6 +143,15 @@ def stage_weights(tau, loop, period, total, starts, lengths, overlaps, out):
 
 @njit(cache=True, error_model="numpy")
 def advance_rows(rows, m, dt, state, program, sequences, scratch):
+    """:func:`_advance_rows` with the tables given as their NamedTuples or as plain tuples in the
+    same field order: plain tuples cross the Python-to-numba boundary about twice as fast (numba
+    types a NamedTuple argument field by field on every call), and are named again here."""
+    _advance_rows(rows, m, dt, StateTables(*state), ProgramTables(*program), SequenceTables(*sequences),
+                  WeightScratch(*scratch))
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_rows(rows, m, dt, state, program, sequences, scratch):
     """Advance the playheads of actor rows ``rows[:m]`` by ``dt`` seconds.
 
     state : StateTables; program : ProgramTables; sequences : SequenceTables; scratch : WeightScratch
@@ -260,6 +270,13 @@ def _write_term(a, t, w, pslot, term_mslot, fb, term_w, term_on, term_bw):
 
 @njit(cache=True, error_model="numpy")
 def weights_rows(rows, m, state, program, sequences, scratch):
+    """:func:`_weights_rows` with the tables as NamedTuples or plain tuples (see :func:`advance_rows`)."""
+    _weights_rows(rows, m, StateTables(*state), ProgramTables(*program), SequenceTables(*sequences),
+                  WeightScratch(*scratch))
+
+
+@njit(cache=True, error_model="numpy")
+def _weights_rows(rows, m, state, program, sequences, scratch):
     """Propagate weights top-down for actor rows ``rows[:m]``.
 
     state : StateTables; program : ProgramTables; sequences : SequenceTables; scratch : WeightScratch.

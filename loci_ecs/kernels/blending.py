@@ -35,6 +35,7 @@ _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
 PARALLEL_CHUNKS = 64  # row chunks of the *_parallel kernels (a constant keeps them cacheable)
 
 from loci_ecs.kernels.sampling import frame_pair
+from loci_ecs.kernels.tables import ClipTables, GroupTerms, LeafTables, RestPose, StateTables
 
 __all__ = [
     "HEMISPHERE_EPS", "REST_FILL_WEIGHT", "WEIGHT_EPS",
@@ -282,7 +283,9 @@ def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_ro
     """Sample + accumulate + normalise one accumulation group ``g`` of a template, rows [0, n).
 
     clips : ClipTables; leaves : LeafTables; terms : GroupTerms of group ``g``; state : StateTables;
-    rest : RestPose (see :mod:`loci_ecs.kernels.tables`).
+    rest : RestPose (see :mod:`loci_ecs.kernels.tables`). Each table may also be a plain tuple in
+    its NamedTuple's field order: plain tuples cross the Python-to-numba boundary about twice as
+    fast, and are named again here.
     The group's terms (in post-order) are clip leaves (``terms.kind 0``, ``terms.ref`` = leaf) or
     the outputs of additive sub-groups (``kind 1``, ``ref`` = buffer index into ``state.bufs``).
     Rows whose group is inactive (``state.group_on``) are left untouched.
@@ -290,7 +293,8 @@ def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_ro
     out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64, out_trans : (>=n, T, 3) f32 or
     f64 (may be one of ``state.bufs`` / ``buf_root`` / ``buf_trans``).
     """
-    _blend_group_rows(0, n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans)
+    _blend_group_rows(0, n, g, ClipTables(*clips), LeafTables(*leaves), GroupTerms(*terms), StateTables(*state),
+                      RestPose(*rest), wsum, acc, tacc, out_rot, out_root, out_trans)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST, parallel=True)
@@ -298,6 +302,8 @@ def blend_group_parallel(n, g, clips, leaves, terms, state, rest, wsum, acc, tac
     """:func:`blend_group` with rows split into ``PARALLEL_CHUNKS`` chunks shared out over numba's
     threads; each chunk gets its own ``wsum``/``acc``/``tacc`` scratch (three (B,)/(T,)-sized arrays per chunk per
     call, never per actor)."""
+    clips, leaves, terms = ClipTables(*clips), LeafTables(*leaves), GroupTerms(*terms)
+    state, rest = StateTables(*state), RestPose(*rest)  # NamedTuples or plain tuples (see blend_group)
     chunks = min(PARALLEL_CHUNKS, max(n, 1))
     for c in prange(chunks):
         lo = c * n // chunks

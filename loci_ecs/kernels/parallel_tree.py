@@ -22,6 +22,7 @@ PARALLEL_CHUNKS = 64  # a constant keeps the kernels cacheable
 
 @njit(cache=True)
 def _chunk_scratch(scratch):
+    scratch = WeightScratch(*scratch)  # a NamedTuple or a plain tuple in its field order
     return WeightScratch(np.empty_like(scratch.rate), np.empty_like(scratch.wg), np.empty_like(scratch.gw),
                          np.empty_like(scratch.fb), np.empty_like(scratch.kbuf))
 
