@@ -37,7 +37,8 @@ import numpy as np
 
 from loci_ecs.errors import LociKeyError, LociLookupError, LociValueError
 from loci_ecs.events import MarkerTable
-from loci_ecs.limits import PARAM_LIMIT, check_bounded
+from loci_ecs.animtree.compiler import ROLE_BLEND_WEIGHTS
+from loci_ecs.limits import PARAM_LIMIT, check_blend_weights, check_bounded
 from loci_ecs.rootmotion import RootTracks
 
 __all__ = ["ActorBank", "FieldSpec", "ParamViews", "Row", "StaleHandleError"]
@@ -272,14 +273,23 @@ class ActorBank:
         except (KeyError, ValueError) as exc:
             raise LociKeyError(f"Unknown parameter {name!r} for this anim-tree ({exc}).") from None
 
+    def _check_role(self, name: str, v: np.ndarray) -> None:
+        """Values of a parameter that feeds a Blend's weights must be a weight vector (>= 0, sum > 0)."""
+        roles = getattr(self.template, "param_roles", {}).get(name, ())
+        if ROLE_BLEND_WEIGHTS in roles:
+            check_blend_weights(f"Parameter {name!r}", v)
+
     def set_param(self, i: int, name: str, value: Any) -> None:
-        """Set one actor's parameter (a float, or ``width`` floats for a vector parameter)."""
+        """Set one actor's parameter (a float, or ``width`` floats for a vector parameter; the
+        weight vector of a Blend must be >= 0 with a positive sum)."""
         cols = self._param_columns(name)
         width = cols.stop - cols.start
         v = np.asarray(value, dtype=np.float64).reshape(-1)
         if v.size != width:
             raise LociValueError(f"Expected {width} value(s) for parameter {name!r}, got {v.size}.")
-        self.state.params[i, cols] = check_bounded(f"Parameter {name!r}", v, PARAM_LIMIT)
+        v = check_bounded(f"Parameter {name!r}", v, PARAM_LIMIT)
+        self._check_role(name, v)
+        self.state.params[i, cols] = v
 
     def set_param_rows(self, rows: np.ndarray, name: str, values: Any) -> None:
         """Set a parameter for many rows: ``values`` of shape (k,) / (k, width), or one value for all."""
@@ -293,7 +303,9 @@ class ActorBank:
             v = v.reshape(k, 1)
         if v.shape != (k, width):
             raise LociValueError(f"Expected parameter {name!r} values of shape ({k},) or ({k}, {width}), got {v.shape}.")
-        self.state.params[rows, cols] = check_bounded(f"Parameter {name!r}", v, PARAM_LIMIT)
+        v = check_bounded(f"Parameter {name!r}", v, PARAM_LIMIT)
+        self._check_role(name, v)  # every row is checked before any is written
+        self.state.params[rows, cols] = v
 
     def check(self) -> None:
         """Invariants, for tests: rows are dense, each Row points at its own entity's row."""

@@ -29,7 +29,10 @@ Feet are found by name when ``feet`` is None: joints whose names contain ``foot`
 ``toe`` (any case), grouped into chains (a joint whose parent also matched joins its parent's
 foot). Sides are read from the name (``Left``/``Right``, ``l_``/``L_``/``r_``/``R_`` or a lone
 ``l``/``L``/``r``/``R`` before a capital, ``_L``/``.l`` suffixes) only to order the result. With
-no such names, the two lowest leaf joints of the bind pose are the feet.
+no such names, the two lowest leaf joints of the bind pose are the feet (never the root: a
+one-bone skeleton has no feet). A skeleton without feet, or whose bind pose has no extent to
+size the default thresholds by, simply gets no markers from :func:`detect_foot_contacts` when
+``feet`` is None; passing ``feet`` explicitly still raises for such a skeleton.
 """
 
 from __future__ import annotations
@@ -94,6 +97,11 @@ def skeleton_size(skeleton: Skeleton) -> float:
     return size
 
 
+def _has_extent(skeleton: Skeleton) -> bool:
+    pos = _bind_positions(skeleton)
+    return bool(np.max(pos.max(axis=0) - pos.min(axis=0)) > 0.0)
+
+
 def find_feet(skeleton: Skeleton) -> list[Foot]:
     """Feet found by name (see the module docstring), left before right, else the two lowest leaves."""
     names = skeleton.names
@@ -112,6 +120,7 @@ def find_feet(skeleton: Skeleton) -> list[Foot]:
     else:
         has_child = np.zeros(len(names), dtype=bool)
         has_child[parents[parents >= 0]] = True
+        has_child[0] = True  # the root is never a foot (in a one-bone skeleton it is the only leaf)
         leaves = np.nonzero(~has_child)[0]
         height = _bind_positions(skeleton)[leaves, 1]
         lowest = leaves[np.argsort(height, kind="stable")[:2]]
@@ -223,11 +232,19 @@ def detect_foot_contacts(
 ) -> list[Marker]:
     """``foot_down`` / ``foot_up`` markers by the rule in the module docstring, sorted by time.
 
+    With ``feet`` None, a skeleton without feet (or one with no extent, when a threshold is
+    left to its default) gets no markers: ``[]``.
+
     height_threshold : float or None — file units (default ``0.025 * skeleton_size``)
     speed_threshold : float or None — file units per second (default ``0.3 * skeleton_size``)
     min_duration : float — seconds; shorter gaps and contacts are debounced away
     floor_window : float or None — seconds of the sliding window for each joint's floor height
     """
+    if feet is None:
+        if not find_feet(skeleton):
+            return []
+        if (height_threshold is None or speed_threshold is None) and not _has_extent(skeleton):
+            return []  # the default thresholds scale with a size of zero: nothing can be judged
     found, contact = foot_contacts(skeleton, clip, feet, height_threshold, speed_threshold, min_duration,
                                    floor_window)
     ft = float(clip.frame_time)

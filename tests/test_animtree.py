@@ -342,7 +342,8 @@ def random_trees(draw, max_depth=3):
                 if draw(st.booleans()):
                     name = f"p{counter[0]}"
                     counter[0] += 1
-                    params[name] = tuple(fl(0.0, 1.0) for _ in range(n))
+                    # a blend-weight default must have a positive sum (the compiler refuses all-zero ones)
+                    params[name] = (fl(0.05, 1.0),) + tuple(fl(0.0, 1.0) for _ in range(n - 1))
                     ranges[name] = (0.0, 1.0, n)
                     return Blend(kids, name)
                 return Blend(kids, tuple(fl(0.05, 1.0) for _ in range(n)))

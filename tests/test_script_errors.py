@@ -106,7 +106,7 @@ CASES = [
     ("lax-double", A.format("<sequence>\n<stage overlap='1e'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
      ScriptValueError, "Bad number for 'overlap'"),
     ("negative-overlap", A.format("<sequence>\n<stage overlap='-20'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
-     ScriptValueError, ">= 0 ms"),
+     ScriptValueError, "between 0 and 3.6e+06 ms"),
     ("nan-fade", "<actor>\n<activities fade='NaN'><!--HERE-->\n<activity id='a'><clip name='x'/></activity></activities></actor>",
      ScriptValueError, "finite"),
     ("bad-loop", A.format("\n<sequence loop='yes'><!--HERE-->\n<stage><clip name='x'/></stage></sequence>"),

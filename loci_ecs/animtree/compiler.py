@@ -19,9 +19,16 @@ import numpy as np
 
 from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
 from loci_ecs.errors import LociValueError
+from loci_ecs.limits import PARAM_LIMIT, check_blend_weights
 from loci_ecs.kernels.animtree import KIND_ADD, KIND_BLEND, KIND_CLIP, KIND_MASK, KIND_SCALE, KIND_SEQ, KIND_SPACE
 
-__all__ = ["TreeError", "Compiler"]
+__all__ = ["TreeError", "Compiler", "ROLE_BLEND_WEIGHTS"]
+
+# What a parameter feeds, recorded per parameter while compiling (Compiler.param_roles): a Blend's
+# weight vector ("blend_weights"), a BlendSpace1D's x ("blend_x"), or a number of a node, named as
+# the field it fills ("speed", "start", "scale", "weight"). Writers check values by role: a
+# blend-weight vector must be >= 0 with a positive sum (loci_ecs.limits.check_blend_weights).
+ROLE_BLEND_WEIGHTS = "blend_weights"
 
 _KIND_NAMES = {Clip: "Clip", Blend: "Blend", BlendSpace1D: "BlendSpace1D", Mask: "Mask", Additive: "Additive",
                Sequence: "Sequence", TimeScale: "TimeScale"}
@@ -95,6 +102,7 @@ class Compiler:
         self.lib = library
         self.skel = library.skeleton
         self.param_cols: dict[str, slice] = {}
+        self.param_roles: dict[str, set[str]] = {}  # parameter -> roles it plays (see ROLE_BLEND_WEIGHTS)
         defaults: list[float] = []
         for name, default in dict(tree.params).items():
             if not isinstance(name, str) or not name:
@@ -106,6 +114,9 @@ class Compiler:
                 raise TreeError(f"Parameter {name!r}: expected a float or a tuple of floats, got {default!r}.") from None
             if not vals or not all(np.isfinite(vals)):
                 raise TreeError(f"Parameter {name!r}: expected finite default value(s), got {default!r}.")
+            if max(abs(v) for v in vals) > PARAM_LIMIT:  # would overflow (or lose) the float32 parameter table
+                raise TreeError(f"Parameter {name!r}: expected default value(s) within ±{PARAM_LIMIT:g} "
+                                f"(loci_ecs.limits.PARAM_LIMIT), got {default!r}.")
             self.param_cols[name] = slice(len(defaults), len(defaults) + len(vals))
             defaults.extend(vals)
         self.defaults = np.array(defaults, dtype=np.float32)
@@ -122,17 +133,24 @@ class Compiler:
         self.n_slots = 0
 
     # -- numbers ----------------------------------------------------------------------------
-    def _param(self, name: str, where: str, width: int = 1) -> int:
+    def _param(self, name: str, where: str, width: int = 1, role: str = "") -> int:
         sl = self.param_cols.get(name)
         if sl is None:
             raise TreeError(f"{where}: unknown parameter {name!r}; declared parameters are {list(self.param_cols)}.")
         if sl.stop - sl.start != width:
             raise TreeError(f"{where}: parameter {name!r} must have {width} value(s), it has {sl.stop - sl.start}.")
+        if role == ROLE_BLEND_WEIGHTS:
+            try:
+                check_blend_weights(f"Parameter {name!r}", self.defaults[sl])
+            except LociValueError as exc:
+                raise TreeError(f"{where}: its default value(s): {exc}") from None
+        if role:
+            self.param_roles.setdefault(name, set()).add(role)
         return sl.start
 
     def _num(self, v: Any, where: str, what: str) -> tuple[int, float]:
         if isinstance(v, str):
-            col = self._param(v, f"{where} ({what})")
+            col = self._param(v, f"{where} ({what})", role=what)
             return col, float(self.defaults[col])
         try:
             f = float(v)
@@ -258,7 +276,8 @@ class Compiler:
             vstart = len(self.values)
             if isinstance(node, Blend):
                 if isinstance(node.weights, str):
-                    pcol, pconst = self._param(node.weights, f"{where} (weights)", len(children)), 0.0
+                    pcol = self._param(node.weights, f"{where} (weights)", len(children), ROLE_BLEND_WEIGHTS)
+                    pconst = 0.0
                 else:
                     try:
                         ws = [float(w) for w in node.weights]
@@ -278,7 +297,7 @@ class Compiler:
                 if not all(np.isfinite(th)) or any(b <= a for a, b in zip(th, th[1:])):
                     raise TreeError(f"{where}: thresholds must be finite and strictly increasing, got {th}.")
                 self.values.extend(th)
-                pcol = self._param(node.param, f"{where} (param)")
+                pcol = self._param(node.param, f"{where} (param)", role="blend_x")
                 pconst = float(self.defaults[pcol])
                 kind = KIND_SPACE
             kids = [self.visit(ch, f"{path}.children[{i}]", group, masked, encl_seq, encl_stage, seq_loops, delta)

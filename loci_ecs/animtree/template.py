@@ -54,7 +54,9 @@ class Template:
 
     library : the ClipLibrary it samples; n_leaves ; leaf_clip (n_leaves,) int32 clip ids ;
     leaf_loop (n_leaves,) bool ; leaf_is_delta (n_leaves,) bool (leaves of additive deltas) ;
-    leaf_names : labels of the leaves ; param_names ; param_defaults (n_param_values,) float32.
+    leaf_names : labels of the leaves ; param_names ; param_defaults (n_param_values,) float32 ;
+    param_roles : dict name -> frozenset of roles ("blend_weights", "blend_x", "speed", "start", "scale",
+    "weight"; empty when no node reads it).
     """
 
     def __init__(self, tree: Tree, library: Any):
@@ -68,6 +70,8 @@ class Template:
         self._param_cols = dict(c.param_cols)
         self.param_names = tuple(c.param_cols)
         self.param_defaults = c.defaults
+        # what each parameter feeds (see compiler.ROLE_BLEND_WEIGHTS); writers validate by role
+        self.param_roles = {name: frozenset(c.param_roles.get(name, ())) for name in c.param_cols}
         self.n_param_values = int(c.defaults.shape[0])
         nodes = c.nodes
         i32 = np.int32

@@ -25,6 +25,15 @@ Units: ``overlap``, stage ``duration`` and ``fade`` are milliseconds (``Stage.du
 seconds); event ``time`` and clip ``start`` are seconds. Finally every activity goes through the
 anim-tree compiler (:func:`loci_ecs.animtree.template.compile_tree`) so that what the run time
 would reject (e.g. overlaps longer than a stage) is reported here, at the offending element.
+Limits (:mod:`loci_ecs.limits`): a script is at most ``SCRIPT_MAX_BYTES`` long with at most
+``SCRIPT_MAX_ELEMENTS`` elements and ``SCRIPT_MAX_CHILDREN`` children per element (these keep
+validation linear in the file's size); an activity's tree is at most ``SCRIPT_MAX_DEPTH`` nodes deep
+and ``SCRIPT_MAX_NODES`` nodes large once ``<use>`` references are expanded (so a chain or a
+doubling of defines is an error at the node where it goes over, not a RecursionError or an
+exponential compile). Speeds, scales, weights, thresholds and parameter defaults lie within
+``±PARAM_LIMIT``; fades, overlaps and durations within ``[0, MAX_FADE_MS]`` milliseconds. A
+DOCTYPE is refused before parsing, at its own position, so no entity is ever declared or expanded.
+
 Defaults: a clip loops (``loop="true"``) except when it is directly a ``<stage>``'s node, where it
 plays once; a sequence does not loop; ``speed``, ``scale`` and ``weight`` are 1; ``overlap`` and
 ``fade`` are 0; the default activity is the first one.
@@ -32,7 +41,6 @@ plays once; a sequence does not loop; ``speed``, ``scale`` and ``weight`` are 1;
 
 from __future__ import annotations
 
-from loci_ecs.errors import LociKeyError
 import dataclasses
 import difflib
 import math
@@ -42,6 +50,10 @@ from pathlib import Path
 from typing import Any, Sequence, Union
 
 from lxml import etree
+
+from loci_ecs.errors import LociKeyError
+from loci_ecs.limits import (MAX_FADE_MS, PARAM_LIMIT, SCRIPT_MAX_BYTES, SCRIPT_MAX_CHILDREN, SCRIPT_MAX_DEPTH,
+                             SCRIPT_MAX_ELEMENTS, SCRIPT_MAX_NODES)
 
 from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Node, Sequence as SequenceNode
 from loci_ecs.animtree.spec import Stage, TimeScale, Tree
@@ -116,11 +128,10 @@ def load_script(path: str | Path, search_paths: Sequence[str | Path] = (), clip_
     ``clip_loader`` replaces the default BVH/procedural loader (see :mod:`loci_ecs.script.clips`).
     Raises :class:`ScriptError` (with ``.path``, ``.line``, ``.column``) for every problem.
     """
+    from loci_ecs.io.mocap import read_file_bytes  # regular files only: a FIFO or a device never blocks
+
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ScriptError(f"Cannot read the script: {exc.strerror or exc}.", path) from None
+    data, _ = read_file_bytes(path, _read_error, SCRIPT_MAX_BYTES)
     return parse_script(data, base_dir=path.parent, search_paths=search_paths, clip_loader=clip_loader, source=path)
 
 
@@ -136,6 +147,16 @@ def parse_script(text: str | bytes, *, base_dir: str | Path, search_paths: Seque
 
 # --- implementation ----------------------------------------------------------------------------------
 
+
+def _read_error(reason: str, path: str) -> ScriptError:
+    return ScriptError(f"Cannot read the script: {reason}.", path)
+
+
+# What may precede a DOCTYPE: a byte-order mark, an XML declaration, white space, comments and
+# processing instructions (the XML prolog). Matched on the text before lxml sees it.
+_PROLOG_DOCTYPE = re.compile(r"\A\ufeff?(?:\s+|<!--.*?-->|<\?.*?\?>)*(<!DOCTYPE)", re.S)
+
+
 # lxml reports an unclosed element only in its own message text ("... in tag NAME line N"); this
 # is the one place we read a third-party message, to say which element is left open
 _PREMATURE_END = re.compile(r"Premature end of data in tag (\S+) line (\d+)")
@@ -146,6 +167,9 @@ class _Compiler:
         # str input is encoded here as UTF-8, whatever its XML declaration says
         self.encoding = "utf-8" if isinstance(text, str) else None
         self.data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+        if len(self.data) > SCRIPT_MAX_BYTES:
+            raise ScriptValueError(f"The script has {len(self.data)} bytes, more than the limit of {SCRIPT_MAX_BYTES} "
+                                   f"bytes (loci_ecs.limits.SCRIPT_MAX_BYTES).", source)
         self.dirs = dirs
         self.loader = loader
         self.source = None if source is None else Path(source)
@@ -164,7 +188,8 @@ class _Compiler:
 
     def run(self) -> ActorScript:
         root = self._parse_xml()
-        self.smap = SourceMap(self.data.decode("utf-8", errors="replace"), root)
+        self.smap = SourceMap(self._text(), root)
+        self._check_sizes(root)  # before RelaxNG, whose cost grows with the square of a sibling run
         validate(root, self.smap, self.path)
         self.root = root
         self.params = self._params()
@@ -175,19 +200,21 @@ class _Compiler:
         for el, attr in self._clip_refs():
             self._load(el.get(attr), el, attr)
         self.compiled: dict[str, Node] = {}
+        self.height: dict[int, int] = {}  # id(spec node) -> nodes from it to its deepest leaf (1: a leaf)
+        self.size: dict[int, int] = {}  # id(spec node) -> nodes below and including it, <use> expanded
         self.elements: dict[int, Any] = {}  # id(spec object) -> the element it came from
         activities_el = root.find("activities")
         activities = {}
         fades = {}
-        default_fade = self._number(activities_el, "fade", 0.0, lo=0.0, unit=" ms")
+        default_fade = self._number(activities_el, "fade", 0.0, lo=0.0, hi=MAX_FADE_MS, unit=" ms")
         trees_params = dict(self.params)
         for act in activities_el.findall("activity"):
-            node = self._compile_body(("activity", act.get("id")), act)
+            node = self._compile_body(("activity", act.get("id")), act, (), 1)
             activities[act.get("id")] = Tree(root=node, params=dict(trees_params))
-            fades[act.get("id")] = self._number(act, "fade", default_fade, lo=0.0, unit=" ms")
+            fades[act.get("id")] = self._number(act, "fade", default_fade, lo=0.0, hi=MAX_FADE_MS, unit=" ms")
         for key, (kind, el) in self.bodies.items():  # unused defines are still checked
             if kind == "define":
-                self._compile_body((kind, key), el)
+                self._compile_body((kind, key), el, (), 1)
         if self.skeleton is None:  # only <use> references, and no cycle among them: impossible, kept as a guard
             raise ScriptValueError("The script references no clips.", self.path, 1)
         default = activities_el.get("default")
@@ -207,7 +234,28 @@ class _Compiler:
             skeleton=self.skeleton, events={k: tuple(v) for k, v in events.items()},
             clip_sources={k: v.source for k, v in self.loaded.items()}, source=self.source, name=root.get("name"))
 
+    def _text(self) -> str:
+        """The script as text for positions: its encoding when it has a BOM for one, else UTF-8."""
+        data = self.data
+        if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+            return data.decode("utf-16", errors="replace")
+        return data.decode("utf-8", errors="replace")
+
+    def _refuse_doctype(self) -> None:
+        """A DOCTYPE (and with it every entity declaration) is refused where it stands, before lxml
+        parses anything, so no entity can expand (amplify) and the error has the DOCTYPE's position."""
+        text = self._text()
+        m = _PROLOG_DOCTYPE.match(text)
+        if m is None:
+            return
+        i = m.start(1)
+        line = text.count("\n", 0, i) + 1
+        col = i - (text.rfind("\n", 0, i) + 1) + 1 - (1 if line == 1 and text.startswith("\ufeff") else 0)
+        raise ScriptSyntaxError("A DOCTYPE is not allowed in actor scripts (nor entity declarations).", self.path,
+                                line, col)
+
     def _parse_xml(self):
+        self._refuse_doctype()
         parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False,
                                  encoding=self.encoding)
         try:
@@ -221,9 +269,31 @@ class _Compiler:
                 msg = f"the script ends before <{m.group(1)}> (opened on line {m.group(2)}) is closed"
             line, col = self._clamp_to_content(line or 1, col)
             raise ScriptSyntaxError(f"Malformed XML: {msg}.", self.path, line, col) from None
-        if root.getroottree().docinfo.doctype:
-            raise ScriptSyntaxError("A DOCTYPE is not allowed in actor scripts.", self.path, 1, 1)
+        if root.getroottree().docinfo.doctype:  # a prolog the scan above did not read (another encoding)
+            text = self._text()
+            i = max(text.find("<!DOCTYPE"), 0)
+            line = text.count("\n", 0, i) + 1
+            raise ScriptSyntaxError("A DOCTYPE is not allowed in actor scripts (nor entity declarations).", self.path,
+                                    line, i - (text.rfind("\n", 0, i) + 1) + 1)
         return root
+
+    def _check_sizes(self, root) -> None:
+        """At most SCRIPT_MAX_ELEMENTS elements and SCRIPT_MAX_CHILDREN children per element (one pass)."""
+        count = 0
+        for el in root.iter():
+            if not is_element(el):
+                continue
+            count += 1
+            if count > SCRIPT_MAX_ELEMENTS:
+                raise self.fail(ScriptValueError, f"The script has more than {SCRIPT_MAX_ELEMENTS} elements "
+                                                  f"(loci_ecs.limits.SCRIPT_MAX_ELEMENTS); this is one too many.", el)
+            if len(el) > SCRIPT_MAX_CHILDREN:
+                kids = [c for c in el if is_element(c)]
+                if len(kids) > SCRIPT_MAX_CHILDREN:
+                    raise self.fail(ScriptValueError, f"<{el.tag}> has {len(kids)} child elements, more than the "
+                                                      f"limit of {SCRIPT_MAX_CHILDREN} children per element "
+                                                      f"(loci_ecs.limits.SCRIPT_MAX_CHILDREN); this is the first "
+                                                      f"one too many.", kids[SCRIPT_MAX_CHILDREN])
 
     def _clamp_to_content(self, line: int, col: int | None) -> tuple[int, int | None]:
         """Positions past the last non-blank character (end of data) move back onto it."""
@@ -247,7 +317,7 @@ class _Compiler:
                 line, _ = self._at(first[name])
                 raise self.fail(ScriptValueError, f"Parameter {name!r} is declared twice (first on line {line}).",
                                 p, "name")
-            values = self._numbers(p, "default")
+            values = self._numbers(p, "default", lo=-PARAM_LIMIT, hi=PARAM_LIMIT)
             out[name] = values[0] if len(values) == 1 else values
             first[name] = p
         return out
@@ -305,36 +375,52 @@ class _Compiler:
 
     # node compilation ---------------------------------------------------------------------------
 
-    def _compile_body(self, key: tuple[str, str], el, stack: tuple = ()) -> Node:
+    def _compile_body(self, key: tuple[str, str], el, stack: tuple, depth: int) -> Node:
+        """The node of an activity or define, compiled once; ``depth`` is where its root sits (1: a root)."""
         if key[1] in self.compiled:
             return self.compiled[key[1]]
-        node = self._node(_only_node_child(el), stack + (key,))
+        node = self._node(_only_node_child(el), stack + (key,), depth)
         self.compiled[key[1]] = node
         return node
 
-    def _node(self, el, stack: tuple, loop_default: bool = True) -> Node:
-        node = self._build(el, stack, loop_default)
+    def _node(self, el, stack: tuple, depth: int, loop_default: bool = True) -> Node:
+        """Compile node element ``el`` at ``depth`` (1: an activity's root), bounded by SCRIPT_MAX_DEPTH
+        and SCRIPT_MAX_NODES; ``stack`` is the chain of bodies being compiled (for <use> cycles)."""
+        if depth > SCRIPT_MAX_DEPTH:
+            raise self.fail(ScriptValueError, f"This <{el.tag}> is {depth} anim-tree nodes deep (counted from the "
+                                              f"activity's root through <use> references), more than the limit of "
+                                              f"{SCRIPT_MAX_DEPTH} (loci_ecs.limits.SCRIPT_MAX_DEPTH).", el)
+        node = self._build(el, stack, loop_default, depth)
         self.elements.setdefault(id(node), el)
+        if id(node) not in self.height:  # a new node (a <use> hands back a body already measured)
+            kids = _spec_children(node)
+            self.height[id(node)] = 1 + max((self.height[id(k)] for k in kids), default=0)
+            size = 1 + sum(self.size[id(k)] for k in kids)
+            if size > SCRIPT_MAX_NODES:
+                raise self.fail(ScriptValueError, f"This <{el.tag}> expands to {size} anim-tree nodes once its <use> "
+                                                  f"references are expanded, more than the limit of "
+                                                  f"{SCRIPT_MAX_NODES} nodes (loci_ecs.limits.SCRIPT_MAX_NODES).", el)
+            self.size[id(node)] = size
         return node
 
-    def _build(self, el, stack: tuple, loop_default: bool) -> Node:
+    def _build(self, el, stack: tuple, loop_default: bool, depth: int) -> Node:
         tag = el.tag
         nid = el.get("id")
         if tag == "clip":
             name = el.get("name")
             clip = self.loaded[name].clip
             start = self._number_or_param(el, "start", 0.0, lo=0.0, hi=clip.duration, unit=" s")
-            return Clip(clip=name, speed=self._number_or_param(el, "speed", 1.0), loop=self._flag(el, "loop", loop_default),
+            return Clip(clip=name, speed=self._number_or_param(el, "speed", 1.0, lo=-PARAM_LIMIT, hi=PARAM_LIMIT), loop=self._flag(el, "loop", loop_default),
                         start=start, name=nid)
         if tag == "blend":
-            children = self._children(el, stack)
+            children = self._children(el, stack, depth)
             has_w, has_p = el.get("weights") is not None, el.get("param") is not None
             if has_w == has_p:
                 raise self.fail(ScriptValueError, "<blend> needs exactly one of weights=\"w1 w2 ...\" (constants) or "
                                                   "param=\"name\" (a vector parameter), "
                                                   f"got {'both' if has_w else 'neither'}.", el)
             if has_w:
-                weights = self._numbers(el, "weights", lo=0.0)
+                weights = self._numbers(el, "weights", lo=0.0, hi=PARAM_LIMIT)
                 if len(weights) != len(children):
                     raise self.fail(ScriptValueError, f"<blend> has {len(children)} children but {len(weights)} "
                                                       f"weights.", el, "weights")
@@ -344,8 +430,8 @@ class _Compiler:
             param = self._param_ref(el, "param", vector_len=len(children))
             return Blend(children=children, weights=param, name=nid)
         if tag == "blendspace":
-            children = self._children(el, stack)
-            thresholds = self._numbers(el, "thresholds")
+            children = self._children(el, stack, depth)
+            thresholds = self._numbers(el, "thresholds", lo=-PARAM_LIMIT, hi=PARAM_LIMIT)
             if len(thresholds) != len(children):
                 raise self.fail(ScriptValueError, f"<blendspace> has {len(children)} children but {len(thresholds)} "
                                                   f"thresholds.", el, "thresholds")
@@ -354,8 +440,8 @@ class _Compiler:
                                                   f"{' '.join(f'{t:g}' for t in thresholds)}.", el, "thresholds")
             return BlendSpace1D(param=self._param_ref(el, "param"), children=children, thresholds=thresholds, name=nid)
         if tag == "mask":
-            base = self._node(_only_node_child(el.find("base")), stack)
-            layer = self._node(_only_node_child(el.find("layer")), stack)
+            base = self._node(_only_node_child(el.find("base")), stack, depth + 1)
+            layer = self._node(_only_node_child(el.find("layer")), stack, depth + 1)
             bones = el.findall("bone")
             subtree = el.get("subtree")
             if (subtree is None) == (not bones):
@@ -374,26 +460,26 @@ class _Compiler:
             return Mask(base=base, layer=layer, bone_weights=weights, subtree=subtree,
                         weight=self._number_or_param(el, "weight", 1.0, lo=0.0, hi=1.0), name=nid)
         if tag == "additive":
-            base = self._node(_only_node_child(el.find("base")), stack)
-            delta = self._node(_only_node_child(el.find("delta")), stack)
+            base = self._node(_only_node_child(el.find("base")), stack, depth + 1)
+            delta = self._node(_only_node_child(el.find("delta")), stack, depth + 1)
             return Additive(base=base, delta=delta, reference=el.get("reference"),
-                            weight=self._number_or_param(el, "weight", 1.0), name=nid)
+                            weight=self._number_or_param(el, "weight", 1.0, lo=-PARAM_LIMIT, hi=PARAM_LIMIT), name=nid)
         if tag == "sequence":
             stages = []
             for s in el.findall("stage"):
-                duration = self._number(s, "duration", None, lo=0.0, unit=" ms")
+                duration = self._number(s, "duration", None, lo=0.0, hi=MAX_FADE_MS, unit=" ms")
                 if duration == 0.0:
                     raise self.fail(ScriptValueError, "Expected 'duration' on <stage> to be > 0 ms.", s, "duration")
                 # A clip that is a stage's whole node plays once (loop="false" unless written otherwise).
-                stage = Stage(node=self._node(_only_node_child(s), stack, loop_default=False),
-                              overlap_ms=self._number(s, "overlap", 0.0, lo=0.0, unit=" ms"),
+                stage = Stage(node=self._node(_only_node_child(s), stack, depth + 1, loop_default=False),
+                              overlap_ms=self._number(s, "overlap", 0.0, lo=0.0, hi=MAX_FADE_MS, unit=" ms"),
                               duration=None if duration is None else duration / 1000.0)
                 self.elements[id(stage)] = s
                 stages.append(stage)
             return SequenceNode(stages=tuple(stages), loop=self._flag(el, "loop", False), name=nid)
         if tag in ("speed", "timescale"):
-            return TimeScale(child=self._node(_only_node_child(el), stack),
-                             scale=self._number_or_param(el, "scale", 1.0), name=nid)
+            return TimeScale(child=self._node(_only_node_child(el), stack, depth + 1),
+                             scale=self._number_or_param(el, "scale", 1.0, lo=-PARAM_LIMIT, hi=PARAM_LIMIT), name=nid)
         if tag == "use":
             ref = el.get("ref")
             target = self.bodies.get(ref)
@@ -404,11 +490,23 @@ class _Compiler:
             if key in stack:
                 chain = " -> ".join(f"{k} {i!r}" for k, i in stack[stack.index(key):] + (key,))
                 raise self.fail(ScriptCycleError, f"Cycle of <use> references: {chain}.", el, "ref")
-            return self._compile_body(key, target[1], stack)
+            if len(stack) > SCRIPT_MAX_DEPTH:
+                raise self.fail(ScriptValueError, f"More than {SCRIPT_MAX_DEPTH} <use> references nested "
+                                                  f"(loci_ecs.limits.SCRIPT_MAX_DEPTH); this one goes on to {ref!r}.",
+                                el, "ref")
+            cached = self.compiled.get(ref)
+            if cached is not None:
+                deepest = depth + self.height[id(cached)] - 1
+                if deepest > SCRIPT_MAX_DEPTH:
+                    raise self.fail(ScriptValueError, f"Through this <use ref={ref!r}> the tree is {deepest} anim-tree"
+                                                      f" nodes deep, more than the limit of {SCRIPT_MAX_DEPTH} "
+                                                      f"(loci_ecs.limits.SCRIPT_MAX_DEPTH).", el)
+                return cached
+            return self._compile_body(key, target[1], stack, depth)
         raise self.fail(ScriptValueError, f"<{tag}> is not an anim-tree node.", el)  # the schema rules this out
 
-    def _children(self, el, stack) -> tuple[Node, ...]:
-        return tuple(self._node(c, stack) for c in el if is_element(c))
+    def _children(self, el, stack, depth: int) -> tuple[Node, ...]:
+        return tuple(self._node(c, stack, depth + 1) for c in el if is_element(c))
 
     def _check_with_the_tree_compiler(self, activities: dict[str, Tree], clips: dict[str, SampledClip],
                                       activities_el) -> None:
@@ -496,11 +594,11 @@ class _Compiler:
             return default
         return self._range(el, attr, self._float(el, attr, text.strip()), lo, hi, unit)
 
-    def _numbers(self, el, attr, lo=None) -> tuple[float, ...]:
+    def _numbers(self, el, attr, lo=None, hi=None) -> tuple[float, ...]:
         tokens = el.get(attr).split()
         if not tokens:
             raise self.fail(ScriptValueError, f"Expected at least one number in {attr!r} on <{el.tag}>.", el, attr)
-        return tuple(self._range(el, attr, self._float(el, attr, t), lo, None) for t in tokens)
+        return tuple(self._range(el, attr, self._float(el, attr, t), lo, hi) for t in tokens)
 
     def _number_or_param(self, el, attr, default, lo=None, hi=None, unit=""):
         text = el.get(attr)
@@ -532,6 +630,21 @@ class _Compiler:
     def _flag(self, el, attr, default: bool) -> bool:
         text = el.get(attr)
         return default if text is None else text.strip() in ("true", "1")
+
+
+def _spec_children(node: Node) -> tuple[Node, ...]:
+    """The child node specs of ``node`` (what the anim-tree compiler will visit)."""
+    if isinstance(node, (Blend, BlendSpace1D)):
+        return tuple(node.children)
+    if isinstance(node, Mask):
+        return (node.base, node.layer)
+    if isinstance(node, Additive):
+        return (node.base, node.delta)
+    if isinstance(node, SequenceNode):
+        return tuple(s.node for s in node.stages)
+    if isinstance(node, TimeScale):
+        return (node.child,)
+    return ()
 
 
 def _only_node_child(el):
