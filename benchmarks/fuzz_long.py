@@ -1,7 +1,8 @@
-"""Long fuzz of the mocap readers: N BVH mutants and M ASF/AMC mutants, each with a deadline.
+"""Long fuzz of the mocap readers and actor scripts: N BVH, M ASF/AMC and K script mutants, each
+with a deadline.
 
-Usage: python benchmarks/fuzz_long.py [--bvh 100000] [--asf 10000] [--timeout 10] [--workers 2]
-                                      [--seed 0] [--data ../shared/data] [--save DIR]
+Usage: python benchmarks/fuzz_long.py [--bvh 100000] [--asf 10000] [--script 10000] [--timeout 10]
+                                      [--workers 2] [--seed 0] [--data ../shared/data] [--save DIR]
 
 Every input runs in a worker process under an address-space limit (``--memory-mb``), so an
 unbounded allocation shows up as a MemoryError escape instead of swapping the machine, and with a
@@ -9,15 +10,26 @@ per-input deadline: a worker that does not answer in ``--timeout`` seconds is ki
 counted as a hang; a worker that dies is a crash. Outcomes:
 
     ok        loaded; for BVH also: every array the runtime takes is finite in float32, and the
-              clip has no more frames than the file has bytes
-    located   a LociError (BvhError/AsfAmcError with a line) - the wanted failure
+              clip has no more frames than the file has bytes; for scripts: the script also spawns
+              (two actors), steps 12 random frames with random parameters and activity switches,
+              and every pose stays finite
+    located   a LociError (BvhError/AsfAmcError/ScriptError with a line) - the wanted failure
     unlocated a LociError without a line for an input that came from text (counted, listed)
     escape    any other exception (listed by type and message)
-    bad       loaded, but values overflow float32 or the frame count exceeds the file (listed)
+    bad       loaded, but values overflow float32 or the frame count exceeds the file; a script that
+              parsed but then failed to spawn or step, or gave a non-finite pose (listed)
     hang      no answer within the deadline;  crash: the worker died
 
+Script mutants start from demos/scripts/*.xml and a rich seed that uses every element, with clip
+names served by a synthetic loader (procedural clips on the procedural humanoid, no files). They are
+byte-mutated as above with hostile tokens (entities, DOCTYPEs, numbers beyond the limits), or
+generated with a hostile shape: DOCTYPE + entity amplification, long ``<use>`` chains, doubling
+defines, long sequences, deep nesting, numbers at and beyond every bound.
+
 ``--scaling`` instead prints load / FK times of BVH chains (1k to 10k deep, the MAX_DEPTH limit)
-and Hierarchy build times of 100k / 300k chains (medians of 3), to show they grow linearly.
+and Hierarchy build times of 100k / 300k chains (medians of 3), to show they grow linearly;
+``--script-scaling`` prints script parse times of sequences of 1k stages x 1..64 activities (up to
+the element limit) and of a long sequence past the children limit (refused).
 
 Inputs are generated from (seed, index), so any listed input is reproduced by ``--only INDEX``;
 with ``--save DIR`` the inputs behind escapes, hangs, crashes and bad loads are written there.
@@ -56,6 +68,32 @@ ASF_TOKENS = [b":root", b":bonedata", b":hierarchy", b":units", b"begin", b"end"
 HUGE = ["1e308", "-1e308", "3.5e38", "-3.4028236e38", "3.4e38", "1e39", "1e-320", "1e38", "0", "7"]
 COUNTS = ["0", "1", "3", "6", "7", "99999999999", "9" * 19, "9" * 5000, "000000000000000000003", "+2"]
 CHANNELS = ["Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation"]
+SCRIPT_TOKENS = [b"<", b">", b"/>", b"</stage>", b'"', b"'", b"=", b" ", b"\n", b"&", b"&amp;", b"&#0;", b"&#x10FFFF;",
+                 b"&lol;", b"<!DOCTYPE actor>", b'<!DOCTYPE a [<!ENTITY e "x">]>', b"<![CDATA[x]]>", b"<!--", b"-->",
+                 b"<?pi?>", b"\xff", b"\x00", b"1e308", b"-1e308", b"1e39", b"1e20", b"3.7e6", b"1e-320", b"NaN",
+                 b"INF", b"-0", b"0", b"-1", b"9" * 400, b' fade="1e308"', b' speed="1e39"', b' overlap="1e300"',
+                 b' scale="0"', b' weight="-5"', b' weights="0 0"', b' duration="0"', b' start="1e9"',
+                 b'<use ref="locomotion"/>', b'<use ref="move"/>', b"<speed scale=\"2\">", b"</speed>",
+                 b'<stage><clip name="procedural:walk"/></stage>', b'<clip name="missing.bvh"/>',
+                 b'<param name="p" default="1e39"/>', b'<param name="speed" default="0 0"/>', b"id=", b"ref=",
+                 b"<blend weights=\"1\">", b"</blend>", b"<mask subtree=\"Nope\">"]
+SCRIPT_CLIPS = ["procedural:idle", "procedural:walk", "procedural:run", "procedural:turn_left", "procedural:turn_right"]
+SCRIPT_RICH = """<actor name="rich">
+  <params><param name="s" default="1"/><param name="w" default="0.5 0.5"/><param name="m" default="0.5"/></params>
+  <events><event name="e" clip="procedural:walk" time="0.5"/></events>
+  <define id="d"><blendspace param="s" thresholds="0 1.4 3.5"><clip name="procedural:idle"/>
+    <clip name="procedural:walk"><event name="f" time="0" bone="LeftFoot"/></clip><clip name="procedural:run"/></blendspace></define>
+  <activities default="x" fade="100">
+    <activity id="x" fade="5"><speed scale="s"><use ref="d"/></speed></activity>
+    <activity id="y"><mask subtree="Spine" weight="m"><base><use ref="d"/></base><layer><clip name="procedural:idle"/></layer></mask></activity>
+    <activity id="z"><additive reference="procedural:idle" weight="m"><delta><clip name="procedural:idle"/></delta>
+      <base><blend param="w"><clip name="procedural:walk"/><clip name="procedural:run"/></blend></base></additive></activity>
+    <activity id="q"><sequence loop="true"><stage overlap="200"><clip name="procedural:walk"/></stage>
+      <stage overlap="100" duration="800"><timescale scale="2"><clip name="procedural:run"/></timescale></stage>
+      <stage><blend weights="1 2"><clip name="procedural:idle"/><clip name="procedural:turn_left"/></blend></stage></sequence></activity>
+  </activities>
+</actor>
+"""
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -116,6 +154,61 @@ def generated_bvh(rng: np.random.Generator) -> bytes:
     return ("\n".join(lines) + "\n" * int(rng.integers(0, 6))).encode()
 
 
+def generated_script(rng: np.random.Generator) -> bytes:
+    """A script with one hostile shape (see the module docstring), sized around the limits."""
+    from loci_ecs import limits
+
+    def clip() -> str:
+        return f'<clip name="{SCRIPT_CLIPS[int(rng.integers(len(SCRIPT_CLIPS)))]}"/>'
+
+    def wrap(body: str, head: str = "") -> str:
+        return f'<actor>{head}<activities><activity id="a">{body}</activity></activities></actor>'
+
+    shape = int(rng.integers(8))
+    if shape == 0:  # DOCTYPE and entity amplification, after a random prolog
+        levels = int(rng.integers(1, 12))
+        ents = '<!ENTITY a0 "lol">' + "".join(f'<!ENTITY a{i} "{("&a%d;" % (i - 1)) * 10}">' for i in range(1, levels))
+        prolog = "".join(rng.choice(["", "\n", '<?xml version="1.0"?>\n', "<!-- c -->", "  "], size=3))
+        return (prolog + f"<!DOCTYPE actor [{ents}]>\n" + wrap(clip()).replace("<actor>", f'<actor name="&a{levels - 1};">')).encode()
+    if shape == 1:  # a <use> chain around the depth limit, with or without nodes in between
+        n = int(rng.integers(limits.SCRIPT_MAX_DEPTH - 3, 3 * limits.SCRIPT_MAX_DEPTH))
+        inner = ('<speed scale="1"><use ref="d{}"/></speed>' if rng.random() < 0.5 else '<use ref="d{}"/>')
+        defs = "".join(f'<define id="d{i}">{inner.format(i + 1)}</define>' for i in range(n))
+        return wrap('<use ref="d0"/>', defs + f'<define id="d{n}">{clip()}</define>').encode()
+    if shape == 2:  # doubling defines
+        n = int(rng.integers(5, 40))
+        defs = "".join(f'<define id="d{i}"><blend weights="1 1"><use ref="d{i + 1}"/><use ref="d{i + 1}"/></blend>'
+                       f'</define>' for i in range(n))
+        return wrap('<use ref="d0"/>', defs + f'<define id="d{n}">{clip()}</define>').encode()
+    if shape == 3:  # a long sequence around the children limit
+        n = int(rng.integers(limits.SCRIPT_MAX_CHILDREN - 2, limits.SCRIPT_MAX_CHILDREN + 3))
+        ov = rng.choice(["0", "10", "1e300", "3.6e6"])
+        return wrap("<sequence>" + "".join(f'<stage overlap="{ov}">{clip()}</stage>' for _ in range(n))
+                    + "</sequence>").encode()
+    if shape == 4:  # deep nesting
+        n = int(rng.integers(limits.SCRIPT_MAX_DEPTH - 2, 200))
+        return wrap('<speed scale="1">' * n + clip() + "</speed>" * n).encode()
+    if shape == 5:  # numbers at and beyond the bounds, anywhere a number goes
+        def num() -> str:
+            return str(rng.choice(["1e308", "-1e308", "1e39", "1e20", "1e6", "-1e6", "1000001", "3.6e6", "3600001",
+                                   "1e-320", "0", "-0", "1", "0.5", "-1", "2"]))
+        body = (f'<sequence loop="true"><stage overlap="{num()}" duration="{num()}"><clip name="procedural:walk" '
+                f'speed="{num()}" start="{num()}"/></stage><stage overlap="{num()}"><timescale scale="{num()}">'
+                f'<blend weights="{num()} {num()}"><clip name="procedural:run"/><clip name="procedural:idle"/>'
+                f'</blend></timescale></stage><stage><blendspace param="p" thresholds="{num()} {num()}">{clip()}'
+                f'{clip()}</blendspace></stage></sequence>')
+        text = wrap(body, f'<params><param name="p" default="{num()}"/></params>')
+        return text.replace("<activities>", f'<activities fade="{num()}">').encode()
+    if shape == 6:  # many elements
+        groups = int(rng.integers(1, 3 * limits.SCRIPT_MAX_ELEMENTS // (2 * limits.SCRIPT_MAX_CHILDREN) + 2))
+        seq = "<sequence>" + f"<stage>{clip()}</stage>" * limits.SCRIPT_MAX_CHILDREN + "</sequence>"
+        acts = "".join(f'<activity id="a{j}">{seq}</activity>' for j in range(groups))
+        return f"<actor><activities>{acts}</activities></actor>".encode()
+    # vector parameters feeding a blend, with hostile defaults
+    w = " ".join(str(rng.choice(["0", "1", "-1", "0.5", "1e39"])) for _ in range(2))
+    return wrap(f'<blend param="w">{clip()}{clip()}</blend>', f'<params><param name="w" default="{w}"/></params>').encode()
+
+
 class Inputs:
     """Deterministic inputs by (kind, index)."""
 
@@ -133,6 +226,8 @@ class Inputs:
                 self.asf.append((asf.read_bytes(), b"\n".join(lines[:end]) + b"\n"))
         if not self.bvh:
             raise SystemExit(f"no BVH corpus under {data_dir / 'bvh'}")
+        self.scripts = [p.read_bytes() for p in sorted((REPO / "demos" / "scripts").glob("*.xml"))]
+        self.scripts.append(SCRIPT_RICH.encode())
 
     def rng(self, kind: int, index: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, kind, index])
@@ -142,6 +237,12 @@ class Inputs:
         if rng.random() < 0.35:
             return generated_bvh(rng)
         return mutate(rng, self.bvh[int(rng.integers(len(self.bvh)))], self.bvh, BVH_TOKENS)
+
+    def script_input(self, index: int) -> bytes:
+        rng = self.rng(2, index)
+        if rng.random() < 0.25:
+            return generated_script(rng)
+        return mutate(rng, self.scripts[int(rng.integers(len(self.scripts)))], self.scripts, SCRIPT_TOKENS)
 
     def asf_input(self, index: int) -> tuple[bytes, bytes]:
         rng = self.rng(1, index)
@@ -205,12 +306,66 @@ def judge_asf(asf: bytes, amc: bytes, tmp: Path) -> tuple[str, str]:
     return "ok", ""
 
 
+class _ScriptLoader:
+    """Every clip name is a procedural clip of the procedural humanoid (by hash), no files;
+    names with "missing" are not found."""
+
+    def __init__(self):
+        from loci_ecs.procedural import humanoid, locomotion_clips
+
+        self.skeleton = humanoid()
+        self.clips = locomotion_clips(self.skeleton)
+        self.names = sorted(self.clips)
+
+    def __call__(self, name, dirs):
+        from loci_ecs.script import ClipNotFoundError
+
+        if "missing" in name:
+            raise ClipNotFoundError(name, [str(d) for d in dirs])
+        key = name.split(":", 1)[1] if name.startswith("procedural:") else None
+        if key not in self.clips:
+            key = self.names[sum(name.encode()) % len(self.names)]
+        return self.skeleton, self.clips[key]
+
+
+def judge_script(data: bytes, loader, rng: np.random.Generator) -> tuple[str, str]:
+    from loci_ecs.errors import LociError
+    from loci_ecs.script import parse_script
+    from loci_ecs.systems.simulation import Simulation
+
+    try:
+        script = parse_script(data, base_dir="/nonexistent-fuzz-dir", clip_loader=loader, source="fuzz.xml")
+    except LociError as exc:
+        return ("located" if getattr(exc, "line", None) else "unlocated"), f"{type(exc).__name__}: {_what(exc)}"
+    try:  # what parses must also run: spawn, random parameters and activity switches, finite poses
+        sim = Simulation()
+        ids = [sim.spawn_script(script) for _ in range(2)]
+        names = list(script.activities)
+        for _ in range(12):
+            for e in ids:
+                for name, default in script.params.items():
+                    width = len(default) if isinstance(default, tuple) else 1
+                    v = rng.uniform(0.0, 3.0, width)
+                    sim.set_param(e, name, v if width > 1 else float(v[0]))
+                if rng.random() < 0.3:
+                    sim.set_activity(e, names[int(rng.integers(len(names)))])
+            sim.step(float(rng.uniform(0.0, 0.5)))
+        for b in sim.banks:
+            if b.n and not (np.isfinite(b.model_rotations[: b.n]).all() and np.isfinite(b.position[: b.n]).all()):
+                return "bad", "non-finite pose after stepping a parsed script"
+        sim.close()
+    except LociError as exc:
+        return "bad", f"parsed, then {type(exc).__name__}: {_what(exc)}"
+    return "ok", ""
+
+
 def worker(conn, data_dir: str, seed: int, memory_mb: int) -> None:
     if memory_mb:
         limit = memory_mb << 20
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     inputs = Inputs(Path(data_dir), seed)
     tmp = Path(tempfile.mkdtemp(prefix="fuzz_long_"))
+    script_loader = None
     while True:
         task = conn.recv()
         if task is None:
@@ -220,6 +375,10 @@ def worker(conn, data_dir: str, seed: int, memory_mb: int) -> None:
         try:
             if kind == "bvh":
                 outcome, detail = judge_bvh(inputs.bvh_input(index))
+            elif kind == "script":
+                if script_loader is None:
+                    script_loader = _ScriptLoader()
+                outcome, detail = judge_script(inputs.script_input(index), script_loader, inputs.rng(3, index))
             else:
                 outcome, detail = judge_asf(*inputs.asf_input(index), tmp)
         except BaseException as exc:  # noqa: BLE001 - an escape is what we are counting
@@ -324,10 +483,43 @@ def scaling() -> None:
         print(f"Hierarchy chain {n:7d}: build + levels {t * 1e3:8.1f} ms ({t / n * 1e6:5.2f} us/bone)")
 
 
+def script_scaling() -> None:
+    from loci_ecs import limits
+    from loci_ecs.script import ScriptError, parse_script
+
+    loader = _ScriptLoader()
+    k = 1000
+    seq = "<sequence>" + '<stage overlap="10"><clip name="procedural:walk"/></stage>' * k + "</sequence>"
+    for groups in (1, 4, 16, 49):
+        text = "<actor><activities>" + "".join(f'<activity id="a{j}">{seq}</activity>' for j in range(groups))
+        text += "</activities></actor>"
+        t = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            parse_script(text, base_dir=".", clip_loader=loader)
+            t.append(time.perf_counter() - t0)
+        m = statistics.median(t)
+        print(f"script {groups:3d} x {k} stages ({len(text) / 1e6:5.2f} MB, {groups * k * 2 + groups + 2} elements):"
+              f" parse {m * 1e3:8.1f} ms ({m / (groups * k) * 1e6:6.1f} us/stage)")
+    for n in (32_000, 100_000):
+        text = ("<actor><activities><activity id='a'><sequence>" + '<stage><clip name="procedural:walk"/></stage>' * n
+                + "</sequence></activity></activities></actor>")
+        t0 = time.perf_counter()
+        try:
+            parse_script(text, base_dir=".", clip_loader=loader)
+            what = "parsed"
+        except ScriptError as exc:
+            what = f"refused: {exc}"[:110]
+        print(f"script sequence of {n} stages: {(time.perf_counter() - t0) * 1e3:8.1f} ms, {what}")
+    print(f"limits: {limits.SCRIPT_MAX_BYTES} bytes, {limits.SCRIPT_MAX_ELEMENTS} elements, "
+          f"{limits.SCRIPT_MAX_CHILDREN} children, depth {limits.SCRIPT_MAX_DEPTH}, {limits.SCRIPT_MAX_NODES} nodes")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bvh", type=int, default=100_000, help="BVH mutants (N)")
     ap.add_argument("--asf", type=int, default=10_000, help="ASF/AMC mutants (M)")
+    ap.add_argument("--script", type=int, default=10_000, help="actor-script mutants (K)")
     ap.add_argument("--timeout", type=float, default=10.0, help="seconds per input before it counts as a hang")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
@@ -336,17 +528,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--save", type=Path, default=None, help="write the inputs behind failures here")
     ap.add_argument("--only", type=int, default=None, help="run just this index (of --bvh, or of --asf with --asf-only)")
     ap.add_argument("--asf-only", action="store_true")
+    ap.add_argument("--script-only", action="store_true", help="--only indexes the script mutants")
     ap.add_argument("--budget", type=float, default=None, help="stop feeding new inputs after this many seconds")
     ap.add_argument("--scaling", action="store_true", help="print load/FK times of deep chains and exit")
+    ap.add_argument("--script-scaling", action="store_true", help="print script parse times and exit")
     args = ap.parse_args(argv)
     if args.scaling:
         scaling()
         return 0
+    if args.script_scaling:
+        sys.path.insert(0, str(REPO))
+        script_scaling()
+        return 0
 
     if args.only is not None:
-        tasks = [("asf" if args.asf_only else "bvh", args.only)]
+        tasks = [("script" if args.script_only else "asf" if args.asf_only else "bvh", args.only)]
     else:
-        tasks = [("bvh", i) for i in range(args.bvh)] + [("asf", i) for i in range(args.asf)]
+        tasks = ([("bvh", i) for i in range(args.bvh)] + [("asf", i) for i in range(args.asf)]
+                 + [("script", i) for i in range(args.script)])
     t_start = time.monotonic()
 
     def feed():
@@ -355,8 +554,8 @@ def main(argv: list[str] | None = None) -> int:
                 return
             yield t
 
-    counts = {"bvh": Counter(), "asf": Counter()}
-    times = {"bvh": [], "asf": []}
+    counts = {"bvh": Counter(), "asf": Counter(), "script": Counter()}
+    times = {"bvh": [], "asf": [], "script": []}
     listed: list[tuple] = []
     inputs = Inputs(args.data, args.seed) if args.save else None
 
@@ -369,6 +568,8 @@ def main(argv: list[str] | None = None) -> int:
                 args.save.mkdir(parents=True, exist_ok=True)
                 if kind == "bvh":
                     (args.save / f"bvh_{index}.bvh").write_bytes(inputs.bvh_input(index))
+                elif kind == "script":
+                    (args.save / f"script_{index}.xml").write_bytes(inputs.script_input(index))
                 else:
                     asf, amc = inputs.asf_input(index)
                     (args.save / f"asf_{index}.asf").write_bytes(asf)
@@ -386,13 +587,13 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - t_start
 
     print(f"fuzz_long: seed {args.seed}, timeout {args.timeout} s, {args.workers} workers, {wall:.0f} s wall")
-    for kind in ("bvh", "asf"):
+    for kind in ("bvh", "asf", "script"):
         c = counts[kind]
         n = sum(c.values())
         if not n:
             continue
         med = statistics.median(times[kind]) * 1e3
-        print(f"{kind.upper():4s} {n:7d} inputs: ok {c['ok']}, located errors {c['located']}, "
+        print(f"{kind.upper():6s} {n:7d} inputs: ok {c['ok']}, located errors {c['located']}, "
               f"unlocated {c['unlocated']}, escapes {c['escape']}, bad loads {c['bad']}, hangs {c['hang']}, "
               f"crashes {c['crash']}  (median {med:.2f} ms/input)")
     by_detail = Counter((k, o, d.split(" (")[0][:120]) for k, _, o, d in listed)
