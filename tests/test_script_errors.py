@@ -379,6 +379,65 @@ def test_random_edits_never_escape(data):
         assert err.line is not None and 1 <= err.line <= text.count("\n") + 1, str(err)
 
 
+# hostile fragments (issue 12), each put where it is valid XML of the right kind so that it reaches
+# the stage it attacks: DOCTYPEs and entity amplification in the prolog, numbers beyond the
+# documented bounds in attributes, forwarding chains / doubling defines / self-references after
+# <actor>, deep nesting and over-long runs in place of a clip; plus stray tokens anywhere
+_LAUGHS = "".join(f'<!ENTITY l{i} "{("&l%d;" % (i - 1)) * 10 if i else "lol"}">' for i in range(10))
+HOSTILE = {
+    "prolog": ['<!DOCTYPE actor>', '<?xml version="1.0"?>\n<!DOCTYPE actor>', f'<!DOCTYPE actor [{_LAUGHS}]>',
+               f'<?xml version="1.0"?>\n<!-- x -->\n<!DOCTYPE actor [\n{_LAUGHS}\n]>'],
+    "attr": [' fade="1e308"', ' fade="3600001"', ' overlap="1e300"', ' speed="1e39"', ' speed="-1e20"',
+             ' start="1e9"', ' duration="1e40"', ' name="&l9;"'],
+    "head": ['<params><param name="p" default="1e39"/></params>', '<params><param name="w" default="0 0"/></params>',
+             '<define id="d0"><use ref="d0"/></define>',
+             "".join(f'<define id="c{i}"><use ref="c{i + 1}"/></define>' for i in range(400))
+             + '<define id="c400"><clip name="x"/></define>',
+             "".join(f'<define id="b{i}"><blend weights="1 1"><use ref="b{i + 1}"/><use ref="b{i + 1}"/></blend>'
+                     f'</define>' for i in range(24)) + '<define id="b24"><clip name="x"/></define>'],
+    "node": ['<use ref="c0"/>', '<use ref="b0"/>', '<use ref="d0"/>',
+             '<speed scale="1">' * 70 + '<clip name="x"/>' + "</speed>" * 70,
+             '<sequence>' + '<stage><clip name="x"/></stage>' * 1030 + '</sequence>',
+             '<blend param="w"><clip name="x"/><clip name="y"/></blend>'],
+    "anywhere": ["&e;", "&#0;", "<", "&", '"', "<stage>", "</sequence>", "<!DOCTYPE actor>"],
+}
+_SLOT = {"attr": r"<(?:activities|activity|stage|clip|sequence)\b", "head": r"<actor>", "node": r"<clip [^>]*/>"}
+
+
+def _edit(data, text: str) -> str:
+    slot = data.draw(st.sampled_from(sorted(HOSTILE)))
+    frag = data.draw(st.sampled_from(HOSTILE[slot]))
+    if slot == "prolog":
+        return frag + "\n" + text
+    if slot == "anywhere":
+        i = data.draw(st.integers(0, len(text)))
+        return text[:i] + frag + text[i:]
+    spots = list(re.finditer(_SLOT[slot], text))
+    if not spots:
+        return text
+    m = data.draw(st.sampled_from(spots))
+    if slot == "node":
+        return text[:m.start()] + frag + text[m.end():]
+    return text[:m.end()] + frag + text[m.end():]
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_hostile_fragments_never_escape(data):
+    """Any mix of hostile fragments: the script parses, or raises a ScriptError with a line in the text
+    (a DOCTYPE that opens the text: at the DOCTYPE's own line); never another exception."""
+    text = SEED
+    for _ in range(data.draw(st.integers(1, 3))):
+        text = _edit(data, text)
+    try:
+        parse(text)
+    except ScriptError as err:
+        assert err.line is not None and 1 <= err.line <= text.count("\n") + 1, str(err)
+        head = re.match(r'(?:<\?xml[^>]*\?>|<!--.*?-->|\s)*<!DOCTYPE', text, re.S)
+        if head is not None:
+            assert err.line == text.count("\n", 0, head.end()) + 1 and "DOCTYPE" in err.message, str(err)
+
+
 # --- the schema-derived walk agrees with libxml2's RelaxNG verdict -----------------------------------
 
 RICH = """<actor name="r">
