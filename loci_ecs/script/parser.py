@@ -152,9 +152,29 @@ def _read_error(reason: str, path: str) -> ScriptError:
     return ScriptError(f"Cannot read the script: {reason}.", path)
 
 
-# What may precede a DOCTYPE: a byte-order mark, an XML declaration, white space, comments and
-# processing instructions (the XML prolog). Matched on the text before lxml sees it.
-_PROLOG_DOCTYPE = re.compile(r"\A\ufeff?(?:\s+|<!--.*?-->|<\?.*?\?>)*(<!DOCTYPE)", re.S)
+_SPACE = re.compile(r"\s+")
+
+
+def _prolog_doctype(text: str) -> int | None:
+    """Offset of a DOCTYPE in the prolog of ``text`` (after a byte-order mark, an XML declaration,
+    white space, comments and processing instructions), or None. One linear scan, no backtracking."""
+    i, n = (1 if text.startswith("\ufeff") else 0), len(text)
+    while i < n:
+        if text[i].isspace():
+            i = _SPACE.match(text, i).end()
+        elif text.startswith("<!--", i):
+            end = text.find("-->", i + 4)
+            if end < 0:
+                return None
+            i = end + 3
+        elif text.startswith("<?", i):
+            end = text.find("?>", i + 2)
+            if end < 0:
+                return None
+            i = end + 2
+        else:
+            return i if text.startswith("<!DOCTYPE", i) else None
+    return None
 
 
 # lxml reports an unclosed element only in its own message text ("... in tag NAME line N"); this
@@ -245,10 +265,9 @@ class _Compiler:
         """A DOCTYPE (and with it every entity declaration) is refused where it stands, before lxml
         parses anything, so no entity can expand (amplify) and the error has the DOCTYPE's position."""
         text = self._text()
-        m = _PROLOG_DOCTYPE.match(text)
-        if m is None:
+        i = _prolog_doctype(text)
+        if i is None:
             return
-        i = m.start(1)
         line = text.count("\n", 0, i) + 1
         col = i - (text.rfind("\n", 0, i) + 1) + 1 - (1 if line == 1 and text.startswith("\ufeff") else 0)
         raise ScriptSyntaxError("A DOCTYPE is not allowed in actor scripts (nor entity declarations).", self.path,
