@@ -18,12 +18,13 @@ children of one element are capped and the total cost stays linear), deep (the c
 recurse over the tree) or large once ``<use>`` references are expanded:
 
     SCRIPT_MAX_BYTES     4 MiB   the script file
-    SCRIPT_MAX_ELEMENTS  100000  XML elements in one script
+    SCRIPT_MAX_ELEMENTS  20000   XML elements in one script
     SCRIPT_MAX_CHILDREN  1024    child elements of one element (stages of a sequence, children of
                                  a blend, params, activities, defines)
     SCRIPT_MAX_DEPTH     64      anim-tree nodes from an activity's root to its deepest leaf,
                                  counted through ``<use>`` references
-    SCRIPT_MAX_NODES     100000  anim-tree nodes of one activity once ``<use>`` references are expanded
+    SCRIPT_MAX_NODES     20000   anim-tree nodes of all activities together once ``<use>`` references are
+                                 expanded (spawning compiles every activity into one template)
 
 Script numbers obey the same bounds at parse time (speeds, scales, weights, thresholds and
 parameter defaults within ±PARAM_LIMIT; fades, overlaps and durations within [0, MAX_FADE_MS]).
@@ -49,10 +50,10 @@ MIN_DT = 1e-9
 HEADING_LIMIT = 1e6
 MAX_FADE_MS = 3.6e6
 SCRIPT_MAX_BYTES = 4 * 1024 * 1024
-SCRIPT_MAX_ELEMENTS = 100_000
+SCRIPT_MAX_ELEMENTS = 20_000
 SCRIPT_MAX_CHILDREN = 1024
 SCRIPT_MAX_DEPTH = 64
-SCRIPT_MAX_NODES = 100_000
+SCRIPT_MAX_NODES = 20_000
 
 
 def check_bounded(what: str, values: Any, limit: float) -> np.ndarray:

@@ -269,6 +269,24 @@ def test_one_child_too_many_is_refused_at_that_child():
     assert str(limits.SCRIPT_MAX_CHILDREN) in err.message
 
 
+def test_the_node_limit_counts_all_activities_together():
+    # e: a blend of m clips (m + 1 nodes); d: a blend of k uses of e; each activity uses d
+    k = 4
+    m = limits.SCRIPT_MAX_NODES // (4 * k) - 2
+    size = 1 + k * (m + 1)
+    assert 4 * size <= limits.SCRIPT_MAX_NODES < 5 * size and m <= limits.SCRIPT_MAX_CHILDREN * 2
+    half = m // 2  # two nested blends keep every element under the children limit
+    clips = '<blend weights="{}">{}</blend>'
+    e = clips.format(" ".join(["1"] * (m - half + 1)), '<clip name="c"/>' * (m - half) +
+                     clips.format(" ".join(["1"] * (half - 1)), '<clip name="c"/>' * (half - 1)))
+    d = clips.format(" ".join(["1"] * k), '<use ref="e"/>' * k)
+    acts = "\n".join(f'<activity id="a{j}"><use ref="d"/></activity>' for j in range(5))
+    text = f'<actor><define id="e">{e}</define><define id="d">{d}</define><activities>\n{acts}\n</activities></actor>'
+    err = raises_at(text, *_pos(text, "<activity", 4), ScriptValueError, "nodes")
+    assert str(limits.SCRIPT_MAX_NODES) in err.message
+    parse(text.replace('\n<activity id="a4"><use ref="d"/></activity>', ""))  # four: fine
+
+
 def test_too_many_elements_is_refused():
     per = 1000
     groups = limits.SCRIPT_MAX_ELEMENTS // (2 * per) + 1

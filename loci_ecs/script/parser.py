@@ -28,7 +28,8 @@ would reject (e.g. overlaps longer than a stage) is reported here, at the offend
 Limits (:mod:`loci_ecs.limits`): a script is at most ``SCRIPT_MAX_BYTES`` long with at most
 ``SCRIPT_MAX_ELEMENTS`` elements and ``SCRIPT_MAX_CHILDREN`` children per element (these keep
 validation linear in the file's size); an activity's tree is at most ``SCRIPT_MAX_DEPTH`` nodes deep
-and ``SCRIPT_MAX_NODES`` nodes large once ``<use>`` references are expanded (so a chain or a
+and all activities together at most ``SCRIPT_MAX_NODES`` nodes large once ``<use>`` references are
+expanded (so a chain or a
 doubling of defines is an error at the node where it goes over, not a RecursionError or an
 exponential compile). Speeds, scales, weights, thresholds and parameter defaults lie within
 ``±PARAM_LIMIT``; fades, overlaps and durations within ``[0, MAX_FADE_MS]`` milliseconds. A
@@ -228,8 +229,14 @@ class _Compiler:
         fades = {}
         default_fade = self._number(activities_el, "fade", 0.0, lo=0.0, hi=MAX_FADE_MS, unit=" ms")
         trees_params = dict(self.params)
+        total = 0
         for act in activities_el.findall("activity"):
             node = self._compile_body(("activity", act.get("id")), act, (), 1)
+            total += self.size[id(node)]
+            if total > SCRIPT_MAX_NODES:  # spawning compiles all activities into one template
+                raise self.fail(ScriptValueError, f"With this activity the script's activities expand to {total} "
+                                                  f"anim-tree nodes, more than the limit of {SCRIPT_MAX_NODES} "
+                                                  f"(loci_ecs.limits.SCRIPT_MAX_NODES).", act)
             activities[act.get("id")] = Tree(root=node, params=dict(trees_params))
             fades[act.get("id")] = self._number(act, "fade", default_fade, lo=0.0, hi=MAX_FADE_MS, unit=" ms")
         for key, (kind, el) in self.bodies.items():  # unused defines are still checked
