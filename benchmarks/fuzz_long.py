@@ -28,7 +28,7 @@ defines, long sequences, deep nesting, numbers at and beyond every bound.
 
 ``--scaling`` instead prints load / FK times of BVH chains (1k to 10k deep, the MAX_DEPTH limit)
 and Hierarchy build times of 100k / 300k chains (medians of 3), to show they grow linearly;
-``--script-scaling`` prints script parse times of sequences of 1k stages x 1..64 activities (up to
+``--script-scaling`` prints script parse times of sequences of 1k stages x 1..9 activities (up to
 the element limit) and of a long sequence past the children limit (refused).
 
 Inputs are generated from (seed, index), so any listed input is reproduced by ``--only INDEX``;
@@ -490,7 +490,7 @@ def script_scaling() -> None:
     loader = _ScriptLoader()
     k = 1000
     seq = "<sequence>" + '<stage overlap="10"><clip name="procedural:walk"/></stage>' * k + "</sequence>"
-    for groups in (1, 4, 16, 49):
+    for groups in (1, 2, 4, 9):
         text = "<actor><activities>" + "".join(f'<activity id="a{j}">{seq}</activity>' for j in range(groups))
         text += "</activities></actor>"
         t = []
