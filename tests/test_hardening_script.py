@@ -250,6 +250,13 @@ def test_blend_weight_parameter_defaults_must_be_a_weight_vector():
     raises_at(text, *_pos(text, "<blend"), ScriptValueError, "weight")
 
 
+@pytest.mark.parametrize("name", ["", "   "])
+def test_an_empty_event_name_is_a_located_script_error(name):
+    # before: a bare LociValueError from Marker, without file or line (found by the structural fuzz)
+    text = BODY.replace('<clip name="c"/>', f'<clip name="c"><event name="{name}" time="0.5"/></clip>')
+    raises_at(text, *_pos(text, 'name="' + name + '" time'), ScriptValueError, "event name")
+
+
 # --- size limits ----------------------------------------------------------------------------------
 
 def _stages(n: int) -> str:

@@ -575,7 +575,10 @@ class _Compiler:
             clip = self.loaded[clip_name].clip
             t = self._number(ev, "time", None, lo=0.0, hi=clip.duration, unit=" s")
             bone = self._bone(ev, "bone") if ev.get("bone") is not None else None
-            marker = Marker(name=ev.get("name"), time=t, bone=bone, payload=ev.get("payload"))
+            name = ev.get("name")
+            if not name.strip():  # the schema takes any text here; a marker needs a name to be dispatched by
+                raise self.fail(ScriptValueError, "Expected a non-empty event name on <event>.", ev, "name")
+            marker = Marker(name=name, time=t, bone=bone, payload=ev.get("payload"))
             if (clip_name, marker) in seen:
                 continue  # the same clip element reached twice (e.g. a define used twice) declares it once
             seen.add((clip_name, marker))
