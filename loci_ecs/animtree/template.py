@@ -61,6 +61,8 @@ class Template:
     leaf_names : labels of the leaves ; param_names ; param_defaults (n_param_values,) float32 ;
     n_sync : number of sync groups ; leaf_sync (n_leaves,) int32 group of each leaf (-1: own clock) ;
     sync_leaves : per group, its member leaves (see ``spec.SYNC_DOC``).
+    param_roles : dict name -> frozenset of roles ("blend_weights", "blend_x", "speed", "start", "scale",
+    "weight"; empty when no node reads it).
     """
 
     def __init__(self, tree: Tree, library: Any):
@@ -74,6 +76,8 @@ class Template:
         self._param_cols = dict(c.param_cols)
         self.param_names = tuple(c.param_cols)
         self.param_defaults = c.defaults
+        # what each parameter feeds (see compiler.ROLE_BLEND_WEIGHTS); writers validate by role
+        self.param_roles = {name: frozenset(c.param_roles.get(name, ())) for name in c.param_cols}
         self.n_param_values = int(c.defaults.shape[0])
         nodes = c.nodes
         i32 = np.int32

@@ -87,9 +87,14 @@ def remove_root_heading(root_rotations: np.ndarray) -> np.ndarray:
 
 
 def _size(skeleton: Skeleton) -> float:
+    """The skeleton's size for relative tolerances; 1 file unit for a skeleton with no extent
+    (one bone, or all joints at one point)."""
     from loci_ecs.contacts import skeleton_size
 
-    return max(float(skeleton_size(skeleton)), 1e-12)
+    try:
+        return max(float(skeleton_size(skeleton)), 1e-12)
+    except LociValueError:
+        return 1.0
 
 
 def _local_translations(skeleton: Skeleton, clip: SampledClip) -> np.ndarray:
