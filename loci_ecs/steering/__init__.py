@@ -39,6 +39,7 @@ from loci_ecs.steering.orca import (RVO_EPSILON, Agents, Obstacles, OrcaScratch,
                                     new_scratch, no_obstacles, orca_velocities, orca_velocities_parallel)
 from loci_ecs.steering.scenarios import (Scenario, SimulationResult, bottleneck, circle, crossing, simulate,
                                          wander)
+from loci_ecs.steering.terrain import slope_obstacles, steep_cells
 
 __all__ = [
     "Agents", "CrowdSteering", "FlowField", "Goals", "GridBuffers", "LocomotionTable", "Neighbours", "Obstacles",
@@ -47,5 +48,5 @@ __all__ = [
     "bottleneck", "brute_force_neighbours", "build_grid", "build_obstacles", "circle", "compute_velocities",
     "crossing", "find_neighbours", "flow_towards", "new_grid", "new_neighbours", "new_scratch", "no_flow",
     "no_obstacles", "orca_velocities", "orca_velocities_parallel", "preferred_velocity", "query_neighbours",
-    "query_neighbours_parallel", "sample_flow", "simulate", "wander",
+    "query_neighbours_parallel", "sample_flow", "simulate", "slope_obstacles", "steep_cells", "wander",
 ]
