@@ -75,11 +75,12 @@ def test_prototype_keyboard_drives_the_character_in_a_real_window(xvfb):
             anim = proto.sim.anim(proto.actor)
             tr = proto.sim.transform(proto.actor)
             trace.append((proto.speed, tr.heading, float(anim.playheads[-1])))
-        rc = run_scene(proto.sim, step=step, frames=int(9.0 * 30), dt=1 / 30, headless=False, title="loci-proto-test",
+        # the window runs faster than real time; the test ends it with Esc (the frame bound is a safety net)
+        rc = run_scene(proto.sim, step=step, frames=int(600 * 30), dt=1 / 30, headless=False, title="loci-proto-test",
                        setup=prototype._install_keys(proto), follow=0, controls="W walk, Space jump")
         sp = np.array(trace)
-        print("RESULT", rc, f"{sp[:, 0].max():.3f}", f"{abs(sp[-1, 1] - sp[0, 1]):.3f}",
-              int(np.any(sp[:, 2] < sp[0, 2] - 1e-6)), len(sp))
+        jumped = any(line.split()[1] == "jump" for line in proto.log)  # the jump clip's own marker fired
+        print("RESULT", rc, f"{sp[:, 0].max():.3f}", f"{abs(sp[-1, 1] - sp[0, 1]):.3f}", int(jumped), len(sp))
     """)
     env = dict(os.environ, DISPLAY=xvfb)
     env.pop("WAYLAND_DISPLAY", None)
@@ -105,8 +106,9 @@ def test_prototype_keyboard_drives_the_character_in_a_real_window(xvfb):
         time.sleep(1.5)
         keys("keyup", "a")
         keys("key", "space")
-        time.sleep(0.5)
+        time.sleep(1.0)
         keys("keyup", "shift+w")
+        keys("key", "Escape")                    # Esc closes the viewer
         out, err = child.communicate(timeout=180)
     finally:
         if child.poll() is None:
