@@ -22,14 +22,17 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before numba's OpenMP lay
 
 import numba  # noqa: E402
 
-__all__ = ["PARALLEL_MIN_ROWS", "parallel_rows", "set_threads"]
+__all__ = ["PARALLEL_MIN_ROWS", "LIGHT_PARALLEL_MIN_ROWS", "parallel_rows", "set_threads"]
 
-PARALLEL_MIN_ROWS = 512
+PARALLEL_MIN_ROWS = 512         # heavy per-row kernels (blend, local-to-model) pay from here
+LIGHT_PARALLEL_MIN_ROWS = 8192  # light ones (playheads, weights, root motion) only from here:
+                                # at 1,000 actors x 2 threads they measured 3x slower than serial
 
 
-def parallel_rows(n: int) -> bool:
-    """True when a batch of ``n`` rows should use the parallel kernel variants."""
-    return n >= PARALLEL_MIN_ROWS and numba.get_num_threads() > 1
+def parallel_rows(n: int, min_rows: int = PARALLEL_MIN_ROWS) -> bool:
+    """True when a batch of ``n`` rows should use the parallel kernel variants (``min_rows``:
+    :data:`PARALLEL_MIN_ROWS` for heavy kernels, :data:`LIGHT_PARALLEL_MIN_ROWS` for light ones)."""
+    return n >= min_rows and numba.get_num_threads() > 1
 
 
 def set_threads(k: int) -> int:

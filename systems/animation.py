@@ -17,7 +17,7 @@ from loci_ecs.kernels import (
 )
 from loci_ecs.rootmotion import integrate_root_motion, root_deltas, root_deltas_parallel
 from loci_ecs.systems.base import BankSystem
-from loci_ecs.threads import parallel_rows
+from loci_ecs.threads import LIGHT_PARALLEL_MIN_ROWS, parallel_rows
 
 __all__ = ["PlayheadSystem", "BlendSystem", "RootMotionSystem", "WorldPoseSystem"]
 
@@ -48,7 +48,7 @@ class RootMotionSystem(BankSystem):
         tr = bank.root_tracks
         t = bank.template
         s = bank.state
-        kernel = root_deltas_parallel if parallel_rows(bank.n) else root_deltas
+        kernel = root_deltas_parallel if parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS) else root_deltas
         kernel(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
                t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
         integrate_root_motion(bank.root_delta, float(dt), bank.n, bank.position, bank.heading,

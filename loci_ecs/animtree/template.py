@@ -48,7 +48,7 @@ from loci_ecs.kernels.blending import (
 from loci_ecs.kernels.tables import (
     ClipTables, GroupTerms, LeafTables, ProgramTables, RestPose, SequenceTables, WeightScratch,
 )
-from loci_ecs.threads import parallel_rows
+from loci_ecs.threads import LIGHT_PARALLEL_MIN_ROWS, parallel_rows
 
 __all__ = ["TreeError", "Template", "AnimState", "compile_tree", "evaluate"]
 
@@ -242,12 +242,12 @@ class Template:
         return n
 
     def _advance_rows(self, state: "AnimState", rows: np.ndarray, m: int, dt: float) -> None:
-        kernel = advance_rows_parallel if parallel_rows(m) else advance_rows
+        kernel = advance_rows_parallel if parallel_rows(m, LIGHT_PARALLEL_MIN_ROWS) else advance_rows
         kernel(rows, m, float(dt), state.plain_tables, self._plain["program"], self._plain["sequences"],
                self._plain["scratch"])
 
     def _weights_rows(self, state: "AnimState", rows: np.ndarray, m: int) -> None:
-        kernel = weights_rows_parallel if parallel_rows(m) else weights_rows
+        kernel = weights_rows_parallel if parallel_rows(m, LIGHT_PARALLEL_MIN_ROWS) else weights_rows
         kernel(rows, m, state.plain_tables, self._plain["program"], self._plain["sequences"], self._plain["scratch"])
 
     def advance(self, state: "AnimState", n: int, dt: float) -> None:
