@@ -37,6 +37,7 @@ size the default thresholds by, simply gets no markers from :func:`detect_foot_c
 
 from __future__ import annotations
 
+from loci_ecs.extent import _bind_positions, detect_motion_root, has_extent, skeleton_size  # noqa: F401 (skeleton_size: re-exported)
 from loci_ecs.errors import LociValueError
 import re
 from dataclasses import dataclass
@@ -45,7 +46,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.ndimage import minimum_filter1d
 
-from loci_ecs.fk import forward_kinematics, local_to_model
+from loci_ecs.fk import forward_kinematics
 from loci_ecs.motion.markers import Marker
 from loci_ecs.skeleton import Skeleton
 
@@ -81,34 +82,6 @@ def _side(name: str) -> str:
         if pattern.search(name):
             return side
     return ""
-
-
-def _bind_positions(skeleton: Skeleton) -> np.ndarray:
-    _, pos = local_to_model(skeleton, skeleton.bind_rotations, None, np.zeros(3))
-    return pos
-
-
-def skeleton_size(skeleton: Skeleton, motion_root: int = 0) -> float:
-    """The largest extent of the bind pose's joints, in the skeleton's units (about its height).
-
-    motion_root : only the joints from this bone down count (a static top joint such as Bandai's
-    ``joint_Root``, far from the body, must not inflate the figure's size)."""
-    pos = _bind_positions(skeleton)
-    if motion_root:
-        below = np.zeros(skeleton.n_bones, dtype=bool)
-        below[int(motion_root)] = True
-        for b in range(int(motion_root) + 1, skeleton.n_bones):  # parents come first (depth-first order)
-            below[b] = below[int(skeleton.parents[b])]
-        pos = pos[below]
-    size = float(np.max(pos.max(axis=0) - pos.min(axis=0)))
-    if not size > 0.0:
-        raise LociValueError("Expected a skeleton with some extent; all its joints coincide in the bind pose.")
-    return size
-
-
-def _has_extent(skeleton: Skeleton) -> bool:
-    pos = _bind_positions(skeleton)
-    return bool(np.max(pos.max(axis=0) - pos.min(axis=0)) > 0.0)
 
 
 def find_feet(skeleton: Skeleton) -> list[Foot]:
@@ -200,8 +173,6 @@ def foot_contacts(
     found = _resolve_feet(skeleton, feet)
     if not found:
         raise LociValueError("No feet: pass `feet` (bone names) for a skeleton without foot/ankle/toe joints.")
-    from loci_ecs.motion.library import detect_motion_root
-
     size = skeleton_size(skeleton, detect_motion_root(skeleton, clip))  # the moving figure, not a static top joint
     h_thr = 0.025 * size if height_threshold is None else float(height_threshold)
     v_thr = 0.3 * size if speed_threshold is None else float(speed_threshold)
@@ -254,7 +225,7 @@ def detect_foot_contacts(
     if feet is None:
         if not find_feet(skeleton):
             return []
-        if (height_threshold is None or speed_threshold is None) and not _has_extent(skeleton):
+        if (height_threshold is None or speed_threshold is None) and not has_extent(skeleton):
             return []  # the default thresholds scale with a size of zero: nothing can be judged
     found, contact = foot_contacts(skeleton, clip, feet, height_threshold, speed_threshold, min_duration,
                                    floor_window)

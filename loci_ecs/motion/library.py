@@ -38,6 +38,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from loci_ecs.extent import MOTION_ROOT_TOL, detect_motion_root, local_translations, size_or_unit
 from loci_ecs.math import heading_angle, quat_conjugate, quat_multiply, quat_normalize, quat_rotate, swing_twist
 from loci_ecs.motion.interpolate import make_continuous
 from loci_ecs.motion.markers import Marker
@@ -51,7 +52,6 @@ __all__ = ["ClipLibrary", "resample_motion", "root_track", "remove_root_heading"
 
 TRANSLATION_TOL = 1e-5  # x skeleton size: a translation closer than this to the rest offset is the offset
 # (text rounding: the swat and elephant files repeat their OFFSETs in the channels to ~1e-6 x size)
-MOTION_ROOT_TOL = 1e-3  # x skeleton size: a joint "moves" when its translation spans more than this
 
 
 def resample_motion(motion: Motion, n_bones: int, rate: float) -> SampledClip:
@@ -84,45 +84,6 @@ def remove_root_heading(root_rotations: np.ndarray) -> np.ndarray:
     q = np.asarray(root_rotations, dtype=np.float64)
     _, twist = swing_twist(q)
     return quat_normalize(quat_multiply(quat_conjugate(twist), q))
-
-
-def _size(skeleton: Skeleton) -> float:
-    """The skeleton's size for relative tolerances; 1 file unit for a skeleton with no extent
-    (one bone, or all joints at one point)."""
-    from loci_ecs.contacts import skeleton_size
-
-    try:
-        return max(float(skeleton_size(skeleton)), 1e-12)
-    except LociValueError:
-        return 1.0
-
-
-def _local_translations(skeleton: Skeleton, clip: SampledClip) -> np.ndarray:
-    """(F, B, 3) local translations of every bone (row 0 = root_positions)."""
-    if clip.translations is None:
-        t = np.repeat(np.asarray(skeleton.rest_offsets)[None], clip.n_frames, axis=0)
-    else:
-        t = np.array(clip.translations, dtype=np.float64)
-    t[:, 0] = clip.root_positions
-    return t
-
-
-def detect_motion_root(skeleton: Skeleton, clips: Any) -> int:
-    """The first bone (in index order, i.e. down the hierarchy) whose local translation moves.
-
-    clips : a SampledClip or an iterable of them. A translation "moves" when its range over the
-    frames of some clip exceeds ``MOTION_ROOT_TOL`` x the skeleton's size. Returns 0 when nothing
-    moves (or only the root does).
-    """
-    items = [clips] if isinstance(clips, SampledClip) else [c for c in clips if isinstance(c, SampledClip)]
-    tol = MOTION_ROOT_TOL * _size(skeleton)
-    best = None
-    for c in items:
-        t = _local_translations(skeleton, c)
-        moving = np.nonzero(np.ptp(t, axis=0).max(axis=1) > tol)[0]
-        if moving.size and (best is None or int(moving[0]) < best):
-            best = int(moving[0])
-    return 0 if best is None else best
 
 
 def _chain_above(skeleton: Skeleton, m: int, rot: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,7 +199,7 @@ class ClipLibrary:
         for k, s in enumerate(sampled):
             sl = slice(int(self.offset[k]), int(self.offset[k] + self.n_frames[k]))
             q = quat_normalize(s.rotations)
-            t = _local_translations(skeleton, s)
+            t = local_translations(skeleton, s)
             if m == 0:
                 mq, mp = q[:, 0], t[:, 0]
             else:  # the motion root's model transform: parent chain (static by detection) x local
@@ -286,7 +247,7 @@ class ClipLibrary:
         """``translated_bones``: non-root bones whose translation leaves the rest offset in some clip."""
         sk = self.skeleton
         rest = np.asarray(sk.rest_offsets, dtype=np.float64)
-        tol = TRANSLATION_TOL * _size(sk)
+        tol = TRANSLATION_TOL * size_or_unit(sk)
         moved = np.zeros(sk.n_bones, dtype=bool)
         for s in sampled:
             if s.translations is not None:
