@@ -6,26 +6,35 @@ the character. Space jumps: a procedural jump clip layered as an ADDITIVE on top
 legs are doing (``sim.seek`` restarts it). Foot and jump events print (and beep when audio is
 available). Headless, a scripted key sequence drives it and the last frame is saved.
 
+``--terrain hills|slope|stairs|flat`` puts the character on that ground with the IK stage
+(systems/ik.py, through demos/ik.py): the base follows the surface, the feet plant on it and the
+head looks at the camera (its eye, fed to the IK stage every frame). ``--ik off`` keeps the ground
+following but skips the solve. Without ``--terrain`` there is no IK and the floor is flat.
+
     python -m demos.prototype             # window if there is a display
     python -m demos.prototype --headless --seconds 6
+    python -m demos.prototype --terrain hills
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 import numpy as np
 
+from loci_ecs.demos.ik import add_ik_arguments, attach_demo_ik
 from loci_ecs.demos.options import add_render_options, size_of
 from loci_ecs.demos.sound import beeper
 
-__all__ = ["Prototype", "jump_clip", "add_arguments", "run", "main"]
+__all__ = ["Prototype", "jump_clip", "add_arguments", "attach_terrain", "run", "main"]
 
 JUMP_SECONDS = 0.9
 # headless script: (start s, end s, keys held)
 SCRIPT = ((0.0, 1.0, ""), (1.0, 2.5, "w"), (2.5, 3.5, "wa"), (3.5, 4.5, "W"), (4.5, 5.5, "Wd"), (5.5, 99.0, "w"))
 JUMPS_AT = (2.0, 4.0)
+TERRAIN_RADIUS = 12.0  # metres of terrain around the start (the scripted run stays within about 10 m)
 
 
 def jump_clip(skeleton, frame_rate: float = 30.0):
@@ -162,6 +171,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_render_options(p, "prototype")
     p.add_argument("--sound", action="store_true", help="beep on events when audio is available")
     p.add_argument("--quiet", action="store_true", help="do not print events")
+    add_ik_arguments(p)
+
+
+def attach_terrain(proto: Prototype, args: argparse.Namespace, step) -> Any:
+    """``--terrain`` / ``--ik`` on ``proto``: the demo IK object (``.ik`` the IK stage, ``.step``
+    feeding the renderer's camera eye to it before ``step``, ``.setup`` drawing the terrain), or
+    None without ``--terrain``. With no renderer (``--no-render``) the camera point stays where
+    the caller puts it (``.ik.camera``)."""
+    return attach_demo_ik(proto.sim, args, step, TERRAIN_RADIUS)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -169,18 +187,29 @@ def run(args: argparse.Namespace) -> int:
     dt = 1.0 / args.fps
     frames = max(1, int(round((6.0 if args.seconds is None else args.seconds) * args.fps)))
     if args.no_render:
+        demo_ik = attach_terrain(proto, args, proto.scripted_step)
+        step = demo_ik.step if demo_ik else proto.scripted_step
         for _ in range(frames):
-            proto.scripted_step(dt)
+            step(dt)
         return 0
     from loci_ecs.systems.render import display_available
     from loci_ecs.systems.render import run_scene
 
     window = args.window or (not args.headless and display_available())
     step = proto.step if window else proto.scripted_step
+    demo_ik = attach_terrain(proto, args, step)
+    keys = _install_keys(proto) if window else None
+
+    def setup(renderer) -> None:
+        if demo_ik is not None:
+            demo_ik.setup(renderer)  # draws the terrain; its step reads renderer.camera.eye from now on
+        if keys is not None:
+            keys(renderer)
+
     if window and args.seconds is None:
         frames = 0  # until the window is closed
-    return run_scene(proto.sim, step=step, frames=frames, dt=dt, headless=not window, out_dir=args.out,
-                     every=args.every, title="prototype", follow=0, setup=_install_keys(proto) if window else None,
+    return run_scene(proto.sim, step=demo_ik.step if demo_ik else step, frames=frames, dt=dt, headless=not window,
+                     out_dir=args.out, every=args.every, title="prototype", follow=0, setup=setup,
                      controls="W walk, Shift+W run, A/D turn, S stop, Space jump", size=size_of(args))
 
 
