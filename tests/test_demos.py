@@ -55,6 +55,7 @@ def _last_png(folder: Path) -> Path:
 @pytest.mark.parametrize("name,argv", [
     ("crowd", ["--actors", "30", "--seconds", "1.5", "--headless"]),
     ("prototype", ["--seconds", "2.5", "--fps", "20", "--headless", "--quiet"]),
+    ("prototype", ["--terrain", "hills", "--seconds", "2", "--headless", "--quiet"]),
     ("montage", ["--seconds", "2", "--fps", "20", "--headless"]),
     ("events", ["--seconds", "1.5", "--fps", "20", "--headless"]),
     ("script", [str(Path(__file__).resolve().parent.parent / "demos" / "scripts" / "locomotion.xml"),
