@@ -11,6 +11,9 @@ plain numpy/scipy reference (the references live in the tests only).
 * :mod:`~loci_ecs.kernels.animtree` — playhead advance and weight propagation of a compiled
   anim-tree program, batched over actors.
 * :mod:`~loci_ecs.kernels.fk` — batched local-to-model with the actor's world transform.
+* :mod:`~loci_ecs.kernels.spring` — the critically damped spring offsets every inertializer shares
+  (decay by half-life, rotation offset from source to destination pose, applying it).
+* :mod:`~loci_ecs.kernels.inertial` — inertialized activity switches of the blended pose.
 """
 
 from __future__ import annotations

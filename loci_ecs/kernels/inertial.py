@@ -5,9 +5,11 @@ at the switch, each bone stores the rotation offset from the new pose to the pos
 showing, ``off = log(shown_prev * conj(new))`` (a rotation vector), with the shown pose's own
 angular velocity as the offset's rate (the new animation's velocity is taken as 0 at that
 instant, as Bollo does), and the root height likewise. Every frame the offsets decay as a
-critically damped spring (half-life ``h`` s, :func:`loci_ecs.matching.inertialize.decay_spring`)
+critically damped spring (half-life ``h`` s, :func:`loci_ecs.kernels.spring.decay_spring`)
 and are applied on top of the pose the blend made: ``shown = exp(off) * blended``. Nothing
-allocates; rows without a pending switch only decay and apply their (soon zero) offsets.
+allocates; rows without a pending switch only decay and apply their (soon zero) offsets. The
+spring and offset maths is :mod:`loci_ecs.kernels.spring`'s, shared with motion matching's
+:mod:`loci_ecs.matching.inertialize`.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from loci_ecs.matching.inertialize import _qmul, decay_spring, quat_exp_vec, quat_log_vec
+from loci_ecs.kernels.spring import (apply_rotation_offset, decay_rotation_offset, decay_spring, qmul, quat_log_vec,
+                                     store_rotation_offset)
 
 __all__ = ["SwitchState", "inertialize_blended"]
 
@@ -70,26 +73,15 @@ def inertialize_blended(state, local_rotations, root_positions, n, dt):
             continue
         if state.pending[a]:
             for b in range(nb):
-                q = local_rotations[a, b]
-                s = state.shown[a, b]
-                x, y, z, w = _qmul(s[0], s[1], s[2], s[3], -q[0], -q[1], -q[2], q[3])
-                ox, oy, oz = quat_log_vec(x, y, z, w)
-                state.offset[a, b, 0] = ox
-                state.offset[a, b, 1] = oy
-                state.offset[a, b, 2] = oz
+                store_rotation_offset(state.shown[a, b], local_rotations[a, b], state.offset[a, b])
                 for k in range(3):
                     state.offset_v[a, b, k] = state.shown_w[a, b, k]
             state.height[a, 2] = state.height[a, 0] - root_positions[a, 1]
             state.height[a, 3] = state.height[a, 1]
             state.pending[a] = False
         for b in range(nb):
-            for k in range(3):
-                x_, v_ = decay_spring(state.offset[a, b, k], state.offset_v[a, b, k], h, dt)
-                state.offset[a, b, k] = x_
-                state.offset_v[a, b, k] = v_
-            ex, ey, ez, ew = quat_exp_vec(state.offset[a, b, 0], state.offset[a, b, 1], state.offset[a, b, 2])
-            q = local_rotations[a, b]
-            x, y, z, w = _qmul(ex, ey, ez, ew, q[0], q[1], q[2], q[3])
+            decay_rotation_offset(state.offset[a, b], state.offset_v[a, b], h, dt)
+            x, y, z, w = apply_rotation_offset(state.offset[a, b], local_rotations[a, b])
             inv = 1.0 / np.sqrt(x * x + y * y + z * z + w * w)
             x *= inv
             y *= inv
@@ -97,7 +89,7 @@ def inertialize_blended(state, local_rotations, root_positions, n, dt):
             w *= inv
             s = state.shown[a, b]
             if dt > 0.0:  # the shown pose's angular velocity, for a later switch
-                dx, dy, dz, dw = _qmul(x, y, z, w, -s[0], -s[1], -s[2], s[3])
+                dx, dy, dz, dw = qmul(x, y, z, w, -s[0], -s[1], -s[2], s[3])
                 wx, wy, wz = quat_log_vec(dx, dy, dz, dw)
                 state.shown_w[a, b, 0] = wx / dt
                 state.shown_w[a, b, 1] = wy / dt

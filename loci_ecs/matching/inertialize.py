@@ -9,8 +9,9 @@ half-life (Holden's ``decay_spring_damper_exact``) and are applied to the playin
 ``out = exp(off) * dst``, ``out_w = dst_w + off_w``. The shown pose therefore keeps its position
 and velocity across the switch and then converges to the destination animation.
 
-Half-life ``h`` (s): damping ``y = 2 ln 2 / h``; with ``j = v + y x`` an offset decays as
-``x(t) = e^(-y t) (x + j t)``, ``v(t) = e^(-y t) (v - y j t)``.
+The spring and quaternion-offset maths is owned by :mod:`loci_ecs.kernels.spring` (shared with the
+activity-switch inertializer, :mod:`loci_ecs.kernels.inertial`); ``decay_spring``, ``quat_exp_vec``
+and ``quat_log_vec`` are re-exported here for existing callers.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from loci_ecs.kernels.spring import (apply_rotation_offset, decay_rotation_offset, decay_spring, quat_exp_vec,
+                                     quat_log_vec, store_rotation_offset)
+
 __all__ = [
     "DEFAULT_HALFLIFE", "N_ROOT_CHANNELS", "PoseBuffers", "InertialState", "pose_buffers", "inertial_state",
     "inertialize_transition", "inertialize_update", "decay_spring", "quat_exp_vec", "quat_log_vec",
@@ -27,7 +31,6 @@ __all__ = [
 
 DEFAULT_HALFLIFE = 0.1
 N_ROOT_CHANNELS = 4  # root height, root vx, root vz (heading frame), yaw rate
-_LN2 = 0.69314718056
 
 
 class PoseBuffers(NamedTuple):
@@ -74,46 +77,6 @@ def inertial_state(n_actors: int, n_bones: int) -> InertialState:
                          np.zeros((n_actors, N_ROOT_CHANNELS), np.float32))
 
 
-@njit(cache=True, inline="always")
-def quat_log_vec(x, y, z, w):
-    """Rotation vector (axis * angle) of a unit quaternion, shortest arc."""
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    s = np.sqrt(x * x + y * y + z * z)
-    if s < 1e-8:
-        return 2.0 * x, 2.0 * y, 2.0 * z
-    k = 2.0 * np.arctan2(s, w) / s
-    return k * x, k * y, k * z
-
-
-@njit(cache=True, inline="always")
-def quat_exp_vec(x, y, z):
-    """Unit quaternion of a rotation vector (axis * angle)."""
-    a = np.sqrt(x * x + y * y + z * z)
-    if a < 1e-8:
-        n = np.sqrt(1.0 + 0.25 * a * a)
-        return 0.5 * x / n, 0.5 * y / n, 0.5 * z / n, 1.0 / n
-    s = np.sin(0.5 * a) / a
-    return s * x, s * y, s * z, np.cos(0.5 * a)
-
-
-@njit(cache=True, inline="always")
-def _qmul(ax, ay, az, aw, bx, by, bz, bw):
-    return (aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz)
-
-
-@njit(cache=True, inline="always")
-def decay_spring(x, v, halflife, dt):
-    """Critically damped decay of offset ``x`` with rate ``v`` over ``dt``; returns (x, v)."""
-    y = 2.0 * _LN2 / max(halflife, 1e-5)
-    j = v + x * y
-    e = np.exp(-y * dt)
-    return e * (x + j * dt), e * (v - j * y * dt)
-
-
 @njit(cache=True)
 def inertialize_transition(state, src, dst, actors, n_actors, switch):
     """Store offsets from ``src`` to ``dst`` for ``actors[:n_actors]`` whose ``switch`` is True.
@@ -128,14 +91,7 @@ def inertialize_transition(state, src, dst, actors, n_actors, switch):
         if not switch[a]:
             continue
         for b in range(nb):
-            s = src.rotations[a, b]
-            d = dst.rotations[a, b]
-            # src * conj(dst)
-            ox, oy, oz, ow = _qmul(s[0], s[1], s[2], s[3], -d[0], -d[1], -d[2], d[3])
-            lx, ly, lz = quat_log_vec(ox, oy, oz, ow)
-            state.rot_offset[a, b, 0] = lx
-            state.rot_offset[a, b, 1] = ly
-            state.rot_offset[a, b, 2] = lz
+            store_rotation_offset(src.rotations[a, b], dst.rotations[a, b], state.rot_offset[a, b])
             for k in range(3):
                 state.rot_offset_vel[a, b, k] = src.angular_velocity[a, b, k] - dst.angular_velocity[a, b, k]
         for k in range(src.root.shape[1]):
@@ -156,21 +112,15 @@ def inertialize_update(state, halflife, dt, dst, out):
     for a in range(n):
         h = halflife[a]
         for b in range(nb):
-            for k in range(3):
-                x, v = decay_spring(state.rot_offset[a, b, k], state.rot_offset_vel[a, b, k], h, dt)
-                state.rot_offset[a, b, k] = x
-                state.rot_offset_vel[a, b, k] = v
-            ox, oy, oz, ow = quat_exp_vec(state.rot_offset[a, b, 0], state.rot_offset[a, b, 1],
-                                          state.rot_offset[a, b, 2])
-            d = dst.rotations[a, b]
-            rx, ry, rz, rw = _qmul(ox, oy, oz, ow, d[0], d[1], d[2], d[3])
+            decay_rotation_offset(state.rot_offset[a, b], state.rot_offset_vel[a, b], h, dt)
+            rx, ry, rz, rw = apply_rotation_offset(state.rot_offset[a, b], dst.rotations[a, b])
             out.rotations[a, b, 0] = rx
             out.rotations[a, b, 1] = ry
             out.rotations[a, b, 2] = rz
             out.rotations[a, b, 3] = rw
             for k in range(3):
                 out.angular_velocity[a, b, k] = dst.angular_velocity[a, b, k] + state.rot_offset_vel[a, b, k]
-        for k in range(dst.root.shape[1]):
+        for k in range(dst.root.shape[1]):  # fused decay-and-apply: the unrounded offset is added
             x, v = decay_spring(state.root_offset[a, k], state.root_offset_vel[a, k], h, dt)
             state.root_offset[a, k] = x
             state.root_offset_vel[a, k] = v
