@@ -99,31 +99,6 @@ def build_b1(n_actors: int, seed: int = 0, six_channel: bool = False, sync: bool
     return sim, skel, steps
 
 
-def _time_stages(sim, frames: int) -> dict[str, np.ndarray]:
-    """Wrap each pipeline stage's ``process`` with a timer; returns slot -> (frames,) seconds,
-    filled as the simulation steps (index advanced by the last stage)."""
-    from loci_ecs.systems.pipeline import STAGES
-
-    out = {slot: np.zeros(frames) for slot, _ in STAGES}
-    counter = {"k": 0}
-    for slot, kind in STAGES:
-        system = sim.get_system(kind)
-        inner = system.process
-        last = slot == STAGES[-1][0]
-
-        def timed(dt, _inner=inner, _row=out[slot], _last=last):
-            t0 = time.perf_counter()
-            _inner(dt)
-            k = counter["k"]
-            if k < _row.shape[0]:
-                _row[k] = time.perf_counter() - t0
-            if _last:
-                counter["k"] = k + 1
-
-        system.process = timed
-    return out
-
-
 def _attach_b5_ik(sim, terrain_name: str):
     """B5 IK on the B1 crowd: two-leg planting on ``terrain_name`` plus look-at for every actor."""
     from loci_ecs.systems.ik import attach_ik
@@ -140,6 +115,8 @@ def _attach_b5_ik(sim, terrain_name: str):
 
 
 def _time_system(system, frames: int) -> np.ndarray:
+    """Wrap ``system.process`` with a timer; returns (frames,) seconds, filled as the simulation
+    steps (the first ``frames`` calls)."""
     row = np.zeros(frames)
     counter = {"k": 0}
     inner = system.process
@@ -154,6 +131,13 @@ def _time_system(system, frames: int) -> np.ndarray:
 
     system.process = timed
     return row
+
+
+def _time_stages(sim, frames: int) -> dict[str, np.ndarray]:
+    """Every pipeline stage timed by :func:`_time_system`: slot -> (frames,) seconds."""
+    from loci_ecs.systems.pipeline import STAGES
+
+    return {slot: _time_system(sim.get_system(kind), frames) for slot, kind in STAGES}
 
 
 def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, ik: str | None = None,
@@ -231,15 +215,11 @@ def measure_steering(n_actors: int, frames: int, threads: int, warmup: int = 30)
     for _ in range(warmup):
         sim.step(dt)
     frame = np.empty(frames)
-    system = np.empty(frames)
+    system = _time_system(steering.steering, frames)  # the solve inside each step, timed on its own
     for k in range(frames):
         t0 = time.perf_counter()
         sim.step(dt)
-        t1 = time.perf_counter()
-        steering.steering.process(dt)  # the same solve again, timed on its own
-        t2 = time.perf_counter()
-        frame[k] = t1 - t0
-        system[k] = t2 - t1
+        frame[k] = time.perf_counter() - t0
     result = {
         "actors": n_actors,
         "threads": set_threads(threads),
