@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from loci_ecs.kernels.blending import WEIGHT_EPS
+from loci_ecs.kernels.sampling import clamped_cell
 from loci_ecs.kernels.tables import ProgramTables, SequenceTables, StateTables, WeightScratch
 
 __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KIND_SEQ", "KIND_SCALE",
@@ -69,13 +70,7 @@ def synced_time(phase, knots, start, count):
     t0 = knots[start]
     d = knots[start + k] - t0
     cyc = np.floor(phase / k)
-    u = phase - cyc * k
-    i = int(np.floor(u))
-    if i > k - 1:
-        i = k - 1
-    if i < 0:
-        i = 0
-    f = u - i
+    i, f = clamped_cell(phase - cyc * k, k - 1)
     return cyc * d + knots[start + i] + f * (knots[start + i + 1] - knots[start + i])
 
 
@@ -383,19 +378,9 @@ def floor_lift_rows(n, weight, sync_phase, lift, out_root):
                 i = p
         u = weight[a, leaves[i + 1]] / best if best > 1e-12 else 0.0
         u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-        x = u * (nu - 1)
-        k = int(np.floor(x))
-        if k > nu - 2:
-            k = nu - 2
-        fu = x - k
+        k, fu = clamped_cell(u * (nu - 1), nu - 2)  # u in [0, 1]: the lower clamp never binds
         ph = sync_phase[a, g]
-        y = (ph - np.floor(ph / period) * period) / period * ns
-        s = int(np.floor(y))
-        if s > ns - 1:
-            s = ns - 1
-        if s < 0:
-            s = 0
-        fs = y - s
+        s, fs = clamped_cell((ph - np.floor(ph / period) * period) / period * ns, ns - 1)
         lo = table[i, k, s] + fs * (table[i, k, s + 1] - table[i, k, s])
         hi = table[i, k + 1, s] + fs * (table[i, k + 1, s + 1] - table[i, k + 1, s])
         out_root[a, 1] += lo + fu * (hi - lo)

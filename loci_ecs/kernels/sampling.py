@@ -14,7 +14,19 @@ from numba import njit
 # fast-math without nnan/ninf: the NaN/zero guards below must stay real
 _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}
 
-__all__ = ["wrap_time", "frame_pair"]
+__all__ = ["wrap_time", "frame_pair", "clamped_cell"]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def clamped_cell(x, last):
+    """(i, f): the cell ``i = floor(x)`` clamped to ``[0, last]`` and the fraction ``x - i`` within
+    it (outside the clamp the fraction runs past [0, 1), which callers of edge cells rely on)."""
+    i = int(np.floor(x))
+    if i > last:
+        i = last
+    if i < 0:
+        i = 0
+    return i, x - i
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -38,13 +50,7 @@ def wrap_time(t, duration, loop):
 def frame_pair(t, duration, loop, n_frames, frame_time):
     """(i0, i1, u): the two frames around playhead ``t`` and the lerp fraction, as in :func:`wrap_time`."""
     lt = wrap_time(t, duration, loop)
-    f = lt / frame_time
-    i0 = int(np.floor(f))
-    if i0 > n_frames - 1:
-        i0 = n_frames - 1
-    if i0 < 0:
-        i0 = 0
-    u = f - i0
+    i0, u = clamped_cell(lt / frame_time, n_frames - 1)
     i1 = i0 + 1
     if i1 > n_frames - 1:
         i1 = n_frames - 1
