@@ -43,7 +43,6 @@ def record(sim, entity, skeleton, seconds=10.0, dt=1.0 / 60.0, events=True) -> R
     pos = np.empty((n, skeleton.n_bones, 3))
     down = {f.bone: np.zeros(n, bool) for f in feet}
     state = {f.bone: False for f in feet}
-    frame = [0]
     name_of = {f.bone: f.bone for f in feet}
 
     def on(kind):

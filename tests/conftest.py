@@ -46,6 +46,43 @@ def bvh_dir(shared_data: Path) -> Path:
     return d
 
 
+@pytest.fixture(scope="session")
+def gltf_dir(shared_data: Path) -> Path:
+    """``../shared/data/gltf`` (Khronos sample models); skips the test when it is not there."""
+    d = shared_data / "gltf"
+    if not d.is_dir():
+        pytest.skip(f"{d} not found")
+    return d
+
+
+@pytest.fixture(scope="session")
+def egl():
+    """Skips the test when no headless OpenGL 3.3 context (EGL) can be made here."""
+    from loci_ecs.systems.render import RenderError, Renderer
+
+    try:
+        Renderer(64, 64, "headless").close()
+    except RenderError as err:
+        pytest.skip(f"no headless OpenGL 3.3 context (EGL): {err}")
+
+
+@pytest.fixture(scope="session")
+def xvfb():
+    """A virtual X display for real windows, as its DISPLAY name; skips without Xvfb."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb to test window mode)")
+    display = ":97"
+    proc = subprocess.Popen([exe, display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    yield display
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
 @pytest.fixture(autouse=True)
 def _reset_esper():
     """Each test starts and ends with an empty default esper world."""

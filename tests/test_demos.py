@@ -11,16 +11,6 @@ import pytest
 pytestmark = pytest.mark.gl
 
 
-@pytest.fixture(scope="module")
-def egl():
-    from loci_ecs.systems.render import RenderError, Renderer
-
-    try:
-        Renderer(64, 64, "headless").close()
-    except RenderError as err:
-        pytest.skip(f"no headless OpenGL 3.3 context (EGL): {err}")
-
-
 def _args(module, argv):
     p = argparse.ArgumentParser()
     module.add_arguments(p)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -22,16 +21,6 @@ def _args(argv):
     p = argparse.ArgumentParser()
     mm.add_arguments(p)
     return p.parse_args(argv)
-
-
-@pytest.fixture(scope="module")
-def egl():
-    from loci_ecs.systems.render import RenderError, Renderer
-
-    try:
-        Renderer(64, 64, "headless").close()
-    except RenderError as err:
-        pytest.skip(f"no headless OpenGL 3.3 context (EGL): {err}")
 
 
 @pytest.mark.gl
@@ -75,19 +64,6 @@ def test_bad_arguments_fail_cleanly(capsys):
     assert mm.run(_args(["prototype", "--seconds", "0", "--no-render"])) == 2
     assert mm.run(_args(["prototype", "--database", "/nonexistent/db.npz", "--no-render"])) == 1
     assert "mm" in capsys.readouterr().err
-
-
-@pytest.fixture(scope="module")
-def xvfb():
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        pytest.skip("Xvfb is not installed (apt-get install xvfb to test window mode)")
-    display = ":96"
-    proc = subprocess.Popen([exe, display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    yield display
-    proc.terminate()
-    proc.wait(timeout=10)
 
 
 @pytest.mark.gl

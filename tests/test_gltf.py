@@ -27,14 +27,6 @@ MODELS = ["CesiumMan/CesiumMan.glb", "RiggedFigure/RiggedFigure.glb", "RiggedSim
           "RecursiveSkeletons/RecursiveSkeletons.glb", "InterpolationTest/InterpolationTest.glb"]
 
 
-@pytest.fixture(scope="session")
-def gltf_dir(shared_data: Path) -> Path:
-    d = shared_data / "gltf"
-    if not d.is_dir():
-        pytest.skip(f"{d} not found")
-    return d
-
-
 _ASSETS: dict[str, object] = {}
 
 

@@ -142,7 +142,7 @@ def test_a_chain_one_deeper_is_a_located_error():
 
 def test_nesting_one_deeper_than_the_limit_is_refused_at_the_first_node_too_deep():
     n = limits.SCRIPT_MAX_DEPTH + 1
-    text = ('<actor><activities><activity id="a">\n' + "".join(f'<speed scale="1">\n' for _ in range(n)) +
+    text = ('<actor><activities><activity id="a">\n' + "".join('<speed scale="1">\n' for _ in range(n)) +
             '<clip name="c"/>' + "</speed>" * n + "</activity></activities></actor>")
     raises_at(text, *_pos(text, "<speed", n - 1), ScriptValueError, "deep")
     parse(text.replace('<speed scale="1">\n', "", 2).replace("</speed>", "", 2))  # at the limit: fine

@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from _ik_drive import Run, contact_windows, max_step, sole_gap, sole_world, support_drift
+from _ik_drive import Run, max_step, sole_gap, sole_world, support_drift
 from loci_ecs import BankSystem, Simulation
 from loci_ecs.animtree import Clip, Tree
 from loci_ecs.errors import LociValueError
@@ -233,8 +233,6 @@ def test_look_at_camera_and_from_an_event_handler():
 
 
 def test_reach_met_and_unreachable_is_straight():
-    from loci_ecs.fk import local_to_model
-
     hand = SKEL.index("LeftHand")
     captured = {}
 

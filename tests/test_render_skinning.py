@@ -31,14 +31,6 @@ SKINNED = ["CesiumMan/CesiumMan.glb", "RiggedFigure/RiggedFigure.glb", "RiggedSi
 
 
 @pytest.fixture(scope="module")
-def gltf_dir(shared_data: Path) -> Path:
-    d = shared_data / "gltf"
-    if not d.is_dir():
-        pytest.skip(f"{d} not found")
-    return d
-
-
-@pytest.fixture(scope="module")
 def renderer():
     from loci_ecs.render import RenderError
     from loci_ecs.render.renderer import Renderer

@@ -16,19 +16,6 @@ import pytest
 pytestmark = pytest.mark.gl
 
 
-@pytest.fixture(scope="module")
-def xvfb():
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        pytest.skip("Xvfb is not installed (apt-get install xvfb to test window mode)")
-    display = ":97"
-    proc = subprocess.Popen([exe, display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    yield display
-    proc.terminate()
-    proc.wait(timeout=10)
-
-
 def test_crowd_viewer_runs_in_a_window(xvfb):
     # a child process: pyglet chooses window vs headless once per process, at import
     code = textwrap.dedent("""
