@@ -23,7 +23,7 @@ The same lighting, mirror and clip plane as the impostors; parts without normals
 their triangles' own normals (screen-space derivatives).
 """
 
-__all__ = ["IMPOSTOR_VS", "IMPOSTOR_FS", "FLOOR_VS", "FLOOR_FS", "SKIN_VS", "SKIN_FS"]
+__all__ = ["IMPOSTOR_VS", "IMPOSTOR_FS", "FLOOR_VS", "FLOOR_FS", "CHECKER_GLSL", "SKIN_VS", "SKIN_FS"]
 
 IMPOSTOR_VS = """
 #version 330 core
@@ -132,6 +132,17 @@ void main() {
 }
 """
 
+# Box-filtered checker (analytic integral over the pixel footprint): crisp up close, a flat
+# average far away instead of moire. Shared by the floor and the terrain fragment shaders.
+CHECKER_GLSL = """
+float checker_parity(vec2 xz, float tile) {
+    vec2 p = xz / tile;
+    vec2 w = fwidth(p) + 1e-5;
+    vec2 i = 2.0 * (abs(fract((p - 0.5 * w) * 0.5) - 0.5) - abs(fract((p + 0.5 * w) * 0.5) - 0.5)) / w;
+    return 0.5 - 0.5 * i.x * i.y;
+}
+"""
+
 FLOOR_FS = """
 #version 330 core
 in vec3 v_world;
@@ -142,14 +153,9 @@ uniform vec3 u_color_a;
 uniform vec3 u_color_b;
 uniform float u_alpha;
 out vec4 frag_color;
+""" + CHECKER_GLSL + """
 void main() {
-    // Box-filtered checker (analytic integral over the pixel footprint): crisp up close, a flat
-    // average far away instead of moire.
-    vec2 p = v_world.xz / u_tile;
-    vec2 w = fwidth(p) + 1e-5;
-    vec2 i = 2.0 * (abs(fract((p - 0.5 * w) * 0.5) - 0.5) - abs(fract((p + 0.5 * w) * 0.5) - 0.5)) / w;
-    float parity = 0.5 - 0.5 * i.x * i.y;
-    vec3 rgb = mix(u_color_a, u_color_b, parity);
+    vec3 rgb = mix(u_color_a, u_color_b, checker_parity(v_world.xz, u_tile));
     float r = length(v_world.xz - u_center.xz) / u_half;
     float fade = 1.0 - smoothstep(0.6, 1.0, r);   // soft edge instead of a hard horizon
     frag_color = vec4(rgb, u_alpha * fade);

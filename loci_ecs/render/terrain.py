@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from loci_ecs.render.shaders import CHECKER_GLSL
+
 __all__ = ["terrain_mesh", "TerrainDrawer", "set_terrain", "TERRAIN_VS", "TERRAIN_FS"]
 
 TERRAIN_VS = """
@@ -45,12 +47,9 @@ uniform vec3 u_color_b;
 uniform vec3 u_light;      // world direction towards the light
 uniform vec3 u_background;
 out vec4 frag_color;
+""" + CHECKER_GLSL + """
 void main() {
-    vec2 p = v_world.xz / u_tile;
-    vec2 w = fwidth(p) + 1e-5;
-    vec2 i = 2.0 * (abs(fract((p - 0.5 * w) * 0.5) - 0.5) - abs(fract((p + 0.5 * w) * 0.5) - 0.5)) / w;
-    float parity = 0.5 - 0.5 * i.x * i.y;
-    vec3 rgb = mix(u_color_a, u_color_b, parity);
+    vec3 rgb = mix(u_color_a, u_color_b, checker_parity(v_world.xz, u_tile));
     float lit = 0.45 + 0.55 * max(dot(normalize(v_normal), normalize(u_light)), 0.0);
     float r = length(v_world.xz - u_center.xz) / u_half;
     float fade = 1.0 - smoothstep(0.7, 1.0, r);
