@@ -66,6 +66,14 @@ def _with_footsteps(skeleton: Skeleton, clip: Any) -> Any:
     return dataclasses.replace(clip, markers=markers) if markers else clip
 
 
+def _check_mappings(**arguments: Any) -> None:
+    """LociTypeError naming the first spawn argument that is given but is not a mapping."""
+    for arg, value in arguments.items():
+        if value is not None and not isinstance(value, Mapping):
+            raise LociTypeError(f"spawn: `{arg}` expects a mapping of name -> value(s), got "
+                                f"{type(value).__name__} {value!r:.60}.")
+
+
 class _Handler:
     """What ``sim.on_event`` hands esper: calls the user's handler (held strongly, or weakly with
     ``weak=True``) and records what it raises, so one failing handler cannot abort the step."""
@@ -358,10 +366,7 @@ class Simulation:
         tint : RGB in [0, 1] for the renderer (default: from a small palette).
         fields : user field values (see :meth:`add_field`); the others take their defaults.
         """
-        for arg, value in (("params", params), ("fields", fields)):
-            if value is not None and not isinstance(value, Mapping):
-                raise LociTypeError(f"spawn: `{arg}` expects a mapping of name -> value, got "
-                                    f"{type(value).__name__} {value!r:.60}.")
+        _check_mappings(params=params, fields=fields)
         pos = np.asarray(position, dtype=np.float64).reshape(1, -1)
         tints = None if tint is None else np.asarray(tint, dtype=np.float64).reshape(1, -1)
         ids = self.spawn_actors(skeleton, tree, 1, positions=pos, headings=[heading], tints=tints, clips=clips,
@@ -390,10 +395,7 @@ class Simulation:
         if not isinstance(tree, (Tree, Template)):
             raise LociTypeError(f"spawn: `tree` expects a loci_ecs.animtree.Tree (or a compiled Template), got "
                                 f"{type(tree).__name__}.")
-        for arg, value in (("params", params), ("clips", clips), ("fields", fields)):
-            if value is not None and not isinstance(value, Mapping):
-                raise LociTypeError(f"spawn: `{arg}` expects a mapping of name -> value(s), got "
-                                    f"{type(value).__name__} {value!r:.60}.")
+        _check_mappings(params=params, clips=clips, fields=fields)
         for name, value in (params or {}).items():
             try:
                 check_bounded(f"Parameter {name!r}", value, PARAM_LIMIT)
