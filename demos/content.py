@@ -81,7 +81,7 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
     topo = Counter((m.skeleton.names, tuple(m.skeleton.parents)) for _, _, m in loaded).most_common(1)[0][0]
     chosen = [(r, p, m) for r, p, m in loaded if (m.skeleton.names, tuple(m.skeleton.parents)) == topo]
     skeleton = chosen[0][2].skeleton
-    clips, sources = {}, {}
+    clips, sources, files = {}, {}, {}
     other_skeletons = len(loaded) - len(chosen)
     for role in ROLES:
         candidates = [(p, m) for r, p, m in chosen if r == role]
@@ -92,6 +92,7 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
         why = f"its name says {role.replace('_', ' ')}"
         if len(candidates) > 1:
             why += f"; first in name order of {len(candidates)} candidates"
+        files[role] = path.name
         sources[role] = f"{path.name} ({why})"
     missing = [r for r in ("idle", "walk") if r not in clips]
     if missing:
@@ -101,12 +102,10 @@ def locomotion(clips_dir: str | Path | None = None) -> Locomotion:
             f"{' / '.join(_PATTERNS[m].pattern for m in missing)}); found {found}"
             + (f"; {other_skeletons} file(s) of other skeletons ignored" if other_skeletons else "")
             + ". The crowd will not stand still with a walk or walk with an idle.")
-    fallback = {"run": ("walk",), "turn_left": ("walk",), "turn_right": ("walk",)}
-    for role in ROLES:
+    for role in ROLES:  # idle and walk are there: a missing run or turn is stood in for by the walk
         if role not in clips:
-            alt = fallback[role][0]
-            clips[role] = clips[alt]
-            sources[role] = f"{sources[alt].split(' (')[0]} (no {role.replace('_', ' ')} clip: the {alt} stands in)"
+            clips[role] = clips["walk"]
+            sources[role] = f"{files['walk']} (no {role.replace('_', ' ')} clip: the walk stands in)"
     if other_skeletons:
         print(f"clips: {other_skeletons} file(s) with another skeleton ignored (the most common skeleton is used)")
     return Locomotion(skeleton, clips, sources, skeleton_size(skeleton) / 1.75)
