@@ -204,7 +204,8 @@ def test_schema_ships_in_the_package_and_names_the_vocabulary():
     from importlib import resources
     assert resources.files("loci_ecs.script").joinpath(SCHEMA_FILE).is_file()
     assert allowed_children("actor") == ["activities", "define", "events", "ik", "params"]
-    assert allowed_attributes("actor", "activities", "activity", "sequence", "stage") == {"duration": False, "overlap": False}
+    assert allowed_attributes("actor", "activities", "activity", "sequence", "stage") == {
+        "duration": False, "halflife": False, "overlap": False, "transition": False}
     assert allowed_attributes("actor", "events", "event")["clip"] is True
     assert "clip" not in allowed_attributes("actor", "activities", "activity", "clip", "event")
 

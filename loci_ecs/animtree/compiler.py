@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from loci_ecs.animtree.spec import SYNC_MARKERS, Additive, Blend, BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree
+from loci_ecs.animtree.spec import (DEFAULT_STAGE_HALFLIFE_MS, MAX_STAGE_HALFLIFE_MS, STAGE_TRANSITIONS, SYNC_MARKERS, Additive, Blend,
+                                   BlendSpace1D, Clip, Mask, Sequence, Stage, TimeScale, Tree)
 from loci_ecs.errors import LociValueError
 from loci_ecs.limits import PARAM_LIMIT, check_blend_weights
 from loci_ecs.kernels.animtree import KIND_ADD, KIND_BLEND, KIND_CLIP, KIND_MASK, KIND_SCALE, KIND_SEQ, KIND_SPACE
@@ -267,12 +268,16 @@ class Compiler:
         if not stages:
             raise TreeError(f"{where}: a sequence needs at least one stage.")
         lengths, overlaps = [], []
+        inertial: list[tuple[int, float]] = []  # (stage, half-life s) of the inertial stage changes
         for i, st in enumerate(stages):
             if not isinstance(st, Stage):
                 raise TreeError(f"{where}: stages[{i}] must be a Stage, got {type(st).__name__}.")
             o = float(st.overlap_ms) / 1000.0
             if not (np.isfinite(o) and o >= 0.0):
                 raise TreeError(f"{where}: stages[{i}].overlap_ms must be >= 0, got {st.overlap_ms!r}.")
+            h = self._stage_transition(st, i, o, where)
+            if h is not None and (i > 0 or node.loop):  # a first stage that does not loop has nothing before it
+                inertial.append((i, h))
             if st.duration is not None:
                 length = float(st.duration)
                 if not (np.isfinite(length) and length > 0.0):
@@ -302,7 +307,32 @@ class Compiler:
                                 f"({period:.4g} s); a looping stage cannot crossfade into itself.")
         if not period > 0.0:
             raise TreeError(f"{where}: the sequence has no length left after its overlaps.")
-        return {"starts": starts, "lengths": lengths, "overlaps": overlaps, "total": total, "period": period}
+        return {"starts": starts, "lengths": lengths, "overlaps": overlaps, "total": total, "period": period,
+                "inertial": inertial}
+
+    @staticmethod
+    def _stage_transition(st: Stage, i: int, overlap: float, where: str) -> float | None:
+        """The half-life (s) of an inertial stage, None for a crossfade (spec.Stage); checks both fields."""
+        kind = st.transition
+        if kind not in STAGE_TRANSITIONS:
+            raise TreeError(f"{where}: stages[{i}].transition must be one of {list(STAGE_TRANSITIONS)}, got {kind!r}.")
+        if kind != "inertial":
+            if st.halflife_ms is not None:
+                raise TreeError(f"{where}: stages[{i}].halflife_ms is for transition='inertial' only; this stage "
+                                f"crossfades over its overlap.")
+            return None
+        if overlap > 0.0:
+            raise TreeError(f"{where}: stages[{i}] has transition='inertial' and an overlap of {st.overlap_ms!r} ms; "
+                            f"an inertial stage change is instant (its decay is halflife_ms), give no overlap.")
+        h = DEFAULT_STAGE_HALFLIFE_MS if st.halflife_ms is None else st.halflife_ms
+        try:
+            h = float(h)
+        except (TypeError, ValueError):
+            h = float("nan")
+        if not (np.isfinite(h) and 0.0 < h <= MAX_STAGE_HALFLIFE_MS):
+            raise TreeError(f"{where}: stages[{i}].halflife_ms must be in (0, {MAX_STAGE_HALFLIFE_MS:g}] ms, got "
+                            f"{st.halflife_ms!r}.")
+        return h / 1000.0
 
     # -- visiting ---------------------------------------------------------------------------
     def _add_node(self, n: _Node) -> int:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Union
 
-__all__ = ["SYNC_MARKERS", "SYNC_DOC", "Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
+__all__ = ["SYNC_MARKERS", "SYNC_DOC", "STAGE_TRANSITIONS", "DEFAULT_STAGE_HALFLIFE_MS", "MAX_STAGE_HALFLIFE_MS", "Node", "Clip", "Blend", "BlendSpace1D", "Mask", "Additive", "Stage", "Sequence", "TimeScale", "Tree"]
 
 SYNC_MARKERS = ("foot_down", "foot_up")
 """Names of the clip markers that serve as sync points of a sync group."""
@@ -129,6 +129,16 @@ class Additive:
     name: str | None = None
 
 
+STAGE_TRANSITIONS = ("crossfade", "inertial")
+"""How a sequence enters a stage (``Stage.transition``)."""
+
+DEFAULT_STAGE_HALFLIFE_MS = 100.0
+"""Half-life of an inertial stage change when ``Stage.halflife_ms`` is not given (ms)."""
+
+MAX_STAGE_HALFLIFE_MS = 10_000.0
+"""The longest half-life an inertial stage takes (ms; ``set_activity``'s limit, 10 s)."""
+
+
 @dataclass(frozen=True)
 class Stage:
     """One sequence stage; ``overlap_ms`` is the crossfade into this stage from the previous one.
@@ -137,16 +147,28 @@ class Stage:
     A stage plays for ``duration`` seconds, by default its node's nominal length (a clip's length
     divided by its constant or default speed; the longest child of a blend; the base of a mask or
     additive; a time scale divides by its scale).
+
+    ``transition="inertial"`` enters the stage at once instead of crossfading: from its start only
+    its own node is sampled, and the jump from the pose shown just before is hidden by offsets that
+    carry that pose's position and velocity and decay with ``halflife_ms`` (default
+    :data:`DEFAULT_STAGE_HALFLIFE_MS`; see :mod:`loci_ecs.kernels.inertial`). Such a stage takes no
+    overlap (``overlap_ms`` must be 0: it does not play alongside the previous stage, so the
+    sequence keeps its full length) and ``halflife_ms`` is only for inertial stages. On the first
+    stage it hides the loop back to the start of a looping sequence; on the first stage of a
+    sequence that does not loop there is nothing before it, and it does nothing.
     """
 
     node: "Node"
     overlap_ms: float = 0.0
     duration: float | None = None  # seconds this stage plays; None: its node's nominal length
+    transition: str = "crossfade"  # one of STAGE_TRANSITIONS
+    halflife_ms: float | None = None  # inertial stages only; None: DEFAULT_STAGE_HALFLIFE_MS
 
 
 @dataclass(frozen=True)
 class Sequence:
-    """Play stages one after another, crossfading by each stage's overlap; optionally loop."""
+    """Play stages one after another, crossfading by each stage's overlap (or switching at once,
+    inertialized, into a stage with ``transition="inertial"``); optionally loop."""
 
     stages: tuple[Stage, ...]
     loop: bool = False

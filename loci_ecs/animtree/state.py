@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from loci_ecs.errors import LociValueError
+from loci_ecs.kernels.inertial import StageInertiaState
 from loci_ecs.kernels.tables import StateTables
 
 if TYPE_CHECKING:
@@ -34,10 +35,13 @@ class AnimState:
     group_on (cap, n_groups) u1, add_alpha (cap, n_adds) f64 — the weight stage's outputs
     bufs (n_groups - 1, cap, B, 4) f64, buf_root (n_groups - 1, cap, 3) f64, buf_trans (n_groups - 1,
     cap, T, 3) f64 (T = the library's translated bones, usually 0) — additive-group scratch
+    stage_* — the inertial stage changes' per-row state, :class:`~loci_ecs.kernels.inertial.StageInertiaState`
+    (``stage`` holds it; its bone axis is empty, B = 0, for a template without inertial stages)
+    dt — the step of the last :meth:`Template.advance` (the inertial stage changes decay by it)
     """
 
     _ROW_FIELDS = ("params", "time", "prev_time", "weight", "seq_time", "term_w", "term_on", "term_bw",
-                   "group_on", "add_alpha", "sync_phase")
+                   "group_on", "add_alpha", "sync_phase") + tuple("stage_" + f for f in StageInertiaState._fields)
 
     def __init__(self, template: "Template", capacity: int):
         cap = int(capacity)
@@ -45,6 +49,7 @@ class AnimState:
             raise LociValueError(f"Expected capacity >= 1, got {capacity!r}.")
         self.template = template
         self.capacity = 0
+        self.dt = 0.0
         self._alloc(cap)
         self.reset_rows(np.arange(cap))
 
@@ -59,6 +64,15 @@ class AnimState:
             "group_on": ((t.n_groups,), np.uint8), "add_alpha": ((t.n_adds,), np.float64),
             "sync_phase": ((t.n_sync,), np.float64),
         }
+        ki = t.n_inertial_seqs
+        bi = b if ki else 0  # no inertial stage: no per-bone inertial state
+        shapes.update({
+            "stage_seq_prev": ((ki,), np.float64), "stage_hist": ((2, bi, 4), np.float32),
+            "stage_hist_y": ((2,), np.float32), "stage_hist_n": ((), np.int32), "stage_hist_dt": ((), np.float64),
+            "stage_raw": ((bi, 4), np.float32), "stage_raw_y": ((), np.float32), "stage_g0": ((bi, 3), np.float32),
+            "stage_gv": ((bi, 3), np.float32), "stage_y_off": ((2,), np.float32), "stage_clock": ((), np.float64),
+            "stage_halflife": ((), np.float64), "stage_phase": ((), np.uint8),
+        })
         old = self.capacity
         for name, (shape, dtype) in shapes.items():
             new = np.zeros((cap,) + shape, dtype=dtype)
@@ -76,6 +90,7 @@ class AnimState:
                                   self.term_on, self.term_bw, self.group_on, self.add_alpha, self.bufs, self.buf_root,
                                   self.buf_trans, self.sync_phase)
         self.plain_tables = tuple(self.tables)  # what the stage calls pass (see Template._plain)
+        self.stage = StageInertiaState(*(getattr(self, "stage_" + f) for f in StageInertiaState._fields))
 
     def grow(self, new_capacity: int) -> None:
         """Enlarge to ``new_capacity`` rows, keeping rows [0, capacity); new rows start reset."""
@@ -98,6 +113,8 @@ class AnimState:
         """Rows back to the start: default params, playheads at their start offsets, clocks at 0."""
         r = self._rows_arg(rows)
         self.params[r] = self.template.param_defaults
+        self.stage_phase[r] = 0  # a new actor has shown nothing yet: no change to hide, no history
+        self.stage_hist_n[r] = 0
         self.restart_rows(r)
 
     def restart_rows(self, rows: Any) -> None:
@@ -115,6 +132,7 @@ class AnimState:
         self._start_groups(r, range(t.n_sync))
         t._advance_rows(self, r, r.size, 0.0)
         self.prev_time[r] = self.time[r]
+        self._sync_stage_clocks(r)
         t._weights_rows(self, r, r.size)
 
     def restart_leaves(self, rows: Any, leaves: Any, seqs: Any = ()) -> None:
@@ -139,7 +157,14 @@ class AnimState:
         self._start_groups(r, groups.tolist())
         t._advance_rows(self, r, r.size, 0.0)  # sequence leaves take their time from the (reset) clocks
         self.prev_time[np.ix_(r, lv)] = self.time[np.ix_(r, lv)]
+        self._sync_stage_clocks(r)
         t._weights_rows(self, r, r.size)
+
+    def _sync_stage_clocks(self, r: np.ndarray) -> None:
+        """A restart is a jump, not a stage change: the inertial detection starts from the new clocks."""
+        seqs = self.template.stage_inertia_seqs
+        if seqs.size:
+            self.stage_seq_prev[r] = self.seq_time[np.ix_(r, seqs)]
 
     def _start_groups(self, r: np.ndarray, groups: Any) -> None:
         """Group phases of rows ``r`` to ``K * start / duration`` of each group's first member (``time``

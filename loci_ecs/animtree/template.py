@@ -41,6 +41,7 @@ from loci_ecs.animtree.spec import Tree
 from loci_ecs.animtree.state import AnimState
 from loci_ecs.errors import LociKeyError, LociValueError
 from loci_ecs.kernels.animtree import advance_rows, floor_lift_rows, weights_rows
+from loci_ecs.kernels.inertial import StageInertiaTables, inertialize_stages, inertialize_stages_parallel
 from loci_ecs.kernels.parallel_tree import advance_rows_parallel, weights_rows_parallel
 from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, additive_translations, blend_group, blend_group_parallel,
@@ -132,6 +133,7 @@ class Template:
         self.stage_start = np.array([x for s in c.seqs for x in s["starts"]], dtype=np.float64)
         self.stage_len = np.array([x for s in c.seqs for x in s["lengths"]], dtype=np.float64)
         self.stage_overlap = np.array([x for s in c.seqs for x in s["overlaps"]], dtype=np.float64)
+        self._stage_inertia(c.seqs)
         # additives
         self.n_adds = len(c.adds)
         self.add_ref_clip = np.array([a["ref"] for a in c.adds], dtype=i32)
@@ -200,6 +202,28 @@ class Template:
                        "leaves": tuple(self.leaves), "terms": tuple(tuple(t) for t in self.group_terms)}
         self.lift = build_lift(self)  # floor_lift=True on the root sync blend (spec.SYNC_DOC), else None
 
+    def _stage_inertia(self, seqs: list[dict]) -> None:
+        """Tables of the inertial stage changes (spec.Stage.transition; kernels.inertial): each change
+        at its stage's start on the sequence clock, and the leaves under each such sequence."""
+        i32 = np.int32
+        ks = [k for k, sq in enumerate(seqs) if sq["inertial"]]
+        bound_start, times, halflives, first, leaf_start, leaves = [0], [], [], [], [0], []
+        for k in ks:
+            for stage, h in seqs[k]["inertial"]:
+                times.append(seqs[k]["starts"][stage])
+                halflives.append(h)
+                first.append(stage == 0)
+            bound_start.append(len(times))
+            node = int(np.nonzero(self.node_seq == k)[0][0])
+            leaves += sorted(int(self.node_leaf[i]) for i in self.subtree_nodes(node) if self.node_leaf[i] >= 0)
+            leaf_start.append(len(leaves))
+        self.n_inertial_seqs = len(ks)
+        self.stage_inertia_seqs = np.array(ks, dtype=np.int64)
+        self.stage_inertia = StageInertiaTables(
+            np.array(ks, dtype=i32), self.seq_loop[ks].copy(), self.seq_period[ks].copy(),
+            np.array(bound_start, dtype=i32), np.array(times, dtype=np.float64), np.array(halflives, dtype=np.float64),
+            np.array(first, dtype=np.bool_), np.array(leaf_start, dtype=i32), np.array(leaves, dtype=i32))
+
     @property
     def rest(self) -> RestPose:
         """The rest pose and blend constants as the blend kernel takes them (``hemisphere_eps`` and
@@ -257,6 +281,7 @@ class Template:
         if not np.isfinite(dt):
             raise LociValueError(f"Expected a finite dt, got {dt!r}.")
         self._advance_rows(state, state._rows, n, dt)
+        state.dt = dt
 
     def update_weights(self, state: "AnimState", n: int) -> None:
         """Leaf/term weights, skip flags and group activity for rows [0, n) from params and clocks."""
@@ -308,6 +333,10 @@ class Template:
                                           state.buf_trans[gb - 1], state.buf_trans[gd - 1])
         if self.lift is not None:
             floor_lift_rows(n, state.weight, state.sync_phase, self.lift, out_root_positions)
+        if self.n_inertial_seqs:  # hide this frame's inertial stage changes (spec.Stage, kernels.inertial)
+            kernel = inertialize_stages_parallel if parallel_rows(n) else inertialize_stages
+            kernel(n, float(state.dt), self.stage_inertia, state.stage, state.seq_time, state.weight, out_rotations,
+                   out_root_positions)
 
     # -- inspection (tests, tools; allocates) ---------------------------------------------------
     def leaf_bone_weights(self, state: "AnimState", n: int) -> np.ndarray:

@@ -17,12 +17,13 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from loci_ecs.kernels.spring import (apply_rotation_offset, decay_rotation_offset, decay_spring, qmul, quat_log_vec,
-                                     store_rotation_offset)
+from loci_ecs.kernels.spring import (LN2, MIN_HALFLIFE, apply_rotation_offset, decay_rotation_offset, decay_spring,
+                                     qmul, quat_exp_vec, quat_log_vec, store_rotation_offset)
 
-__all__ = ["SwitchState", "inertialize_blended"]
+__all__ = ["SwitchState", "inertialize_blended", "StageInertiaTables", "StageInertiaState", "inertialize_stages",
+           "inertialize_stages_parallel", "STAGE_GATE_WEIGHT", "STAGE_ARM_STEPS", "STAGE_DECAY_HALFLIVES"]
 
 
 class SwitchState(NamedTuple):
@@ -111,3 +112,297 @@ def inertialize_blended(state, local_rotations, root_positions, n, dt):
         state.height[a, 0] = y_new
         root_positions[a, 1] = y_new
     return state
+
+
+# -- inertial sequence-stage changes ---------------------------------------------------------------
+#
+# A stage with ``transition="inertial"`` (loci_ecs.animtree.spec.Stage) is entered at once: the
+# sequence's stage weights cut from the old stage to the new one (no overlap), and the kernel below,
+# called by Template.blend after the blend, hides the cut. It is cheaper than the activity switch
+# above because every actor pays for it only around its own stage changes:
+#
+# * Detection: a row switches when a sequence clock crossed an inertial stage's start this frame
+#   (``seq_prev`` -> ``seq_time``, either direction; loops at every period, the first stage from
+#   the second cycle on) while the sequence's leaves weigh at least STAGE_GATE_WEIGHT together.
+# * History: a row records the pose it shows only while a clock is within STAGE_ARM_STEPS of its
+#   current step of an inertial start ("armed"), two frames deep, so at the change it knows the
+#   shown pose s(k-1) and its angular velocity w = log(s(k-1) s(k-2)^-1) / dt_(k-1). A change
+#   with no recorded frame (the clock jumped more than STAGE_ARM_STEPS steps at once) is a cut.
+# * The change (frame k): the shown pose continues the old motion, p = exp(w dt) s(k-1); the
+#   offset is the Gibbs vector (axis * tan(angle / 2)) of ``p * conj(n_k)``, n_k the new pose.
+# * One frame later the new pose's own velocity v = log(n_(k+1) n_k^-1) / dt is known, and the
+#   offset's rate is set to ``w - q v q^-1`` (q the offset rotation), so the shown angular velocity
+#   carries on across the change (Holden's inertialization; the new pose's velocity is not taken
+#   as 0). The root height gets the same treatment.
+# * Each frame of the decay costs per bone one Gibbs-vector spring in closed form
+#   ``g(t) = A(t) g0 + B(t) g'0`` with ``A = e^(-yt) (1 + yt)``, ``B = t e^(-yt)``, ``y = 2 ln 2 / h``
+#   (two scalars per row, as decay_spring), one reciprocal square root and one quaternion product:
+#   ``shown = (g, 1) / |(g, 1)| * blended``. After STAGE_DECAY_HALFLIVES half-lives the offset
+#   (below 2e-5 of its start) is dropped.
+
+STAGE_GATE_WEIGHT = 1e-3
+STAGE_ARM_STEPS = 2.5
+STAGE_DECAY_HALFLIVES = 10.0
+_GIBBS_EPS = 1e-3  # s: the finite step that turns the offset's angular rate into its Gibbs-vector rate
+
+
+class StageInertiaTables(NamedTuple):
+    """Where a template's inertial stage changes are (K sequences with one or more, M changes).
+
+    seq : (K,) int32 sequence index ; loop : (K,) bool ; period : (K,) float64 s
+    bound_start : (K + 1,) int32 -- the changes of sequence k are ``bound_start[k]:bound_start[k + 1]``
+    bound_time : (M,) float64 -- the stage's start on the sequence clock (s) ; bound_halflife : (M,) float64 s
+    bound_first : (M,) bool -- the first stage of a loop: no change at clock 0 (nothing played before)
+    leaf_start : (K + 1,) int32 ; leaves : (sum,) int32 -- the leaves under each sequence (for the gate)
+    """
+
+    seq: np.ndarray
+    loop: np.ndarray
+    period: np.ndarray
+    bound_start: np.ndarray
+    bound_time: np.ndarray
+    bound_halflife: np.ndarray
+    bound_first: np.ndarray
+    leaf_start: np.ndarray
+    leaves: np.ndarray
+
+
+class StageInertiaState(NamedTuple):
+    """Per-row state of the inertial stage changes (cap rows, K sequences, B bones).
+
+    seq_prev : (cap, K) float64 -- each sequence clock at the last call (detection consumes it)
+    hist : (cap, 2, B, 4) float32 -- the shown pose one and two frames back (while armed)
+    hist_y : (cap, 2) float32 -- the shown root height likewise ; hist_n : (cap,) int32 frames recorded (0-2)
+    hist_dt : (cap,) float64 -- the step between the two recorded frames (s)
+    raw : (cap, B, 4) float32 ; raw_y : (cap,) float32 -- the new pose and height at the change
+    g0, gv : (cap, B, 3) float32 -- offsets (Gibbs vectors) and their rates
+    y_off : (cap, 2) float32 -- root-height offset and its rate
+    clock : (cap,) float64 s since the change ; halflife : (cap,) float64 s
+    phase : (cap,) uint8 -- 0 nothing to apply, 1 decaying, 2 changed last frame (rates not known yet)
+    """
+
+    seq_prev: np.ndarray
+    hist: np.ndarray
+    hist_y: np.ndarray
+    hist_n: np.ndarray
+    hist_dt: np.ndarray
+    raw: np.ndarray
+    raw_y: np.ndarray
+    g0: np.ndarray
+    gv: np.ndarray
+    y_off: np.ndarray
+    clock: np.ndarray
+    halflife: np.ndarray
+    phase: np.ndarray
+
+
+@njit(cache=True, inline="always")
+def _occurrence_after(b, first, period, x):
+    """The first occurrence ``b + c * period > x`` of a looping change (``c >= 1`` when ``first``)."""
+    c = np.floor((x - b) / period) + 1.0
+    if first and c < 1.0:
+        c = 1.0
+    return b + c * period
+
+
+@njit(cache=True, inline="always")
+def _occurrence_at_or_before(b, first, period, x):
+    """The last occurrence ``<= x`` of a looping change; -inf when there is none (``first``, before 1 period)."""
+    c = np.floor((x - b) / period)
+    if first and c < 1.0:
+        return -np.inf
+    return b + c * period
+
+
+@njit(cache=True, inline="always")
+def _stage_events(a, tables, st, seq_time, weight):
+    """(half-life of a change crossed this frame or -1, armed) for row ``a``; updates ``seq_prev``."""
+    h_switch = -1.0
+    armed = False
+    for k in range(tables.seq.shape[0]):
+        s = tables.seq[k]
+        lo = st.seq_prev[a, k]
+        hi = seq_time[a, s]
+        st.seq_prev[a, k] = hi
+        d = hi - lo
+        if d == 0.0 or not np.isfinite(d):
+            continue
+        loop = tables.loop[k]
+        per = tables.period[k]
+        found = -1.0
+        near = False
+        reach = STAGE_ARM_STEPS * abs(d)
+        for m in range(tables.bound_start[k], tables.bound_start[k + 1]):
+            b = tables.bound_time[m]
+            first = tables.bound_first[m]
+            if d > 0.0:  # crossed when an occurrence lies in (lo, hi]; the next one is ahead of hi
+                if loop:
+                    crossed = _occurrence_after(b, first, per, lo) <= hi
+                    ahead = _occurrence_after(b, first, per, hi) - hi
+                else:
+                    crossed = lo < b <= hi
+                    ahead = b - hi if b > hi else np.inf
+            else:  # reverse: an occurrence in (hi, lo]; the next one at or below hi
+                if loop:
+                    crossed = _occurrence_at_or_before(b, first, per, lo) > hi
+                    ahead = hi - _occurrence_at_or_before(b, first, per, hi)
+                else:
+                    crossed = hi < b <= lo
+                    ahead = hi - b if b <= hi else np.inf
+            if crossed:
+                found = tables.bound_halflife[m]
+            if ahead <= reach:
+                near = True
+        if found < 0.0 and not near:
+            continue
+        loud = 0.0
+        for j in range(tables.leaf_start[k], tables.leaf_start[k + 1]):
+            loud += weight[a, tables.leaves[j]]
+        if loud < STAGE_GATE_WEIGHT:
+            continue  # a sequence the actor does not show changes nothing it shows
+        if found >= 0.0:
+            h_switch = found
+        if near:
+            armed = True
+    return h_switch, armed
+
+
+@njit(cache=True, inline="always")
+def _stage_switch(a, dt, h, st, out_rot, out_root):
+    """Store the offsets of a change on row ``a`` (phase 2): the shown pose continues the old motion."""
+    if st.hist_n[a] == 0:
+        return  # nothing recorded (the clock jumped too far at once): a plain cut
+    nb = out_rot.shape[1]
+    moving = st.hist_n[a] >= 2 and st.hist_dt[a] > 0.0
+    for b in range(nb):
+        s1 = st.hist[a, 0, b]
+        wx = 0.0
+        wy = 0.0
+        wz = 0.0
+        if moving:
+            s2 = st.hist[a, 1, b]
+            dx, dy, dz, dw = qmul(s1[0], s1[1], s1[2], s1[3], -s2[0], -s2[1], -s2[2], s2[3])
+            wx, wy, wz = quat_log_vec(dx, dy, dz, dw)
+            wx /= st.hist_dt[a]
+            wy /= st.hist_dt[a]
+            wz /= st.hist_dt[a]
+        ex, ey, ez, ew = quat_exp_vec(wx * dt, wy * dt, wz * dt)
+        px, py, pz, pw = qmul(ex, ey, ez, ew, s1[0], s1[1], s1[2], s1[3])
+        q = out_rot[a, b]
+        ox, oy, oz, ow = qmul(px, py, pz, pw, -q[0], -q[1], -q[2], q[3])
+        if ow < 0.0:
+            ox, oy, oz, ow = -ox, -oy, -oz, -ow
+        ow = max(ow, 1e-6)  # a half-turn offset has no finite Gibbs vector: bounded, not inf
+        st.g0[a, b, 0] = ox / ow
+        st.g0[a, b, 1] = oy / ow
+        st.g0[a, b, 2] = oz / ow
+        st.gv[a, b, 0] = wx  # the old motion's angular velocity, until the new one's is known
+        st.gv[a, b, 1] = wy
+        st.gv[a, b, 2] = wz
+        for k in range(4):
+            st.raw[a, b, k] = q[k]
+    vy = 0.0
+    if moving:
+        vy = (st.hist_y[a, 0] - st.hist_y[a, 1]) / st.hist_dt[a]
+    st.y_off[a, 0] = st.hist_y[a, 0] + vy * dt - out_root[a, 1]
+    st.y_off[a, 1] = vy
+    st.raw_y[a] = out_root[a, 1]
+    st.clock[a] = 0.0
+    st.halflife[a] = h
+    st.phase[a] = 2
+
+
+@njit(cache=True, inline="always")
+def _stage_rates(a, dt, st, out_rot, out_root):
+    """The frame after a change: offset rates = old motion - new motion (phase 2 -> 1)."""
+    nb = out_rot.shape[1]
+    for b in range(nb):
+        q = out_rot[a, b]
+        r = st.raw[a, b]
+        dx, dy, dz, dw = qmul(q[0], q[1], q[2], q[3], -r[0], -r[1], -r[2], r[3])
+        vx, vy, vz = quat_log_vec(dx, dy, dz, dw)
+        gx = st.g0[a, b, 0]
+        gy = st.g0[a, b, 1]
+        gz = st.g0[a, b, 2]
+        inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy + gz * gz)
+        ox, oy, oz, ow = gx * inv, gy * inv, gz * inv, inv
+        # the new motion's velocity as the shown pose sees it: rotated by the offset
+        tx, ty, tz, tw = qmul(ox, oy, oz, ow, vx / dt, vy / dt, vz / dt, 0.0)
+        rx, ry, rz, _ = qmul(tx, ty, tz, tw, -ox, -oy, -oz, ow)
+        ax = st.gv[a, b, 0] - rx
+        ay = st.gv[a, b, 1] - ry
+        az = st.gv[a, b, 2] - rz
+        ex, ey, ez, ew = quat_exp_vec(ax * _GIBBS_EPS, ay * _GIBBS_EPS, az * _GIBBS_EPS)
+        mx, my, mz, mw = qmul(ex, ey, ez, ew, ox, oy, oz, ow)
+        if mw < 0.0:
+            mx, my, mz, mw = -mx, -my, -mz, -mw
+        mw = max(mw, 1e-6)
+        st.gv[a, b, 0] = (mx / mw - gx) / _GIBBS_EPS
+        st.gv[a, b, 1] = (my / mw - gy) / _GIBBS_EPS
+        st.gv[a, b, 2] = (mz / mw - gz) / _GIBBS_EPS
+    st.y_off[a, 1] -= (out_root[a, 1] - st.raw_y[a]) / dt
+    st.phase[a] = 1
+
+
+@njit(cache=True, inline="always")
+def _stage_row(a, dt, tables, st, seq_time, weight, out_rot, out_root):
+    h, armed = _stage_events(a, tables, st, seq_time, weight)
+    if h > 0.0:
+        _stage_switch(a, dt, h, st, out_rot, out_root)
+    elif st.phase[a] == 2 and dt > 0.0:
+        _stage_rates(a, dt, st, out_rot, out_root)
+        st.clock[a] += dt
+    elif st.phase[a] == 1:
+        st.clock[a] += dt
+    nb = out_rot.shape[1]
+    if st.phase[a] > 0:
+        t = st.clock[a]
+        y = 2.0 * LN2 / max(st.halflife[a], MIN_HALFLIFE)
+        e = np.exp(-y * t)
+        ca = e * (1.0 + y * t)
+        cb = e * t
+        for b in range(nb):
+            gx = ca * st.g0[a, b, 0] + cb * st.gv[a, b, 0]
+            gy = ca * st.g0[a, b, 1] + cb * st.gv[a, b, 1]
+            gz = ca * st.g0[a, b, 2] + cb * st.gv[a, b, 2]
+            inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy + gz * gz)
+            q = out_rot[a, b]
+            x, y_, z, w = qmul(gx * inv, gy * inv, gz * inv, inv, q[0], q[1], q[2], q[3])
+            q[0] = x
+            q[1] = y_
+            q[2] = z
+            q[3] = w
+        out_root[a, 1] += ca * st.y_off[a, 0] + cb * st.y_off[a, 1]
+        if st.phase[a] == 1 and t > STAGE_DECAY_HALFLIVES * st.halflife[a]:
+            st.phase[a] = 0
+    if armed:
+        for b in range(nb):
+            for k in range(4):
+                st.hist[a, 1, b, k] = st.hist[a, 0, b, k]
+                st.hist[a, 0, b, k] = out_rot[a, b, k]
+        st.hist_y[a, 1] = st.hist_y[a, 0]
+        st.hist_y[a, 0] = out_root[a, 1]
+        st.hist_n[a] = min(st.hist_n[a] + 1, 2)
+        st.hist_dt[a] = dt
+    else:
+        st.hist_n[a] = 0
+
+
+@njit(cache=True)
+def inertialize_stages(n, dt, tables, state, seq_time, weight, out_rotations, out_root_positions):
+    """Hide the inertial stage changes of rows ``[0, n)`` in the blended pose, in place (see above).
+
+    tables : StageInertiaTables ; state : StageInertiaState ; seq_time : (cap, S) float64 and
+    weight : (cap, L) float32 -- the anim state's clocks and leaf weights after this frame's advance
+    out_rotations : (cap, B, 4) float32 ; out_root_positions : (cap, 3) float32 -- the blend's output
+    dt : s, this frame's step
+    """
+    for a in range(n):
+        _stage_row(a, dt, tables, state, seq_time, weight, out_rotations, out_root_positions)
+
+
+@njit(cache=True, parallel=True)
+def inertialize_stages_parallel(n, dt, tables, state, seq_time, weight, out_rotations, out_root_positions):
+    """:func:`inertialize_stages` over threads (rows are independent; bit-identical)."""
+    for a in prange(n):
+        _stage_row(a, dt, tables, state, seq_time, weight, out_rotations, out_root_positions)

@@ -21,8 +21,8 @@ Parsing is: well-formedness (lxml) -> schema (RelaxNG, with precise messages) ->
 in range, declared parameters, known bones; ``<use>`` cycles) -> markers attached to clips.
 Every problem raises a :class:`~loci_ecs.script.errors.ScriptError` at its line and column.
 
-Units: ``overlap``, stage ``duration`` and ``fade`` are milliseconds (``Stage.duration`` holds
-seconds); event ``time`` and clip ``start`` are seconds. Finally every activity goes through the
+Units: ``overlap``, stage ``duration``, stage ``halflife`` and ``fade`` are milliseconds
+(``Stage.duration`` holds seconds); event ``time`` and clip ``start`` are seconds. Finally every activity goes through the
 anim-tree compiler (:func:`loci_ecs.animtree.template.compile_tree`) so that what the run time
 would reject (e.g. overlaps longer than a stage) is reported here, at the offending element.
 Limits (:mod:`loci_ecs.limits`): a script is at most ``SCRIPT_MAX_BYTES`` long with at most
@@ -37,7 +37,9 @@ DOCTYPE is refused before parsing, at its own position, so no entity is ever dec
 
 Defaults: a clip loops (``loop="true"``) except when it is directly a ``<stage>``'s node, where it
 plays once; a sequence does not loop; ``speed``, ``scale`` and ``weight`` are 1; ``overlap`` and
-``fade`` are 0; the default activity is the first one.
+``fade`` are 0; a stage's ``transition`` is ``crossfade`` (``inertial``: an instant change hidden by
+offsets that decay with ``halflife`` ms, default 100, and no overlap); the default activity is the
+first one.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ from loci_ecs.limits import (MAX_FADE_MS, PARAM_LIMIT, SCRIPT_MAX_BYTES, SCRIPT_
                              SCRIPT_MAX_ELEMENTS, SCRIPT_MAX_NODES)
 
 from loci_ecs.animtree.spec import Additive, Blend, BlendSpace1D, Clip, Mask, Node, Sequence as SequenceNode
-from loci_ecs.animtree.spec import Stage, TimeScale, Tree
+from loci_ecs.animtree.spec import MAX_STAGE_HALFLIFE_MS, Stage, TimeScale, Tree
 from loci_ecs.motion.markers import Marker
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.script.clips import ClipLoader, DefaultClipLoader, LoadedClip, as_loaded_clip
@@ -499,10 +501,12 @@ class _Compiler:
                 duration = self._number(s, "duration", None, lo=0.0, hi=MAX_FADE_MS, unit=" ms")
                 if duration == 0.0:
                     raise self.fail(ScriptValueError, "Expected 'duration' on <stage> to be > 0 ms.", s, "duration")
+                transition, halflife = self._stage_transition(s)
                 # A clip that is a stage's whole node plays once (loop="false" unless written otherwise).
                 stage = Stage(node=self._node(_only_node_child(s), stack, depth + 1, loop_default=False),
                               overlap_ms=self._number(s, "overlap", 0.0, lo=0.0, hi=MAX_FADE_MS, unit=" ms"),
-                              duration=None if duration is None else duration / 1000.0)
+                              duration=None if duration is None else duration / 1000.0,
+                              transition=transition, halflife_ms=halflife)
                 self.elements[id(stage)] = s
                 stages.append(stage)
             return SequenceNode(stages=tuple(stages), loop=self._flag(el, "loop", False), name=nid)
@@ -533,6 +537,21 @@ class _Compiler:
                 return cached
             return self._compile_body(key, target[1], stack, depth)
         raise self.fail(ScriptValueError, f"<{tag}> is not an anim-tree node.", el)  # the schema rules this out
+
+    def _stage_transition(self, s) -> tuple[str, float | None]:
+        """``transition`` and ``halflife`` (ms) of a <stage>: an inertial stage takes no overlap, and
+        only an inertial one takes a half-life (see :class:`~loci_ecs.animtree.spec.Stage`)."""
+        transition = (s.get("transition") or "crossfade").strip()
+        halflife = self._number(s, "halflife", None, lo=0.0, hi=MAX_STAGE_HALFLIFE_MS, unit=" ms")
+        if halflife is not None and transition != "inertial":
+            raise self.fail(ScriptValueError, "'halflife' on <stage> is for transition=\"inertial\" only; this "
+                                              "stage crossfades over its 'overlap'.", s, "halflife")
+        if halflife == 0.0:
+            raise self.fail(ScriptValueError, "Expected 'halflife' on <stage> to be > 0 ms.", s, "halflife")
+        if transition == "inertial" and self._number(s, "overlap", 0.0) != 0.0:
+            raise self.fail(ScriptValueError, "An inertial <stage> changes at once and takes no 'overlap' (its "
+                                              "decay is 'halflife', in ms); remove the overlap.", s, "overlap")
+        return transition, halflife
 
     def _children(self, el, stack, depth: int) -> tuple[Node, ...]:
         return tuple(self._node(c, stack, depth + 1) for c in el if is_element(c))
