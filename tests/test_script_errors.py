@@ -174,6 +174,18 @@ CASES = [
                                "<layer><clip name='y'/></layer></mask>"), ScriptSchemaError, "<base> may appear only once"),
     ("empty-sequence", A.format("\n<sequence loop='true'></sequence><!--HERE-->\n"), ScriptSchemaError,
      "missing its <stage>"),
+    ("bad-transition", A.format("<sequence>\n<stage transition='snap'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
+     ScriptSchemaError, "expected 'crossfade' or 'inertial', got 'snap'"),
+    ("zero-halflife", A.format("<sequence>\n<stage transition='inertial' halflife='0'><clip name='x'/></stage><!--HERE-->"
+                               "\n</sequence>"), ScriptValueError, "'halflife' on <stage> to be > 0 ms"),
+    ("negative-halflife", A.format("<sequence>\n<stage transition='inertial' halflife='-5'><clip name='x'/></stage>"
+                                   "<!--HERE-->\n</sequence>"), ScriptValueError, "between 0 and 10000 ms"),
+    ("long-halflife", A.format("<sequence>\n<stage transition='inertial' halflife='2e4'><clip name='x'/></stage>"
+                               "<!--HERE-->\n</sequence>"), ScriptValueError, "between 0 and 10000 ms"),
+    ("halflife-on-crossfade", A.format("<sequence>\n<stage overlap='50' halflife='80'><clip name='x'/></stage><!--HERE-->"
+                                       "\n</sequence>"), ScriptValueError, 'for transition="inertial" only'),
+    ("inertial-with-overlap", A.format("<sequence>\n<stage overlap='300' transition='inertial'><clip name='x'/></stage>"
+                                       "<!--HERE-->\n</sequence>"), ScriptValueError, "takes no 'overlap'"),
     ("zero-duration", A.format("<sequence>\n<stage duration='0'><clip name='x'/></stage><!--HERE-->\n</sequence>"),
      ScriptValueError, "> 0 ms"),
     # what only the anim-tree compiler knows is reported at the node its path names
@@ -222,6 +234,30 @@ def test_columns_point_at_the_attribute_even_in_multiline_tags():
     with pytest.raises(ScriptSchemaError) as info:
         parse(text)
     assert (info.value.line, info.value.column) == (3, 4)
+
+
+def test_stage_transition_errors_point_at_their_attribute():
+    """An inertial <stage> problem names the attribute's own column (transition, halflife, overlap)."""
+    head = "<actor>\n<activities><activity id='a'><sequence>\n"
+    for stage, col in (("<stage transition='inertial'  halflife='0'>", 31),
+                       ("<stage overlap='9' transition='inertial'>", 8),
+                       ("<stage halflife='50'>", 8),
+                       ("<stage transition='fade'>", 8)):
+        text = head + stage + "<clip name='x'/></stage>\n</sequence></activity></activities></actor>"
+        with pytest.raises(ScriptError) as info:
+            parse(text)
+        assert (info.value.line, info.value.column) == (3, col), (stage, info.value)
+
+
+def test_inertial_stages_parse_into_the_spec():
+    text = ("<actor><activities><activity id='a'><sequence loop='true'>"
+            "<stage><clip name='x'/></stage><stage transition='inertial'><clip name='y'/></stage>"
+            "<stage transition='inertial' halflife='80'><clip name='z'/></stage>"
+            "<stage transition='crossfade' overlap='40'><clip name='x'/></stage>"
+            "</sequence></activity></activities></actor>")
+    stages = parse(text).activities["a"].root.stages
+    assert [(st.transition, st.halflife_ms, st.overlap_ms) for st in stages] == [
+        ("crossfade", None, 0.0), ("inertial", None, 0.0), ("inertial", 80.0, 0.0), ("crossfade", None, 40.0)]
 
 
 def test_clip_not_found_lists_every_search_path(tmp_path):

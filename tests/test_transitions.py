@@ -123,3 +123,192 @@ def test_fields_only_where_used_and_bad_arguments(script):
     for _ in range(5):
         sim.step(DT)
     assert np.all(np.isfinite(sim.pose(a).rotations))
+
+
+# -- inertial sequence stages (spec.Stage(transition="inertial"), kernels/inertial.py) ----------------
+
+from loci_ecs.animtree import Blend, Clip, Sequence, Stage, TimeScale, Tree   # noqa: E402
+from loci_ecs.procedural import humanoid, locomotion_clips                    # noqa: E402
+
+SKELETON = humanoid()
+CLIPS = locomotion_clips(SKELETON)
+
+
+def _stage_tree(transition, halflife_ms=None, rate=None):
+    """walk once, then run once, looping; both changes (walk -> run, and run -> walk at the loop) use
+    ``transition`` with no overlap, so the crossfade version is a hard cut at the same instants."""
+    kw = {"transition": transition, "halflife_ms": halflife_ms} if transition == "inertial" else {}
+    seq = Sequence((Stage(Clip("walk", loop=False), **kw), Stage(Clip("run", loop=False), **kw)), loop=True)
+    if rate is None:
+        return Tree(seq)
+    return Tree(TimeScale(seq, scale="rate"), params={"rate": 1.0})
+
+
+def _joints(rotations, root):
+    """(B, 3) model-space joint positions of one pose: an independent scipy forward kinematics."""
+    parents, offsets = SKELETON.parents, np.array(SKELETON.rest_offsets)
+    rots, pos = [None] * len(parents), np.zeros((len(parents), 3))
+    for i, p in enumerate(parents):
+        r = R.from_quat(rotations[i].astype(np.float64))
+        if p < 0:
+            rots[i], pos[i] = r, root
+        else:
+            rots[i], pos[i] = rots[p] * r, pos[p] + rots[p].apply(offsets[i])
+    return pos
+
+
+def _play(tree, steps, dt=DT):
+    """Poses (steps, B, 4), joint positions (steps, B, 3) and the recorded frames where the heaviest
+    leaf changed (a stage change) of one actor playing ``tree``."""
+    sim = Simulation()
+    a = sim.spawn_actor(SKELETON, tree, clips=CLIPS)
+    rots, joints, lead = [], [], []
+    for _ in range(steps):
+        sim.step(dt)
+        pose = sim.pose(a)
+        rots.append(pose.rotations.copy())
+        joints.append(_joints(pose.rotations, sim.actor(a).bank.root_positions[sim.actor(a).index]))
+        lead.append(int(np.argmax(sim.actor(a).bank.state.weight[sim.actor(a).index])))
+    return np.array(rots), np.array(joints), [i for i in range(1, steps) if lead[i] != lead[i - 1]]
+
+
+def _per_frame(joints):
+    """max over joints of the per-frame displacement (steps - 1,) and of its change (steps - 2,)."""
+    d = np.diff(joints, axis=0)
+    return np.linalg.norm(d, axis=-1).max(axis=1), np.linalg.norm(np.diff(d, axis=0), axis=-1).max(axis=1)
+
+
+@pytest.fixture(scope="module")
+def stage_runs():
+    walk = float(CLIPS["walk"].duration)
+    steps = int(round((walk + float(CLIPS["run"].duration) + 1.05) / DT))   # ten half-lives past the 2nd change
+    clip_step, clip_accel = 0.0, 0.0
+    for name in ("walk", "run"):   # the two clips alone: how far a joint moves, and how fast that changes
+        _, j, _ = _play(Tree(Clip(name)), steps)
+        s, acc = _per_frame(j)
+        clip_step, clip_accel = max(clip_step, s.max()), max(clip_accel, acc.max())
+    runs = {t: _play(_stage_tree(t), steps) for t in ("inertial", "crossfade")}
+    changes = runs["crossfade"][2]
+    assert changes == runs["inertial"][2] and len(changes) == 2   # walk -> run, and run -> walk at the loop
+    return {t: r[:2] for t, r in runs.items()}, changes, clip_step, clip_accel
+
+
+def test_inertial_stage_change_is_continuous_and_a_hard_cut_is_not(stage_runs):
+    runs, changes, clip_step, clip_accel = stage_runs
+    for transition, (_, joints) in runs.items():
+        step, accel = _per_frame(joints)
+        for k in changes:   # recorded frame k is the first of the new stage: its step is step[k - 1]
+            near = slice(k - 3, k + 2)
+            jump_ok = step[near].max() <= 1.5 * clip_step
+            vel_ok = accel[k - 4:k + 2].max() <= 1.5 * clip_accel
+            if transition == "inertial":
+                assert jump_ok and vel_ok, (k, step[near].max() / clip_step, accel[k - 4:k + 2].max() / clip_accel)
+            else:
+                assert not jump_ok, (k, step[near].max() / clip_step)   # the control: the cut jumps
+
+
+def test_inertial_stage_change_continues_the_shown_motion_then_converges(stage_runs):
+    """At the change the shown pose is the last one moved on by its own angular velocity (scipy);
+    ten half-lives later it is the hard cut's pose (the same clocks, the offsets gone)."""
+    runs, changes, _, _ = stage_runs
+    rots, _ = runs["inertial"]
+    cut, _ = runs["crossfade"]
+    for i in changes:
+        s1, s2 = R.from_quat(rots[i - 1].astype(np.float64)), R.from_quat(rots[i - 2].astype(np.float64))
+        want = R.from_rotvec((s1 * s2.inv()).as_rotvec()) * s1
+        assert _angle(rots[i], want.as_quat()).max() < 2e-3
+        assert _angle(rots[i - 1], cut[i]).max() > 0.2        # there was a jump to hide
+        assert _angle(rots[i], cut[i]).max() > 0.1            # and it is hidden
+    later = changes[1] + int(1.0 / DT) + 1                     # ten half-lives of 0.1 s
+    assert _angle(rots[later], cut[later]).max() < 1e-3
+
+
+def test_inertial_stages_batched_equal_each_actor_alone():
+    """Actors at other rates, spawned at other times, one despawned mid-way (swap-remove), against each
+    actor alone in its own simulation; and the threaded kernel against the serial one."""
+    tree = _stage_tree("inertial", halflife_ms=60.0, rate=True)
+    rates = [1.0, 1.3, 0.7, 1.9, 1.1]
+    spawn_at = [0, 0, 17, 40, 5]
+    steps, gone, gone_at = 130, 1, 70
+    crowd = Simulation()
+    alone = [Simulation() for _ in rates]
+    ids, solo = {}, {}
+    changed = 0
+    for k in range(steps):
+        for i, (rate, t0) in enumerate(zip(rates, spawn_at)):
+            if k == t0:
+                ids[i] = crowd.spawn_actor(SKELETON, tree, clips=CLIPS, params={"rate": rate})
+                solo[i] = alone[i].spawn_actor(SKELETON, tree, clips=CLIPS, params={"rate": rate})
+        if k == gone_at:
+            crowd.despawn(ids.pop(gone))
+        crowd.step(DT)
+        for i, sim in enumerate(alone):
+            if i in solo and not (i == gone and k >= gone_at):
+                sim.step(DT)
+        for i, e in ids.items():
+            np.testing.assert_allclose(crowd.pose(e).rotations, alone[i].pose(solo[i]).rotations, atol=1e-6)
+        bank = crowd.actor(ids[0]).bank
+        changed += int(np.count_nonzero(bank.state.stage_phase[:bank.n] == 2))
+    assert changed >= 6   # every actor went through at least one inertial change
+
+
+def test_parallel_stage_kernel_matches_serial():
+    from loci_ecs.kernels.inertial import inertialize_stages, inertialize_stages_parallel
+
+    sim = Simulation()
+    tree = _stage_tree("inertial", rate=True)
+    ids = [sim.spawn_actor(SKELETON, tree, clips=CLIPS, params={"rate": 0.5 + 0.1 * i}) for i in range(16)]
+    for _ in range(int(0.95 * float(CLIPS["walk"].duration) / DT)):
+        sim.step(DT)
+    bank = sim.actor(ids[0]).bank
+    st, tpl, n = bank.state, bank.template, bank.n
+    tpl.advance(st, n, 3 * DT)    # a long step: most rows cross the change now
+    tpl.update_weights(st, n)
+    # by hand: the same blended input through both kernels
+    base_rot, base_root = bank.local_rotations.copy(), bank.root_positions.copy()
+    saved = {f: getattr(st, "stage_" + f).copy() for f in st.stage._fields}
+    results = []
+    for kernel in (inertialize_stages, inertialize_stages_parallel):
+        for f, v in saved.items():
+            getattr(st, "stage_" + f)[...] = v
+        rot, root = base_rot.copy(), base_root.copy()
+        kernel(n, 3 * DT, tpl.stage_inertia, st.stage, st.seq_time, st.weight, rot, root)
+        results.append((rot, root, st.stage_phase.copy()))
+    assert results[0][2][:n].max() == 2     # rows did change this frame
+    for a, b in zip(results[0], results[1]):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_an_unseen_inertial_sequence_changes_nothing():
+    """The gate: a sequence at blend weight 0 crosses its stage starts without touching the pose."""
+    seq = _stage_tree("inertial").root
+    hidden = Tree(Blend((Clip("idle"), seq), weights=(1.0, 0.0), sync=False))
+    plain = Tree(Blend((Clip("idle"), Clip("walk")), weights=(1.0, 0.0), sync=False))
+    steps = int(1.2 * float(CLIPS["walk"].duration) / DT)
+    a, _, _ = _play(hidden, steps)
+    b, _, _ = _play(plain, steps)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_inertial_stage_spec_errors():
+    from loci_ecs.animtree import TreeError, compile_tree
+    from loci_ecs.motion import ClipLibrary
+
+    lib = ClipLibrary(SKELETON, CLIPS)
+    bad = [Stage(Clip("run"), transition="snap"), Stage(Clip("run"), transition="inertial", overlap_ms=50.0),
+           Stage(Clip("run"), halflife_ms=50.0), Stage(Clip("run"), transition="inertial", halflife_ms=0.0),
+           Stage(Clip("run"), transition="inertial", halflife_ms=float("nan")),
+           Stage(Clip("run"), transition="inertial", halflife_ms=2e4)]
+    for stage in bad:
+        with pytest.raises(TreeError) as info:
+            compile_tree(Tree(Sequence((Stage(Clip("walk")), stage))), lib)
+        assert info.value.node_kind == "Sequence", stage
+    tpl = compile_tree(_stage_tree("inertial", halflife_ms=80.0), lib)
+    assert tpl.n_inertial_seqs == 1
+    np.testing.assert_allclose(tpl.stage_inertia.bound_halflife, [0.08, 0.08])
+    np.testing.assert_array_equal(tpl.stage_inertia.bound_first, [True, False])
+    # a first stage that does not loop has nothing before it: no change there
+    once = compile_tree(Tree(Sequence((Stage(Clip("walk"), transition="inertial"), Stage(Clip("run"))))), lib)
+    assert once.n_inertial_seqs == 0
+    plain = compile_tree(_stage_tree("crossfade"), lib)
+    assert plain.n_inertial_seqs == 0 and plain.new_state(4).stage_g0.shape == (4, 0, 3)   # pays nothing

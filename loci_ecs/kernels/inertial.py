@@ -344,7 +344,7 @@ def _stage_rates(a, dt, st, out_rot, out_root):
     st.phase[a] = 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # not inlined: inlined into the prange loop it gave other results than the serial loop
 def _stage_row(a, dt, tables, st, seq_time, weight, out_rot, out_root):
     h, armed = _stage_events(a, tables, st, seq_time, weight)
     if h > 0.0:
