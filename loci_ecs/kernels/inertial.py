@@ -214,60 +214,7 @@ def _occurrence_at_or_before(b, first, period, x):
     return b + c * period
 
 
-@njit(cache=True, inline="always")
-def _stage_events(a, tables, st, seq_time, weight):
-    """(half-life of a change crossed this frame or -1, armed) for row ``a``; updates ``seq_prev``."""
-    h_switch = -1.0
-    armed = False
-    for k in range(tables.seq.shape[0]):
-        s = tables.seq[k]
-        lo = st.seq_prev[a, k]
-        hi = seq_time[a, s]
-        st.seq_prev[a, k] = hi
-        d = hi - lo
-        if d == 0.0 or not np.isfinite(d):
-            continue
-        loop = tables.loop[k]
-        per = tables.period[k]
-        found = -1.0
-        near = False
-        reach = STAGE_ARM_STEPS * abs(d)
-        for m in range(tables.bound_start[k], tables.bound_start[k + 1]):
-            b = tables.bound_time[m]
-            first = tables.bound_first[m]
-            if d > 0.0:  # crossed when an occurrence lies in (lo, hi]; the next one is ahead of hi
-                if loop:
-                    crossed = _occurrence_after(b, first, per, lo) <= hi
-                    ahead = _occurrence_after(b, first, per, hi) - hi
-                else:
-                    crossed = lo < b <= hi
-                    ahead = b - hi if b > hi else np.inf
-            else:  # reverse: an occurrence in (hi, lo]; the next one at or below hi
-                if loop:
-                    crossed = _occurrence_at_or_before(b, first, per, lo) > hi
-                    ahead = hi - _occurrence_at_or_before(b, first, per, hi)
-                else:
-                    crossed = hi < b <= lo
-                    ahead = hi - b if b <= hi else np.inf
-            if crossed:
-                found = tables.bound_halflife[m]
-            if ahead <= reach:
-                near = True
-        if found < 0.0 and not near:
-            continue
-        loud = 0.0
-        for j in range(tables.leaf_start[k], tables.leaf_start[k + 1]):
-            loud += weight[a, tables.leaves[j]]
-        if loud < STAGE_GATE_WEIGHT:
-            continue  # a sequence the actor does not show changes nothing it shows
-        if found >= 0.0:
-            h_switch = found
-        if near:
-            armed = True
-    return h_switch, armed
-
-
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _stage_switch(a, dt, h, st, out_rot, out_root):
     """Store the offsets of a change on row ``a`` (phase 2): the shown pose continues the old motion."""
     if st.hist_n[a] == 0:
@@ -312,7 +259,7 @@ def _stage_switch(a, dt, h, st, out_rot, out_root):
     st.phase[a] = 2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _stage_rates(a, dt, st, out_rot, out_root):
     """The frame after a change: offset rates = old motion - new motion (phase 2 -> 1)."""
     nb = out_rot.shape[1]
@@ -344,48 +291,105 @@ def _stage_rates(a, dt, st, out_rot, out_root):
     st.phase[a] = 1
 
 
-@njit(cache=True)  # not inlined: inlined into the prange loop it gave other results than the serial loop
-def _stage_row(a, dt, tables, st, seq_time, weight, out_rot, out_root):
-    h, armed = _stage_events(a, tables, st, seq_time, weight)
-    if h > 0.0:
-        _stage_switch(a, dt, h, st, out_rot, out_root)
-    elif st.phase[a] == 2 and dt > 0.0:
-        _stage_rates(a, dt, st, out_rot, out_root)
-        st.clock[a] += dt
-    elif st.phase[a] == 1:
-        st.clock[a] += dt
+@njit(cache=True)
+def _stage_rows(lo, hi, dt, tables, st, seq_time, weight, out_rot, out_root):
+    """Rows ``[lo, hi)``. One function body on purpose: a helper that takes the state tuple, called
+    per row, measured ~0.4 us a call (its arrays are passed and reference-counted each time), 30x
+    the row's own work; the two helpers above run only on the frames of a change."""
+    seqs, loops, periods = tables.seq, tables.loop, tables.period
+    b_start, b_time, b_half, b_first = tables.bound_start, tables.bound_time, tables.bound_halflife, tables.bound_first
+    l_start, leaves = tables.leaf_start, tables.leaves
+    seq_prev, phase, clock, halflife = st.seq_prev, st.phase, st.clock, st.halflife
+    g0, gv, y_off = st.g0, st.gv, st.y_off
+    hist, hist_y, hist_n, hist_dt = st.hist, st.hist_y, st.hist_n, st.hist_dt
     nb = out_rot.shape[1]
-    if st.phase[a] > 0:
-        t = st.clock[a]
-        y = 2.0 * LN2 / max(st.halflife[a], MIN_HALFLIFE)
-        e = np.exp(-y * t)
-        ca = e * (1.0 + y * t)
-        cb = e * t
-        for b in range(nb):
-            gx = ca * st.g0[a, b, 0] + cb * st.gv[a, b, 0]
-            gy = ca * st.g0[a, b, 1] + cb * st.gv[a, b, 1]
-            gz = ca * st.g0[a, b, 2] + cb * st.gv[a, b, 2]
-            inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy + gz * gz)
-            q = out_rot[a, b]
-            x, y_, z, w = qmul(gx * inv, gy * inv, gz * inv, inv, q[0], q[1], q[2], q[3])
-            q[0] = x
-            q[1] = y_
-            q[2] = z
-            q[3] = w
-        out_root[a, 1] += ca * st.y_off[a, 0] + cb * st.y_off[a, 1]
-        if st.phase[a] == 1 and t > STAGE_DECAY_HALFLIVES * st.halflife[a]:
-            st.phase[a] = 0
-    if armed:
-        for b in range(nb):
-            for k in range(4):
-                st.hist[a, 1, b, k] = st.hist[a, 0, b, k]
-                st.hist[a, 0, b, k] = out_rot[a, b, k]
-        st.hist_y[a, 1] = st.hist_y[a, 0]
-        st.hist_y[a, 0] = out_root[a, 1]
-        st.hist_n[a] = min(st.hist_n[a] + 1, 2)
-        st.hist_dt[a] = dt
-    else:
-        st.hist_n[a] = 0
+    for a in range(lo, hi):
+        # 1. did a clock cross an inertial stage start (or is one near: record the shown pose)?
+        h_switch = -1.0
+        armed = False
+        for k in range(seqs.shape[0]):
+            t0 = seq_prev[a, k]
+            t1 = seq_time[a, seqs[k]]
+            seq_prev[a, k] = t1
+            d = t1 - t0
+            if d == 0.0 or not np.isfinite(d):
+                continue
+            per = periods[k]
+            found = -1.0
+            near = False
+            reach = STAGE_ARM_STEPS * abs(d)
+            for m in range(b_start[k], b_start[k + 1]):
+                bt = b_time[m]
+                first = b_first[m]
+                if d > 0.0:  # crossed: an occurrence in (t0, t1]; the next one lies ahead of t1
+                    if loops[k]:
+                        crossed = _occurrence_after(bt, first, per, t0) <= t1
+                        ahead = _occurrence_after(bt, first, per, t1) - t1
+                    else:
+                        crossed = t0 < bt <= t1
+                        ahead = bt - t1 if bt > t1 else np.inf
+                else:  # reverse: an occurrence in (t1, t0]; the next one at or below t1
+                    if loops[k]:
+                        crossed = _occurrence_at_or_before(bt, first, per, t0) > t1
+                        ahead = t1 - _occurrence_at_or_before(bt, first, per, t1)
+                    else:
+                        crossed = t1 < bt <= t0
+                        ahead = t1 - bt if bt <= t1 else np.inf
+                if crossed:
+                    found = b_half[m]
+                if ahead <= reach:
+                    near = True
+            if found < 0.0 and not near:
+                continue
+            loud = 0.0
+            for j in range(l_start[k], l_start[k + 1]):
+                loud += weight[a, leaves[j]]
+            if loud < STAGE_GATE_WEIGHT:
+                continue  # a sequence the actor does not show changes nothing it shows
+            if found >= 0.0:
+                h_switch = found
+            if near:
+                armed = True
+        # 2. a change stores offsets; the frame after it, their rates; then the decay
+        if h_switch > 0.0:
+            _stage_switch(a, dt, h_switch, st, out_rot, out_root)
+        elif phase[a] == 2 and dt > 0.0:
+            _stage_rates(a, dt, st, out_rot, out_root)
+            clock[a] += dt
+        elif phase[a] == 1:
+            clock[a] += dt
+        if phase[a] > 0:
+            t = clock[a]
+            y = 2.0 * LN2 / max(halflife[a], MIN_HALFLIFE)
+            e = np.exp(-y * t)
+            ca = e * (1.0 + y * t)
+            cb = e * t
+            for b in range(nb):
+                gx = ca * g0[a, b, 0] + cb * gv[a, b, 0]
+                gy = ca * g0[a, b, 1] + cb * gv[a, b, 1]
+                gz = ca * g0[a, b, 2] + cb * gv[a, b, 2]
+                inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy + gz * gz)
+                x, y_, z, w = qmul(gx * inv, gy * inv, gz * inv, inv, out_rot[a, b, 0], out_rot[a, b, 1],
+                                   out_rot[a, b, 2], out_rot[a, b, 3])
+                out_rot[a, b, 0] = x
+                out_rot[a, b, 1] = y_
+                out_rot[a, b, 2] = z
+                out_rot[a, b, 3] = w
+            out_root[a, 1] += ca * y_off[a, 0] + cb * y_off[a, 1]
+            if phase[a] == 1 and t > STAGE_DECAY_HALFLIVES * halflife[a]:
+                phase[a] = 0
+        # 3. the history that a change this near will need
+        if armed:
+            for b in range(nb):
+                for k in range(4):
+                    hist[a, 1, b, k] = hist[a, 0, b, k]
+                    hist[a, 0, b, k] = out_rot[a, b, k]
+            hist_y[a, 1] = hist_y[a, 0]
+            hist_y[a, 0] = out_root[a, 1]
+            hist_n[a] = min(hist_n[a] + 1, 2)
+            hist_dt[a] = dt
+        else:
+            hist_n[a] = 0
 
 
 @njit(cache=True)
@@ -397,12 +401,18 @@ def inertialize_stages(n, dt, tables, state, seq_time, weight, out_rotations, ou
     out_rotations : (cap, B, 4) float32 ; out_root_positions : (cap, 3) float32 -- the blend's output
     dt : s, this frame's step
     """
-    for a in range(n):
-        _stage_row(a, dt, tables, state, seq_time, weight, out_rotations, out_root_positions)
+    _stage_rows(0, n, dt, tables, state, seq_time, weight, out_rotations, out_root_positions)
+
+
+_STAGE_CHUNK = 64  # rows per task of the threaded variant
 
 
 @njit(cache=True, parallel=True)
 def inertialize_stages_parallel(n, dt, tables, state, seq_time, weight, out_rotations, out_root_positions):
-    """:func:`inertialize_stages` over threads (rows are independent; bit-identical)."""
-    for a in prange(n):
-        _stage_row(a, dt, tables, state, seq_time, weight, out_rotations, out_root_positions)
+    """:func:`inertialize_stages` over threads, in chunks of rows (bit-identical to the serial one).
+
+    Each task runs the serial row loop on its chunk (an earlier row body inlined straight into the
+    ``prange`` loop gave other results than the serial loop; a call per row costs ~0.4 us)."""
+    for c in prange((n + _STAGE_CHUNK - 1) // _STAGE_CHUNK):
+        _stage_rows(c * _STAGE_CHUNK, min(n, (c + 1) * _STAGE_CHUNK), dt, tables, state, seq_time, weight,
+                    out_rotations, out_root_positions)
