@@ -80,11 +80,11 @@ class MMPrototype:
         self.log: list[str] = []
         self.verbose = verbose
         self.key_handler: Any = None  # the window's key handler object (install_keys)
-        self.sim.on_event("mm_foot_down", self._on_step)
+        self.sim.on_event("foot_down", self._on_step)   # the playing clip's own footstep markers
 
     def _on_step(self, batch) -> None:
-        for foot in batch.foot:
-            line = f"{self.sim.time:6.2f}s foot_down {'LR'[int(foot)]}"
+        for event in batch.for_entity(self.actor):
+            line = f"{self.sim.time:6.2f}s foot_down {event.bone or '?'} ({event.clip})"
             self.log.append(line)
             if self.verbose:
                 print(line)

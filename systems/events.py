@@ -3,9 +3,15 @@
 Detection is one kernel call per bank (:func:`loci_ecs.events.find_crossings_grouped`; the
 module docstring of :mod:`loci_ecs.events` states the exact firing rules, including one footstep
 per step from a sync group's leading leaf). Delivery is one :class:`EventBatch` per event name per bank per step,
-through esper's own event registry (banks whose pose another system claimed, ``bank.pose_source``,
-are skipped: their tree's leaves are not what they show) (``esper.set_handler(name, fn)`` works, and so does
+through esper's own event registry (``esper.set_handler(name, fn)`` works, and so does
 ``sim.on_event``). Batches carry entity ids, not rows, so a handler may despawn actors freely.
+
+A bank whose pose another system claimed (``bank.pose_source``) is not read from its tree (its
+leaves are not what it shows): when the pose source plays clips itself it reports their markers
+through ``pose_source.find_crossings(bank, out_row, out_marker, out_time) -> (found, dropped)``
+(the tree kernels' buffer protocol: rows, library marker indices, times; ``found`` larger than the
+buffers means grow them and call again), and those go out in the same batches; a pose source
+without the method fires nothing (motion matching has it: systems/matching.py).
 """
 
 from __future__ import annotations
@@ -38,7 +44,9 @@ class EventBatch:
     """All firings of one event name in one step.
 
     entity : ndarray (m,) int64; marker : ndarray (m,) int64 (library marker index);
-    time : ndarray (m,) float64 (unwrapped playhead time of the crossing); bank : the actor bank.
+    time : ndarray (m,) float64 (unwrapped playhead time of the crossing; for a bank whose pose
+    source reports its own crossings, what it says: motion matching gives the clip-local time);
+    bank : the actor bank.
     Iterating yields :class:`Event` records; ``for_entity(e)`` filters one actor.
     """
 
@@ -87,6 +95,14 @@ class AnimEventSystem(BankSystem):
         self.out_time = np.empty(capacity, np.float64)
 
     def _detect(self, bank):
+        source = bank.pose_source
+        if source is not None:  # a pose source that plays clips reports its own crossings
+            found, dropped = source.find_crossings(bank, self.out_row, self.out_marker, self.out_time)
+            if found > self.out_row.size:
+                self._alloc(max(found, 2 * self.out_row.size))
+                found, dropped = source.find_crossings(bank, self.out_row, self.out_marker, self.out_time)
+            self.dropped += dropped
+            return found
         t, s, m = bank.template, bank.state, bank.markers
         threshold = float(self.sim.event_weight_threshold)
         if t.n_sync:  # the sync-group footstep rule
@@ -107,7 +123,9 @@ class AnimEventSystem(BankSystem):
     def process(self, dt: float) -> None:
         batches: list[EventBatch] = []
         for bank in self.sim.banks:
-            if not bank.n or bank.markers.time.size == 0 or bank.pose_source is not None:
+            if not bank.n or bank.markers.time.size == 0:
+                continue
+            if bank.pose_source is not None and not hasattr(bank.pose_source, "find_crossings"):
                 continue
             found = self._detect(bank)
             if not found:

@@ -20,10 +20,17 @@ Everything goes through the public contract (systems/simulation.py's module docs
 - the banks it drives are claimed with ``bank.pose_source = system`` (the contract's pose-source
   claim, see components/bank.py): the built-in blend, root-motion and anim-event stages skip them.
 
-Footsteps: the database's per-frame foot contacts are not clip markers, so the anim-event stage
-cannot see them; :class:`MatchingSystem` dispatches its own batches instead (``"mm_foot_down"``
-and ``"mm_foot_up"``, a :class:`FootBatch` with ``entity (m,)`` and ``foot (m,)`` (0 left, 1
-right)) when the playing frame's contact flag changes, through ``sim.on_event``.
+Anim events: a matching actor fires the markers of the clip it plays -- ``foot_down`` /
+``foot_up`` (authored or detected, as for tree actors) and any user marker -- in the same
+:class:`~loci_ecs.systems.events.EventBatch` batches, by the same ``sim.on_event`` handlers, at the
+same point of the step (the "events" slot): the anim-event stage asks the bank's pose source for
+its crossings (:meth:`MatchingSystem.find_crossings`, the contract's hook for pose sources that
+play clips). Each step's window runs from where the last one ended, or from the destination of
+this step's jump (a marker on the landing frame included), to the new playhead
+(:func:`~loci_ecs.matching.player.playhead_crossings`): every marker the playhead passes fires
+once, none fires twice across a jump, and the clip a jump leaves fires nothing more. A batch's
+``time`` is the marker's clip-local time. (The ``mm_foot_down`` / ``mm_foot_up`` events of the
+database's contact flags are gone: one footstep vocabulary serves both kinds of actor.)
 
 Actors of this stage are spawned by :meth:`MatchingSystem.spawn` with a one-clip placeholder tree
 (its template is the bank key; its leaf playhead advances but nothing reads it).
@@ -33,7 +40,6 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-import esper
 import numpy as np
 from numba import njit
 
@@ -43,29 +49,17 @@ from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
 from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition,
                                            inertialize_update, pose_buffers)
 from loci_ecs.matching.player import (DEFAULT_SYNC, ActorState, SyncParams, _dest_heads, _jump, _world_root_velocity,
-                                      advance_playheads, sample_frames, select_searchers, sync_character)
+                                      advance_playheads, mark_jumps, playhead_crossings, sample_frames,
+                                      select_searchers, sync_character)
 from loci_ecs.matching.search import search_frames, switch_needed
 from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
                                           QueryTables, TrajectoryState, build_queries, trajectory_update)
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.systems.base import BankSystem
 
-__all__ = ["attach_motion_matching", "MatchingSystem", "FootBatch", "INPUT_FIELDS"]
+__all__ = ["attach_motion_matching", "MatchingSystem", "INPUT_FIELDS"]
 
 INPUT_FIELDS = ("desired_velocity", "desired_yaw", "halflife", "tag_mask")
-
-
-class FootBatch:
-    """Foot contacts that began (``mm_foot_down``) or ended (``mm_foot_up``) this step.
-
-    entity : (m,) int64 ; foot : (m,) int64 (0 left, 1 right) ; bank : the actor bank
-    """
-
-    def __init__(self, name: str, bank: Any, entity: np.ndarray, foot: np.ndarray):
-        self.name, self.bank, self.entity, self.foot = name, bank, entity, foot
-
-    def __len__(self) -> int:
-        return int(self.entity.size)
 
 
 def _fields(n_bones: int) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
@@ -86,7 +80,7 @@ def _fields(n_bones: int) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
         "mm_root_rate": ((4,), np.float32, 0.0),
         "mm_rot_offset": ((b, 3), np.float32, 0.0), "mm_rot_offset_vel": ((b, 3), np.float32, 0.0),
         "mm_root_offset": ((4,), np.float32, 0.0), "mm_root_offset_vel": ((4,), np.float32, 0.0),
-        "mm_contact": ((2,), np.bool_, False),
+        "mm_window_from": ((), np.float64, 0.0), "mm_window_jump": ((), np.bool_, False),
     }
 
 
@@ -120,6 +114,10 @@ class MatchingSystem(BankSystem):
         self._scratch: dict[int, dict[str, Any]] = {}
         self.n_searched = 0
         self.n_switched = 0
+        self.dt = 0.0  # the step of the last process_bank (its event windows span it)
+        lib = template.library   # markers are the library's; each database clip maps to its clip by name
+        self.clip_map = np.array([lib.clip_id(name) if name in lib else -1 for name in database.clip_names],
+                                 dtype=np.int64)
 
     # -- spawning --------------------------------------------------------------------------------
     def spawn(self, count: int, *, positions=None, headings=None, fields: Mapping[str, Any] | None = None,
@@ -146,9 +144,7 @@ class MatchingSystem(BankSystem):
                  "queries": np.zeros((cap, d), np.float32), "best_frame": np.full(cap, -1, np.int32),
                  "best_cost": np.zeros(cap, np.float32), "switch": np.zeros(cap, np.bool_),
                  "rows": np.zeros(cap, np.int64), "dest_head": np.zeros(cap), "all": np.arange(cap, dtype=np.int64),
-                 "root_velocity": np.zeros((cap, 3)), "fresh": np.zeros(cap, np.int64),
-                 "down_row": np.zeros(2 * cap, np.int64), "down_foot": np.zeros(2 * cap, np.int64),
-                 "up_row": np.zeros(2 * cap, np.int64), "up_foot": np.zeros(2 * cap, np.int64)}
+                 "root_velocity": np.zeros((cap, 3)), "fresh": np.zeros(cap, np.int64)}
             self._scratch[id(bank)] = s
         return s
 
@@ -167,7 +163,8 @@ class MatchingSystem(BankSystem):
                      "mm_rot_offset", "mm_rot_offset_vel", "mm_root_offset", "mm_root_offset_vel"):
             f[name][rows] = 0
         f["mm_force"][rows] = True
-        f["mm_contact"][rows] = self.database.contacts[self.start_frame]
+        f["mm_window_from"][rows] = self.start_frame   # nothing played yet: the first window opens here
+        f["mm_window_jump"][rows] = False
         f["mm_ready"][rows] = True
 
     def process_bank(self, bank, dt: float) -> None:
@@ -207,7 +204,12 @@ class MatchingSystem(BankSystem):
             _dest_heads(s["best_frame"], rows, k, s["dest_head"])
             sample_frames(db.playback, s["dest_head"], rows, k, dest)
             inertialize_transition(offsets, shown, dest, rows, k, s["switch"])
+            mark_jumps(s["switch"], rows, k, n, v("mm_window_jump"))
             self.n_switched = _jump(st, s["best_frame"], s["switch"], rows, k, self.search_interval, s["dest_head"])
+        else:
+            v("mm_window_jump")[:] = False
+        np.copyto(v("mm_window_from"), st.playhead)   # this step's event window opens here (find_crossings)
+        self.dt = float(dt)
         advance_playheads(db.playback, st, shown.root, dt)
         sample_frames(db.playback, st.playhead, s["all"], n, playing)
         inertialize_update(offsets, v("halflife"), dt, playing, shown)
@@ -225,15 +227,24 @@ class MatchingSystem(BankSystem):
         bank.linear_velocity[:n, 1] = 0.0
         bank.linear_velocity[:n, 2] = rv[:, 1]
         bank.yaw_rate[:n] = rv[:, 2]
-        self._footsteps(bank, st.frame, s)
 
-    def _footsteps(self, bank, frame: np.ndarray, s: dict[str, Any]) -> None:
-        kd, ku = _contact_changes(self.database.contacts, frame, bank.field("mm_contact"), s["down_row"],
-                                  s["down_foot"], s["up_row"], s["up_foot"])
-        for name, k, r, foot in (("mm_foot_down", kd, s["down_row"], s["down_foot"]),
-                                 ("mm_foot_up", ku, s["up_row"], s["up_foot"])):
-            if k:  # the batch owns copies (m,): a handler may keep it past this step
-                esper.dispatch_event(name, FootBatch(name, bank, bank.entity[r[:k]], foot[:k].copy()))
+    # -- anim events (called by the anim-event stage, systems/events.py) ----------------------------
+    def find_crossings(self, bank, out_row: np.ndarray, out_marker: np.ndarray, out_time: np.ndarray
+                       ) -> tuple[int, int]:
+        """The markers the playheads of ``bank`` passed this step (see the module docstring) into
+        the caller's buffers: actor rows, library marker indices, clip-local times. Returns
+        (found, dropped); when ``found`` exceeds the buffers nothing is consumed, so the caller grows
+        them and calls again; otherwise the windows close (a second call finds nothing)."""
+        n = bank.n
+        v = bank.field
+        m = bank.markers
+        found, dropped = playhead_crossings(self.database.playback, self.clip_map, m.start, m.time, m.marker_id,
+                                            v("mm_window_from"), v("mm_window_jump"), v("mm_playhead"), self.dt, n,
+                                            out_row, out_marker, out_time)
+        if found <= out_row.shape[0]:
+            np.copyto(v("mm_window_from"), v("mm_playhead"))
+            v("mm_window_jump")[:] = False
+        return found, dropped
 
 
 @njit(cache=True)
@@ -245,29 +256,6 @@ def _not_ready(ready, out):
             out[k] = a
             k += 1
     return k
-
-
-@njit(cache=True)
-def _contact_changes(contacts, frame, was, down_row, down_foot, up_row, up_foot):
-    """Feet whose contact flag (``contacts (F, 2) bool`` at ``frame (n,)``) differs from ``was (n, 2)``:
-    rows and feet of new contacts into ``down_*``, of ended ones into ``up_*`` (each (2n,)); ``was``
-    takes the new flags. Returns (number down, number up)."""
-    kd = 0
-    ku = 0
-    for a in range(frame.shape[0]):
-        f = frame[a]
-        for foot in range(2):
-            now = contacts[f, foot]
-            if now and not was[a, foot]:
-                down_row[kd] = a
-                down_foot[kd] = foot
-                kd += 1
-            elif was[a, foot] and not now:
-                up_row[ku] = a
-                up_foot[ku] = foot
-                ku += 1
-            was[a, foot] = now
-    return kd, ku
 
 
 def attach_motion_matching(sim: Any, database: MatchingDatabase, skeleton: Skeleton, clips: Mapping[str, Any],

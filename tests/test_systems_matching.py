@@ -90,19 +90,21 @@ def test_tree_actor_is_unaffected_by_the_stage(content):
 
 
 def test_footstep_batches_fire_for_walking_actors(content):
+    """The clips' own foot_down / foot_up markers, in the anim-event batches tree actors use."""
     skeleton, clips, db = content
     sim = Simulation()
     mm = attach_motion_matching(sim, db, skeleton, clips)
     ids = mm.spawn(4, positions=np.zeros((4, 2)))
-    got = {"mm_foot_down": 0, "mm_foot_up": 0}
-    sim.on_event("mm_foot_down", lambda b: got.__setitem__("mm_foot_down", got["mm_foot_down"] + len(b)))
-    sim.on_event("mm_foot_up", lambda b: got.__setitem__("mm_foot_up", got["mm_foot_up"] + len(b)))
+    got = {"foot_down": 0, "foot_up": 0, "mm_foot_down": 0}
+    for name in got:
+        sim.on_event(name, lambda b, name=name: got.__setitem__(name, got[name] + len(b)))
     for e in ids:
         sim.field(int(e), "desired_velocity")[:] = (0.0, 1.4)
     for _ in range(240):
         sim.step(1 / 60)
     # 4 s of walking: several steps per actor, each foot touching down and lifting
-    assert got["mm_foot_down"] >= 4 * 3 and got["mm_foot_up"] >= 4 * 3
+    assert got["foot_down"] >= 4 * 3 and got["foot_up"] >= 4 * 3
+    assert got["mm_foot_down"] == 0   # the old contact-flag events are gone
 
 
 def test_wrong_skeleton_is_refused(content):
@@ -129,11 +131,10 @@ def _frame_peaks(content, n, frames=6):
     bank.field("desired_yaw")[:] = yaw
     batch_bytes = [0]
 
-    def count(batch):
-        batch_bytes[0] += batch.entity.nbytes + batch.foot.nbytes
+    def count(batch):   # the batch's own arrays, and the event-sized temporaries the event stage splits them from
+        batch_bytes[0] += 3 * (batch.entity.nbytes + batch.marker.nbytes + batch.time.nbytes)
 
-    sim.on_event("mm_foot_down", count)
-    sim.on_event("mm_foot_up", count)
+    sim.on_event("anim_event", count)
     for _ in range(90):   # past the spawn frame, the first searches and the start from idle
         sim.step(1 / 60)
     peaks, events = [], 0
@@ -153,8 +154,9 @@ def _frame_peaks(content, n, frames=6):
 
 
 def test_steady_frame_allocates_nothing_that_scales_with_actors(content):
-    """8,000 matching actors: beyond the footstep batches' own arrays (copies a handler may keep,
-    sized by the footsteps, subtracted here) a frame allocates small bookkeeping only, never
+    """8,000 matching actors: beyond the event batches (copies a handler may keep, sized by the
+    events, subtracted here with the event stage's event-sized temporaries) a frame allocates small
+    bookkeeping only, never
     per-actor temporaries (an (n, 2) bool alone is 16 KB here; the old flatnonzero(~ready) and
     contact comparison made several)."""
     peak = _frame_peaks(content, 8000)

@@ -40,7 +40,9 @@ from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROT
                                           wrap_angle)
 
 __all__ = ["MatchingPlayer", "ActorState", "sample_frames", "advance_playheads", "select_searchers", "SyncParams",
-           "DEFAULT_SYNC", "sync_params", "sync_character"]
+           "DEFAULT_SYNC", "sync_params", "sync_character", "mark_jumps", "playhead_crossings", "MAX_CROSSINGS_PER_MARKER"]
+
+MAX_CROSSINGS_PER_MARKER = 10_000  # firings of one marker for one actor in one step (a huge dt); more are dropped
 
 
 class ActorState(NamedTuple):
@@ -184,6 +186,124 @@ def _jump(state, best_frame, switch, rows, n_rows, timer_reset, dest_head):
         switch[a] = False
         dest_head[a] = best_frame[a]
     return n
+
+
+@njit(cache=True)
+def mark_jumps(switch, rows, n_rows, n, jumped):
+    """``jumped[:n] = False``, then True for the searchers ``rows[:n_rows]`` that switch (call it
+    before the jump, which clears ``switch``). switch, jumped : (N,) bool ; rows : (N,) int64"""
+    for a in range(n):
+        jumped[a] = False
+    for r_i in range(n_rows):
+        a = rows[r_i]
+        if switch[a]:
+            jumped[a] = True
+    return jumped
+
+
+@njit(cache=True, inline="always")
+def _first_after(m, d, x, closed):
+    """The smallest k with ``m + k d > x`` (``>= x`` when ``closed``), d > 0; the float test decides."""
+    k = np.floor((x - m) / d)
+    for _ in range(4):  # the estimate is at most one off; settle it with the comparison itself
+        lo = m + (k - 1.0) * d
+        if (lo >= x) if closed else (lo > x):
+            k -= 1.0
+            continue
+        here = m + k * d
+        if not ((here >= x) if closed else (here > x)):
+            k += 1.0
+            continue
+        break
+    return k
+
+
+@njit(cache=True, inline="always")
+def _last_at_or_before(m, d, x):
+    """The largest k with ``m + k d <= x``, d > 0."""
+    k = np.floor((x - m) / d)
+    for _ in range(4):
+        if m + k * d > x:
+            k -= 1.0
+        elif m + (k + 1.0) * d <= x:
+            k += 1.0
+        else:
+            break
+    return k
+
+
+@njit(cache=True)
+def playhead_crossings(playback, clip_map, m_start, m_time, m_id, window_from, window_jump, playhead, dt, n,
+                       out_row, out_marker, out_time):
+    """Clip markers the motion-matching playheads passed this step, for rows ``[0, n)``.
+
+    Row ``a`` played its clip from packed position ``window_from[a]`` to ``playhead[a]`` (one step
+    of ``dt`` s, a loop wrapping at its seam as :func:`advance_playheads` does): a marker at clip
+    time ``t`` fires once for every occurrence ``t + k D`` (``D`` the loop period; a clip that does
+    not loop clamps, ``D`` unused) in ``(start, end]`` -- or ``[start, end]`` when
+    ``window_jump[a]``: the step began with a motion-matching jump to ``window_from[a]``, whose
+    frame the actor plays from, so a marker on the landing frame fires too. The window starts where
+    the last one ended (or at the jump's destination), so a marker fires exactly once per pass,
+    the clip left by a jump fires nothing more, and a jump back over a marker plays it again.
+
+    playback : PlaybackTables ; clip_map : (C,) int64 library clip of each database clip (-1: none)
+    m_start, m_time, m_id : a :class:`~loci_ecs.events.MarkerTable` of the library (CSR by clip)
+    out_row, out_marker : (K,) int64 ; out_time : (K,) float64 -- actor row, library marker index,
+    the marker's clip-local time. Returns (found, dropped); ``found > K``: only K written, grow and
+    call again (nothing here is consumed). At most MAX_CROSSINGS_PER_MARKER per marker, row and step.
+    """
+    cap = out_row.shape[0]
+    found = 0
+    dropped = 0
+    for a in range(n):
+        p0 = window_from[a]
+        p1 = playhead[a]
+        if not (np.isfinite(p0) and np.isfinite(p1)) or p0 < 0.0:
+            continue
+        closed = window_jump[a]
+        c = playback.frame_clip[int(np.floor(p0))]
+        lc = clip_map[c]
+        if lc < 0:
+            continue
+        ft = playback.clip_frame_time[c]
+        off = playback.clip_offset[c]
+        nf = playback.clip_n_frames[c]
+        t0 = (p0 - off) * ft
+        t1 = (p1 - off) * ft
+        loop = playback.clip_loop[c] and nf > 1
+        period = (nf - 1) * ft
+        if loop:
+            wraps = np.round((t0 + dt - t1) / period)  # the seam wraps the advance made
+            t1 += max(wraps, 0.0) * period
+        if t1 < t0 or (t1 == t0 and not closed):
+            continue
+        for j in range(m_start[lc], m_start[lc + 1]):
+            t = m_time[j]
+            if loop:
+                t = t - np.floor(t / period) * period
+                if t >= period:
+                    t = 0.0
+                k0 = _first_after(t, period, t0, closed)
+                k1 = _last_at_or_before(t, period, t1)
+                cnt = k1 - k0 + 1.0
+                if not cnt > 0.0:
+                    continue
+                if cnt > MAX_CROSSINGS_PER_MARKER:
+                    dropped += int(cnt - MAX_CROSSINGS_PER_MARKER)
+                    cnt = MAX_CROSSINGS_PER_MARKER
+                for q in range(int(cnt)):
+                    if found < cap:
+                        out_row[found] = a
+                        out_marker[found] = m_id[j]
+                        out_time[found] = t
+                    found += 1
+            elif ((t0 <= t) if closed else (t0 < t)) and t <= t1:
+                if found < cap:
+                    out_row[found] = a
+                    out_marker[found] = m_id[j]
+                    out_time[found] = t
+                found += 1
+    return found, dropped
 
 
 @njit(cache=True)
