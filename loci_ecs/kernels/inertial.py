@@ -10,6 +10,13 @@ and are applied on top of the pose the blend made: ``shown = exp(off) * blended`
 allocates; rows without a pending switch only decay and apply their (soon zero) offsets. The
 spring and offset maths is :mod:`loci_ecs.kernels.spring`'s, shared with motion matching's
 :mod:`loci_ecs.matching.inertialize`.
+
+Sequence stages with ``transition="inertial"`` (:class:`loci_ecs.animtree.spec.Stage`) use the
+second kernel here, :func:`inertialize_stages` (called by ``Template.blend``): the change is known
+from the sequence clock, so each actor records its pose only just before its own changes and
+pays per bone only while its offsets decay (Gibbs-vector offsets in closed form, float32), and
+the new stage's own velocity is taken into account one frame after the change (see the comment
+above :data:`STAGE_GATE_WEIGHT`).
 """
 
 from __future__ import annotations
@@ -144,6 +151,8 @@ STAGE_GATE_WEIGHT = 1e-3
 STAGE_ARM_STEPS = 2.5
 STAGE_DECAY_HALFLIVES = 10.0
 _GIBBS_EPS = 1e-3  # s: the finite step that turns the offset's angular rate into its Gibbs-vector rate
+_FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}  # the blend's flags: no nnan/ninf, isfinite stays exact
+_ONE32 = np.float32(1.0)
 
 
 class StageInertiaTables(NamedTuple):
@@ -214,7 +223,7 @@ def _occurrence_at_or_before(b, first, period, x):
     return b + c * period
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _stage_switch(a, dt, h, st, out_rot, out_root):
     """Store the offsets of a change on row ``a`` (phase 2): the shown pose continues the old motion."""
     if st.hist_n[a] == 0:
@@ -259,7 +268,7 @@ def _stage_switch(a, dt, h, st, out_rot, out_root):
     st.phase[a] = 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _stage_rates(a, dt, st, out_rot, out_root):
     """The frame after a change: offset rates = old motion - new motion (phase 2 -> 1)."""
     nb = out_rot.shape[1]
@@ -291,7 +300,7 @@ def _stage_rates(a, dt, st, out_rot, out_root):
     st.phase[a] = 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _stage_rows(lo, hi, dt, tables, st, seq_time, weight, out_rot, out_root):
     """Rows ``[lo, hi)``. One function body on purpose: a helper that takes the state tuple, called
     per row, measured ~0.4 us a call (its arrays are passed and reference-counted each time), 30x
@@ -362,19 +371,20 @@ def _stage_rows(lo, hi, dt, tables, st, seq_time, weight, out_rot, out_root):
             t = clock[a]
             y = 2.0 * LN2 / max(halflife[a], MIN_HALFLIFE)
             e = np.exp(-y * t)
-            ca = e * (1.0 + y * t)
-            cb = e * t
+            # float32 per bone, as the pose it writes: 1.5x faster than float64, within 2e-7
+            ca = np.float32(e * (1.0 + y * t))
+            cb = np.float32(e * t)
             for b in range(nb):
                 gx = ca * g0[a, b, 0] + cb * gv[a, b, 0]
                 gy = ca * g0[a, b, 1] + cb * gv[a, b, 1]
                 gz = ca * g0[a, b, 2] + cb * gv[a, b, 2]
-                inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy + gz * gz)
-                x, y_, z, w = qmul(gx * inv, gy * inv, gz * inv, inv, out_rot[a, b, 0], out_rot[a, b, 1],
-                                   out_rot[a, b, 2], out_rot[a, b, 3])
-                out_rot[a, b, 0] = x
-                out_rot[a, b, 1] = y_
-                out_rot[a, b, 2] = z
-                out_rot[a, b, 3] = w
+                ow = _ONE32 / np.sqrt(_ONE32 + gx * gx + gy * gy + gz * gz)
+                ox, oy, oz = gx * ow, gy * ow, gz * ow
+                qx, qy, qz, qw = out_rot[a, b, 0], out_rot[a, b, 1], out_rot[a, b, 2], out_rot[a, b, 3]
+                out_rot[a, b, 0] = ow * qx + ox * qw + oy * qz - oz * qy   # (offset) * (blended)
+                out_rot[a, b, 1] = ow * qy - ox * qz + oy * qw + oz * qx
+                out_rot[a, b, 2] = ow * qz + ox * qy - oy * qx + oz * qw
+                out_rot[a, b, 3] = ow * qw - ox * qx - oy * qy - oz * qz
             out_root[a, 1] += ca * y_off[a, 0] + cb * y_off[a, 1]
             if phase[a] == 1 and t > STAGE_DECAY_HALFLIVES * halflife[a]:
                 phase[a] = 0
