@@ -312,3 +312,45 @@ def test_inertial_stage_spec_errors():
     assert once.n_inertial_seqs == 0
     plain = compile_tree(_stage_tree("crossfade"), lib)
     assert plain.n_inertial_seqs == 0 and plain.new_state(4).stage_g0.shape == (4, 0, 3)   # pays nothing
+
+
+STAGE_SCRIPT = """<actor>
+  <activities default="plain">
+    <activity id="plain"><clip name="procedural:idle"/></activity>
+    <activity id="tour">
+      <sequence loop="true">
+        <stage><clip name="procedural:walk"/></stage>
+        <stage transition="inertial" halflife="{h}"><clip name="procedural:run"/></stage>
+      </sequence>
+    </activity>
+  </activities>
+</actor>"""
+
+
+@pytest.mark.parametrize("halflife", [60, 150])
+def test_inertial_stage_from_a_script_and_an_activity_restart(tmp_path, halflife):
+    """A script's inertial stage hides its change like the spec's; entering the activity (which
+    restarts its sequence clock, a jump back) is not taken for a stage change."""
+    path = tmp_path / "tour.xml"
+    path.write_text(STAGE_SCRIPT.format(h=halflife))
+    script = load_script(path)
+    stage = script.activities["tour"].root.stages[1]
+    assert (stage.transition, stage.halflife_ms) == ("inertial", float(halflife))
+    sim = Simulation()
+    a = sim.spawn_script(script, activity="tour")
+    for _ in range(30):
+        sim.step(DT)
+    sim.set_activity(a, "plain", fade_ms=0.0)
+    for _ in range(10):
+        sim.step(DT)
+    sim.set_activity(a, "tour", fade_ms=0.0)   # restarts the sequence at clock 0
+    state = sim.actor(a).bank.state
+    sim.step(DT)
+    assert state.stage_phase[sim.actor(a).index] == 0 and state.stage_hist_n[sim.actor(a).index] == 0
+    poses = []
+    for _ in range(int(1.4 / DT)):
+        sim.step(DT)
+        poses.append(sim.pose(a).rotations.copy())
+        assert state.stage_halflife[sim.actor(a).index] in (0.0, pytest.approx(halflife / 1000.0))
+    steps = [_angle(p, q).max() for p, q in zip(poses, poses[1:])]
+    assert max(steps) < 0.3   # the hard cut of this change jumps by more than 1 rad (stage_runs)
