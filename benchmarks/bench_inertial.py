@@ -13,8 +13,9 @@ while every actor's offsets decay (the frames after a change), on the frame of t
 itself, and far from a change; the same sequence crossfading over 200 ms while every actor is in
 the overlap; and the clip followed by the activity-switch kernel (``inertialize_blended``, what
 ``set_activity(..., transition="inertial")`` adds to every frame of a tracked bank). The cases
-run in alternating rounds, each round restoring every case's state first (outside the timing);
-the report gives each case's median and its ratio to the clip's median.
+run in alternating rounds; before its timed frame each case gets its state back and the caches
+are flushed (both outside the timing); the report gives each case's median and its ratio to the
+clip's median.
 
     python benchmarks/bench_inertial.py [--actors N] [--bones B] [--repeats K] [--rounds R] [--only-stages]
 """
@@ -116,13 +117,15 @@ def _stage_cases(n: int, rounds: int) -> None:
     run["one clip + activity-switch kernel"] = lambda c=cases["one clip + activity-switch kernel"]: \
         frame_then_switch_kernel(c, sw)
     times: dict[str, list[float]] = {name: [] for name in cases}
-    for _ in range(rounds + 1):  # the first round compiles and warms, and is dropped
+    flush = np.zeros(8 << 20)  # 64 MB written before each timed frame: every case starts with cold caches,
+    for _ in range(rounds + 1):  # not with the state its restore just pulled in; round 0 warms, is dropped
         for name, case in cases.items():
             st, snap = case[1], case[4]
             for f, v in snap.items():
                 getattr(st, f)[...] = v
             for a, v in zip(sw, sw_snap):
                 a[...] = v
+            flush += 1.0
             t0 = time.perf_counter()
             run[name]()
             times[name].append(time.perf_counter() - t0)
