@@ -257,7 +257,7 @@ def test_parallel_stage_kernel_matches_serial():
 
     sim = Simulation()
     tree = _stage_tree("inertial", rate=True)
-    ids = [sim.spawn_actor(SKELETON, tree, clips=CLIPS, params={"rate": 0.5 + 0.1 * i}) for i in range(16)]
+    ids = sim.spawn_actors(SKELETON, tree, 300, clips=CLIPS, params={"rate": np.linspace(0.9, 1.1, 300)})
     for _ in range(int(0.95 * float(CLIPS["walk"].duration) / DT)):
         sim.step(DT)
     bank = sim.actor(ids[0]).bank
@@ -271,12 +271,16 @@ def test_parallel_stage_kernel_matches_serial():
     for kernel in (inertialize_stages, inertialize_stages_parallel):
         for f, v in saved.items():
             getattr(st, "stage_" + f)[...] = v
-        rot, root = base_rot.copy(), base_root.copy()
-        kernel(n, 3 * DT, tpl.stage_inertia, st.stage, st.seq_time, st.weight, rot, root)
-        results.append((rot, root, st.stage_phase.copy()))
-    assert results[0][2][:n].max() == 2     # rows did change this frame
-    for a, b in zip(results[0], results[1]):
-        np.testing.assert_array_equal(a, b)
+        frames = []
+        for _ in range(2):   # the change (or the decay), then the rates frame: several 64-row chunks
+            rot, root = base_rot.copy(), base_root.copy()
+            kernel(n, 3 * DT, tpl.stage_inertia, st.stage, st.seq_time, st.weight, rot, root)
+            frames.append((rot, root, st.stage_phase.copy(), st.stage_gv.copy()))
+        results.append(frames)
+    assert results[0][0][2][:n].max() == 2 and np.count_nonzero(results[0][1][2][:n] == 1) > 64   # rows changed
+    for fa, fb in zip(results[0], results[1]):
+        for a, b in zip(fa, fb):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_an_unseen_inertial_sequence_changes_nothing():
