@@ -22,6 +22,9 @@ The extension contract (what users and the package's own features build on):
   :class:`~loci_ecs.systems.base.BankSystem` or a plain esper processor by slot name;
 - a system that makes a bank's pose itself claims it with ``bank.pose_source = system``: the
   built-in blend, root-motion and anim-event stages then skip that bank (components/bank.py);
+  a pose source that plays clips itself reports their markers with a method
+  ``find_crossings(bank, out_row, out_marker, out_time) -> (found, dropped)`` and they go out in
+  the standard event batches (systems/events.py);
 - handlers given to ``sim.on_event`` are held strongly (esper alone holds weak references).
 """
 

@@ -281,6 +281,41 @@ def test_a_bank_whose_pose_a_system_claimed_is_not_blended_moved_or_evented(cont
     assert np.isfinite(bank.model_positions[row]).all() and np.any(bank.model_positions[row] != 0)
 
 
+def test_a_pose_source_reports_its_own_markers_through_the_standard_batches(content):
+    """The event hook of the contract: ``pose_source.find_crossings`` fills the caller's buffers
+    (rows, library marker indices, times) and may ask for more room by returning a larger count."""
+    skeleton, clips = content
+    sim = Simulation()
+    ids = [int(e) for e in sim.spawn_actors(skeleton, _walk_tree(), 3, clips=clips)]
+    bank = sim.actor(ids[0]).bank
+    lib = bank.library
+    down = [m for m in range(lib.marker_clip.size) if lib.marker_names[lib.marker_name_id[m]] == "foot_down"]
+    calls = []
+
+    class Source(loci_ecs.BankSystem):
+        def process_bank(self, bank, dt):
+            pass
+
+        def find_crossings(self, bank, out_row, out_marker, out_time):
+            calls.append(out_row.size)
+            want = 2000  # more than the default buffers hold: the stage must grow them and call again
+            if out_row.size < want:
+                return want, 0
+            out_row[:want] = np.arange(want) % bank.n
+            out_marker[:want] = down[0]
+            out_time[:want] = 0.25
+            return want, 0
+
+    bank.pose_source = sim.add_system(Source(), before="blend")
+    got = []
+    sim.on_event("foot_down", lambda b: got.append((b.entity.copy(), b.time.copy(), [ev.bone for ev in b])))
+    sim.step(1 / 60)
+    assert len(calls) == 2 and calls[1] >= 2000      # grown, then called again
+    (ent, tim, bones), = got
+    assert ent.size == 2000 and set(ent.tolist()) == set(ids)
+    assert np.all(tim == 0.25) and bones[0] == skeleton.names[lib.marker_bone[down[0]]]
+
+
 # -- fields on some banks only -------------------------------------------------------------------
 def test_a_field_scoped_to_templates_lives_only_in_their_banks(content):
     skeleton, clips = content
