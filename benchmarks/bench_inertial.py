@@ -1,5 +1,8 @@
 """Inertialization benchmark: the activity-switch, the motion-matching and the sequence-stage inertializers.
 
+(``--only-matching``: motion matching's frame, one clip's sampling against sampling plus the
+offsets, see :func:`_matching_cases`.)
+
 N actors (10,000) of B bones (24), random unit rotations, half-life 0.1 s, dt = 1/60. Times
 ``inertialize_blended`` (loci_ecs/kernels/inertial.py) on a frame where every row switches and on
 a steady frame (offsets only decay and apply), and ``inertialize_update`` plus
@@ -17,7 +20,7 @@ run in alternating rounds; before its timed frame each case gets its state back 
 are flushed (both outside the timing); the report gives each case's median and its ratio to the
 clip's median.
 
-    python benchmarks/bench_inertial.py [--actors N] [--bones B] [--repeats K] [--rounds R] [--only-stages]
+    python benchmarks/bench_inertial.py [--actors N] [--bones B] [--repeats K] [--rounds R] [--only-stages] [--only-matching]
 """
 
 from __future__ import annotations
@@ -46,6 +49,59 @@ def _median_ms(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return float(np.median(times) * 1e3)
+
+
+def _matching_cases(n: int, rounds: int) -> None:
+    """Motion matching's frame: one clip's sampling (``sample_frames``) against sampling plus the
+    offsets' decay-and-apply (``inertialize_update``) while every actor's offsets decay (set again
+    before each timed frame, outside the timing) and once they settled (the copy path); procedural
+    database, actors at random frames, alternating rounds, medians."""
+    from loci_ecs.matching import build_database
+    from loci_ecs.matching.player import sample_frames
+    from loci_ecs.procedural import humanoid, locomotion_clips
+
+    sk = humanoid()
+    db = build_database(locomotion_clips(sk), sk, scheduler="serial")
+    pb = db.playback
+    b = pb.rotations.shape[1]
+    rng = np.random.default_rng(5)
+    head = rng.uniform(0, pb.rotations.shape[0] - 2, n)
+    rows = np.arange(n, dtype=np.int64)
+    play, shown = pose_buffers(n, b), pose_buffers(n, b)
+    st = inertial_state(n, b)
+    off0 = rng.normal(0, 0.3, (n, b, 3)).astype(np.float32)
+    vel0 = rng.normal(0, 2.0, (n, b, 3)).astype(np.float32)
+    halflife = np.full(n, 0.1)
+    dt = 1.0 / 60.0
+
+    def decaying():
+        st.rot_offset[:] = off0
+        st.rot_offset_vel[:] = vel0
+
+    def settled():
+        st.rot_offset[:] = 0.0
+        st.rot_offset_vel[:] = 0.0
+
+    cases = {
+        "one clip's sampling": (None, lambda: sample_frames(pb, head, rows, n, play)),
+        "sampling + offsets decaying": (decaying, lambda: (sample_frames(pb, head, rows, n, play),
+                                                           inertialize_update(st, halflife, dt, play, shown))),
+        "sampling + offsets settled": (settled, lambda: (sample_frames(pb, head, rows, n, play),
+                                                         inertialize_update(st, halflife, dt, play, shown))),
+    }
+    times = {k: [] for k in cases}
+    for _ in range(rounds):
+        for name, (prep, fn) in cases.items():
+            if prep is not None:
+                prep()
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    ref = float(np.median(times["one clip's sampling"]))
+    print(f"motion matching frame, actors={n} bones={b} ({rounds} alternating rounds, median ms, 1 thread)")
+    for name in cases:
+        ms = float(np.median(times[name]))
+        print(f"  {name:34s} {ms * 1e3:8.2f} ms  {ms / ref:5.2f}x")
 
 
 def _stage_cases(n: int, rounds: int) -> None:
@@ -146,7 +202,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--rounds", type=int, default=21)
     ap.add_argument("--only-stages", action="store_true", help="only the template-frame comparison")
+    ap.add_argument("--only-matching", action="store_true", help="only the motion-matching frame comparison")
     args = ap.parse_args()
+    if args.only_matching:
+        _matching_cases(args.actors, args.rounds)
+        return
     if args.only_stages:
         _stage_cases(args.actors, args.rounds)
         return
@@ -188,6 +248,7 @@ def main() -> None:
     for name, fn in rows:
         ms = _median_ms(fn, args.repeats)
         print(f"  {name:42s} {ms:8.2f} ms  {ms * 1e6 / (n * b):6.1f} ns/bone")
+    _matching_cases(n, args.rounds)
     _stage_cases(n, args.rounds)
 
 

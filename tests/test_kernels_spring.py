@@ -85,3 +85,29 @@ def test_rotation_offset_round_trip_against_scipy():
     # negative control: the offset the other way round does not give src back
     wrong = Rotation.from_quat(np.array([apply_rotation_offset(-off[i], dst[i].as_quat()) for i in range(40)]))
     assert np.degrees((wrong.inv() * src).magnitude()).max() > 1.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-2 * np.pi, 2 * np.pi, **_finite), min_size=3, max_size=3))
+def test_fast_exp_equals_scipy_rotvec(v):
+    """The polynomial exp map equals scipy's for offsets up to a full turn (past a half-turn it
+    falls back to sin/cos)."""
+    from loci_ecs.kernels.spring import quat_exp_vec_fast
+
+    got = np.array(quat_exp_vec_fast(*v))
+    want = Rotation.from_rotvec(v).as_quat()
+    if got @ want < 0.0:
+        want = -want
+    assert np.abs(got - want).max() < 1e-9
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.0, 2.0, **_finite), st.floats(1e-4, 0.5, **_finite), st.floats(-5, 5, **_finite),
+       st.floats(-50, 50, **_finite))
+def test_spring_coefficients_are_decay_spring(h, dt, x0, v0):
+    from loci_ecs.kernels.spring import spring_coefficients
+
+    cxx, cxv, cvx, cvv = spring_coefficients(h, dt)
+    x, v = decay_spring(x0, v0, h, dt)
+    assert cxx * x0 + cxv * v0 == pytest.approx(x, rel=1e-9, abs=1e-12)
+    assert cvx * x0 + cvv * v0 == pytest.approx(v, rel=1e-9, abs=1e-9)

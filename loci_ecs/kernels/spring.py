@@ -11,6 +11,10 @@ switches, :mod:`loci_ecs.matching.inertialize` for motion matching). All functio
 * A rotation offset is the rotation vector ``log(src * conj(dst))`` from the destination pose to the
   source pose (:func:`store_rotation_offset`) and is applied as ``exp(off) * q``
   (:func:`apply_rotation_offset`).
+* Batched decays over many channels of one actor take the spring as a 2x2 matrix per actor
+  (:func:`spring_coefficients`: one ``exp`` per actor, four multiply-adds per channel), and apply
+  offsets with :func:`quat_exp_vec_fast` (polynomials instead of ``sin``/``cos`` for offsets up to
+  a half-turn, within 1e-9 of :func:`quat_exp_vec`).
 * Quaternions are (x, y, z, w); rotation vectors are axis * angle (rad).
 """
 
@@ -21,7 +25,7 @@ from numba import njit
 
 __all__ = [
     "LN2", "MIN_HALFLIFE", "decay_spring", "decay_rotation_offset", "quat_log_vec", "quat_exp_vec", "qmul",
-    "store_rotation_offset", "apply_rotation_offset",
+    "store_rotation_offset", "apply_rotation_offset", "spring_coefficients", "quat_exp_vec_fast",
 ]
 
 LN2 = 0.69314718056
@@ -104,3 +108,30 @@ def apply_rotation_offset(offset, q):
     """
     ex, ey, ez, ew = quat_exp_vec(offset[0], offset[1], offset[2])
     return qmul(ex, ey, ez, ew, q[0], q[1], q[2], q[3])
+
+
+@njit(cache=True, inline="always")
+def spring_coefficients(halflife, dt):
+    """:func:`decay_spring` as a matrix: ``x' = cxx x + cxv v``, ``v' = cvx x + cvv v``; returns
+    (cxx, cxv, cvx, cvv) for one half-life and step (the same maths, one ``exp`` for every channel)."""
+    y = 2.0 * LN2 / max(halflife, MIN_HALFLIFE)
+    e = np.exp(-y * dt)
+    return e * (1.0 + y * dt), e * dt, -e * y * y * dt, e * (1.0 - y * dt)
+
+
+_EXP_POLY_MAX = 2.4674011002723395  # (pi / 2) ** 2: half-angles up to a quarter turn (offsets up to a half-turn)
+
+
+@njit(cache=True, inline="always")
+def quat_exp_vec_fast(x, y, z):
+    """:func:`quat_exp_vec` by Taylor polynomials in the squared half-angle ``t`` (to ``t**7``: the
+    truncation is under 1e-9 for offsets up to a half-turn); longer vectors use ``sin``/``cos``."""
+    t = 0.25 * (x * x + y * y + z * z)
+    if t > _EXP_POLY_MAX:
+        return quat_exp_vec(x, y, z)
+    # sin(h) / (2 h) and cos(h), h = sqrt(t)
+    s = 0.5 * (1.0 + t * (-1.0 / 6.0 + t * (1.0 / 120.0 + t * (-1.0 / 5040.0 + t * (1.0 / 362880.0 + t * (
+        -1.0 / 39916800.0 + t * (1.0 / 6227020800.0 + t * (-1.0 / 1307674368000.0))))))))
+    c = 1.0 + t * (-0.5 + t * (1.0 / 24.0 + t * (-1.0 / 720.0 + t * (1.0 / 40320.0 + t * (
+        -1.0 / 3628800.0 + t * (1.0 / 479001600.0 + t * (-1.0 / 87178291200.0)))))))
+    return s * x, s * y, s * z, c

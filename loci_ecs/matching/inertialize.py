@@ -21,15 +21,16 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from loci_ecs.kernels.spring import (apply_rotation_offset, decay_rotation_offset, decay_spring, quat_exp_vec,
-                                     quat_log_vec, store_rotation_offset)
+from loci_ecs.kernels.spring import (apply_rotation_offset, decay_rotation_offset, decay_spring, qmul, quat_exp_vec,
+                                     quat_exp_vec_fast, quat_log_vec, spring_coefficients, store_rotation_offset)
 
 __all__ = [
-    "DEFAULT_HALFLIFE", "N_ROOT_CHANNELS", "PoseBuffers", "InertialState", "pose_buffers", "inertial_state",
+    "DEFAULT_HALFLIFE", "SETTLED", "N_ROOT_CHANNELS", "PoseBuffers", "InertialState", "pose_buffers", "inertial_state",
     "inertialize_transition", "inertialize_update", "decay_spring", "quat_exp_vec", "quat_log_vec",
 ]
 
 DEFAULT_HALFLIFE = 0.1
+SETTLED = 1e-7  # rad (and rad/s, units, units/s): offsets this small are dropped (float32 poses resolve ~6e-8)
 N_ROOT_CHANNELS = 4  # root height, root vx, root vz (heading frame), yaw rate
 
 
@@ -107,23 +108,76 @@ def inertialize_update(state, halflife, dt, dst, out):
     state : InertialState (decayed in place) ; halflife : (N,) float — seconds, per actor
     dst : PoseBuffers — the animation each actor plays now (sampled this frame)
     out : PoseBuffers — what each actor shows (written); may not alias ``dst``
+
+    Per actor the spring is one matrix (``spring_coefficients``: one ``exp``), per bone four
+    multiply-adds a channel and a polynomial ``exp`` of the offset (``quat_exp_vec_fast``); the
+    maths is :func:`decay_spring` / :func:`apply_rotation_offset`'s (within 1e-9 before the float32
+    stores). Once every offset of an actor is under :data:`SETTLED` (and every rate under
+    ``SETTLED`` per second) they are set to zero; an actor whose offsets are all zero (no switch
+    yet, or settled) only copies ``dst``.
     """
     n, nb = dst.rotations.shape[0], dst.rotations.shape[1]
+    nr = dst.root.shape[1]
     for a in range(n):
-        h = halflife[a]
+        idle = True
+        for k in range(nr):
+            if state.root_offset[a, k] != 0.0 or state.root_offset_vel[a, k] != 0.0:
+                idle = False
+        if idle:
+            for b in range(nb):
+                for k in range(3):
+                    if state.rot_offset[a, b, k] != 0.0 or state.rot_offset_vel[a, b, k] != 0.0:
+                        idle = False
+                if not idle:
+                    break
+        if idle:  # nothing to decay or apply: the playing pose is the shown one
+            for b in range(nb):
+                for k in range(4):
+                    out.rotations[a, b, k] = dst.rotations[a, b, k]
+                for k in range(3):
+                    out.angular_velocity[a, b, k] = dst.angular_velocity[a, b, k]
+            for k in range(nr):
+                out.root[a, k] = dst.root[a, k]
+                out.root_rate[a, k] = dst.root_rate[a, k]
+            continue
+        cxx, cxv, cvx, cvv = spring_coefficients(halflife[a], dt)
+        big = 0.0
         for b in range(nb):
-            decay_rotation_offset(state.rot_offset[a, b], state.rot_offset_vel[a, b], h, dt)
-            rx, ry, rz, rw = apply_rotation_offset(state.rot_offset[a, b], dst.rotations[a, b])
+            off = state.rot_offset[a, b]
+            vel = state.rot_offset_vel[a, b]
+            x0 = cxx * off[0] + cxv * vel[0]
+            x1 = cxx * off[1] + cxv * vel[1]
+            x2 = cxx * off[2] + cxv * vel[2]
+            v0 = cvx * off[0] + cvv * vel[0]
+            v1 = cvx * off[1] + cvv * vel[1]
+            v2 = cvx * off[2] + cvv * vel[2]
+            off[0], off[1], off[2] = x0, x1, x2
+            vel[0], vel[1], vel[2] = v0, v1, v2
+            big = max(big, abs(x0), abs(x1), abs(x2), abs(v0), abs(v1), abs(v2))
+            ex, ey, ez, ew = quat_exp_vec_fast(x0, x1, x2)
+            q = dst.rotations[a, b]
+            rx, ry, rz, rw = qmul(ex, ey, ez, ew, q[0], q[1], q[2], q[3])
             out.rotations[a, b, 0] = rx
             out.rotations[a, b, 1] = ry
             out.rotations[a, b, 2] = rz
             out.rotations[a, b, 3] = rw
-            for k in range(3):
-                out.angular_velocity[a, b, k] = dst.angular_velocity[a, b, k] + state.rot_offset_vel[a, b, k]
-        for k in range(dst.root.shape[1]):  # fused decay-and-apply: the unrounded offset is added
-            x, v = decay_spring(state.root_offset[a, k], state.root_offset_vel[a, k], h, dt)
+            out.angular_velocity[a, b, 0] = dst.angular_velocity[a, b, 0] + vel[0]
+            out.angular_velocity[a, b, 1] = dst.angular_velocity[a, b, 1] + vel[1]
+            out.angular_velocity[a, b, 2] = dst.angular_velocity[a, b, 2] + vel[2]
+        for k in range(nr):  # fused decay-and-apply: the unrounded offset is added
+            x = cxx * state.root_offset[a, k] + cxv * state.root_offset_vel[a, k]
+            v = cvx * state.root_offset[a, k] + cvv * state.root_offset_vel[a, k]
             state.root_offset[a, k] = x
             state.root_offset_vel[a, k] = v
             out.root[a, k] = dst.root[a, k] + x
             out.root_rate[a, k] = dst.root_rate[a, k] + v
+            big = max(big, abs(x), abs(v))
+        if big < SETTLED:  # settled: below what a float32 pose can show; the next frames only copy
+            for b in range(nb):
+                for k in range(3):
+                    state.rot_offset[a, b, k] = 0.0
+                    state.rot_offset_vel[a, b, k] = 0.0
+            for k in range(nr):
+                state.root_offset[a, k] = 0.0
+                state.root_offset_vel[a, k] = 0.0
     return out
