@@ -39,7 +39,7 @@ def test_prototype_keys_move_the_character():
         proto.scripted_step(1 / 60)
     p = proto.position()
     assert p[2] > 1.5 and p[0] > 0.2, p
-    assert len(proto.log) >= 3          # footsteps reached the demo through mm_foot_down
+    assert len(proto.log) >= 3          # footsteps reached the demo through the standard foot_down events
     still = mm.MMPrototype(verbose=False)
     for _ in range(150):
         still.step(1 / 60)
