@@ -106,7 +106,7 @@ def test_pruning_negative_control():
     rng = np.random.default_rng(5)
     feat = rng.normal(size=(2000, 6)).astype(np.float32)
     tables = search_tables(feat, np.ones(2000, np.uint64))
-    bad = tables._replace(large_min=tables.large_max.copy())
+    bad = tables._replace(block_min=tables.block_max.copy())
     q = rng.normal(size=(200, 6)).astype(np.float32)
     masks = np.ones(200, np.uint64)
     frame, cost = _run(bad, q, masks, np.full(200, -1))
@@ -136,9 +136,10 @@ def test_search_order_covers_each_searchable_frame_once(db):
     real = order[order >= 0]
     assert order.size % LARGE_BLOCK == 0
     assert np.array_equal(np.sort(real), np.flatnonzero(tables.frame_tags))   # every searchable frame, once
-    # slots carry their frame's features and tags; padding carries tag 0
+    # slots carry their frame's features (rows in feature_order, a permutation) and tags; padding carries tag 0
+    assert np.array_equal(np.sort(tables.feature_order), np.arange(tables.features.shape[1]))
     slots = tables.block_features.transpose(0, 2, 1).reshape(order.size, -1)
-    assert np.array_equal(slots[order >= 0], tables.features[real])
+    assert np.array_equal(slots[order >= 0], tables.features[real][:, tables.feature_order])
     assert np.all(tables.block_tags[order < 0] == 0)
     assert np.array_equal(tables.block_tags[order >= 0], tables.frame_tags[real])
     # a 64-block holds one tag mask (groups are padded to whole blocks)

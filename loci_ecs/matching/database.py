@@ -43,31 +43,30 @@ FORMAT_VERSION = 1
 
 class SearchTables(NamedTuple):
     """What the search kernel reads (F database frames, D features, S slots of the search order, a
-    multiple of 64; NS = S / 16 blocks of 16 and NL = S / 64 blocks of 64).
+    multiple of 64, in NB = S / 64 blocks of 64).
 
     features : (F, D) float32 normalised ; frame_tags : (F,) uint64 (0 = not searchable) -- database order
-    block_features : (NS, D, 16) float32 -- slot ``16 b + j`` is ``block_features[b, :, j]`` (each
-        block stored feature-major, so one feature of 16 frames is one vector load)
+    feature_order : (D,) int64 -- the feature column stored at row ``k`` of the blocks and boxes
+        (features by decreasing variance, so a partial sum over the first rows grows fast)
+    block_features : (NB, D, 64) float32 -- slot ``64 b + j`` holds feature ``feature_order[k]`` at
+        ``block_features[b, k, j]`` (feature-major, so one feature of a block's 64 frames is one
+        contiguous run the SIMD loop reads)
     block_tags : (S,) uint64 ; block_frame : (S,) int32 -- each slot's tags and database frame
         (padding slots: tag 0, frame -1, features 0)
-    small_min, small_max : (NL, D, 4) float32 -- boxes of the 4 blocks of 16 in each block of 64
-    small_tags : (NS,) uint64
-    large_min, large_max : (D, NL) float32 -- boxes of the blocks of 64, feature-major
-    large_tags : (NL,) uint64
+    block_min, block_max : (D, NB) float32 -- each block's box, rows in ``feature_order``, feature-major
+    block_union : (NB,) uint64 -- the tags of a block's frames (one mask, or 0 for an empty block)
     Empty blocks have boxes (inf, -inf) and tag 0.
     """
 
     features: np.ndarray
     frame_tags: np.ndarray
+    feature_order: np.ndarray
     block_features: np.ndarray
     block_tags: np.ndarray
     block_frame: np.ndarray
-    small_min: np.ndarray
-    small_max: np.ndarray
-    small_tags: np.ndarray
-    large_min: np.ndarray
-    large_max: np.ndarray
-    large_tags: np.ndarray
+    block_min: np.ndarray
+    block_max: np.ndarray
+    block_union: np.ndarray
 
 
 class PlaybackTables(NamedTuple):
@@ -165,20 +164,21 @@ def search_tables(features: np.ndarray, frame_tags: np.ndarray) -> SearchTables:
     tags = np.ascontiguousarray(frame_tags, dtype=np.uint64)
     if feat.ndim != 2 or tags.shape != (feat.shape[0],):
         raise LociValueError(f"Expected features (F, D) and frame_tags (F,), got {feat.shape} and {tags.shape}.")
+    d = feat.shape[1]
     order = search_order(feat, tags)
     real = order >= 0
-    bfeat = np.zeros((order.size, feat.shape[1]), np.float32)
-    bfeat[real] = feat[order[real]]
+    live = feat[tags != 0].astype(np.float64)
+    # decreasing variance: the partial sums the kernel tests after each chunk of rows grow fastest
+    var = live.var(axis=0) if live.shape[0] else np.zeros(d)
+    forder = np.argsort(-var, kind="stable").astype(np.int64)
+    bfeat = np.zeros((order.size, d), np.float32)
+    bfeat[real] = feat[order[real]][:, forder]
     btags = np.zeros(order.size, np.uint64)
     btags[real] = tags[order[real]]
-    d = feat.shape[1]
-    per = LARGE_BLOCK // SMALL_BLOCK
-    smin, smax, stags = _block_bounds(bfeat, btags, SMALL_BLOCK)
-    lmin, lmax, ltags = _block_bounds(bfeat, btags, LARGE_BLOCK)
+    lo, hi, union = _block_bounds(bfeat, btags, LARGE_BLOCK)
     c = np.ascontiguousarray
-    return SearchTables(feat, tags, c(bfeat.reshape(-1, SMALL_BLOCK, d).transpose(0, 2, 1)), btags, order,
-                        c(smin.reshape(-1, per, d).transpose(0, 2, 1)), c(smax.reshape(-1, per, d).transpose(0, 2, 1)),
-                        stags, c(lmin.T), c(lmax.T), ltags)
+    return SearchTables(feat, tags, forder, c(bfeat.reshape(-1, LARGE_BLOCK, d).transpose(0, 2, 1)), btags, order,
+                        c(lo.T), c(hi.T), union)
 
 
 class MatchingDatabase:

@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from loci_ecs.matching.database import LARGE_BLOCK, SMALL_BLOCK, SearchTables
+from loci_ecs.matching.database import LARGE_BLOCK, SearchTables
 
-_FIRST_VISITS = 4   # 64-blocks visited in increasing bound order before the scan in index order
+_CHUNK = 6   # feature rows summed between two tests of a block's partial costs
 
 __all__ = ["search_frames", "brute_force_search", "switch_needed"]
 
@@ -61,36 +61,48 @@ def _box_bounds(q, lo, hi, out):
 
 
 @njit(cache=True)
-def _block_costs(q, block, out):
-    """``out[j]`` = squared distance of ``q (D,)`` to frame ``j`` of ``block (D, 16)``, summed in feature order."""
-    d, m = block.shape
-    for j in range(m):
-        out[j] = np.float32(0.0)
-    for k in range(d):
+def _partial_costs(q, block, k0, k1, acc):
+    """``acc[j] += sum over rows k0 <= k < k1 of (q[k] - block[k, j])^2`` (a long inner loop over the
+    block's frames, which numba's loop vectoriser turns into SIMD)."""
+    m = block.shape[1]
+    for k in range(k0, k1):
         v = q[k]
         for j in range(m):
             e = v - block[k, j]
-            out[j] += e * e
-    return out
+            acc[j] += e * e
 
 
 @njit(cache=True)
-def _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost):
-    """Visit the 16-blocks of 64-block ``lb``; returns the updated (best, best_i)."""
-    per = LARGE_BLOCK // SMALL_BLOCK
-    _box_bounds(q, tables.small_min[lb], tables.small_max[lb], small_bound)
-    for s_j in range(per):
-        sb = lb * per + s_j
-        if (tables.small_tags[sb] & mask) == 0 or not small_bound[s_j] <= best:
-            continue
-        _block_costs(q, tables.block_features[sb], frame_cost)
-        for j in range(SMALL_BLOCK):
-            i = sb * SMALL_BLOCK + j
-            if (tables.block_tags[i] & mask) == 0:
-                continue
-            c = frame_cost[j]
-            fr = tables.block_frame[i]
-            if c < best or (c == best and best_i != cur and fr < best_i):
+def _n_at_most(acc, best):
+    """How many ``acc[j] <= best`` (an integer reduction, vectorised)."""
+    n = 0
+    for j in range(acc.shape[0]):
+        n += acc[j] <= best
+    return n
+
+
+@njit(cache=True)
+def _scan_block(tables, q, mask, b, best, best_i, cur, acc):
+    """Costs of the frames of block ``b``, ``_CHUNK`` rows at a time; the block is left as soon as no
+    partial sum is at or below the best (a partial sum never exceeds the full one). Returns the
+    updated (best, best_i)."""
+    block = tables.block_features[b]
+    d = block.shape[0]
+    for j in range(LARGE_BLOCK):
+        acc[j] = np.float32(0.0)
+    k0 = 0
+    while k0 < d:
+        k1 = min(k0 + _CHUNK, d)
+        _partial_costs(q, block, k0, k1, acc)
+        if _n_at_most(acc, best) == 0:
+            return best, best_i
+        k0 = k1
+    base = b * LARGE_BLOCK
+    for j in range(LARGE_BLOCK):
+        c = acc[j]
+        if c <= best and (tables.block_tags[base + j] & mask) != 0:
+            fr = tables.block_frame[base + j]
+            if c < best or (best_i != cur and fr < best_i):
                 best = c
                 best_i = fr
     return best, best_i
@@ -110,40 +122,44 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
     """
     feat = tables.features
     ftags = tables.frame_tags
+    order = tables.feature_order
     f, d = feat.shape
-    n_large = tables.large_min.shape[1]
+    n_blocks = tables.block_min.shape[1]
     # scratch, per call (not per actor)
-    bound = np.empty(n_large, np.float32)
-    small_bound = np.empty(LARGE_BLOCK // SMALL_BLOCK, np.float32)
-    frame_cost = np.empty(SMALL_BLOCK, np.float32)
+    qp = np.empty(d, np.float32)
+    bound = np.empty(n_blocks, np.float32)
+    bits = bound.view(np.uint32)
+    keys = np.empty(n_blocks, np.uint64)
+    acc = np.empty(LARGE_BLOCK, np.float32)
     for a_i in range(n_actors):
         a = actors[a_i]
-        q = queries[a]
+        for k in range(d):
+            qp[k] = queries[a, order[k]]
         mask = tag_mask[a]
         best = np.float32(np.inf)
         best_i = -1
         cur = current_frame[a]
         if cur >= 0 and cur < f and (ftags[cur] & mask) != 0:
             c = np.float32(0.0)
-            for k in range(d):
-                e = q[k] - feat[cur, k]
+            for k in range(d):   # the same terms in the same order as the block scan
+                e = qp[k] - feat[cur, order[k]]
                 c += e * e
             best = c
             best_i = cur
-        _box_bounds(q, tables.large_min, tables.large_max, bound)
-        for lb in range(n_large):
-            if (tables.large_tags[lb] & mask) == 0:
-                bound[lb] = np.inf
-        # the most promising blocks first (a low best early prunes the rest), then the others in order
-        for _ in range(_FIRST_VISITS):
-            lb = np.argmin(bound)
-            if not bound[lb] <= best:
-                break
-            best, best_i = _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost)
-            bound[lb] = np.inf
-        for lb in range(n_large):
-            if bound[lb] <= best:
-                best, best_i = _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost)
+        _box_bounds(qp, tables.block_min, tables.block_max, bound)
+        # the blocks that may hold a cost at or below the best, sorted by bound (a nonnegative
+        # float32's bits sort as the float does; the block index rides in the low half)
+        n_c = 0
+        for b in range(n_blocks):
+            if bound[b] <= best and (tables.block_union[b] & mask) != 0:
+                keys[n_c] = (np.uint64(bits[b]) << np.uint64(32)) | np.uint64(b)
+                n_c += 1
+        keys[:n_c].sort()
+        for i in range(n_c):
+            b = np.int64(keys[i] & np.uint64(0xFFFFFFFF))
+            if not bound[b] <= best:
+                break   # sorted: every later block's bound is larger too
+            best, best_i = _scan_block(tables, qp, mask, b, best, best_i, cur, acc)
         out_frame[a] = best_i
         out_cost[a] = best
     return out_frame
