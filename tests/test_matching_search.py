@@ -7,7 +7,7 @@ import pytest
 
 from loci_ecs.matching import (ALL_TAGS, brute_force_search, build_database, search_frames, search_tables,
                                switch_needed)
-from loci_ecs.matching.database import LARGE_BLOCK
+from loci_ecs.matching.database import BLOCK
 from loci_ecs.procedural import humanoid, locomotion_clips
 
 
@@ -86,7 +86,7 @@ def test_search_exact_with_ties_and_current_frame(db):
 
 def test_search_only_listed_actors_and_no_match():
     rng = np.random.default_rng(3)
-    feat = rng.normal(size=(3 * LARGE_BLOCK + 5, 4)).astype(np.float32)
+    feat = rng.normal(size=(3 * BLOCK + 5, 4)).astype(np.float32)
     tags = np.where(rng.random(feat.shape[0]) < 0.5, 1, 2).astype(np.uint64)
     tables = search_tables(feat, tags)
     q = rng.normal(size=(5, 4)).astype(np.float32)
@@ -134,7 +134,7 @@ def test_search_order_covers_each_searchable_frame_once(db):
     tables = _tiled(db, 5, rng)
     order = tables.block_frame
     real = order[order >= 0]
-    assert order.size % LARGE_BLOCK == 0
+    assert order.size % BLOCK == 0
     assert np.array_equal(np.sort(real), np.flatnonzero(tables.frame_tags))   # every searchable frame, once
     # slots carry their frame's features (rows in feature_order, a permutation) and tags; padding carries tag 0
     assert np.array_equal(np.sort(tables.feature_order), np.arange(tables.features.shape[1]))
@@ -142,6 +142,72 @@ def test_search_order_covers_each_searchable_frame_once(db):
     assert np.array_equal(slots[order >= 0], tables.features[real][:, tables.feature_order])
     assert np.all(tables.block_tags[order < 0] == 0)
     assert np.array_equal(tables.block_tags[order >= 0], tables.frame_tags[real])
-    # a 64-block holds one tag mask (groups are padded to whole blocks)
-    t = tables.block_tags.reshape(-1, LARGE_BLOCK)
+    # a block holds one tag mask (groups are padded to whole blocks)
+    t = tables.block_tags.reshape(-1, BLOCK)
     assert np.all([np.unique(r[r != 0]).size <= 1 for r in t])
+
+
+@pytest.mark.parametrize("chunk", [1, 6, 27])
+def test_partial_sum_exit_exact_for_any_chunk(db, chunk):
+    """The block scan leaves a block after any number of rows once no partial sum can reach the
+    best; every chunk size (1: after each row, 27: only after the full cost) gives the brute force."""
+    from loci_ecs.matching.search import _search
+
+    rng = np.random.default_rng(20 + chunk)
+    tables = _tiled(db, 12, rng)   # ~2,900 frames, 5 tag groups, ~30 blocks
+    f, d = tables.features.shape
+    n = 400
+    queries = np.ascontiguousarray(tables.features[rng.integers(0, f, n)] + rng.normal(0, 0.2, (n, d)).astype(np.float32))
+    masks = rng.choice(np.array([ALL_TAGS, db.tag_mask("locomotion"), db.tag_mask("turn", "idle")], np.uint64), n)
+    current = rng.integers(-1, f, n).astype(np.int32)
+    frame = np.full(n, -7, np.int32)
+    cost = np.zeros(n, np.float32)
+    _search(tables, queries, np.arange(n), n, current, masks, frame, cost, chunk)
+    _check_same(tables, queries, masks, frame, cost)
+
+
+def test_feature_order_negative_control():
+    """Bounds and blocks must use the same row order: boxes kept in the features' own order while
+    the blocks are permuted give wrong results (the exactness check can fail)."""
+    rng = np.random.default_rng(8)
+    scale = np.linspace(0.2, 3.0, 6).astype(np.float32)   # distinct variances: a nontrivial feature_order
+    feat = (rng.normal(size=(3000, 6)) * scale).astype(np.float32)
+    tables = search_tables(feat, np.ones(3000, np.uint64))
+    assert not np.array_equal(tables.feature_order, np.arange(6))
+    inv = np.argsort(tables.feature_order)
+    bad = tables._replace(block_min=np.ascontiguousarray(tables.block_min[inv]),
+                          block_max=np.ascontiguousarray(tables.block_max[inv]))
+    q = (rng.normal(size=(300, 6)) * scale).astype(np.float32)
+    masks = np.ones(300, np.uint64)
+    _, cost = _run(bad, q, masks, np.full(300, -1))
+    _, ref_cost = brute_force_search(tables, q, masks)
+    assert np.any(cost > ref_cost + 1e-4)
+    _, good = _run(tables, q, masks, np.full(300, -1))
+    np.testing.assert_allclose(good, ref_cost, rtol=2e-5, atol=2e-5)
+
+
+def test_search_exact_on_real_player_queries(bvh_dir):
+    """ACCAD Female1 locomotion (real mocap): the queries MatchingPlayer builds while steered by
+    random desired velocities, searched from the frames the actors play, against the brute force."""
+    from loci_ecs.matching import MatchingPlayer
+
+    files = [f for f in sorted(bvh_dir.glob("accad_Female1_*.bvh")) if "CartWheel" not in f.name]
+    if not files:
+        pytest.skip("no accad_Female1_*.bvh")
+    real = build_database(files, scheduler="serial")
+    rng = np.random.default_rng(4)
+    n = 64
+    p = MatchingPlayer(real, n, start_frame=rng.choice(np.flatnonzero(real.searchable), n))
+    checked = 0
+    for step in range(90):
+        if step % 30 == 0:
+            speed = rng.uniform(0.0, 400.0, n)   # cm/s
+            yaw = rng.uniform(-np.pi, np.pi, n)
+            p.desired_velocity[:] = np.stack([speed * np.sin(yaw), speed * np.cos(yaw)], 1)
+            p.desired_yaw[:] = yaw
+        p.step(1 / 60)
+        if step % 10 == 9:   # every actor has searched by now: p.queries holds player-made rows
+            frame, cost = _run(real.search, p.queries, p.tag_mask, p.frame)
+            _check_same(real.search, p.queries, p.tag_mask, frame, cost)
+            checked += n
+    assert checked == 9 * n

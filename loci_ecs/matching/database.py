@@ -9,11 +9,11 @@ squared Euclidean distance between normalised rows.
 Tags: a per-frame ``uint64`` bit mask; bit ``k`` is ``tag_names[k]``. A frame that is not searchable
 (no future, or a loop's seam frame) has mask 0, so one test ``frame_tags[i] & query_mask`` covers
 both. Search bounds (axis-aligned boxes over the normalised features of the searchable frames of
-each block of 16 and of 64 frames, with each block's tag union) are derived on build and on load,
-never stored. The blocks are not runs of consecutive database frames: :func:`search_tables` lays
-the searchable frames out in a search order (grouped by tag mask, then a k-d split of each group
-down to blocks of 16), so a block holds frames that are close in feature space, whatever clip or
-tiled copy they come from, and its box is tight. ``block_frame`` maps that order back to frames.
+each block of :data:`BLOCK` = 128 frames, with each block's tag union) are derived on build and on
+load, never stored. The blocks are not runs of consecutive database frames: :func:`search_tables`
+lays the searchable frames out in a search order (grouped by tag mask, then a k-d split of each
+group down to whole blocks), so a block holds frames that are close in feature space, whatever
+clip or tiled copy they come from, and its box is tight. ``block_frame`` maps that order back to frames.
 
 The .npz holds the packed arrays, the clip list (names, loop flags, rates) and a content hash of
 the inputs (skeleton, clips, loop flags, tags, feature weights). :meth:`MatchingDatabase.load`
@@ -31,25 +31,24 @@ from loci_ecs.errors import LociValueError
 from loci_ecs.matching.features import GROUP_SIZES, GROUPS, N_FEATURES, ClipFeatures, group_slices
 
 __all__ = [
-    "SMALL_BLOCK", "LARGE_BLOCK", "ALL_TAGS", "FORMAT_VERSION", "SearchTables", "PlaybackTables",
+    "BLOCK", "ALL_TAGS", "FORMAT_VERSION", "SearchTables", "PlaybackTables",
     "MatchingDatabase", "normalise_weights", "search_order", "search_tables",
 ]
 
-SMALL_BLOCK = 16
-LARGE_BLOCK = 64
+BLOCK = 128   # frames per search block (one box bound, one SIMD scan; 64 and 256 measured slower)
 ALL_TAGS = np.uint64(0xFFFFFFFFFFFFFFFF)
 FORMAT_VERSION = 1
 
 
 class SearchTables(NamedTuple):
     """What the search kernel reads (F database frames, D features, S slots of the search order, a
-    multiple of 64, in NB = S / 64 blocks of 64).
+    multiple of W = :data:`BLOCK`, in NB = S / W blocks).
 
     features : (F, D) float32 normalised ; frame_tags : (F,) uint64 (0 = not searchable) -- database order
     feature_order : (D,) int64 -- the feature column stored at row ``k`` of the blocks and boxes
         (features by decreasing variance, so a partial sum over the first rows grows fast)
-    block_features : (NB, D, 64) float32 -- slot ``64 b + j`` holds feature ``feature_order[k]`` at
-        ``block_features[b, k, j]`` (feature-major, so one feature of a block's 64 frames is one
+    block_features : (NB, D, W) float32 -- slot ``W b + j`` holds feature ``feature_order[k]`` at
+        ``block_features[b, k, j]`` (feature-major, so one feature of a block's W frames is one
         contiguous run the SIMD loop reads)
     block_tags : (S,) uint64 ; block_frame : (S,) int32 -- each slot's tags and database frame
         (padding slots: tag 0, frame -1, features 0)
@@ -118,43 +117,40 @@ def _block_bounds(features: np.ndarray, tags: np.ndarray, size: int):
 
 
 def _kd_order(features: np.ndarray, rows: np.ndarray) -> list[np.ndarray]:
-    """``rows`` split recursively at the median of their widest feature, cut at a multiple of 64
-    slots (16 below 64), so every aligned run of 16 and of 64 slots is one subtree."""
+    """``rows`` split recursively at the median of their widest feature, cut at a multiple of
+    :data:`BLOCK` slots, so every aligned run of ``BLOCK`` slots is one subtree (leaves of at most
+    ``BLOCK`` rows, in order; only a subtree's last leaf is short)."""
     out: list[np.ndarray] = []
     stack = [rows]
     while stack:
         r = stack.pop()
-        if r.size <= SMALL_BLOCK:
+        if r.size <= BLOCK:
             out.append(r)
             continue
         x = features[r]
         k = int(np.argmax(x.max(axis=0) - x.min(axis=0)))
         r = r[np.argsort(x[:, k], kind="stable")]
-        unit = LARGE_BLOCK if r.size > LARGE_BLOCK else SMALL_BLOCK
-        cut = max(unit, (r.size // unit + 1) // 2 * unit)
+        cut = max(BLOCK, (r.size // BLOCK + 1) // 2 * BLOCK)
         if cut >= r.size:
-            cut = (r.size - 1) // SMALL_BLOCK * SMALL_BLOCK
+            cut = (r.size - 1) // BLOCK * BLOCK
         stack.append(r[cut:])   # popped after the first half: the halves stay in order
         stack.append(r[:cut])
     return out
 
 
 def search_order(features: np.ndarray, frame_tags: np.ndarray) -> np.ndarray:
-    """Search-order slots -> database frame (-1 for padding), shape (S,) int32, S a multiple of 64.
+    """Search-order slots -> database frame (-1 for padding), shape (S,) int32, S a multiple of :data:`BLOCK`.
 
-    Searchable frames only, grouped by tag mask (each group padded to whole blocks of 64, so a
-    block's tag union is one mask and tag tests skip whole groups), each group in k-d order.
+    Searchable frames only, grouped by tag mask (each group padded to whole blocks, so a block's
+    tag union is one mask and tag tests skip whole groups), each group in k-d order.
     """
     parts = []
     for t in np.unique(frame_tags[frame_tags != 0]):
         rows = np.flatnonzero(frame_tags == t)
         leaves = _kd_order(features, rows)
-        # pad each 16-leaf to 16 and each run to whole 64s (a leaf is short only at a subtree's end)
-        slots = np.concatenate([np.concatenate([lf, np.full(SMALL_BLOCK - lf.size, -1)]) for lf in leaves])
-        pad = (-slots.size) % LARGE_BLOCK
-        parts.append(np.concatenate([slots, np.full(pad, -1)]))
+        parts.append(np.concatenate([np.concatenate([lf, np.full(BLOCK - lf.size, -1)]) for lf in leaves]))
     if not parts:
-        return np.full(LARGE_BLOCK, -1, np.int32)
+        return np.full(BLOCK, -1, np.int32)
     return np.concatenate(parts).astype(np.int32)
 
 
@@ -175,9 +171,9 @@ def search_tables(features: np.ndarray, frame_tags: np.ndarray) -> SearchTables:
     bfeat[real] = feat[order[real]][:, forder]
     btags = np.zeros(order.size, np.uint64)
     btags[real] = tags[order[real]]
-    lo, hi, union = _block_bounds(bfeat, btags, LARGE_BLOCK)
+    lo, hi, union = _block_bounds(bfeat, btags, BLOCK)
     c = np.ascontiguousarray
-    return SearchTables(feat, tags, forder, c(bfeat.reshape(-1, LARGE_BLOCK, d).transpose(0, 2, 1)), btags, order,
+    return SearchTables(feat, tags, forder, c(bfeat.reshape(-1, BLOCK, d).transpose(0, 2, 1)), btags, order,
                         c(lo.T), c(hi.T), union)
 
 

@@ -1,21 +1,25 @@
-"""Batched exact nearest-frame search with bounding-box pruning (Holden's two block levels, best first).
+"""Batched exact nearest-frame search: box-bounded blocks, best first, SIMD block scans with partial sums.
 
 One kernel call serves every actor of an index list (those whose search timer ran out or whose
 desired trajectory changed sharply). The frames are searched in the tables' search order (see
-:func:`~loci_ecs.matching.database.search_order`: blocks of 16 and 64 frames that are close in
-feature space). Per actor, the best cost starts at the actor's current frame (when that frame is
-searchable under the actor's tag mask); then the lower bounds of all 64-blocks (the squared
-distance from the query to the block's box) are computed in one vectorised pass, the few blocks
-with the lowest bounds are visited first (a low best early), then every other block whose bound
-does not exceed the best; inside, 16-blocks whose bound exceeds the best are skipped, and the
-costs of a 16-block's frames are computed together (feature-major block storage, so the loop over
-the 16 frames is SIMD; no per-frame early exit, which would stop vectorisation).
+:func:`~loci_ecs.matching.database.search_order`: blocks of 128 frames that are close in feature
+space). Per actor, the best cost starts at the actor's current frame (when that frame is searchable
+under the actor's tag mask); then the lower bounds of all blocks (the squared distance from the
+query to the block's box) are computed in one vectorised pass, and the blocks whose bound does not
+exceed the best are visited lowest bound first (a binary heap; a low best early prunes the rest)
+until the lowest bound left exceeds the best. A block is scanned six feature rows at a time for all
+its 128 frames together (feature-major storage: the loop over frames is long and numba's loop
+vectoriser makes it SIMD; a loop over 16 frames was unrolled and left scalar, as numba runs no SLP
+vectoriser), and left as soon as no partial sum is at or below the best. The rows are the features
+by decreasing variance (``tables.feature_order``), so partial sums grow fast.
 
-Exactness: a box bound and a frame's cost are float32 sums over the features in the same order,
-each bound term is at most the frame's term (rounding is monotone) and so is each partial sum,
-so a skipped block can never hold a cost at or below the best: the result is the exact
-minimum of the float32 squared distance over frames with ``frame_tags & mask != 0``. Ties keep the
-current frame, else the lowest frame index.
+Exactness: a frame's cost, its partial sums and a box bound are float32 sums over the features in
+the same order (``feature_order``), each bound term is at most the frame's term (rounding is
+monotone) and so is each partial sum, and a partial sum never exceeds the full sum (the terms are
+nonnegative), so a skipped block or an abandoned scan can never hold a cost at or below the best:
+the result is the exact minimum of that float32 squared distance over frames with ``frame_tags &
+mask != 0`` (it differs from a sum in the features' own order by float32 rounding only). Ties keep
+the current frame, else the lowest frame index.
 """
 
 from __future__ import annotations
@@ -23,26 +27,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from loci_ecs.matching.database import LARGE_BLOCK, SearchTables
+from loci_ecs.matching.database import SearchTables
 
 _CHUNK = 6   # feature rows summed between two tests of a block's partial costs
 
 __all__ = ["search_frames", "brute_force_search", "switch_needed"]
-
-
-@njit(cache=True, inline="always")
-def _box_cost(q, lo, hi, d):
-    """Squared distance of ``q (D,)`` to the box ``[lo, hi] (D,)`` (the previous layout's bound)."""
-    c = np.float32(0.0)
-    for k in range(d):
-        v = q[k]
-        if v < lo[k]:
-            e = lo[k] - v
-            c += e * e
-        elif v > hi[k]:
-            e = v - hi[k]
-            c += e * e
-    return c
 
 
 @njit(cache=True)
@@ -82,26 +71,41 @@ def _n_at_most(acc, best):
 
 
 @njit(cache=True)
-def _scan_block(tables, q, mask, b, best, best_i, cur, acc):
-    """Costs of the frames of block ``b``, ``_CHUNK`` rows at a time; the block is left as soon as no
-    partial sum is at or below the best (a partial sum never exceeds the full one). Returns the
-    updated (best, best_i)."""
-    block = tables.block_features[b]
-    d = block.shape[0]
-    for j in range(LARGE_BLOCK):
+def _sift_down(heap, i, n):
+    """Restore the min-heap order of ``heap[:n]`` below position ``i``."""
+    x = heap[i]
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            break
+        if c + 1 < n and heap[c + 1] < heap[c]:
+            c += 1
+        if heap[c] >= x:
+            break
+        heap[i] = heap[c]
+        i = c
+    heap[i] = x
+
+
+@njit(cache=True)
+def _scan_block(block, slot_tags, slot_frame, q, mask, best, best_i, cur, acc, chunk):
+    """Costs of the frames of one block ``block (D, W)`` (slots' tags and frames ``(W,)``), ``chunk``
+    rows at a time; the block is left as soon as no partial sum is at or below the best (a partial
+    sum never exceeds the full one). Returns the updated (best, best_i)."""
+    d, w = block.shape
+    for j in range(w):
         acc[j] = np.float32(0.0)
     k0 = 0
     while k0 < d:
-        k1 = min(k0 + _CHUNK, d)
+        k1 = min(k0 + chunk, d)
         _partial_costs(q, block, k0, k1, acc)
         if _n_at_most(acc, best) == 0:
             return best, best_i
         k0 = k1
-    base = b * LARGE_BLOCK
-    for j in range(LARGE_BLOCK):
+    for j in range(w):
         c = acc[j]
-        if c <= best and (tables.block_tags[base + j] & mask) != 0:
-            fr = tables.block_frame[base + j]
+        if c <= best and (slot_tags[j] & mask) != 0:
+            fr = slot_frame[j]
             if c < best or (best_i != cur and fr < best_i):
                 best = c
                 best_i = fr
@@ -120,6 +124,11 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
     out_frame : (N,) int32 ; out_cost : (N,) float32 — written for the listed actors only
         (frame -1 and cost inf when no frame matches the mask)
     """
+    return _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, _CHUNK)
+
+
+@njit(cache=True)
+def _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, chunk):
     feat = tables.features
     ftags = tables.frame_tags
     order = tables.feature_order
@@ -129,8 +138,9 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
     qp = np.empty(d, np.float32)
     bound = np.empty(n_blocks, np.float32)
     bits = bound.view(np.uint32)
-    keys = np.empty(n_blocks, np.uint64)
-    acc = np.empty(LARGE_BLOCK, np.float32)
+    heap = np.empty(n_blocks, np.uint64)
+    w = tables.block_features.shape[2]
+    acc = np.empty(w, np.float32)
     for a_i in range(n_actors):
         a = actors[a_i]
         for k in range(d):
@@ -147,19 +157,26 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
             best = c
             best_i = cur
         _box_bounds(qp, tables.block_min, tables.block_max, bound)
-        # the blocks that may hold a cost at or below the best, sorted by bound (a nonnegative
-        # float32's bits sort as the float does; the block index rides in the low half)
+        # the blocks that may hold a cost at or below the best, visited lowest bound first from a
+        # binary heap (a low best early prunes the rest); a key is the bound's float32 bits (a
+        # nonnegative float32 sorts as its bits do) with the block index in the low half
         n_c = 0
         for b in range(n_blocks):
             if bound[b] <= best and (tables.block_union[b] & mask) != 0:
-                keys[n_c] = (np.uint64(bits[b]) << np.uint64(32)) | np.uint64(b)
+                heap[n_c] = (np.uint64(bits[b]) << np.uint64(32)) | np.uint64(b)
                 n_c += 1
-        keys[:n_c].sort()
-        for i in range(n_c):
-            b = np.int64(keys[i] & np.uint64(0xFFFFFFFF))
+        for i in range(n_c // 2 - 1, -1, -1):
+            _sift_down(heap, i, n_c)
+        while n_c > 0:
+            b = np.int64(heap[0] & np.uint64(0xFFFFFFFF))
             if not bound[b] <= best:
-                break   # sorted: every later block's bound is larger too
-            best, best_i = _scan_block(tables, qp, mask, b, best, best_i, cur, acc)
+                break   # every block left in the heap has a bound at least as large
+            n_c -= 1
+            heap[0] = heap[n_c]
+            _sift_down(heap, 0, n_c)
+            s0 = b * w
+            best, best_i = _scan_block(tables.block_features[b], tables.block_tags[s0:s0 + w],
+                                       tables.block_frame[s0:s0 + w], qp, mask, best, best_i, cur, acc, chunk)
         out_frame[a] = best_i
         out_cost[a] = best
     return out_frame
