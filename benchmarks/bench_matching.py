@@ -1,13 +1,22 @@
 """Motion-matching benchmark (B5) and tracking report.
 
 Speed: search cost per query and per frame for 1,000 / 10,000 actors searching at 10 Hz (a sixth
-of them per 60 Hz frame) over databases of 10,000 / 20,000 / 100,000 frames built from the 245
-procedural frames two ways: "tiled" (near-identical copies plus noise, the old benchmark) and
-"varied" (copies mirrored, time-warped and reordered: see :func:`varied`). Queries are a random
-frame's features plus N(0, 0.1) noise in every normalised feature, searched from that frame (as a
-playing actor does). The previous kernel (``v1``: blocks of consecutive frames, visited in index
-order) runs on the same queries in the same run for the 1,000-actor rows. One numba thread (the
-kernel is serial). Medians over repeats.
+of them per 60 Hz frame) over databases of 20,000 / 100,000 frames, one core (one numba thread;
+the kernel is serial; times are the calling thread's CPU time, ``time.thread_time``, so time the
+thread spent waiting for a shared core is not counted; medians over 9 frames).
+
+- The acceptance rows (``accad``): a real database, the 16 ACCAD Female1 locomotion takes plus
+  retimed copies up to the size (:func:`accad_database`), and queries recorded from
+  :class:`MatchingPlayer` (1,000 actors steered by random desired velocities), each searched from
+  the frame its actor played (:func:`player_queries`).
+- Synthetic stress rows, from the 245 procedural frames: "tiled" (near-identical copies plus
+  N(0, 0.1) noise) and "varied" (copies mirrored, time-warped and reordered: see :func:`varied`);
+  queries "noisy" (a frame plus N(0, 0.1) in all 27 features: no frame lies near such a point) or
+  "player" (only the 12 trajectory features moved, by N(0, 0.3)); see :func:`make_queries`.
+
+The previous kernel (``search_prev.py``: 16/64-frame blocks, scalar 16-frame loops) runs on the
+same queries in the same run for the 1,000-actor rows, frames alternating, and must return the
+same best costs.
 
 Tracking (``--tracking``): MatchingPlayer on the procedural and ACCAD Female1 databases following
 scripted desired paths (straight, 90-degree turn, stop and go, circle); mean position error at the
@@ -16,7 +25,7 @@ foot skate (horizontal foot speed while the playing frame marks that foot in con
 runs with its default sync (the character adjusted towards the simulation by velocity, no clamps);
 ``track(..., sync=sync_params(0, 0, 0, 0))`` gives the unsynchronised figures.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/bench_matching.py [--tracking] [--json]
+    NUMBA_NUM_THREADS=1 python benchmarks/bench_matching.py [--tracking] [--no-speed] [--bvh DIR] [--json]
 """
 
 from __future__ import annotations
@@ -30,15 +39,14 @@ from pathlib import Path
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from numba import njit  # noqa: E402
 
 from loci_ecs.fk import local_to_model  # noqa: E402
 from loci_ecs.matching import (ALL_TAGS, MatchingPlayer, build_database, predict_trajectory,  # noqa: E402
                                search_frames, search_tables)
-from loci_ecs.matching.database import LARGE_BLOCK, SMALL_BLOCK, _block_bounds  # noqa: E402
 from loci_ecs.matching.features import foot_bones  # noqa: E402
-from loci_ecs.matching.search import _box_cost  # noqa: E402
 from loci_ecs.procedural import humanoid, locomotion_clips  # noqa: E402
+
+from search_prev import prev_search_frames, prev_tables  # noqa: E402  (benchmarks/ is on sys.path as the script's folder)
 
 FPS = 60
 SEARCH_HZ = 10
@@ -98,61 +106,6 @@ def varied(db, n_frames, rng):
     return np.ascontiguousarray(feat), np.ascontiguousarray(np.concatenate(tags)[:n_frames])
 
 
-# -- the previous kernel (consecutive-frame blocks, index order), kept for before/after rows ----
-@njit(cache=True)
-def search_frames_v1(feat, ftags, small_min, small_max, small_tags, large_min, large_max, large_tags, queries,
-                     actors, n_actors, current_frame, tag_mask, out_frame, out_cost):
-    f, d = feat.shape
-    for a_i in range(n_actors):
-        a = actors[a_i]
-        q = queries[a]
-        mask = tag_mask[a]
-        best = np.float32(np.inf)
-        best_i = -1
-        cur = current_frame[a]
-        if cur >= 0 and (ftags[cur] & mask) != 0:
-            c = np.float32(0.0)
-            for k in range(d):
-                e = q[k] - feat[cur, k]
-                c += e * e
-            best = c
-            best_i = cur
-        for lb in range(large_min.shape[0]):
-            if (large_tags[lb] & mask) == 0 or _box_cost(q, large_min[lb], large_max[lb], d) >= best:
-                continue
-            for sb in range(lb * 4, min(lb * 4 + 4, small_min.shape[0])):
-                if (small_tags[sb] & mask) == 0 or _box_cost(q, small_min[sb], small_max[sb], d) >= best:
-                    continue
-                for i in range(sb * 16, min(sb * 16 + 16, f)):
-                    if (ftags[i] & mask) == 0:
-                        continue
-                    c = np.float32(0.0)
-                    for k in range(d):
-                        e = q[k] - feat[i, k]
-                        c += e * e
-                        if c >= best:
-                            break
-                    if c < best:
-                        best = c
-                        best_i = i
-        out_frame[a] = best_i
-        out_cost[a] = best
-    return out_frame
-
-
-def v1_tables(feat, tags):
-    return (feat, tags, *_block_bounds(feat, tags, SMALL_BLOCK), *_block_bounds(feat, tags, LARGE_BLOCK))
-
-
-def _median_ms(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times)) * 1e3
-
-
 def make_queries(feat, cur, model, rng):
     """Query rows for actors playing frames ``cur``.
 
@@ -169,9 +122,40 @@ def make_queries(feat, cur, model, rng):
     return np.ascontiguousarray(q)
 
 
-def bench_search(db, sizes=(10_000, 20_000, 100_000), actors=(1_000, 10_000), repeats=9, kinds=("tiled", "varied"),
-                 old_max_actors=1_000, models=("noisy", "player")):
-    """ms per frame of the previous kernel (v1) and the current one on the same queries."""
+def _time_rows(tables, prev, q, cur, n, k, sets, label, extra):
+    """ms per frame of this kernel and the previous one on the same query sets, rounds alternating."""
+    masks = np.full(q.shape[0], ALL_TAGS, np.uint64)
+    out_f = np.zeros(q.shape[0], np.int32)
+    out_c = np.zeros(q.shape[0], np.float32)
+    prev_f, prev_c = out_f.copy(), out_c.copy()
+    search_frames(tables, q, sets[0], 1, cur, masks, out_f, out_c)  # compile
+    new_t, old_t = [], []
+    for rows in sets:
+        t = time.thread_time()
+        search_frames(tables, q, rows, k, cur, masks, out_f, out_c)
+        new_t.append(time.thread_time() - t)
+        if prev is not None:
+            t = time.thread_time()
+            prev_search_frames(prev, q, rows, k, cur, masks, prev_f, prev_c)
+            old_t.append(time.thread_time() - t)
+            # same best cost (summation orders differ: float32 rounding only)
+            r = rows[:k]
+            assert np.allclose(out_c[r], prev_c[r], rtol=1e-5, atol=1e-6), label
+    new_ms = float(np.median(new_t)) * 1e3
+    row = {**extra, "actors": n, "queries_per_frame": k, "ms_per_frame": new_ms, "us_per_query": new_ms * 1e3 / k}
+    txt = ""
+    if old_t:
+        row["prev_ms_per_frame"] = float(np.median(old_t)) * 1e3
+        row["speedup"] = float(np.median(np.array(old_t) / np.array(new_t)))
+        txt = f"   prev {row['prev_ms_per_frame']:8.3f} ms/frame  x{row['speedup']:.2f}"
+    print(f"{label}  {n:>6,} actors  {k:>5} queries/frame  {new_ms:8.3f} ms/frame  {new_ms * 1e3 / k:8.2f} us/query{txt}",
+          flush=True)
+    return row
+
+
+def bench_search(db, sizes=(20_000, 100_000), actors=(1_000, 10_000), repeats=9, kinds=("tiled", "varied"),
+                 prev_max_actors=1_000, models=("noisy", "player")):
+    """ms per frame of this kernel and the previous one (``search_prev``) on the same queries."""
     rows_out = []
     for kind, model in [(k, m) for k in kinds for m in models]:
         for f in sizes:
@@ -180,30 +164,101 @@ def bench_search(db, sizes=(10_000, 20_000, 100_000), actors=(1_000, 10_000), re
             t0 = time.perf_counter()
             tables = search_tables(feat, tags)
             build_s = time.perf_counter() - t0
-            old = v1_tables(feat, tags)
+            prev = prev_tables(feat, tags) if prev_max_actors else None
             ok = np.flatnonzero(tags)
             for n in actors:
                 k = n * SEARCH_HZ // FPS
                 cur = rng.choice(ok, n).astype(np.int32)
                 q = make_queries(feat, cur, model, rng)
-                masks = np.full(n, ALL_TAGS, np.uint64)
-                out_f = np.zeros(n, np.int32)
-                out_c = np.zeros(n, np.float32)
                 sets = [rng.choice(n, k, replace=False) for _ in range(repeats)]
-                it = iter(sets * 2)
-                search_frames(tables, q, sets[0], 1, cur, masks, out_f, out_c)  # compile
-                new_ms = _median_ms(lambda: search_frames(tables, q, next(it), k, cur, masks, out_f, out_c), repeats)
-                row = {"db": kind, "queries": model, "frames": f, "actors": n, "queries_per_frame": k, "ms_per_frame": new_ms,
-                       "us_per_query": new_ms * 1e3 / k, "layout_build_s": build_s}
-                if n <= old_max_actors:
-                    it = iter(sets * 2)
-                    search_frames_v1(*old, q, sets[0], 1, cur, masks, out_f, out_c)
-                    row["v1_ms_per_frame"] = _median_ms(
-                        lambda: search_frames_v1(*old, q, next(it), k, cur, masks, out_f, out_c), repeats)
-                rows_out.append(row)
-                v1 = f"   v1 {row['v1_ms_per_frame']:8.3f} ms/frame" if "v1_ms_per_frame" in row else ""
-                print(f"{kind:6s} db {model:6s} queries {f:>7,} frames  {n:>6,} actors  {k:>5} queries/frame  {new_ms:8.3f} ms/frame  "
-                      f"{new_ms * 1e3 / k:8.2f} us/query{v1}", flush=True)
+                label = f"{kind:6s} db {model:6s} queries {f:>7,} frames"
+                rows_out.append(_time_rows(tables, prev if n <= prev_max_actors else None, q, cur, n, k, sets, label,
+                                           {"db": kind, "queries": model, "frames": f, "layout_build_s": build_s}))
+    return rows_out
+
+
+# -- the real corpus: ACCAD Female1 locomotion, queries recorded from MatchingPlayer --------------
+def accad_files(folder):
+    return [f for f in sorted(Path(folder).glob("accad_Female1_*.bvh")) if "CartWheel" not in f.name]
+
+
+def accad_database(files, n_frames, rng):
+    """A real database of at least ``n_frames`` frames: the 16 ACCAD Female1 locomotion takes (2,576
+    frames at 30 fps), then copies of them each played U(0.8, 1.25) times as fast (their frame
+    time scaled: every feature is computed again from the retimed motion), as a take library of one
+    performer holds many takes of the same moves at other speeds."""
+    from dataclasses import replace
+
+    from loci_ecs.io import load_bvh
+
+    mocap = [load_bvh(f) for f in files]
+    clips, total, copy = {}, 0, 0
+    while total < n_frames:
+        for f, m in zip(files, mocap):
+            s = 1.0 if copy == 0 else rng.uniform(0.8, 1.25)
+            clips[f"{f.stem}_{copy}"] = replace(m.clip, frame_time=m.clip.frame_time / s)
+            total += m.clip.n_frames
+        copy += 1
+    return build_database(clips, mocap[0].skeleton, scheduler="serial")
+
+
+def player_queries(db, n_actors, frames, rng, units=100.0, warm_s=3.0):
+    """Query batches as MatchingPlayer makes them: ``n_actors`` actors on ``db`` steered by random
+    desired velocities (0 to 4 m/s, a new one every U(1, 3) s per actor, facing along it), their
+    searches recorded for ``frames`` frames after ``warm_s`` s. Returns (queries (Q, D), current
+    frames (Q,)), one row per search, in the order made."""
+    from loci_ecs.matching import player as player_mod
+
+    p = MatchingPlayer(db, n_actors, start_frame=rng.choice(np.flatnonzero(db.searchable), n_actors))
+    got_q, got_f = [], []
+    real = player_mod.search_frames
+
+    def recording(tables, queries, rows, k, current, masks, out_f, out_c):
+        if recording.on:
+            got_q.append(queries[rows[:k]].copy())
+            got_f.append(current[rows[:k]].copy())
+        return real(tables, queries, rows, k, current, masks, out_f, out_c)
+
+    recording.on = False
+    player_mod.search_frames = recording
+    try:
+        change = rng.uniform(0.0, 1.0, n_actors)
+        for i in range(int(warm_s * FPS) + frames):
+            recording.on = i >= int(warm_s * FPS)
+            change -= 1.0 / FPS
+            new = np.flatnonzero(change <= 0.0)
+            if new.size:
+                speed = rng.uniform(0.0, 4.0, new.size) * units
+                yaw = rng.uniform(-np.pi, np.pi, new.size)
+                p.desired_velocity[new] = np.stack([speed * np.sin(yaw), speed * np.cos(yaw)], 1)
+                p.desired_yaw[new] = yaw
+                change[new] = rng.uniform(1.0, 3.0, new.size)
+            p.step(1.0 / FPS)
+    finally:
+        player_mod.search_frames = real
+    return np.ascontiguousarray(np.concatenate(got_q)), np.concatenate(got_f).astype(np.int32)
+
+
+def bench_real(files, sizes=(20_000, 100_000), actors=(1_000, 10_000), repeats=9, prev_max_actors=1_000,
+               record_actors=1_000, record_frames=60):
+    """The acceptance rows: a real ACCAD database, queries recorded from MatchingPlayer (1,000 actors,
+    ``record_frames`` frames); each timed frame searches ``actors / 6`` of the recorded queries
+    (drawn without replacement), from the frame the actor played when it made the query."""
+    rows_out = []
+    for f in sizes:
+        rng = np.random.default_rng(0)
+        t0 = time.perf_counter()
+        db = accad_database(files, f, rng)
+        print(f"accad database: {db} ({time.perf_counter() - t0:.1f} s to build)", flush=True)
+        q, cur = player_queries(db, record_actors, record_frames, rng)
+        prev = prev_tables(db.features, db.frame_tags) if prev_max_actors else None
+        for n in actors:
+            k = n * SEARCH_HZ // FPS
+            sets = [rng.choice(q.shape[0], k, replace=False) for _ in range(repeats)]
+            label = f"accad  db recorded queries {db.n_frames:>7,} frames"
+            rows_out.append(_time_rows(db.search, prev if n <= prev_max_actors else None, q, cur, n, k, sets, label,
+                                       {"db": "accad", "queries": "recorded", "frames": db.n_frames,
+                                        "recorded_queries": int(q.shape[0])}))
     return rows_out
 
 
@@ -274,12 +329,17 @@ def main() -> None:
     s = humanoid()
     db = build_database(locomotion_clips(s), s, scheduler="serial")
     out = {}
+    folder = Path(args.bvh) if args.bvh else Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bvh"
     if not args.no_speed:
+        files = accad_files(folder)
+        if files:
+            out["search_accad"] = bench_real(files)
+        else:
+            print(f"no accad_Female1_*.bvh in {folder}: the real-corpus rows are skipped", flush=True)
         out["search"] = bench_search(db)
     if args.tracking:
         out["tracking_procedural"] = track(db, s, 1.0, "procedural")
-        folder = Path(args.bvh) if args.bvh else Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bvh"
-        files = [f for f in sorted(folder.glob("accad_Female1_*.bvh")) if "CartWheel" not in f.name]
+        files = accad_files(folder)
         if files:
             from loci_ecs.io import load_bvh
 

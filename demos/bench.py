@@ -13,6 +13,10 @@ The steering row, measured beside B1 in the same run (``--no-steering`` skips it
 demo's tree (idle/walk/run blend space plus turn clips) on N actors wandering at 0.25 actors/m^2
 with :func:`loci_ecs.systems.steering.attach_steering`; it reports the whole frame and, timed
 apart, the steering system alone (gather + preferred velocities + neighbours + ORCA + scatter).
+
+The motion-matching row (``--mm``): search cost per query and per frame for 1,000 and 10,000
+actors searching at 10 Hz (a sixth of them per 60 Hz frame) over databases of 20,000 and 100,000
+frames, one core (:func:`measure_matching`).
 """
 
 from __future__ import annotations
@@ -25,9 +29,12 @@ import time
 
 import numpy as np
 
-__all__ = ["b1_clips", "build_b1", "measure", "build_steered", "measure_steering", "add_arguments", "run"]
+__all__ = ["b1_clips", "build_b1", "measure", "build_steered", "measure_steering", "matching_database",
+           "measure_matching", "add_arguments", "run"]
 
 FRAME_BUDGET_MS = 1000.0 / 60.0
+MM_FRAMES = (20_000, 100_000)   # database sizes of the motion-matching row
+MM_ACTORS = (1_000, 10_000)     # actors searching at 10 Hz
 
 
 B1_FRAMES = 120          # frames per clip (121 samples, both seam frames)
@@ -233,6 +240,61 @@ def measure_steering(n_actors: int, frames: int, threads: int, warmup: int = 30)
     return result
 
 
+def matching_database(n_frames: int, seed: int = 0):
+    """A motion-matching database of at least ``n_frames`` frames: the procedural locomotion clips,
+    then copies of them each played U(0.8, 1.25) times as fast (frame time scaled; every feature
+    is computed from the retimed motion), as a take library holds takes of the same moves at
+    other speeds."""
+    from dataclasses import replace
+
+    from loci_ecs.matching import build_database
+    from loci_ecs.procedural import humanoid, locomotion_clips
+
+    skel = humanoid()
+    base = locomotion_clips(skel)
+    rng = np.random.default_rng(seed)
+    clips, total, copy = {}, 0, 0
+    while total < n_frames:
+        for name, clip in base.items():
+            speed = 1.0 if copy == 0 else rng.uniform(0.8, 1.25)
+            clips[f"{name}_{copy}"] = replace(clip, frame_time=clip.frame_time / speed)
+            total += clip.n_frames
+        copy += 1
+    return build_database(clips, skel, scheduler="serial")   # a process pool's start costs more here than it saves
+
+
+def measure_matching(db, n_actors: int, frames: int, seed: int = 0) -> dict:
+    """Search cost on ``db`` for ``n_actors`` searching at 10 Hz, one core: a MatchingPlayer of
+    ``n_actors`` steered by random desired velocities (0 to 4 m/s, changed after 0.5 s) plays 1 s,
+    then each timed frame searches the player's queries of a random sixth of the actors from the
+    frames they play (``search_frames``, as the player calls it); the time is the thread's CPU time."""
+    from loci_ecs.matching import MatchingPlayer, search_frames
+    from loci_ecs.threads import set_threads
+
+    set_threads(1)
+    rng = np.random.default_rng(seed)
+    p = MatchingPlayer(db, n_actors, start_frame=rng.choice(np.flatnonzero(db.searchable), n_actors))
+    for step in range(60):
+        if step % 30 == 0:
+            speed = rng.uniform(0.0, 4.0, n_actors)
+            yaw = rng.uniform(-np.pi, np.pi, n_actors)
+            p.desired_velocity[:] = np.stack([speed * np.sin(yaw), speed * np.cos(yaw)], 1)
+            p.desired_yaw[:] = yaw
+        p.step(1.0 / 60.0)
+    k = max(1, n_actors // 6)
+    out_frame = np.zeros(n_actors, np.int32)
+    out_cost = np.zeros(n_actors, np.float32)
+    times = np.empty(frames)
+    for i in range(frames):
+        rows = rng.choice(n_actors, k, replace=False)
+        t0 = time.thread_time()
+        search_frames(db.search, p.queries, rows, k, p.frame, p.tag_mask, out_frame, out_cost)
+        times[i] = time.thread_time() - t0
+    ms = float(np.median(times) * 1e3)
+    return {"frames": int(db.n_frames), "actors": n_actors, "queries_per_frame": k, "timed_frames": frames,
+            "ms_per_frame": ms, "us_per_query": ms * 1e3 / k}
+
+
 def _threading_layer() -> str:
     """numba's threading layer in use ("workqueue", "omp", "tbb"), or "none" before any parallel call."""
     import numba
@@ -256,6 +318,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sync", action="store_true", help="also run each size with B1's blend synced (sync group cost)")
     p.add_argument("--ik", choices=("flat", "hills"), default=None,
                    help="also run each size with the IK stage (B5: two-leg planting + look-at) on this terrain")
+    p.add_argument("--mm", action="store_true",
+                   help="also run the motion-matching search row (1k and 10k actors at 10 Hz over 20k and 100k "
+                        "frames, one core)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -280,10 +345,15 @@ def run(args: argparse.Namespace) -> int:
                 rows.append(measure(n, frames, th, ik=args.ik))
             if not args.no_steering:
                 steer_rows.append(measure_steering(n, frames, th))
+    mm_rows = []
+    if getattr(args, "mm", False):
+        for size in MM_FRAMES:
+            db = matching_database(size)
+            mm_rows += [measure_matching(db, n, args.frames) for n in MM_ACTORS]
     if args.json:
         print(json.dumps({"benchmark": "B1", "joints": 31, "dt": 1 / 60, "clip_frames": B1_FRAMES,
                           "clip_seconds": B1_DURATION, "threading_layer": _threading_layer(), "results": rows,
-                          "steering": steer_rows}, indent=2))
+                          "steering": steer_rows, "matching": mm_rows}, indent=2))
         return 0
     print("B1 crowd frame (all five stages via Simulation.step; median over timed frames)")
     print(f"{'actors':>8} {'threads':>7} {'ch':>3} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8} "
@@ -305,4 +375,10 @@ def run(args: argparse.Namespace) -> int:
         for r in steer_rows:
             print(f"{r['actors']:>8} {r['threads']:>7} {r['frame_ms']:>9.2f} {r['steering_ms']:>9.2f} "
                   f"{r['correction_mean_mm']:>13.3f} {r['correction_max_mm']:>12.3f}")
+    if mm_rows:
+        print("Motion-matching search (MatchingPlayer queries at 10 Hz, procedural + retimed copies; one core)")
+        print(f"{'frames':>8} {'actors':>8} {'queries':>8} {'ms/frame':>9} {'us/query':>9}")
+        for r in mm_rows:
+            print(f"{r['frames']:>8} {r['actors']:>8} {r['queries_per_frame']:>8} {r['ms_per_frame']:>9.3f} "
+                  f"{r['us_per_query']:>9.2f}")
     return 0
