@@ -147,13 +147,14 @@ def test_search_order_covers_each_searchable_frame_once(db):
     assert np.all([np.unique(r[r != 0]).size <= 1 for r in t])
 
 
-@pytest.mark.parametrize("chunk", [1, 6, 27])
-def test_partial_sum_exit_exact_for_any_chunk(db, chunk):
+@pytest.mark.parametrize("chunk, batch", [(1, 128), (6, 1), (6, 7), (27, 128)])
+def test_partial_sum_exit_and_batches_exact(db, chunk, batch):
     """The block scan leaves a block after any number of rows once no partial sum can reach the
-    best; every chunk size (1: after each row, 27: only after the full cost) gives the brute force."""
+    best; every chunk size (1: after each row, 27: only after the full cost) and every batch size
+    (queries sharing one pass over the blocks; 7 leaves a short last batch) gives the brute force."""
     from loci_ecs.matching.search import _search
 
-    rng = np.random.default_rng(20 + chunk)
+    rng = np.random.default_rng(20 + chunk + batch)
     tables = _tiled(db, 12, rng)   # ~2,900 frames, 5 tag groups, ~30 blocks
     f, d = tables.features.shape
     n = 400
@@ -162,7 +163,8 @@ def test_partial_sum_exit_exact_for_any_chunk(db, chunk):
     current = rng.integers(-1, f, n).astype(np.int32)
     frame = np.full(n, -7, np.int32)
     cost = np.zeros(n, np.float32)
-    _search(tables, queries, np.arange(n), n, current, masks, frame, cost, chunk)
+    rows = rng.permutation(n)   # any order of the listed actors
+    _search(tables, queries, rows, n, current, masks, frame, cost, chunk, batch)
     _check_same(tables, queries, masks, frame, cost)
 
 

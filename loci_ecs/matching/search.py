@@ -1,15 +1,17 @@
-"""Batched exact nearest-frame search: box-bounded blocks, best first, SIMD block scans with partial sums.
+"""Batched exact nearest-frame search: box-bounded blocks, shared block passes, SIMD scans with partial sums.
 
 One kernel call serves every actor of an index list (those whose search timer ran out or whose
 desired trajectory changed sharply). The frames are searched in the tables' search order (see
 :func:`~loci_ecs.matching.database.search_order`: blocks of 128 frames that are close in feature
-space). Per actor, the best cost starts at the actor's current frame (when that frame is searchable
-under the actor's tag mask); then the lower bounds of all blocks (the squared distance from the
-query to the block's box) are computed in one vectorised pass, and the blocks whose bound does not
-exceed the best are visited lowest bound first (a binary heap; a low best early prunes the rest)
-until the lowest bound left exceeds the best. A block is scanned six feature rows at a time for all
-its 128 frames together (feature-major storage: the loop over frames is long and numba's loop
-vectoriser makes it SIMD; a loop over 16 frames was unrolled and left scalar, as numba runs no SLP
+space). The listed actors are taken 128 at a time. Per actor, the best cost starts at the actor's
+current frame (when that frame is searchable under the actor's tag mask); the lower bounds of all
+blocks (the squared distance from the query to the block's box) are computed in one vectorised
+pass and the block with the lowest bound is scanned first (a low best early). Then one pass over
+the blocks scans each block for every actor of the batch whose bound does not exceed its best, so
+a block comes from memory once for all the queries that need it (1.1-1.3x over visiting blocks
+best first per query, measured). A block is scanned six feature rows at a time for all its 128
+frames together (feature-major storage: the loop over frames is long and numba's loop vectoriser
+makes it SIMD; a loop over 16 frames was unrolled and left scalar, as numba runs no SLP
 vectoriser), and left as soon as no partial sum is at or below the best. The rows are the features
 by decreasing variance (``tables.feature_order``), so partial sums grow fast.
 
@@ -19,7 +21,8 @@ monotone) and so is each partial sum, and a partial sum never exceeds the full s
 nonnegative), so a skipped block or an abandoned scan can never hold a cost at or below the best:
 the result is the exact minimum of that float32 squared distance over frames with ``frame_tags &
 mask != 0`` (it differs from a sum in the features' own order by float32 rounding only). Ties keep
-the current frame, else the lowest frame index.
+the current frame, else the lowest frame index; every frame at the best cost is reached (bounds
+and partial sums are compared with ``<=``), so the result does not depend on the visiting order.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ from numba import njit
 
 from loci_ecs.matching.database import SearchTables
 
-_CHUNK = 6   # feature rows summed between two tests of a block's partial costs
+_CHUNK = 6     # feature rows summed between two tests of a block's partial costs
+_BATCH = 128   # queries whose block pass is shared (1.1-1.3x over one query at a time at 166 per call)
 
 __all__ = ["search_frames", "brute_force_search", "switch_needed"]
 
@@ -71,23 +75,6 @@ def _n_at_most(acc, best):
 
 
 @njit(cache=True)
-def _sift_down(heap, i, n):
-    """Restore the min-heap order of ``heap[:n]`` below position ``i``."""
-    x = heap[i]
-    while True:
-        c = 2 * i + 1
-        if c >= n:
-            break
-        if c + 1 < n and heap[c + 1] < heap[c]:
-            c += 1
-        if heap[c] >= x:
-            break
-        heap[i] = heap[c]
-        i = c
-    heap[i] = x
-
-
-@njit(cache=True)
 def _scan_block(block, slot_tags, slot_frame, q, mask, best, best_i, cur, acc, chunk):
     """Costs of the frames of one block ``block (D, W)`` (slots' tags and frames ``(W,)``), ``chunk``
     rows at a time; the block is left as soon as no partial sum is at or below the best (a partial
@@ -124,61 +111,78 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
     out_frame : (N,) int32 ; out_cost : (N,) float32 — written for the listed actors only
         (frame -1 and cost inf when no frame matches the mask)
     """
-    return _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, _CHUNK)
+    return _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, _CHUNK, _BATCH)
 
 
 @njit(cache=True)
-def _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, chunk):
+def _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, chunk, batch):
     feat = tables.features
     ftags = tables.frame_tags
     order = tables.feature_order
     f, d = feat.shape
     n_blocks = tables.block_min.shape[1]
-    # scratch, per call (not per actor)
-    qp = np.empty(d, np.float32)
-    bound = np.empty(n_blocks, np.float32)
-    bits = bound.view(np.uint32)
-    heap = np.empty(n_blocks, np.uint64)
     w = tables.block_features.shape[2]
+    nb_ = min(batch, max(n_actors, 1))
+    # scratch, per call: at most ``batch`` queries at a time, whatever the actor count
+    qp = np.empty((nb_, d), np.float32)
+    bound = np.empty(n_blocks, np.float32)
+    bound_t = np.empty((n_blocks, nb_), np.float32)   # block-major: the pass over blocks reads a row
+    best = np.empty(nb_, np.float32)
+    best_i = np.empty(nb_, np.int64)
+    cur_b = np.empty(nb_, np.int64)
+    mask_b = np.empty(nb_, np.uint64)
     acc = np.empty(w, np.float32)
-    for a_i in range(n_actors):
-        a = actors[a_i]
-        for k in range(d):
-            qp[k] = queries[a, order[k]]
-        mask = tag_mask[a]
-        best = np.float32(np.inf)
-        best_i = -1
-        cur = current_frame[a]
-        if cur >= 0 and cur < f and (ftags[cur] & mask) != 0:
-            c = np.float32(0.0)
-            for k in range(d):   # the same terms in the same order as the block scan
-                e = qp[k] - feat[cur, order[k]]
-                c += e * e
-            best = c
-            best_i = cur
-        _box_bounds(qp, tables.block_min, tables.block_max, bound)
-        # the blocks that may hold a cost at or below the best, visited lowest bound first from a
-        # binary heap (a low best early prunes the rest); a key is the bound's float32 bits (a
-        # nonnegative float32 sorts as its bits do) with the block index in the low half
-        n_c = 0
+    for start in range(0, n_actors, nb_):
+        m = min(nb_, n_actors - start)
+        for i in range(m):
+            a = actors[start + i]
+            q = qp[i]
+            for k in range(d):
+                q[k] = queries[a, order[k]]
+            mask = tag_mask[a]
+            bb = np.float32(np.inf)
+            bi = -1
+            cur = current_frame[a]
+            if cur >= 0 and cur < f and (ftags[cur] & mask) != 0:
+                c = np.float32(0.0)
+                for k in range(d):   # the same terms in the same order as the block scan
+                    e = q[k] - feat[cur, order[k]]
+                    c += e * e
+                bb = c
+                bi = cur
+            _box_bounds(q, tables.block_min, tables.block_max, bound)
+            lowest = -1
+            for b in range(n_blocks):
+                if (tables.block_union[b] & mask) == 0:
+                    bound[b] = np.inf
+                elif lowest < 0 or bound[b] < bound[lowest]:
+                    lowest = b
+            # the most promising block first: a low best before the pass over all blocks
+            if lowest >= 0 and bound[lowest] <= bb:
+                s0 = lowest * w
+                bb, bi = _scan_block(tables.block_features[lowest], tables.block_tags[s0:s0 + w],
+                                     tables.block_frame[s0:s0 + w], q, mask, bb, bi, cur, acc, chunk)
+                bound[lowest] = np.inf
+            for b in range(n_blocks):
+                bound_t[b, i] = bound[b]
+            best[i] = bb
+            best_i[i] = bi
+            cur_b[i] = cur
+            mask_b[i] = mask
+        # block by block, every query of the batch whose bound does not exceed its best: a block
+        # is read from memory once for all the queries that need it
         for b in range(n_blocks):
-            if bound[b] <= best and (tables.block_union[b] & mask) != 0:
-                heap[n_c] = (np.uint64(bits[b]) << np.uint64(32)) | np.uint64(b)
-                n_c += 1
-        for i in range(n_c // 2 - 1, -1, -1):
-            _sift_down(heap, i, n_c)
-        while n_c > 0:
-            b = np.int64(heap[0] & np.uint64(0xFFFFFFFF))
-            if not bound[b] <= best:
-                break   # every block left in the heap has a bound at least as large
-            n_c -= 1
-            heap[0] = heap[n_c]
-            _sift_down(heap, 0, n_c)
             s0 = b * w
-            best, best_i = _scan_block(tables.block_features[b], tables.block_tags[s0:s0 + w],
-                                       tables.block_frame[s0:s0 + w], qp, mask, best, best_i, cur, acc, chunk)
-        out_frame[a] = best_i
-        out_cost[a] = best
+            row = bound_t[b]
+            for i in range(m):
+                if row[i] <= best[i]:
+                    best[i], best_i[i] = _scan_block(tables.block_features[b], tables.block_tags[s0:s0 + w],
+                                                     tables.block_frame[s0:s0 + w], qp[i], mask_b[i], best[i],
+                                                     best_i[i], cur_b[i], acc, chunk)
+        for i in range(m):
+            a = actors[start + i]
+            out_frame[a] = best_i[i]
+            out_cost[a] = best[i]
     return out_frame
 
 
