@@ -151,10 +151,12 @@ def _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_fram
                 bb = c
                 bi = cur
             _box_bounds(q, tables.block_min, tables.block_max, bound)
+            # NaN marks a block not to visit (no frame under the mask, or already scanned): it
+            # compares false with any best, an infinite best included
             lowest = -1
             for b in range(n_blocks):
                 if (tables.block_union[b] & mask) == 0:
-                    bound[b] = np.inf
+                    bound[b] = np.nan
                 elif lowest < 0 or bound[b] < bound[lowest]:
                     lowest = b
             # the most promising block first: a low best before the pass over all blocks
@@ -162,7 +164,7 @@ def _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_fram
                 s0 = lowest * w
                 bb, bi = _scan_block(tables.block_features[lowest], tables.block_tags[s0:s0 + w],
                                      tables.block_frame[s0:s0 + w], q, mask, bb, bi, cur, acc, chunk)
-                bound[lowest] = np.inf
+                bound[lowest] = np.nan
             for b in range(n_blocks):
                 bound_t[b, i] = bound[b]
             best[i] = bb
