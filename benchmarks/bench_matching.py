@@ -3,7 +3,8 @@
 Speed: search cost per query and per frame for 1,000 / 10,000 actors searching at 10 Hz (a sixth
 of them per 60 Hz frame) over databases of 20,000 / 100,000 frames, one core (one numba thread;
 the kernel is serial; times are the calling thread's CPU time, ``time.thread_time``, so time the
-thread spent waiting for a shared core is not counted; medians over 9 frames).
+thread spent waiting for a shared core is not counted; medians over 9 frames; the JSON rows also
+carry wall-clock medians, ``wall_ms_per_frame``).
 
 - The acceptance rows (``accad``): a real database, the 16 ACCAD Female1 locomotion takes plus
   retimed copies up to the size (:func:`accad_database`), and queries recorded from
@@ -129,23 +130,27 @@ def _time_rows(tables, prev, q, cur, n, k, sets, label, extra):
     out_c = np.zeros(q.shape[0], np.float32)
     prev_f, prev_c = out_f.copy(), out_c.copy()
     search_frames(tables, q, sets[0], 1, cur, masks, out_f, out_c)  # compile
-    new_t, old_t = [], []
+    new_t, old_t, new_wall, old_wall = [], [], [], []
     for rows in sets:
-        t = time.thread_time()
+        w, t = time.perf_counter(), time.thread_time()
         search_frames(tables, q, rows, k, cur, masks, out_f, out_c)
         new_t.append(time.thread_time() - t)
+        new_wall.append(time.perf_counter() - w)
         if prev is not None:
-            t = time.thread_time()
+            w, t = time.perf_counter(), time.thread_time()
             prev_search_frames(prev, q, rows, k, cur, masks, prev_f, prev_c)
             old_t.append(time.thread_time() - t)
+            old_wall.append(time.perf_counter() - w)
             # same best cost (summation orders differ: float32 rounding only)
             r = rows[:k]
             assert np.allclose(out_c[r], prev_c[r], rtol=1e-5, atol=1e-6), label
     new_ms = float(np.median(new_t)) * 1e3
-    row = {**extra, "actors": n, "queries_per_frame": k, "ms_per_frame": new_ms, "us_per_query": new_ms * 1e3 / k}
+    row = {**extra, "actors": n, "queries_per_frame": k, "ms_per_frame": new_ms, "us_per_query": new_ms * 1e3 / k,
+           "wall_ms_per_frame": float(np.median(new_wall)) * 1e3}
     txt = ""
     if old_t:
         row["prev_ms_per_frame"] = float(np.median(old_t)) * 1e3
+        row["prev_wall_ms_per_frame"] = float(np.median(old_wall)) * 1e3
         row["speedup"] = float(np.median(np.array(old_t) / np.array(new_t)))
         txt = f"   prev {row['prev_ms_per_frame']:8.3f} ms/frame  x{row['speedup']:.2f}"
     print(f"{label}  {n:>6,} actors  {k:>5} queries/frame  {new_ms:8.3f} ms/frame  {new_ms * 1e3 / k:8.2f} us/query{txt}",
