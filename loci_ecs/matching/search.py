@@ -3,7 +3,7 @@
 One kernel call serves every actor of an index list (those whose search timer ran out or whose
 desired trajectory changed sharply). The frames are searched in the tables' search order (see
 :func:`~loci_ecs.matching.database.search_order`: blocks of 128 frames that are close in feature
-space). The listed actors are taken 128 at a time. Per actor, the best cost starts at the actor's
+space). The listed actors are taken 32 at a time. Per actor, the best cost starts at the actor's
 current frame (when that frame is searchable under the actor's tag mask); the lower bounds of all
 blocks (the squared distance from the query to the block's box) are computed in one vectorised
 pass and the block with the lowest bound is scanned first (a low best early). Then one pass over
@@ -33,7 +33,8 @@ from numba import njit
 from loci_ecs.matching.database import SearchTables
 
 _CHUNK = 6     # feature rows summed between two tests of a block's partial costs
-_BATCH = 128   # queries whose block pass is shared (1.1-1.3x over one query at a time at 166 per call)
+_BATCH = 32    # queries whose block pass is shared (1.1-1.3x over one query at a time at 166 per call;
+              # 128 measured the same, and its scratch (128 x 27 query rows) was more than a frame may allocate)
 
 __all__ = ["search_frames", "brute_force_search", "switch_needed"]
 
