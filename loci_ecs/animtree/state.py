@@ -65,13 +65,14 @@ class AnimState:
             "sync_phase": ((t.n_sync,), np.float64),
         }
         ki = t.n_inertial_seqs
-        bi = b if ki else 0  # no inertial stage: no per-bone inertial state
+        # no inertial stage: every stage_* field is empty per row (nothing per actor, per bone or not)
+        bi, two, one = (b, 2, ()) if ki else (0, 0, (0,))
         shapes.update({
             "stage_seq_prev": ((ki,), np.float64), "stage_hist": ((2, bi, 4), np.float32),
-            "stage_hist_y": ((2,), np.float32), "stage_hist_n": ((), np.int32), "stage_hist_dt": ((), np.float64),
-            "stage_raw": ((bi, 4), np.float32), "stage_raw_y": ((), np.float32), "stage_g0": ((bi, 3), np.float32),
-            "stage_gv": ((bi, 3), np.float32), "stage_y_off": ((2,), np.float32), "stage_clock": ((), np.float64),
-            "stage_halflife": ((), np.float64), "stage_phase": ((), np.uint8),
+            "stage_hist_y": ((two,), np.float32), "stage_hist_n": (one, np.int32), "stage_hist_dt": (one, np.float64),
+            "stage_raw": ((bi, 4), np.float32), "stage_raw_y": (one, np.float32), "stage_g0": ((bi, 3), np.float32),
+            "stage_gv": ((bi, 3), np.float32), "stage_y_off": ((two,), np.float32), "stage_clock": (one, np.float64),
+            "stage_halflife": (one, np.float64), "stage_phase": (one, np.uint8),
         })
         old = self.capacity
         for name, (shape, dtype) in shapes.items():
