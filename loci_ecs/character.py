@@ -26,6 +26,7 @@ from typing import Mapping
 import numpy as np
 
 from loci_ecs.errors import LociLookupError, LociValueError
+from loci_ecs.meshlod import MeshLods, build_lods
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.skinning import SkinMesh, bone_palette, skin_mesh, skin_vertices
@@ -43,6 +44,8 @@ class SkinnedPart:
     base_color : ndarray, shape (4,), float32 — material RGBA (multiplied by each actor's tint)
     has_normals : bool — False: the renderer shades with the triangles' own (flat) normals
     name : str
+    lods : MeshLods — levels of detail (built from ``mesh`` and ``indices`` when not given; see
+        :mod:`loci_ecs.meshlod`), level 0 the full mesh
     """
 
     mesh: SkinMesh
@@ -50,6 +53,11 @@ class SkinnedPart:
     base_color: np.ndarray
     has_normals: bool
     name: str = ""
+    lods: MeshLods | None = None
+
+    def __post_init__(self) -> None:
+        if self.lods is None:  # once per part, at load: simplified levels over the same vertices
+            object.__setattr__(self, "lods", build_lods(self.mesh, self.indices))
 
     @property
     def n_vertices(self) -> int:

@@ -39,6 +39,7 @@ def renderer():
         r = Renderer(W, H, "headless", reflection=False, floor=False)
     except RenderError as err:
         pytest.skip(f"no headless OpenGL 3.3 context (EGL): {err}")
+    r.lod_tolerance = 0.0  # full detail: the exactness tests compare the file's own triangles
     yield r
     r.close()
 

@@ -32,7 +32,8 @@ from numba import njit
 
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["FLOATS_PER_INSTANCE", "BoneGeometry", "build_bone_geometry", "write_instances"]
+__all__ = ["FLOATS_PER_INSTANCE", "BoneGeometry", "build_bone_geometry", "write_instances", "SkinnedSelection",
+           "frustum_planes", "select_skinned"]
 
 FLOATS_PER_INSTANCE = 16
 JOINT_DARKEN = 0.55  # joint spheres are drawn darker than the bones so the two read apart
@@ -283,3 +284,144 @@ def write_instances(geometry: BoneGeometry, rotations: np.ndarray, positions: np
         _stretch_kernel(positions.astype(np.float32, copy=False), geometry.bones, geometry.bone_parents,
                         geometry.stretch, np.float32(geometry.thickness), geometry.per_actor, out)
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Skinned crowds: which actors each instanced draw covers (frustum culling + level of detail)
+
+
+@njit(cache=True, error_model="numpy")
+def _select_skinned_kernel(palettes, bones, bind_joints, reach, errors, n_levels, planes, depth_rows,
+                           pass_on, focal, near, tolerance, lod_on, cull_on, level_of, counts):
+    n = palettes.shape[0]
+    n_parts = errors.shape[0]
+    for a in range(n):
+        # world joints of the bones the skin uses: palette @ bind joint (mesh space)
+        lo0 = lo1 = lo2 = np.inf
+        hi0 = hi1 = hi2 = -np.inf
+        for i in range(bones.shape[0]):
+            b = bones[i]
+            x, y, z = bind_joints[i, 0], bind_joints[i, 1], bind_joints[i, 2]
+            w0 = palettes[a, b, 0, 0] * x + palettes[a, b, 0, 1] * y + palettes[a, b, 0, 2] * z + palettes[a, b, 0, 3]
+            w1 = palettes[a, b, 1, 0] * x + palettes[a, b, 1, 1] * y + palettes[a, b, 1, 2] * z + palettes[a, b, 1, 3]
+            w2 = palettes[a, b, 2, 0] * x + palettes[a, b, 2, 1] * y + palettes[a, b, 2, 2] * z + palettes[a, b, 2, 3]
+            lo0 = min(lo0, w0)
+            lo1 = min(lo1, w1)
+            lo2 = min(lo2, w2)
+            hi0 = max(hi0, w0)
+            hi1 = max(hi1, w1)
+            hi2 = max(hi2, w2)
+        c0, c1, c2 = 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2)
+        radius = 0.5 * np.sqrt((hi0 - lo0) ** 2 + (hi1 - lo1) ** 2 + (hi2 - lo2) ** 2) + reach
+        b = bones[0]
+        scale = np.sqrt(palettes[a, b, 0, 0] ** 2 + palettes[a, b, 0, 1] ** 2 + palettes[a, b, 0, 2] ** 2)
+        for s in range(2):
+            if not pass_on[s]:
+                for p in range(n_parts):
+                    level_of[s, p, a] = -1
+                continue
+            visible = True
+            if cull_on:
+                for k in range(6):
+                    d = planes[s, k, 0] * c0 + planes[s, k, 1] * c1 + planes[s, k, 2] * c2 + planes[s, k, 3]
+                    if d < -radius:
+                        visible = False
+                        break
+            if not visible:
+                for p in range(n_parts):
+                    level_of[s, p, a] = -1
+                continue
+            depth = -(depth_rows[s, 0] * c0 + depth_rows[s, 1] * c1 + depth_rows[s, 2] * c2 + depth_rows[s, 3]) - radius
+            px_per_unit = focal / max(depth, near)
+            for p in range(n_parts):
+                level = 0
+                if lod_on:
+                    for l in range(1, n_levels[p]):
+                        if errors[p, l] * scale * px_per_unit <= tolerance[s]:
+                            level = l
+                        else:
+                            break
+                level_of[s, p, a] = level
+                counts[s, p, level] += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _scatter_ids_kernel(level_of, starts, fill, out):
+    """Actor ids grouped by (pass, part, level): ``out[starts[s, p, l] + i]`` = i-th actor at that level."""
+    S, P, n = level_of.shape
+    for s in range(S):
+        for p in range(P):
+            for a in range(n):
+                l = level_of[s, p, a]
+                if l >= 0:
+                    out[starts[s, p, l] + fill[s, p, l]] = a
+                    fill[s, p, l] += 1
+
+
+class SkinnedSelection:
+    """Caller-owned buffers of :func:`select_skinned`, grown (doubling) when the actor count grows:
+    a steady frame allocates nothing. After a call, ``ids[starts[s, p, l]:starts[s, p, l] +
+    counts[s, p, l]]`` are the actors (rows of the batch) drawn in pass ``s`` (0 main, 1 mirrored),
+    part ``p``, level ``l``."""
+
+    def __init__(self) -> None:
+        self.level_of = np.zeros((2, 0, 0), dtype=np.int8)
+        self.counts = np.zeros((2, 0, 0), dtype=np.int32)
+        self.starts = np.zeros((2, 0, 0), dtype=np.int64)
+        self.fill = np.zeros((2, 0, 0), dtype=np.int32)
+        self.ids = np.zeros(0, dtype=np.int32)
+
+    def reserve(self, n: int, n_parts: int, n_levels: int) -> None:
+        if self.level_of.shape[1] != n_parts or self.level_of.shape[2] < n:
+            cap = max(n, 2 * self.level_of.shape[2]) if self.level_of.shape[1] == n_parts else n
+            self.level_of = np.zeros((2, n_parts, cap), dtype=np.int8)
+            self.ids = np.zeros(2 * n_parts * cap, dtype=np.int32)
+        if self.counts.shape[1:] != (n_parts, n_levels):
+            self.counts = np.zeros((2, n_parts, n_levels), dtype=np.int32)
+            self.starts = np.zeros((2, n_parts, n_levels), dtype=np.int64)
+            self.fill = np.zeros((2, n_parts, n_levels), dtype=np.int32)
+
+
+def frustum_planes(view_projection: np.ndarray) -> np.ndarray:
+    """The 6 planes (a, b, c, d), unit normals pointing inwards, of clip matrix ``view_projection``
+    (4, 4): a world point x is inside when ``a x + b y + c z + d >= 0`` for all six. Shape (6, 4)."""
+    m = np.asarray(view_projection, dtype=np.float64)
+    planes = np.stack([m[3] + m[0], m[3] - m[0], m[3] + m[1], m[3] - m[1], m[3] + m[2], m[3] - m[2]])
+    return planes / np.linalg.norm(planes[:, :3], axis=1, keepdims=True)
+
+
+def select_skinned(palettes: np.ndarray, tables, planes: np.ndarray, depth_rows: np.ndarray, passes,
+                   focal: float, near: float, tolerance, lod: bool, cull: bool, out: SkinnedSelection) -> int:
+    """Frustum-cull the actors of one skinned batch and give each the level of detail of each part
+    it is drawn at, in both passes, in one kernel call; returns the instances to draw in all.
+
+    palettes : ndarray, shape (n, B, 3, 4), float32 — the batch's GPU palettes
+    tables : the character's culling tables (attributes ``bones`` (K,) int32, ``bind_joints``
+        (K, 3) float64 mesh-space bind positions of those joints, ``reach`` world distance no skin
+        vertex is farther than from the box of those joints, ``errors`` (P, L) float64 level errors
+        in mesh units (inf past a part's last level), ``n_levels`` (P,) int64)
+    planes : ndarray, shape (2, 6, 4) — frustum planes (world) of the main and the mirrored pass
+    depth_rows : ndarray, shape (2, 4) — world point -> minus its view depth, per pass
+    passes : two bools — which passes draw
+    focal : pixels per unit of lateral size at depth 1 (``proj[1, 1] * height / 2``)
+    near : the nearest depth used for the size (the near plane)
+    tolerance : two floats — largest screen error (px) of a level, per pass
+    lod : False: every part at level 0; cull : False: every actor drawn
+    out : SkinnedSelection — written
+    """
+    n = palettes.shape[0]
+    n_parts, n_levels = tables.errors.shape
+    out.reserve(n, n_parts, n_levels)
+    out.counts[:] = 0
+    level_of = out.level_of[:, :, :n]
+    _select_skinned_kernel(palettes, tables.bones, tables.bind_joints, float(tables.reach), tables.errors,
+                           tables.n_levels, np.ascontiguousarray(planes, dtype=np.float64),
+                           np.ascontiguousarray(depth_rows, dtype=np.float64), np.asarray(passes, dtype=np.bool_),
+                           float(focal), float(near), np.asarray(tolerance, dtype=np.float64), bool(lod), bool(cull),
+                           level_of, out.counts)
+    flat = out.counts.reshape(-1)
+    np.cumsum(flat, out=out.starts.reshape(-1))
+    out.starts.reshape(-1)[:] -= flat
+    out.fill[:] = 0
+    _scatter_ids_kernel(level_of, out.starts, out.fill, out.ids)
+    return int(flat.sum())

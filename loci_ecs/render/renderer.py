@@ -8,9 +8,15 @@ it, then the impostors of every bone and joint of every actor.
 
 Skinned batches (:meth:`Renderer.submit_skinned`: a :class:`~loci_ecs.character.SkinnedCharacter`
 and its actors' palettes) are drawn as meshes skinned in the vertex shader: all palettes and tints
-go up once per frame into two texture buffers, then each mesh part is ONE instanced draw per pass
-(reflection and main), whatever the number of actors. Draw calls per frame: 1 (floor) + 2 (bones,
-when any) + 2 x (mesh parts of the submitted characters).
+go up once per frame into two texture buffers. One kernel call per batch then culls the actors
+against the view (and the mirrored view) and gives each part of each actor a level of detail
+from its projected size (:mod:`loci_ecs.meshlod`: the coarsest level whose error is under
+``lod_tolerance`` pixels; the reflection allows ``reflection_lod_scale`` times more), and the
+actor ids, grouped by (pass, part, level), go up in one buffer. Each (pass, part, level) that has
+actors is ONE instanced draw, whatever the number of actors: draw calls per frame are at most
+1 (floor) + 2 (bones, when any) + 2 x (levels of the parts of the submitted characters), a bound
+that does not depend on the actor count. Closed, consistently oriented parts draw front faces
+only (``cull_back_faces``), which changes no pixel.
 
 The same code draws into a window or a headless EGL surface (see :mod:`loci_ecs.render.context`).
 """
@@ -25,8 +31,11 @@ import numpy as np
 
 from loci_ecs.render.camera import OrbitCamera
 from loci_ecs.render.context import RenderError, create_window
-from loci_ecs.render.instances import FLOATS_PER_INSTANCE, BoneGeometry, build_bone_geometry, write_instances
-from loci_ecs.render.shaders import FLOOR_FS, FLOOR_VS, IMPOSTOR_FS, IMPOSTOR_VS, SKIN_FS, SKIN_VS
+from loci_ecs.render.instances import (
+    FLOATS_PER_INSTANCE, BoneGeometry, SkinnedSelection, build_bone_geometry, frustum_planes, select_skinned,
+    write_instances,
+)
+from loci_ecs.render.shaders import FLOOR_FS, FLOOR_VS, IMPOSTOR_FS, IMPOSTOR_VS, skin_sources
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.skinning import skin_vertices
 
@@ -43,6 +52,8 @@ class RenderStats:
     actors: int = 0
     instances: int = 0
     draw_calls: int = 0
+    skinned_instances: int = 0   # skinned actors drawn, summed over passes and parts (after culling)
+    triangles: int = 0           # skinned-mesh triangles submitted, all passes
 
 
 class _Batch:
@@ -66,11 +77,46 @@ class _SkinBatch:
 
 
 class _PartGpu:
-    __slots__ = ("vao", "vbo", "ebo", "count", "has_normals", "color")
+    """One mesh part on the GPU: every level of detail's vertices in one buffer, their triangles in
+    one element buffer (level ``l``: indices ``starts[l]:starts[l + 1]``)."""
 
-    def __init__(self, vao, vbo, ebo, count, has_normals, color):
+    __slots__ = ("vao", "vbo", "ebo", "starts", "has_normals", "color", "influences", "cull_face")
+
+    def __init__(self, vao, vbo, ebo, starts, has_normals, color, influences, cull_face):
         self.vao, self.vbo, self.ebo = vao, vbo, ebo
-        self.count, self.has_normals, self.color = count, has_normals, color
+        self.starts, self.has_normals, self.color = starts, has_normals, color
+        self.influences, self.cull_face = influences, cull_face
+
+    @property
+    def count(self) -> int:
+        """Indices of the full-detail level."""
+        return int(self.starts[1] - self.starts[0])
+
+
+class _SkinTables:
+    """Per character, what culling and level choice read (see :func:`select_skinned`)."""
+
+    __slots__ = ("bones", "bind_joints", "reach", "errors", "n_levels")
+
+    def __init__(self, character: Any):
+        used = np.unique(np.concatenate([p.mesh.joints[p.mesh.weights > 0].reshape(-1) for p in character.parts]))
+        self.bones = used.astype(np.int32) if used.size else np.zeros(1, np.int32)
+        ibm = np.asarray(character.inverse_bind, dtype=np.float64)
+        self.bind_joints = np.ascontiguousarray(np.linalg.inv(ibm[self.bones])[:, :3, 3])
+        # no skin vertex is farther from its joints' box than this (world units; see module docstring)
+        reach = 0.0
+        for p in character.parts:
+            m = p.mesh
+            hom = np.concatenate([m.positions, np.ones((m.positions.shape[0], 1))], axis=1).astype(np.float64)
+            local = np.einsum("vkij,vj->vki", ibm[m.joints][:, :, :3, :], hom)
+            dist = np.linalg.norm(local, axis=2) * np.asarray(character.bone_scales)[m.joints]
+            reach = max(reach, float(np.max(np.where(m.weights > 0, dist, 0.0), initial=0.0)))
+        self.reach = reach
+        L = max(p.lods.n_levels for p in character.parts)
+        self.errors = np.full((len(character.parts), L), np.inf)
+        for i, p in enumerate(character.parts):
+            self.errors[i, :p.lods.n_levels] = p.lods.errors
+        self.n_levels = np.array([p.lods.n_levels for p in character.parts], dtype=np.int64)
 
 
 class _RawProgram:
@@ -147,6 +193,14 @@ class Renderer:
     floor_height : world height of the floor plane (UP = +Y)
     thickness : bone width as a fraction of its length
 
+    Skinned meshes, attributes that may be changed between frames:
+    ``lod_tolerance`` (px, default 1.0): each actor draws each part at the coarsest level of detail
+    whose geometric error, projected at the actor's nearest depth, is at most this many pixels
+    (0: always full detail); ``reflection_lod_scale`` (default 4): the mirrored pass allows that many
+    times more; ``cull_instances``: actors whose bounding sphere is outside the view (or, for the
+    reflection, whose mirror image is) are not drawn; ``cull_back_faces``: parts that are closed
+    and consistently oriented draw front faces only (the same pixels, fewer rasterised triangles).
+
     Raises :class:`RenderError` when no OpenGL 3.3 context can be created.
     """
 
@@ -169,11 +223,19 @@ class Renderer:
         self.floor_tile: float | None = None   # None: from the scene scale
         self.floor_colors = ((0.78, 0.78, 0.80), (0.42, 0.43, 0.47))
         self.stats = RenderStats()
+        self.lod_tolerance = 1.0
+        self.reflection_lod_scale = 4.0
+        self.cull_instances = True
+        self.cull_back_faces = True
         self._scale = 1.0  # scene scale (an actor's extent), for the floor size and tile
         self._geometry: dict[tuple[int, bool], tuple[Skeleton, BoneGeometry]] = {}
         self._batches: list[_Batch] = []
         self._skin_batches: list[_SkinBatch] = []
-        self._parts: dict[int, tuple[Any, list[_PartGpu]]] = {}  # id(character) -> (character, GPU parts)
+        self._parts: dict[int, tuple[Any, list[_PartGpu], _SkinTables]] = {}  # id(character) -> GPU parts
+        self._selections: list[SkinnedSelection] = []  # one per skinned batch, reused every frame
+        self._skin_programs: dict[tuple[int, bool], _RawProgram] = {}
+        self._id_capacity_bytes = 0
+        self._id_offsets: list[int] = []
         self._palette_capacity_bytes = 0
         self._tint_capacity_bytes = 0
         self._tint_stage = np.zeros((0, 4), dtype=np.float32)
@@ -207,7 +269,10 @@ class Renderer:
             gl.glEnableVertexAttribArray(loc)
             gl.glVertexAttribPointer(loc, 4, gl.GL_FLOAT, gl.GL_FALSE, stride, ctypes.c_void_p((loc - 1) * 16))
             gl.glVertexAttribDivisor(loc, 1)
-        self._skin_prog = _RawProgram(gl, SKIN_VS, SKIN_FS)
+        for influences in (4, 8):
+            for clip in (False, True):
+                self._skin_programs[influences, clip] = _RawProgram(gl, *skin_sources(influences, clip))
+        self._id_vbo = self._gen_buffer()  # per-instance actor ids, grouped by (batch, pass, part, level)
         self._palette_buf, self._tint_buf = self._gen_buffer(), self._gen_buffer()
         self._palette_tex, self._tint_tex = self._gen_texture(), self._gen_texture()
         for tex, buf in ((self._palette_tex, self._palette_buf), (self._tint_tex, self._tint_buf)):
@@ -269,22 +334,25 @@ class Renderer:
 
     def mesh_parts(self, character: Any) -> list[_PartGpu]:
         """The GPU buffers of ``character``'s mesh parts (uploaded on first use, then cached)."""
+        return self._character_gpu(character)[0]
+
+    def _character_gpu(self, character: Any) -> tuple[list[_PartGpu], _SkinTables]:
         hit = self._parts.get(id(character))
         if hit is not None and hit[0] is character:
-            return hit[1]
+            return hit[1], hit[2]
         gl = self.gl
         parts = []
         for part in character.parts:
-            m = part.mesh
-            v = m.positions.shape[0]
+            m, lods = part.mesh, part.lods
             k = m.joints.shape[1]
-            joints = np.zeros((v, 8), dtype=np.int32)
-            weights = np.zeros((v, 8), dtype=np.float32)
-            joints[:, :k] = m.joints
-            weights[:, :k] = m.weights
-            sections = [np.ascontiguousarray(m.positions, np.float32), np.ascontiguousarray(m.normals, np.float32),
-                        np.ascontiguousarray(joints[:, :4]), np.ascontiguousarray(weights[:, :4]),
-                        np.ascontiguousarray(joints[:, 4:]), np.ascontiguousarray(weights[:, 4:])]
+            rows = lods.vertices
+            sections = [np.ascontiguousarray(m.positions[rows], np.float32),
+                        np.ascontiguousarray(m.normals[rows], np.float32),
+                        np.ascontiguousarray(m.joints[rows, :4], np.int32),
+                        np.ascontiguousarray(m.weights[rows, :4], np.float32)]
+            if k > 4:
+                sections += [np.ascontiguousarray(m.joints[rows, 4:], np.int32),
+                             np.ascontiguousarray(m.weights[rows, 4:], np.float32)]
             blob = b"".join(a.tobytes() for a in sections)
             vao, vbo, ebo = self._gen_vao(), self._gen_buffer(), self._gen_buffer()
             gl.glBindVertexArray(vao)
@@ -299,15 +367,22 @@ class Renderer:
                 else:
                     gl.glVertexAttribPointer(loc, width, gl.GL_FLOAT, gl.GL_FALSE, width * 4, ctypes.c_void_p(offset))
                 offset += a.nbytes
-            idx = np.ascontiguousarray(part.indices, dtype=np.uint32)
+            gl.glEnableVertexAttribArray(6)  # the actor id: pointed at its slice before each draw
+            gl.glVertexAttribDivisor(6, 1)
+            idx = np.ascontiguousarray(lods.indices, dtype=np.uint32)
             gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, ebo)
             gl.glBufferData(gl.GL_ELEMENT_ARRAY_BUFFER, idx.nbytes, idx.ctypes.data, gl.GL_STATIC_DRAW)
             gl.glBindVertexArray(0)
-            parts.append(_PartGpu(vao, vbo, ebo, int(idx.size), bool(part.has_normals),
-                                  tuple(float(c) for c in np.asarray(part.base_color).reshape(4))))
+            cull_face = None
+            if lods.closed:  # back faces of a closed surface are always hidden behind front ones
+                cull_face = gl.GL_BACK if lods.ccw_out else gl.GL_FRONT
+            parts.append(_PartGpu(vao, vbo, ebo, np.asarray(lods.starts, dtype=np.int64), bool(part.has_normals),
+                                  tuple(float(c) for c in np.asarray(part.base_color).reshape(4)),
+                                  4 if k <= 4 else 8, cull_face))
         gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
-        self._parts[id(character)] = (character, parts)
-        return parts
+        tables = _SkinTables(character)
+        self._parts[id(character)] = (character, parts, tables)
+        return parts, tables
 
     def submit_skinned(self, character: Any, palettes: np.ndarray, tints: np.ndarray | None = None,
                        positions: np.ndarray | None = None) -> None:
@@ -470,9 +545,13 @@ class Renderer:
                 gl.glDrawArraysInstanced(gl.GL_TRIANGLE_STRIP, 0, 4, n_inst)
                 calls += 1
             prog.stop()
-        if n_skinned and self.reflection and self.terrain is None:
+        mirrored = bool(n_skinned and self.reflection and self.terrain is None)
+        skin_instances = self._select_skinned(view, proj, mirror, mirrored, h) if n_skinned else 0
+        skin_triangles = 0
+        if mirrored:
             plane_view = np.linalg.inv(view).T @ np.array([0.0, 1.0, 0.0, -self.floor_height])
-            calls += self._draw_skinned(view, proj, light_view, mirror, self.reflection_dim, plane_view)
+            c, t = self._draw_skinned(1, view, proj, light_view, mirror, self.reflection_dim, plane_view)
+            calls, skin_triangles = calls + c, skin_triangles + t
         if self.terrain is not None:
             calls += self.terrain.draw(view, proj)
         elif self.floor:
@@ -489,14 +568,15 @@ class Renderer:
             calls += 1
             prog.stop()
         if n_skinned:
-            calls += self._draw_skinned(view, proj, light_view, np.eye(4), 1.0, None)
+            c, t = self._draw_skinned(0, view, proj, light_view, np.eye(4), 1.0, None)
+            calls, skin_triangles = calls + c, skin_triangles + t
         gl.glBindVertexArray(0)
         gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
         gl.glDisable(gl.GL_DEPTH_TEST)
         gl.glEnable(gl.GL_BLEND)  # pyglet's own drawing (HUD labels) expects blending on
         gl.glBlendFunc(gl.GL_SRC_ALPHA, gl.GL_ONE_MINUS_SRC_ALPHA)
         actors = sum(b.rotations.shape[0] for b in self._batches) + n_skinned
-        self.stats = RenderStats(actors, n_inst, calls)
+        self.stats = RenderStats(actors, n_inst, calls, skin_instances, skin_triangles)
         self.frames_drawn += 1
         return self.stats
 
@@ -535,46 +615,107 @@ class Renderer:
         gl.glBindBuffer(gl.GL_TEXTURE_BUFFER, 0)
         return actors
 
-    def _draw_skinned(self, view, proj, light_view, mirror, dim, plane_view) -> int:
+    def _select_skinned(self, view, proj, mirror, mirrored: bool, height: int) -> int:
+        """Cull every skinned batch's actors and sort them into levels of detail (one kernel call
+        per batch), then upload all their actor ids at once; returns the instances drawn."""
+        clip = proj @ view
+        planes = np.stack([frustum_planes(clip), frustum_planes(clip @ mirror)])
+        depth_rows = np.stack([view[2], view[2] @ mirror])
+        focal = float(proj[1, 1]) * height / 2.0
+        tol = max(float(self.lod_tolerance), 0.0)
+        tolerance = (tol, tol * max(float(self.reflection_lod_scale), 1.0))
+        batches = [b for b in self._skin_batches if b.palettes.shape[0]]
+        while len(self._selections) < len(batches):
+            self._selections.append(SkinnedSelection())
+        total, offset = 0, 0
+        sizes = []
+        for b, sel in zip(batches, self._selections):
+            _, tables = self._character_gpu(b.character)
+            total += select_skinned(b.palettes, tables, planes, depth_rows, (True, mirrored), focal,
+                                    self.camera.near, tolerance, tol > 0.0, self.cull_instances, sel)
+            sizes.append(int(sel.counts.sum()))
         gl = self.gl
-        prog = self._skin_prog
-        prog.use()
+        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, self._id_vbo)
+        nbytes = 4 * max(sum(sizes), 1)
+        if nbytes > self._id_capacity_bytes:
+            self._id_capacity_bytes = max(nbytes, 2 * self._id_capacity_bytes)
+        gl.glBufferData(gl.GL_ARRAY_BUFFER, self._id_capacity_bytes, None, gl.GL_STREAM_DRAW)  # orphan
+        self._id_offsets = []
+        for size, sel in zip(sizes, self._selections):
+            if size:
+                gl.glBufferSubData(gl.GL_ARRAY_BUFFER, 4 * offset, 4 * size, sel.ids.ctypes.data)
+            self._id_offsets.append(offset)
+            offset += size
+        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
+        return total
+
+    def _draw_skinned(self, pass_index: int, view, proj, light_view, mirror, dim, plane_view) -> tuple[int, int]:
+        """Pass 0 (main) or 1 (mirrored) of every skinned batch: one instanced draw per part and
+        level of detail that has actors; returns (draw calls, triangles)."""
+        gl = self.gl
         gl.glActiveTexture(gl.GL_TEXTURE0)
         gl.glBindTexture(gl.GL_TEXTURE_BUFFER, self._palette_tex)
         gl.glActiveTexture(gl.GL_TEXTURE1)
         gl.glBindTexture(gl.GL_TEXTURE_BUFFER, self._tint_tex)
         gl.glActiveTexture(gl.GL_TEXTURE0)
-        self._set(prog, "u_palette", 0)
-        self._set(prog, "u_tints", 1)
-        self._set(prog, "u_view", self._mat(view))
-        self._set(prog, "u_proj", self._mat(proj))
-        self._set(prog, "u_mirror", self._mat(mirror))
-        self._set(prog, "u_light_dir", tuple(float(x) for x in light_view))
-        self._set(prog, "u_ambient", float(self.ambient))
-        self._set(prog, "u_dim", float(dim))
-        self._set(prog, "u_clip", 0 if plane_view is None else 1)
-        if plane_view is not None:
-            self._set(prog, "u_clip_plane", tuple(float(x) for x in plane_view))
-        calls, texel, actor = 0, 0, 0
-        for b in self._skin_batches:
+        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, self._id_vbo)
+        # the mirror flips the winding of every triangle on screen
+        gl.glFrontFace(gl.GL_CW if pass_index == 1 else gl.GL_CCW)
+        calls, triangles, texel, actor, current = 0, 0, 0, 0, None
+        batches = [b for b in self._skin_batches if b.palettes.shape[0]]
+        for b, sel, id_offset in zip(batches, self._selections, self._id_offsets):
             n, B = b.palettes.shape[:2]
-            if n == 0:
-                continue
-            self._set(prog, "u_palette_base", texel)
-            self._set(prog, "u_actor_base", actor)
-            self._set(prog, "u_bones", B)
-            for part in self.mesh_parts(b.character):  # one instanced draw per part, all n actors
+            parts = self.mesh_parts(b.character)
+            for p, part in enumerate(parts):
+                prog = self._skin_programs[part.influences, pass_index == 1]
+                if prog is not current:
+                    current = prog
+                    prog.use()
+                    self._set(prog, "u_palette", 0)
+                    self._set(prog, "u_tints", 1)
+                    self._set(prog, "u_view", self._mat(view))
+                    self._set(prog, "u_proj", self._mat(proj))
+                    self._set(prog, "u_mirror", self._mat(mirror))
+                    self._set(prog, "u_light_dir", tuple(float(x) for x in light_view))
+                    self._set(prog, "u_ambient", float(self.ambient))
+                    self._set(prog, "u_dim", float(dim))
+                    if plane_view is not None:
+                        self._set(prog, "u_clip_plane", tuple(float(x) for x in plane_view))
+                    current_batch = None
+                if current_batch is not b:
+                    current_batch = b
+                    self._set(prog, "u_palette_base", texel)
+                    self._set(prog, "u_actor_base", actor)
+                    self._set(prog, "u_bones", B)
                 self._set(prog, "u_color", part.color)
                 self._set(prog, "u_has_normals", int(part.has_normals))
+                if self.cull_back_faces and part.cull_face is not None:
+                    gl.glEnable(gl.GL_CULL_FACE)
+                    gl.glCullFace(part.cull_face)
+                else:
+                    gl.glDisable(gl.GL_CULL_FACE)
                 gl.glBindVertexArray(part.vao)
-                gl.glDrawElementsInstanced(gl.GL_TRIANGLES, part.count, gl.GL_UNSIGNED_INT, ctypes.c_void_p(0), n)
-                calls += 1
+                for level in range(part.starts.size - 1):
+                    count = int(sel.counts[pass_index, p, level])
+                    lo, hi = int(part.starts[level]), int(part.starts[level + 1])
+                    if count == 0 or hi == lo:
+                        continue
+                    first = id_offset + int(sel.starts[pass_index, p, level])
+                    gl.glVertexAttribIPointer(6, 1, gl.GL_INT, 4, ctypes.c_void_p(4 * first))
+                    gl.glDrawElementsInstanced(gl.GL_TRIANGLES, hi - lo, gl.GL_UNSIGNED_INT,
+                                               ctypes.c_void_p(4 * lo), count)
+                    calls += 1
+                    triangles += count * (hi - lo) // 3
             texel += n * B * 3
             actor += n
         gl.glBindVertexArray(0)
+        gl.glDisable(gl.GL_CULL_FACE)
+        gl.glFrontFace(gl.GL_CCW)
+        gl.glBindBuffer(gl.GL_ARRAY_BUFFER, 0)
         gl.glBindTexture(gl.GL_TEXTURE_BUFFER, 0)
-        prog.stop()
-        return calls
+        if current is not None:
+            current.stop()
+        return calls, triangles
 
     def _draw_floor(self, view: np.ndarray, proj: np.ndarray) -> int:
         gl = self.gl

@@ -12,18 +12,18 @@ lights the analytic normal. Two triangles per bone, whatever the screen size, is
 The reflection pass reuses the same program with ``u_mirror`` = reflection about the floor plane
 and discards points that the mirror carries above the floor (parts of the body below it).
 
-
-from __future__ import annotations
-
 Skinned meshes (``SKIN_VS`` / ``SKIN_FS``): linear blend skinning in the vertex shader. Every
 actor's palette (3 vec4 rows per bone, :func:`loci_ecs.skinning.bone_palette`) sits in one
 RGBA32F texture buffer uploaded once per frame, and every actor's tint in a second one; an
-instanced draw of one mesh part covers all actors of a batch (``gl_InstanceID`` picks the actor).
-The same lighting, mirror and clip plane as the impostors; parts without normals are shaded with
-their triangles' own normals (screen-space derivatives).
+instanced draw of one level of detail of one mesh part covers every actor of a batch drawn at
+that level (a per-instance attribute, ``a_actor``, names the actor: the renderer culls and sorts
+actors into levels on the CPU). The same lighting, mirror and clip plane as the impostors; parts
+without normals are shaded with their triangles' own normals (screen-space derivatives).
 """
 
-__all__ = ["IMPOSTOR_VS", "IMPOSTOR_FS", "FLOOR_VS", "FLOOR_FS", "CHECKER_GLSL", "SKIN_VS", "SKIN_FS"]
+from __future__ import annotations
+
+__all__ = ["IMPOSTOR_VS", "IMPOSTOR_FS", "FLOOR_VS", "FLOOR_FS", "CHECKER_GLSL", "SKIN_VS", "SKIN_FS", "skin_sources"]
 
 IMPOSTOR_VS = """
 #version 330 core
@@ -163,13 +163,15 @@ void main() {
 """
 
 SKIN_VS = """
-#version 330 core
 layout(location = 0) in vec3 a_position;
 layout(location = 1) in vec3 a_normal;
 layout(location = 2) in ivec4 a_joints0;
 layout(location = 3) in vec4 a_weights0;
+#if INFLUENCES > 4
 layout(location = 4) in ivec4 a_joints1;
 layout(location = 5) in vec4 a_weights1;
+#endif
+layout(location = 6) in int a_actor;   // per instance: the actor's row in this batch (after culling)
 
 uniform samplerBuffer u_palette;   // 3 texels (matrix rows) per bone per actor
 uniform samplerBuffer u_tints;     // 1 texel per actor
@@ -194,25 +196,24 @@ void accumulate(inout vec4 r0, inout vec4 r1, inout vec4 r2, int base, int j, fl
 }
 
 void main() {
-    int base = u_palette_base + gl_InstanceID * u_bones * 3;
+    int base = u_palette_base + a_actor * u_bones * 3;
     vec4 r0 = vec4(0.0), r1 = vec4(0.0), r2 = vec4(0.0);
-    for (int k = 0; k < 4; ++k) {
-        accumulate(r0, r1, r2, base, a_joints0[k], a_weights0[k]);
-        accumulate(r0, r1, r2, base, a_joints1[k], a_weights1[k]);
-    }
+    for (int k = 0; k < 4; ++k) accumulate(r0, r1, r2, base, a_joints0[k], a_weights0[k]);
+#if INFLUENCES > 4
+    for (int k = 0; k < 4; ++k) accumulate(r0, r1, r2, base, a_joints1[k], a_weights1[k]);
+#endif
     vec4 p = vec4(a_position, 1.0);
     vec3 world = vec3(dot(r0, p), dot(r1, p), dot(r2, p));
     vec3 n = vec3(dot(r0.xyz, a_normal), dot(r1.xyz, a_normal), dot(r2.xyz, a_normal));
     vec4 view = u_view * (u_mirror * vec4(world, 1.0));
     v_view = view.xyz;
     v_normal = mat3(u_view) * (mat3(u_mirror) * n);
-    v_color = texelFetch(u_tints, u_actor_base + gl_InstanceID).rgb * u_color.rgb;
+    v_color = texelFetch(u_tints, u_actor_base + a_actor).rgb * u_color.rgb;
     gl_Position = u_proj * view;
 }
 """
 
 SKIN_FS = """
-#version 330 core
 in vec3 v_view;
 in vec3 v_normal;
 flat in vec3 v_color;
@@ -221,13 +222,14 @@ uniform vec3 u_light_dir;
 uniform float u_ambient;
 uniform float u_dim;
 uniform vec4 u_clip_plane;
-uniform int u_clip;
 uniform int u_has_normals;
 
 out vec4 frag_color;
 
 void main() {
-    if (u_clip != 0 && dot(u_clip_plane, vec4(v_view, 1.0)) > 0.0) discard;
+#if CLIP
+    if (dot(u_clip_plane, vec4(v_view, 1.0)) > 0.0) discard;
+#endif
     vec3 n = u_has_normals != 0 ? v_normal : cross(dFdx(v_view), dFdy(v_view));
     n = normalize(n + vec3(0.0, 0.0, 1e-20));
     if (dot(n, v_view) > 0.0) n = -n;           // two-sided: light the side that faces the eye
@@ -238,3 +240,13 @@ void main() {
     frag_color = vec4(rgb * u_dim, 1.0);
 }
 """
+
+
+def skin_sources(influences: int, clip: bool) -> tuple[str, str]:
+    """The skinning program's (vertex, fragment) sources for parts with ``influences`` (4 or 8)
+    joints per vertex, for the main pass (``clip=False``) or the mirrored one (``clip=True``:
+    fragments the mirror carries above the floor are discarded). Separate programs instead of
+    uniform branches: llvmpipe runs a uniform branch's texel fetches for every lane, and a
+    shader without ``discard`` keeps the early depth test."""
+    head = f"#version 330 core\n#define INFLUENCES {int(influences)}\n#define CLIP {int(bool(clip))}\n"
+    return head + SKIN_VS, head + SKIN_FS
