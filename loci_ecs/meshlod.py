@@ -15,9 +15,11 @@ Build steps (:func:`build_lods`):
    meshoptimizer keeps such seams paired, so a hard edge stays hard. Only the welded vertices are
    handed over (an unused duplicate would lock its twin as a seam).
 2. Simplify the welded mesh to each target triangle count (levels are built from the full mesh,
-   not chained), recording meshoptimizer's geometric error (mesh units; the renderer turns it into
-   pixels to choose a level per actor). A level that removes less than ``min_step`` of the previous
-   one's triangles is dropped.
+   not chained). A level's error is the largest distance from any vertex of the full mesh to the
+   level's surface (measured, brute force; meshoptimizer's own estimate runs 1-7x lower), in mesh
+   units: the renderer turns it into pixels to choose a level per actor. A level that removes less
+   than ``min_step`` of the previous one's triangles is dropped, and so is one no more accurate
+   than a coarser one.
 3. Level 0 is the part's own triangle list, re-ordered for the vertex cache (same triangles, same
    winding, so full detail draws the same pixels); every level gets its own compact vertex range
    in first-use order (``meshopt_optimizeVertexCache`` + fetch order), so a small direct-mapped
@@ -33,10 +35,11 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from loci_ecs.errors import LociValueError
 
-__all__ = ["MeshLods", "build_lods", "DEFAULT_LOD_FRACTIONS"]
+__all__ = ["MeshLods", "build_lods", "level_error", "DEFAULT_LOD_FRACTIONS"]
 
 DEFAULT_LOD_FRACTIONS = (1.0, 0.4, 0.17, 0.07, 0.027, 0.012)
 """Target triangle counts of the levels, as fractions of the full mesh."""
@@ -99,6 +102,86 @@ def _closed_and_winding(tris: np.ndarray, positions: np.ndarray) -> tuple[bool, 
     a, b, c = p[tris[:, 0]], p[tris[:, 1]], p[tris[:, 2]]
     volume = float(np.einsum("ij,ij->", a, np.cross(b, c))) / 6.0  # > 0: counter-clockwise faces out
     return bool(closed), volume >= 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _closest_sq(px, py, pz, a, b, c):
+    """Squared distance from point p to triangle (a, b, c) (Ericson, Real-Time Collision Detection 5.1.5)."""
+    abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    apx, apy, apz = px - a[0], py - a[1], pz - a[2]
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        qx, qy, qz = a[0], a[1], a[2]
+    else:
+        bpx, bpy, bpz = px - b[0], py - b[1], pz - b[2]
+        d3 = abx * bpx + aby * bpy + abz * bpz
+        d4 = acx * bpx + acy * bpy + acz * bpz
+        cpx, cpy, cpz = px - c[0], py - c[1], pz - c[2]
+        d5 = abx * cpx + aby * cpy + abz * cpz
+        d6 = acx * cpx + acy * cpy + acz * cpz
+        vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+        if d3 >= 0.0 and d4 <= d3:
+            qx, qy, qz = b[0], b[1], b[2]
+        elif d6 >= 0.0 and d5 <= d6:
+            qx, qy, qz = c[0], c[1], c[2]
+        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+            v = d1 / (d1 - d3)
+            qx, qy, qz = a[0] + v * abx, a[1] + v * aby, a[2] + v * abz
+        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+            w = d2 / (d2 - d6)
+            qx, qy, qz = a[0] + w * acx, a[1] + w * acy, a[2] + w * acz
+        elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            qx, qy, qz = b[0] + w * (c[0] - b[0]), b[1] + w * (c[1] - b[1]), b[2] + w * (c[2] - b[2])
+        else:
+            den = 1.0 / (va + vb + vc)
+            v, w = vb * den, vc * den
+            qx, qy, qz = a[0] + v * abx + w * acx, a[1] + v * aby + w * acy, a[2] + v * abz + w * acz
+    return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+
+
+@njit(cache=True, error_model="numpy")
+def _surface_distance(points, a, b, c, upper):
+    """Largest distance from ``points`` (N, 3) to the nearest of the triangles (a, b, c) (T, 3
+    each); ``upper`` (N,): a distance each point is known to be within (its nearest corner), so
+    triangles whose bounding sphere lies farther are skipped."""
+    T = a.shape[0]
+    centre = (a + b + c) / 3.0
+    radius = np.empty(T)
+    for t in range(T):
+        r = 0.0
+        for q in (a, b, c):
+            r = max(r, np.sqrt((q[t, 0] - centre[t, 0]) ** 2 + (q[t, 1] - centre[t, 1]) ** 2
+                               + (q[t, 2] - centre[t, 2]) ** 2))
+        radius[t] = r
+    worst = 0.0
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        best = upper[i] * upper[i] * (1.0 + 1e-9) + 1e-300
+        for t in range(T):
+            dc = np.sqrt((px - centre[t, 0]) ** 2 + (py - centre[t, 1]) ** 2 + (pz - centre[t, 2]) ** 2) - radius[t]
+            if dc > 0.0 and dc * dc >= best:
+                continue
+            best = min(best, _closest_sq(px, py, pz, a[t], b[t], c[t]))
+        worst = max(worst, best)
+    return np.sqrt(worst)
+
+
+def level_error(positions: np.ndarray, triangles: np.ndarray, points: np.ndarray | None = None) -> float:
+    """Largest distance (mesh units) from any of ``points`` (N, 3; default ``positions``) to the
+    surface of ``triangles`` (T, 3) over ``positions`` (V, 3): how far a level strays from the
+    full mesh."""
+    p = np.ascontiguousarray(positions, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    q = p if points is None else np.ascontiguousarray(points, dtype=np.float64)
+    if t.shape[0] == 0 or q.shape[0] == 0:
+        return 0.0
+    from scipy.spatial import cKDTree
+
+    upper, _ = cKDTree(p[np.unique(t)]).query(q)  # a corner is on the surface: an upper bound
+    return float(_surface_distance(q, p[t[:, 0]], p[t[:, 1]], p[t[:, 2]], np.asarray(upper, dtype=np.float64)))
 
 
 def _welded_input(mesh, tris: np.ndarray, normals: bool):
@@ -177,8 +260,12 @@ def build_lods(mesh, indices: np.ndarray, fractions=DEFAULT_LOD_FRACTIONS, min_t
                 break
         if simple.shape[0] == 0 or simple.shape[0] > (1.0 - min_step) * len(levels[-1]):
             continue
-        levels.append(_cache_order(first[simple], v).astype(np.int64))
-        errors.append(err * scale)
+        corners = first[simple]
+        # meshoptimizer's own estimate runs 1-7x under the true distance on the Khronos models:
+        # the renderer's pixel bound uses the measured one
+        used = np.unique(welds[1][0])  # one vertex per distinct position
+        levels.append(_cache_order(corners, v).astype(np.int64))
+        errors.append(max(err * scale, level_error(mesh.positions, corners, mesh.positions[used])))
     # a level no more accurate than a coarser one is never the best choice: drop it
     i = 1
     while i < len(levels) - 1:

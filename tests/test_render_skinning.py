@@ -215,6 +215,103 @@ def test_draw_calls_do_not_depend_on_the_actor_count(renderer, gltf_dir):
     assert calls[1, "both"] == calls[40, "both"] == 3 + 2 * len(c.parts)
 
 
+def test_draw_calls_with_levels_of_detail_stay_under_a_bound_free_of_the_actor_count(renderer, gltf_dir):
+    """With levels of detail each (pass, part, level) is one draw: at most 1 + 2 * levels draws,
+    for 1 actor or 400."""
+    (c,) = load_characters(gltf_dir / "CesiumMan/CesiumMan.glb")
+    clip = next(iter(c.clips.values()))
+    levels = sum(p.lods.n_levels for p in c.parts)
+    seen = {}
+    renderer.reflection = renderer.floor = True
+    renderer.lod_tolerance = 1.0
+    try:
+        for n in (1, 400):
+            side = int(np.ceil(np.sqrt(n)))
+            xz = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 1.5
+            offsets = np.zeros((n, 3))
+            offsets[:, 0], offsets[:, 2] = xz[:, 0], xz[:, 1]
+            _render_runtime(renderer, [c], lambda cl: cl.n_frames // 2, offsets)
+            renderer.frame_scene()
+            stats = renderer.draw()
+            seen[n] = stats
+            assert 2 <= stats.draw_calls <= 1 + 2 * levels
+        assert seen[400].triangles < 400 * 2 * c.parts[0].n_triangles // 4  # far actors drew coarse levels
+    finally:
+        renderer.reflection = renderer.floor = False
+        renderer.lod_tolerance = 0.0
+
+
+def _cesium_pose(c, offsets, frame):
+    clip = next(iter(c.clips.values()))
+    mr, mp = local_to_model(c.skeleton, clip.rotations[[frame] * len(offsets)],
+                            None if clip.translations is None else clip.translations[[frame] * len(offsets)],
+                            clip.root_positions[[frame] * len(offsets)])
+    return mr, mp + np.asarray(offsets)[:, None, :]
+
+
+def test_levels_of_detail_stay_within_their_pixel_bound(renderer, gltf_dir):
+    """A small far figure drawn at the level chosen for 1 px of error covers the same pixels as the
+    full mesh within 2 px (1 px of error + 1 px of rasterisation); the coarsest level does not."""
+    (c,) = load_characters(gltf_dir / "CesiumMan/CesiumMan.glb")
+    clip = next(iter(c.clips.values()))
+    k = clip.n_frames // 3
+    offsets = [np.array([x, 0.0, z]) for x in (-1.0, 0.0, 1.0) for z in (0.0, 1.2)]
+    mr, mp = _cesium_pose(c, offsets, k)
+    renderer.camera.yaw, renderer.camera.pitch = 30.0, 12.0
+    renderer.camera.frame(mp.reshape(-1, 3).min(0), mp.reshape(-1, 3).max(0), aspect=W / H)
+    masks, stats = {}, {}
+    try:
+        for tol in (0.0, 1.0, 1e9):
+            renderer.lod_tolerance = tol
+            _render_runtime(renderer, [c], lambda cl: k, offsets)
+            stats[tol] = renderer.draw()
+            masks[tol] = _rendered_mask(renderer)
+    finally:
+        renderer.lod_tolerance = 0.0
+    assert stats[1.0].triangles < stats[0.0].triangles  # a coarser level was drawn
+    assert masks[0.0].sum() > 500
+
+    def far(a, b):  # pixels of a farther than 2 px from b
+        grown = _dilate(_dilate(b))
+        return int(np.count_nonzero(a & ~grown))
+
+    assert far(masks[1.0], masks[0.0]) == 0 and far(masks[0.0], masks[1.0]) == 0
+    assert far(masks[1e9], masks[0.0]) + far(masks[0.0], masks[1e9]) > 20  # control: the coarsest is off
+
+
+def test_culling_changes_no_pixel(renderer, gltf_dir):
+    """Frustum culling of actors (main and mirrored pass) and back-face culling of closed parts
+    draw exactly the same image as drawing everything, with fewer instances."""
+    (c,) = load_characters(gltf_dir / "CesiumMan/CesiumMan.glb")
+    rng = np.random.default_rng(5)
+    n = 60
+    offsets = np.zeros((n, 3))
+    offsets[:, [0, 2]] = rng.uniform(-12.0, 12.0, (n, 2))
+    renderer.reflection = renderer.floor = True
+    renderer.camera.yaw, renderer.camera.pitch = 20.0, 18.0
+    renderer.camera.target, renderer.camera.distance = np.array([0.0, 0.8, 0.0]), 6.0
+    renderer.floor_height = 0.0
+    images, stats = {}, {}
+    try:
+        for cull in (False, True):
+            renderer.cull_instances = renderer.cull_back_faces = cull
+            _render_runtime(renderer, [c], lambda cl: cl.n_frames // 4, offsets)
+            stats[cull] = renderer.draw()
+            images[cull] = renderer.read_pixels()
+    finally:
+        renderer.reflection = renderer.floor = False
+        renderer.cull_instances = renderer.cull_back_faces = True
+    assert stats[False].skinned_instances == 2 * n
+    assert 0 < stats[True].skinned_instances < n  # most actors are out of view
+    assert _colourful_pixels(images[True]) > 200
+    assert np.array_equal(images[True], images[False])
+
+
+def _colourful_pixels(img: np.ndarray) -> int:
+    rgb = img[:, :, :3].astype(int)
+    return int(np.count_nonzero(rgb.max(axis=2) - rgb.min(axis=2) > 60))
+
+
 @pytest.fixture
 def _clean_args():
     def parse(module, argv):

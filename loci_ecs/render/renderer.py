@@ -233,7 +233,7 @@ class Renderer:
         self._skin_batches: list[_SkinBatch] = []
         self._parts: dict[int, tuple[Any, list[_PartGpu], _SkinTables]] = {}  # id(character) -> GPU parts
         self._selections: list[SkinnedSelection] = []  # one per skinned batch, reused every frame
-        self._skin_programs: dict[tuple[int, bool], _RawProgram] = {}
+        self._skin_programs: dict[tuple[int, bool, bool], _RawProgram] = {}
         self._id_capacity_bytes = 0
         self._id_offsets: list[int] = []
         self._palette_capacity_bytes = 0
@@ -271,7 +271,9 @@ class Renderer:
             gl.glVertexAttribDivisor(loc, 1)
         for influences in (4, 8):
             for clip in (False, True):
-                self._skin_programs[influences, clip] = _RawProgram(gl, *skin_sources(influences, clip))
+                for normals in (False, True):
+                    self._skin_programs[influences, clip, normals] = _RawProgram(
+                        gl, *skin_sources(influences, clip, normals))
         self._id_vbo = self._gen_buffer()  # per-instance actor ids, grouped by (batch, pass, part, level)
         self._palette_buf, self._tint_buf = self._gen_buffer(), self._gen_buffer()
         self._palette_tex, self._tint_tex = self._gen_texture(), self._gen_texture()
@@ -667,7 +669,7 @@ class Renderer:
             n, B = b.palettes.shape[:2]
             parts = self.mesh_parts(b.character)
             for p, part in enumerate(parts):
-                prog = self._skin_programs[part.influences, pass_index == 1]
+                prog = self._skin_programs[part.influences, pass_index == 1, part.has_normals]
                 if prog is not current:
                     current = prog
                     prog.use()
@@ -688,7 +690,6 @@ class Renderer:
                     self._set(prog, "u_actor_base", actor)
                     self._set(prog, "u_bones", B)
                 self._set(prog, "u_color", part.color)
-                self._set(prog, "u_has_normals", int(part.has_normals))
                 if self.cull_back_faces and part.cull_face is not None:
                     gl.glEnable(gl.GL_CULL_FACE)
                     gl.glCullFace(part.cull_face)

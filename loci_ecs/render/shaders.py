@@ -222,7 +222,6 @@ uniform vec3 u_light_dir;
 uniform float u_ambient;
 uniform float u_dim;
 uniform vec4 u_clip_plane;
-uniform int u_has_normals;
 
 out vec4 frag_color;
 
@@ -230,23 +229,31 @@ void main() {
 #if CLIP
     if (dot(u_clip_plane, vec4(v_view, 1.0)) > 0.0) discard;
 #endif
-    vec3 n = u_has_normals != 0 ? v_normal : cross(dFdx(v_view), dFdy(v_view));
+#if NORMALS
+    vec3 n = v_normal;
+#else
+    vec3 n = cross(dFdx(v_view), dFdy(v_view));
+#endif
     n = normalize(n + vec3(0.0, 0.0, 1e-20));
     if (dot(n, v_view) > 0.0) n = -n;           // two-sided: light the side that faces the eye
     float diffuse = max(dot(n, u_light_dir), 0.0);
     vec3 h = normalize(u_light_dir - normalize(v_view));
-    float spec = pow(max(dot(n, h), 0.0), 32.0) * 0.15;
+    float s = max(dot(n, h), 0.0);
+    s *= s; s *= s; s *= s; s *= s; s *= s;     // s^32 by squaring: pow() is exp2(log2()) on a CPU
+    float spec = s * 0.15;
     vec3 rgb = v_color * (u_ambient + (1.0 - u_ambient) * diffuse) + vec3(spec);
     frag_color = vec4(rgb * u_dim, 1.0);
 }
 """
 
 
-def skin_sources(influences: int, clip: bool) -> tuple[str, str]:
+def skin_sources(influences: int, clip: bool, normals: bool = True) -> tuple[str, str]:
     """The skinning program's (vertex, fragment) sources for parts with ``influences`` (4 or 8)
     joints per vertex, for the main pass (``clip=False``) or the mirrored one (``clip=True``:
-    fragments the mirror carries above the floor are discarded). Separate programs instead of
-    uniform branches: llvmpipe runs a uniform branch's texel fetches for every lane, and a
-    shader without ``discard`` keeps the early depth test."""
-    head = f"#version 330 core\n#define INFLUENCES {int(influences)}\n#define CLIP {int(bool(clip))}\n"
+    fragments the mirror carries above the floor are discarded), shading with the vertex normals
+    or (``normals=False``) with each triangle's own. Separate programs instead of uniform
+    branches: llvmpipe evaluates both sides of a uniform branch for every lane, and a shader
+    without ``discard`` keeps the early depth test."""
+    head = (f"#version 330 core\n#define INFLUENCES {int(influences)}\n#define CLIP {int(bool(clip))}\n"
+            f"#define NORMALS {int(bool(normals))}\n")
     return head + SKIN_VS, head + SKIN_FS
