@@ -13,14 +13,17 @@ Build steps (:func:`build_lods`):
    which the renderer does not use; the simplifier would treat every seam as a border and barely
    reduce the mesh). Vertices with the same position but another normal (hard edges) stay apart:
    meshoptimizer keeps such seams paired, so a hard edge stays hard. Only the welded vertices are
-   handed over (an unused duplicate would lock its twin as a seam).
+   handed over (an unused duplicate would lock its twin as a seam). Where seams stop the
+   simplifier well short of a level's target, that level welds across normals too (step 3).
 2. Simplify the welded mesh to each target triangle count (levels are built from the full mesh,
    not chained). A level's error is the largest distance from any vertex of the full mesh to the
    level's surface (measured, brute force; meshoptimizer's own estimate runs 1-7x lower), in mesh
    units: the renderer turns it into pixels to choose a level per actor. A level that removes less
    than ``min_step`` of the previous one's triangles is dropped, and so is one no more accurate
    than a coarser one.
-3. Level 0 is the part's own triangle list, re-ordered for the vertex cache (same triangles, same
+3. Where normals were welded across, give each triangle corner back the original vertex (of those
+   welded together) whose normal best matches the triangle's face normal: hard edges stay hard.
+4. Level 0 is the part's own triangle list, re-ordered for the vertex cache (same triangles, same
    winding, so full detail draws the same pixels); every level gets its own compact vertex range
    in first-use order (``meshopt_optimizeVertexCache`` + fetch order), so a small direct-mapped
    post-transform cache (llvmpipe's is 256 entries, reset every 1,024 indices) hits often.
@@ -185,14 +188,14 @@ def level_error(positions: np.ndarray, triangles: np.ndarray, points: np.ndarray
 
 
 def _welded_input(mesh, tris: np.ndarray, normals: bool):
-    """(representative vertex of each weld group, welded triangle list (3T,) uint32, welded
-    positions (U, 3) float32, meshoptimizer's error scale) of one weld."""
+    """(representative vertex of each weld group, group of each vertex, welded triangle list (3T,)
+    uint32, welded positions (U, 3) float32, meshoptimizer's error scale) of one weld."""
     import meshoptimizer
 
     first, group = _weld(mesh.positions, mesh.joints, mesh.weights, mesh.normals if normals else None)
     wpos = np.ascontiguousarray(mesh.positions[first], dtype=np.float32)
     wflat = np.ascontiguousarray(group[tris], dtype=np.uint32).reshape(-1)
-    return first, wflat, wpos, float(meshoptimizer.simplify_scale(wpos))
+    return first, group, wflat, wpos, float(meshoptimizer.simplify_scale(wpos))
 
 
 def _simplify(wflat: np.ndarray, wpos: np.ndarray, target: int) -> tuple[np.ndarray, float]:
@@ -204,6 +207,25 @@ def _simplify(wflat: np.ndarray, wpos: np.ndarray, target: int) -> tuple[np.ndar
     k = meshoptimizer.simplify(dst, wflat, wpos, index_count=wflat.size, vertex_count=wpos.shape[0],
                                target_index_count=3 * target, target_error=1.0, result_error=err)
     return dst[:k].astype(np.int64).reshape(-1, 3), float(err[0])
+
+
+def _corner_vertices(simple: np.ndarray, first: np.ndarray, group: np.ndarray, mesh) -> np.ndarray:
+    """Original vertex of each corner of triangles (T, 3) over weld groups: of the vertices in the
+    corner's group, the one whose normal is closest to the triangle's face normal, so a hard edge
+    welded across keeps the shading of the side each triangle lies on."""
+    out = first[simple]
+    counts = np.bincount(group, minlength=first.size)
+    shared = counts[simple] > 1
+    if not shared.any():
+        return out
+    order = np.argsort(group, kind="stable")
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    p = mesh.positions.astype(np.float64)
+    face = np.cross(p[out[:, 1]] - p[out[:, 0]], p[out[:, 2]] - p[out[:, 0]])
+    for t, k in zip(*np.nonzero(shared)):  # load time, once per corner on a welded seam
+        members = order[offsets[simple[t, k]]:offsets[simple[t, k] + 1]]
+        out[t, k] = members[int(np.argmax(mesh.normals[members] @ face[t]))]
+    return out
 
 
 def _cache_order(tris: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -254,13 +276,13 @@ def build_lods(mesh, indices: np.ndarray, fractions=DEFAULT_LOD_FRACTIONS, min_t
         target = max(int(round(tris.shape[0] * f)), min_triangles)
         if target > (1.0 - min_step) * len(levels[-1]):
             continue
-        for first, wflat, wpos, scale in welds:
+        for first, group, wflat, wpos, scale in welds:
             simple, err = _simplify(wflat, wpos, target)
             if simple.shape[0] <= 1.25 * target:
                 break
         if simple.shape[0] == 0 or simple.shape[0] > (1.0 - min_step) * len(levels[-1]):
             continue
-        corners = first[simple]
+        corners = _corner_vertices(simple, first, group, mesh)
         # meshoptimizer's own estimate runs 1-7x under the true distance on the Khronos models:
         # the renderer's pixel bound uses the measured one
         used = np.unique(welds[1][0])  # one vertex per distinct position
