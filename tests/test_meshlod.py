@@ -12,6 +12,8 @@ from loci_ecs.errors import LociValueError
 from loci_ecs.meshlod import build_lods, level_error
 from loci_ecs.skinning import skin_mesh
 
+pytest.importorskip("meshoptimizer", reason="meshoptimizer (a declared dependency) builds the levels")
+
 MODELS = ["CesiumMan/CesiumMan.glb", "RiggedFigure/RiggedFigure.glb", "RiggedSimple/RiggedSimple.glb",
           "Fox/Fox.glb", "SimpleSkin/SimpleSkin.gltf"]
 

@@ -218,6 +218,7 @@ def test_draw_calls_do_not_depend_on_the_actor_count(renderer, gltf_dir):
 def test_draw_calls_with_levels_of_detail_stay_under_a_bound_free_of_the_actor_count(renderer, gltf_dir):
     """With levels of detail each (pass, part, level) is one draw: at most 1 + 2 * levels draws,
     for 1 actor or 400."""
+    pytest.importorskip("meshoptimizer", reason="meshoptimizer (a declared dependency) builds the levels")
     (c,) = load_characters(gltf_dir / "CesiumMan/CesiumMan.glb")
     clip = next(iter(c.clips.values()))
     levels = sum(p.lods.n_levels for p in c.parts)
@@ -252,6 +253,7 @@ def _cesium_pose(c, offsets, frame):
 def test_levels_of_detail_stay_within_their_pixel_bound(renderer, gltf_dir):
     """A small far figure drawn at the level chosen for 1 px of error covers the same pixels as the
     full mesh within 2 px (1 px of error + 1 px of rasterisation); the coarsest level does not."""
+    pytest.importorskip("meshoptimizer", reason="meshoptimizer (a declared dependency) builds the levels")
     (c,) = load_characters(gltf_dir / "CesiumMan/CesiumMan.glb")
     clip = next(iter(c.clips.values()))
     k = clip.n_frames // 3
