@@ -31,6 +31,7 @@ delta leaf scaled by the additive weight ``alpha``. It feeds root motion and eve
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
@@ -51,6 +52,18 @@ from loci_ecs.kernels.tables import (
 from loci_ecs.threads import LIGHT_PARALLEL_MIN_ROWS, parallel_rows
 
 __all__ = ["TreeError", "Template", "AnimState", "compile_tree", "evaluate"]
+
+_SOA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _component_major(library) -> np.ndarray:
+    """``library.rotations`` as (F, 4, B) float32, one copy per library shared by its templates."""
+    rot = library.rotations
+    soa = _SOA.get(library)
+    if soa is None or soa.shape != (rot.shape[0], 4, rot.shape[1]):
+        soa = np.ascontiguousarray(np.asarray(rot, dtype=np.float32).transpose(0, 2, 1))
+        _SOA[library] = soa
+    return soa
 
 
 class Template:
@@ -174,7 +187,7 @@ class Template:
         self._fb = np.zeros((max(self.n_slots, 1), b))
         self._kbuf = np.zeros(self.max_children)
         self._wsum = np.zeros(b)
-        self._acc = np.zeros((b, 4))
+        self._acc = np.zeros((4, b))  # component-major, as ClipTables.rotations_soa
         self.n_translated = int(lib.n_translated)
         self._tacc = np.zeros((self.n_translated, 3))
         self._no_trans = np.zeros((1, 0, 3), np.float32)  # out_translations of a library without tracks
@@ -190,7 +203,8 @@ class Template:
                                         self.seq_n_stages, self.stage_start, self.stage_len, self.stage_overlap)
         self.scratch = WeightScratch(self._rate, self._wg, self._gw, self._fb, self._kbuf)
         self.clip_tables = ClipTables(lib.rotations, lib.root_positions, lib.offset, lib.n_frames, lib.frame_time,
-                                      lib.duration, lib.translations, lib.translated_bones)
+                                      lib.duration, lib.translations, lib.translated_bones,
+                                      _component_major(lib))
         self.leaves = LeafTables(self.leaf_clip, self.leaf_loop)
         self.group_terms = tuple(GroupTerms(*terms) for terms in self._group_terms)
         # the same tables as plain tuples: what the stage calls pass (numba types a NamedTuple

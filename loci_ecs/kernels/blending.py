@@ -61,14 +61,13 @@ def smooth_sign(d, n2, eps):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
-    """Rest fill + normalise the accumulator ``acc (B, 4)`` f64 into row ``a`` of ``out_rot``; root from its sums."""
-    nb = out_rot.shape[1]
-    for b in range(nb):
-        ax = acc[b, 0]
-        ay = acc[b, 1]
-        az = acc[b, 2]
-        aw = acc[b, 3]
+def _finish_filled(acc, out_rot, a, wsum, rest_rot, fill, eps):
+    """Per bone: rest fill where ``wsum < fill``, normalise ``acc (4, B)``, rest rotation where it cancelled."""
+    for b in range(out_rot.shape[1]):
+        ax = acc[0, b]
+        ay = acc[1, b]
+        az = acc[2, b]
+        aw = acc[3, b]
         f = fill - wsum[b]
         if f > 0.0:
             rx = rest_rot[b, 0]
@@ -92,6 +91,51 @@ def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, ws
             out_rot[a, b, 1] = ay * inv
             out_rot[a, b, 2] = az * inv
             out_rot[a, b, 3] = aw * inv
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
+    """Rest fill + normalise the accumulator ``acc (4, B)`` f64 into row ``a`` of ``out_rot``; root from its sums.
+
+    When every bone's weight reaches ``fill`` (a pose whose weights sum to 1) the bones are
+    normalised in one loop over B that LLVM vectorises (in place, a bone that cancelled to ~0
+    becomes exactly 0), then copied out; otherwise :func:`_finish_filled` runs per bone. The
+    maths is the same either way.
+    """
+    nb = out_rot.shape[1]
+    need = 0
+    for b in range(nb):
+        need += 1 if fill - wsum[b] > 0.0 else 0
+    if need:
+        _finish_filled(acc, out_rot, a, wsum, rest_rot, fill, eps)
+    else:
+        small = 0
+        for b in range(nb):
+            ax = acc[0, b]
+            ay = acc[1, b]
+            az = acc[2, b]
+            aw = acc[3, b]
+            n2 = ax * ax + ay * ay + az * az + aw * aw
+            tiny = n2 < 1e-20
+            small += 1 if tiny else 0
+            inv = 1.0 / np.sqrt(n2)
+            inv = 0.0 if tiny else inv
+            acc[0, b] = ax * inv
+            acc[1, b] = ay * inv
+            acc[2, b] = az * inv
+            acc[3, b] = aw * inv
+        for b in range(nb):
+            out_rot[a, b, 0] = acc[0, b]
+            out_rot[a, b, 1] = acc[1, b]
+            out_rot[a, b, 2] = acc[2, b]
+            out_rot[a, b, 3] = acc[3, b]
+        if small:
+            for b in range(nb):
+                if acc[0, b] == 0.0 and acc[1, b] == 0.0 and acc[2, b] == 0.0 and acc[3, b] == 0.0:
+                    out_rot[a, b, 0] = rest_rot[b, 0]
+                    out_rot[a, b, 1] = rest_rot[b, 1]
+                    out_rot[a, b, 2] = rest_rot[b, 2]
+                    out_rot[a, b, 3] = rest_rot[b, 3]
     w0 = wsum[0]
     f0 = fill - w0
     if f0 > 0.0:
@@ -122,18 +166,67 @@ def _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill):
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _zero(acc, wsum):
-    for b in range(acc.shape[0]):
+    for b in range(acc.shape[1]):
         wsum[b] = 0.0
-        acc[b, 0] = 0.0
-        acc[b, 1] = 0.0
-        acc[b, 2] = 0.0
-        acc[b, 3] = 0.0
+        acc[0, b] = 0.0
+        acc[1, b] = 0.0
+        acc[2, b] = 0.0
+        acc[3, b] = 0.0
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _first_clip(rot, f0, f1, u, v, ws, acc, wsum):
+    """First contribution of an actor, scalar weight ``ws``: the accumulator is 0, so s = 1 on every bone.
+
+    rot : (F, 4, B) f32, the library's rotations component-major, so this loop over bones (and
+    :func:`_add_clip`'s) vectorises."""
+    for b in range(acc.shape[1]):
+        qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
+        qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
+        qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
+        qw = v * rot[f0, 3, b] + u * rot[f1, 3, b]
+        s = ws / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        acc[0, b] = s * qx
+        acc[1, b] = s * qy
+        acc[2, b] = s * qz
+        acc[3, b] = s * qw
+        wsum[b] = ws
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _add_clip(rot, f0, f1, u, v, ws, acc, wsum, eps):
+    """A further contribution with scalar weight ``ws``: :func:`smooth_sign` written with selects
+    (both sides computed) so the loop over bones vectorises; the same values as the branches."""
+    e2 = eps * eps
+    for b in range(acc.shape[1]):
+        qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
+        qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
+        qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
+        qw = v * rot[f0, 3, b] + u * rot[f1, 3, b]
+        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        ax = acc[0, b]
+        ay = acc[1, b]
+        az = acc[2, b]
+        aw = acc[3, b]
+        d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+        n2 = ax * ax + ay * ay + az * az + aw * aw
+        lin = d / (eps * np.sqrt(n2))
+        hard = 1.0 if d > 0.0 else -1.0
+        sg = hard if d * d >= e2 * n2 else lin
+        sg = 1.0 if n2 <= 1e-30 else sg
+        s = ws * inv * sg
+        acc[0, b] = ax + s * qx
+        acc[1, b] = ay + s * qy
+        acc[2, b] = az + s * qz
+        acc[3, b] = aw + s * qw
+        wsum[b] += ws
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans):
     """:func:`blend_group` for rows [lo, hi) (the shared body of the serial and parallel kernels)."""
     lib_rot, lib_root, clip_offset = clips.rotations, clips.root_positions, clips.offset
+    soa = clips.rotations_soa
     lib_trans, trans_bones, buf_trans, rest_trans = clips.translations, clips.trans_bones, state.buf_trans, \
         rest.translations
     nt = trans_bones.shape[0]
@@ -173,36 +266,9 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
                 if empty and ms >= 0:
                     _zero(acc, wsum)
                 if ms < 0 and empty:
-                    # first contribution of this actor: the accumulator is 0, so s = 1 on every bone
-                    for b in range(nb):
-                        qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
-                        qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
-                        qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
-                        qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
-                        s = ws / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                        acc[b, 0] = s * qx
-                        acc[b, 1] = s * qy
-                        acc[b, 2] = s * qz
-                        acc[b, 3] = s * qw
-                        wsum[b] = ws
+                    _first_clip(soa, f0, f1, u, v, ws, acc, wsum)
                 elif ms < 0:
-                    for b in range(nb):
-                        qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
-                        qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
-                        qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
-                        qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
-                        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                        ax = acc[b, 0]
-                        ay = acc[b, 1]
-                        az = acc[b, 2]
-                        aw = acc[b, 3]
-                        d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
-                        s = ws * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-                        acc[b, 0] = ax + s * qx
-                        acc[b, 1] = ay + s * qy
-                        acc[b, 2] = az + s * qz
-                        acc[b, 3] = aw + s * qw
-                        wsum[b] += ws
+                    _add_clip(soa, f0, f1, u, v, ws, acc, wsum, eps)
                 else:
                     for b in range(nb):
                         w = term_bw[a, ms, b]
@@ -213,16 +279,16 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
                         qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
                         qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
                         inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                        ax = acc[b, 0]
-                        ay = acc[b, 1]
-                        az = acc[b, 2]
-                        aw = acc[b, 3]
+                        ax = acc[0, b]
+                        ay = acc[1, b]
+                        az = acc[2, b]
+                        aw = acc[3, b]
                         d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
                         s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-                        acc[b, 0] = ax + s * qx
-                        acc[b, 1] = ay + s * qy
-                        acc[b, 2] = az + s * qz
-                        acc[b, 3] = aw + s * qw
+                        acc[0, b] = ax + s * qx
+                        acc[1, b] = ay + s * qy
+                        acc[2, b] = az + s * qz
+                        acc[3, b] = aw + s * qw
                         wsum[b] += w
                 for j in range(nt):
                     w = ws if ms < 0 else term_bw[a, ms, trans_bones[j]]
@@ -248,15 +314,15 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
                     qy = bufs[src, a, b, 1]
                     qz = bufs[src, a, b, 2]
                     qw = bufs[src, a, b, 3]
-                    ax = acc[b, 0]
-                    ay = acc[b, 1]
-                    az = acc[b, 2]
-                    aw = acc[b, 3]
+                    ax = acc[0, b]
+                    ay = acc[1, b]
+                    az = acc[2, b]
+                    aw = acc[3, b]
                     s = w * smooth_sign(ax * qx + ay * qy + az * qz + aw * qw, ax * ax + ay * ay + az * az + aw * aw, eps)
-                    acc[b, 0] = ax + s * qx
-                    acc[b, 1] = ay + s * qy
-                    acc[b, 2] = az + s * qz
-                    acc[b, 3] = aw + s * qw
+                    acc[0, b] = ax + s * qx
+                    acc[1, b] = ay + s * qy
+                    acc[2, b] = az + s * qz
+                    acc[3, b] = aw + s * qw
                     wsum[b] += w
                 for j in range(nt):
                     w = ws if ms < 0 else term_bw[a, ms, trans_bones[j]]
@@ -277,7 +343,6 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
             _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill)
 
 
-
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans):
     """Sample + accumulate + normalise one accumulation group ``g`` of a template, rows [0, n).
@@ -289,7 +354,8 @@ def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_ro
     The group's terms (in post-order) are clip leaves (``terms.kind 0``, ``terms.ref`` = leaf) or
     the outputs of additive sub-groups (``kind 1``, ``ref`` = buffer index into ``state.bufs``).
     Rows whose group is inactive (``state.group_on``) are left untouched.
-    wsum : (B,) f64, acc : (B, 4) f64 and tacc : (T, 3) f64 scratch (one actor's accumulators, float64).
+    wsum : (B,) f64, acc : (4, B) f64 (component-major) and tacc : (T, 3) f64 scratch (one actor's
+    accumulators, float64).
     out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64, out_trans : (>=n, T, 3) f32 or
     f64 (may be one of ``state.bufs`` / ``buf_root`` / ``buf_trans``).
     """

@@ -104,6 +104,7 @@ class ClipTables(NamedTuple):
     duration: np.ndarray      # (C,) f64
     translations: np.ndarray  # (F, T, 3) f32 local translations of the translated bones
     trans_bones: np.ndarray   # (T,) i32 bone index of each translation slot
+    rotations_soa: np.ndarray  # (F, 4, B) f32 ``rotations`` component-major (the blend's loops over bones vectorise)
 
 
 class LeafTables(NamedTuple):
