@@ -56,12 +56,24 @@ __all__ = ["TreeError", "Template", "AnimState", "compile_tree", "evaluate"]
 _SOA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
+SOA_LANES = 8  # the blend's bone loops run over B rounded up to this, so no scalar remainder is left
+
+
+def padded_bones(n_bones: int) -> int:
+    """``n_bones`` rounded up to a multiple of :data:`SOA_LANES`."""
+    return -(-int(n_bones) // SOA_LANES) * SOA_LANES
+
+
 def _component_major(library) -> np.ndarray:
-    """``library.rotations`` as (F, 4, B) float32, one copy per library shared by its templates."""
+    """``library.rotations`` as (F, 4, padded_bones(B)) float32 (pad bones: the identity), one copy
+    per library shared by its templates."""
     rot = library.rotations
+    f, b = rot.shape[0], rot.shape[1]
     soa = _SOA.get(library)
-    if soa is None or soa.shape != (rot.shape[0], 4, rot.shape[1]):
-        soa = np.ascontiguousarray(np.asarray(rot, dtype=np.float32).transpose(0, 2, 1))
+    if soa is None or soa.shape != (f, 4, padded_bones(b)):
+        soa = np.zeros((f, 4, padded_bones(b)), np.float32)
+        soa[:, 3, b:] = 1.0
+        soa[:, :, :b] = np.asarray(rot, dtype=np.float32).transpose(0, 2, 1)
         _SOA[library] = soa
     return soa
 
@@ -186,8 +198,8 @@ class Template:
         self._rate = np.zeros(self.n_nodes)
         self._fb = np.zeros((max(self.n_slots, 1), b))
         self._kbuf = np.zeros(self.max_children)
-        self._wsum = np.zeros(b)
-        self._acc = np.zeros((4, b))  # component-major, as ClipTables.rotations_soa
+        self._wsum = np.zeros(padded_bones(b))
+        self._acc = np.zeros((5, padded_bones(b)))  # component-major as ClipTables.rotations_soa, + a row of flags
         self.n_translated = int(lib.n_translated)
         self._tacc = np.zeros((self.n_translated, 3))
         self._no_trans = np.zeros((1, 0, 3), np.float32)  # out_translations of a library without tracks

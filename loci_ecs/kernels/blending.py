@@ -62,7 +62,7 @@ def smooth_sign(d, n2, eps):
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _finish_filled(acc, out_rot, a, wsum, rest_rot, fill, eps):
-    """Per bone: rest fill where ``wsum < fill``, normalise ``acc (4, B)``, rest rotation where it cancelled."""
+    """Per bone: rest fill where ``wsum < fill``, normalise ``acc[:4]``, rest rotation where it cancelled."""
     for b in range(out_rot.shape[1]):
         ax = acc[0, b]
         ay = acc[1, b]
@@ -93,9 +93,9 @@ def _finish_filled(acc, out_rot, a, wsum, rest_rot, fill, eps):
             out_rot[a, b, 3] = aw * inv
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
-    """Rest fill + normalise the accumulator ``acc (4, B)`` f64 into row ``a`` of ``out_rot``; root from its sums.
+    """Rest fill + normalise the accumulator ``acc[:4] (4, B)`` f64 into row ``a`` of ``out_rot``; root from its sums.
 
     When every bone's weight reaches ``fill`` (a pose whose weights sum to 1) the bones are
     normalised in one loop over B that LLVM vectorises (in place, a bone that cancelled to ~0
@@ -110,7 +110,7 @@ def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, ws
         _finish_filled(acc, out_rot, a, wsum, rest_rot, fill, eps)
     else:
         small = 0
-        for b in range(nb):
+        for b in range(acc.shape[1]):  # padded bones too: no scalar remainder
             ax = acc[0, b]
             ay = acc[1, b]
             az = acc[2, b]
@@ -148,7 +148,7 @@ def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, ws
     out_root[a, 2] = acc_root2 / w0
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill):
     """Rest fill + divide the translation sums ``tacc (T, 3)`` into row ``a`` of ``out_trans``."""
     for j in range(tacc.shape[0]):
@@ -164,7 +164,7 @@ def _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill):
         out_trans[a, j, 2] = tacc[j, 2] / w
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _zero(acc, wsum):
     for b in range(acc.shape[1]):
         wsum[b] = 0.0
@@ -174,12 +174,12 @@ def _zero(acc, wsum):
         acc[3, b] = 0.0
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _first_clip(rot, f0, f1, u, v, ws, acc, wsum):
     """First contribution of an actor, scalar weight ``ws``: the accumulator is 0, so s = 1 on every bone.
 
-    rot : (F, 4, B) f32, the library's rotations component-major, so this loop over bones (and
-    :func:`_add_clip`'s) vectorises."""
+    rot : (F, 4, Bp) f32, the library's rotations component-major (bones padded with the identity to
+    Bp = ``acc.shape[1]``), so this loop over bones (and :func:`_add_clip`'s) vectorises."""
     for b in range(acc.shape[1]):
         qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
         qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
@@ -193,12 +193,20 @@ def _first_clip(rot, f0, f1, u, v, ws, acc, wsum):
         wsum[b] = ws
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _add_clip(rot, f0, f1, u, v, ws, acc, wsum, eps):
-    """A further contribution with scalar weight ``ws``: :func:`smooth_sign` written with selects
-    (both sides computed) so the loop over bones vectorises; the same values as the branches."""
+    """A further contribution with scalar weight ``ws``.
+
+    The loop over bones vectorises with the hard sign (``|d| >= eps |acc|``, or an empty
+    accumulator: :func:`smooth_sign`'s outer cases), which needs no square root of ``|acc|^2``;
+    a bone inside the fade zone is left alone and flagged in ``acc[4]``, and only when some bone
+    is flagged does a second loop add those bones with the full :func:`smooth_sign`. The values
+    are the same as one loop with :func:`smooth_sign`.
+    """
     e2 = eps * eps
-    for b in range(acc.shape[1]):
+    nb = acc.shape[1]
+    zone = 0
+    for b in range(nb):
         qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
         qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
         qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
@@ -210,16 +218,36 @@ def _add_clip(rot, f0, f1, u, v, ws, acc, wsum, eps):
         aw = acc[3, b]
         d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
         n2 = ax * ax + ay * ay + az * az + aw * aw
-        lin = d / (eps * np.sqrt(n2))
-        hard = 1.0 if d > 0.0 else -1.0
-        sg = hard if d * d >= e2 * n2 else lin
-        sg = 1.0 if n2 <= 1e-30 else sg
-        s = ws * inv * sg
+        empty = n2 <= 1e-30
+        fade = (d * d < e2 * n2) & (n2 > 1e-30)
+        hard = 1.0 if (d > 0.0) | empty else -1.0
+        s = 0.0 if fade else ws * inv * hard
+        zone += 1 if fade else 0
+        acc[4, b] = 1.0 if fade else 0.0
         acc[0, b] = ax + s * qx
         acc[1, b] = ay + s * qy
         acc[2, b] = az + s * qz
         acc[3, b] = aw + s * qw
         wsum[b] += ws
+    if zone:
+        for b in range(nb):
+            if acc[4, b] == 0.0:
+                continue
+            qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
+            qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
+            qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
+            qw = v * rot[f0, 3, b] + u * rot[f1, 3, b]
+            inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+            ax = acc[0, b]
+            ay = acc[1, b]
+            az = acc[2, b]
+            aw = acc[3, b]
+            d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+            s = ws * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
+            acc[0, b] = ax + s * qx
+            acc[1, b] = ay + s * qy
+            acc[2, b] = az + s * qz
+            acc[3, b] = aw + s * qw
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -354,8 +382,8 @@ def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_ro
     The group's terms (in post-order) are clip leaves (``terms.kind 0``, ``terms.ref`` = leaf) or
     the outputs of additive sub-groups (``kind 1``, ``ref`` = buffer index into ``state.bufs``).
     Rows whose group is inactive (``state.group_on``) are left untouched.
-    wsum : (B,) f64, acc : (4, B) f64 (component-major) and tacc : (T, 3) f64 scratch (one actor's
-    accumulators, float64).
+    wsum : (Bp,) f64, acc : (5, Bp) f64 (component-major; row 4 flags bones for a second pass) and
+    tacc : (T, 3) f64 scratch (one actor's accumulators, float64); Bp = ``clips.rotations_soa.shape[2]`` >= B.
     out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64, out_trans : (>=n, T, 3) f32 or
     f64 (may be one of ``state.bufs`` / ``buf_root`` / ``buf_trans``).
     """

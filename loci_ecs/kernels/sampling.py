@@ -29,7 +29,7 @@ def clamped_cell(x, last):
     return i, x - i
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def wrap_time(t, duration, loop):
     """Clip-local time actually sampled: ``t mod duration`` (loop) or ``clip(t, 0, duration)``."""
     if duration <= 0.0:
@@ -46,7 +46,7 @@ def wrap_time(t, duration, loop):
     return t
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def frame_pair(t, duration, loop, n_frames, frame_time):
     """(i0, i1, u): the two frames around playhead ``t`` and the lerp fraction, as in :func:`wrap_time`."""
     lt = wrap_time(t, duration, loop)

@@ -104,7 +104,8 @@ class ClipTables(NamedTuple):
     duration: np.ndarray      # (C,) f64
     translations: np.ndarray  # (F, T, 3) f32 local translations of the translated bones
     trans_bones: np.ndarray   # (T,) i32 bone index of each translation slot
-    rotations_soa: np.ndarray  # (F, 4, B) f32 ``rotations`` component-major (the blend's loops over bones vectorise)
+    rotations_soa: np.ndarray  # (F, 4, Bp) f32 ``rotations`` component-major, bones padded to Bp (a multiple of 8)
+                               # with the identity (the blend's loops over bones vectorise, no remainder)
 
 
 class LeafTables(NamedTuple):
