@@ -17,7 +17,9 @@ import esper
 import numpy as np
 
 from loci_ecs.events import find_crossings, find_crossings_grouped
+from loci_ecs.kernels.events import find_crossings_parallel
 from loci_ecs.systems.base import BankSystem
+from loci_ecs.threads import LIGHT_PARALLEL_MIN_ROWS, parallel_rows
 
 __all__ = ["AnimEventSystem", "Event", "EventBatch"]
 
@@ -81,6 +83,7 @@ class AnimEventSystem(BankSystem):
         self.fired = 0
 
     def _alloc(self, capacity: int) -> None:
+        self._grow_to = 0
         self.out_row = np.empty(capacity, np.int64)
         self.out_leaf = np.empty(capacity, np.int64)
         self.out_marker = np.empty(capacity, np.int64)
@@ -89,7 +92,11 @@ class AnimEventSystem(BankSystem):
     def _detect(self, bank):
         t, s, m = bank.template, bank.state, bank.markers
         threshold = float(self.sim.event_weight_threshold)
-        if t.n_sync:  # the sync-group footstep rule
+        if parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS):  # both rules (leaf_sync all -1: the per-leaf one)
+            kernel = find_crossings_parallel
+            args = (m.start, m.time, m.marker_id, m.step, m.duration, t.leaf_clip, t.leaf_loop, t.leaf_sync,
+                    s.prev_time, s.time, s.weight, threshold, bank.n)
+        elif t.n_sync:  # the sync-group footstep rule
             kernel = find_crossings_grouped
             args = (m.start, m.time, m.marker_id, m.step, m.duration, t.leaf_clip, t.leaf_loop, t.leaf_sync,
                     s.prev_time, s.time, s.weight, threshold, bank.n)
@@ -101,6 +108,8 @@ class AnimEventSystem(BankSystem):
         if found > self.out_row.size:
             self._alloc(max(found, 2 * self.out_row.size))
             found, dropped = kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+        if kernel is find_crossings_parallel and 4 * found > self.out_row.size:
+            self._grow_to = max(self._grow_to, 8 * found)  # slack for the per-chunk shares (after this bank)
         self.dropped += dropped
         return found
 
@@ -121,6 +130,8 @@ class AnimEventSystem(BankSystem):
             for nid in np.unique(name_id):
                 sel = name_id == nid
                 batches.append(EventBatch(bank.library.marker_names[int(nid)], bank, entity[sel], marker[sel], time[sel]))
+            if self._grow_to > self.out_row.size:  # the batches above hold copies: the buffers may be replaced
+                self._alloc(self._grow_to)
         # Deliver after detection for every bank, so handlers that spawn/despawn cannot disturb it.
         # A handler registered straight with esper that raises stops esper's loop over that event's
         # handlers; the error is kept so the rest of the step still runs (see Simulation.step).

@@ -137,3 +137,40 @@ def test_a_synced_pair_reports_one_footstep_and_both_other_markers():
     assert len(free) == 4  # negative control: ungrouped, both leaves step
     quiet = run_grouped(*args, np.array([0, 0], np.int32), prev, cur, np.array([[0.15, 0.2]], np.float32), 0.25)
     assert [(g[1], g[2]) for g in quiet] == [(1, 2)]  # group loud enough (0.35), leaves are not
+
+
+def test_parallel_crossings_equal_the_serial_kernel_in_order_and_fall_back_when_a_share_overflows():
+    """find_crossings_parallel (row chunks, shares of the buffers packed in row order) gives the
+    serial grouped kernel's exact output; buffers too small for one chunk's share make it run
+    serially (same result, the true count for growing), and the dropped count adds up."""
+    from loci_ecs.kernels.events import find_crossings_parallel
+    from loci_ecs.threads import set_threads
+
+    rng = np.random.default_rng(3)
+    n_clips, m, n_leaves, n = 3, 9, 4, 3000
+    duration = rng.uniform(0.3, 2.0, n_clips)
+    marker_clip = rng.integers(0, n_clips, m)
+    marker_time = rng.uniform(0, 1, m) * duration[marker_clip]
+    table = MarkerTable(n_clips, marker_clip, marker_time, duration, rng.random(m) < 0.5)
+    leaf_clip = rng.integers(0, n_clips, n_leaves).astype(np.int32)
+    leaf_loop = rng.random(n_leaves) < 0.8
+    prev = rng.normal(0, 3, (n + 5, n_leaves))
+    cur = prev + rng.uniform(0, 0.05, (n + 5, n_leaves))
+    cur[7, 0] = prev[7, 0] + 1e9 * duration[leaf_clip[0]]  # an absurd step: capped, dropped counted
+    weight = rng.random((n + 5, n_leaves)).astype(np.float32)
+    before = set_threads(2)
+    try:
+        for leaf_sync in (np.full(n_leaves, -1, np.int32), np.array([0, 0, -1, 1], np.int32)):
+            for cap in (400_000, 40, 0):  # packed shares; a share overflows (serial); nothing fits
+                outs = []
+                for kernel in (find_crossings_grouped, find_crossings_parallel):
+                    bufs = [np.full(cap, -7, np.int64), np.full(cap, -7, np.int64), np.full(cap, -7, np.int64),
+                            np.full(cap, np.nan)]
+                    found, dropped = kernel(table.start, table.time, table.marker_id, table.step, table.duration,
+                                            leaf_clip, leaf_loop, leaf_sync, prev, cur, weight, 0.25, n, *bufs)
+                    k = min(found, cap)
+                    outs.append((found, dropped, [b[:k].tolist() for b in bufs]))
+                assert outs[0][0] > 10_000 and outs[0][1] > 0
+                assert outs[0] == outs[1], (cap, leaf_sync)
+    finally:
+        set_threads(before)
