@@ -26,8 +26,7 @@ class PlayheadSystem(BankSystem):
     """Advances every leaf's playhead by ``dt`` x its speed and updates the leaf weights."""
 
     def process_bank(self, bank, dt: float) -> None:
-        bank.template.advance(bank.state, bank.n, dt)
-        bank.template.update_weights(bank.state, bank.n)
+        bank.template.advance_and_update_weights(bank.state, bank.n, dt)
 
 
 class BlendSystem(BankSystem):

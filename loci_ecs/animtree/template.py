@@ -41,8 +41,10 @@ from loci_ecs.animtree.lift import build_lift
 from loci_ecs.animtree.spec import Tree
 from loci_ecs.animtree.state import AnimState
 from loci_ecs.errors import LociKeyError, LociValueError
-from loci_ecs.kernels.animtree import advance_rows, floor_lift_rows, weights_rows
-from loci_ecs.kernels.parallel_tree import advance_rows_parallel, weights_rows_parallel
+from loci_ecs.kernels.animtree import advance_rows, advance_weights_rows, floor_lift_rows, weights_rows
+from loci_ecs.kernels.parallel_tree import (
+    advance_rows_parallel, advance_weights_rows_parallel, weights_rows_parallel,
+)
 from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, additive_translations, blend_group, blend_group_parallel,
 )
@@ -284,6 +286,16 @@ class Template:
             raise LociValueError(f"Expected a finite dt, got {dt!r}.")
         self._advance_rows(state, state._rows, n, dt)
 
+    def advance_and_update_weights(self, state: "AnimState", n: int, dt: float) -> None:
+        """:meth:`advance` then :meth:`update_weights` for rows [0, n), in one kernel call (the same result)."""
+        n = self._check(state, n)
+        dt = float(dt)
+        if not np.isfinite(dt):
+            raise LociValueError(f"Expected a finite dt, got {dt!r}.")
+        kernel = advance_weights_rows_parallel if parallel_rows(n, LIGHT_PARALLEL_MIN_ROWS) else advance_weights_rows
+        kernel(state._rows, n, dt, state.plain_tables, self._plain["program"], self._plain["sequences"],
+               self._plain["scratch"])
+
     def update_weights(self, state: "AnimState", n: int) -> None:
         """Leaf/term weights, skip flags and group activity for rows [0, n) from params and clocks."""
         n = self._check(state, n)
@@ -373,6 +385,5 @@ def compile_tree(tree: Tree, library: Any) -> Template:
 def evaluate(template: Template, state: AnimState, n: int, dt: float, out_rotations: np.ndarray,
              out_root_positions: np.ndarray, out_translations: np.ndarray | None = None) -> None:
     """One frame of rows [0, n): advance, update weights, blend into the caller's float32 buffers."""
-    template.advance(state, n, dt)
-    template.update_weights(state, n)
+    template.advance_and_update_weights(state, n, dt)
     template.blend(state, n, out_rotations, out_root_positions, out_translations)

@@ -17,7 +17,7 @@ from loci_ecs.kernels.sampling import clamped_cell
 from loci_ecs.kernels.tables import ProgramTables, SequenceTables, StateTables, WeightScratch
 
 __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KIND_SEQ", "KIND_SCALE",
-           "advance_rows", "weights_rows", "stage_weights", "active_time", "synced_time", "floor_lift_rows"]
+           "advance_rows", "weights_rows", "advance_weights_rows", "stage_weights", "active_time", "synced_time", "floor_lift_rows"]
 
 KIND_CLIP, KIND_BLEND, KIND_SPACE, KIND_MASK, KIND_ADD, KIND_SEQ, KIND_SCALE = range(7)
 
@@ -230,6 +230,17 @@ def _advance_rows(rows, m, dt, state, program, sequences, scratch):
                     sync_phase[a, sg] = sync_phase[a, sg] + dt * r * f
                 for c in range(cc):
                     rate[children[cs + c]] = r
+
+
+@njit(cache=True, error_model="numpy")
+def advance_weights_rows(rows, m, dt, state, program, sequences, scratch):
+    """:func:`advance_rows` then :func:`weights_rows` in one call (tables as NamedTuples or plain
+    tuples): the frame's playhead stage crosses the Python-to-numba boundary, which types and
+    unboxes every table array, once instead of twice."""
+    state, program = StateTables(*state), ProgramTables(*program)
+    sequences, scratch = SequenceTables(*sequences), WeightScratch(*scratch)
+    _advance_rows(rows, m, dt, state, program, sequences, scratch)
+    _weights_rows(rows, m, state, program, sequences, scratch)
 
 
 @njit(cache=True, error_model="numpy")

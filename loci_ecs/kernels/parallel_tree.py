@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from loci_ecs.kernels.animtree import advance_rows, weights_rows
+from loci_ecs.kernels.animtree import advance_rows, advance_weights_rows, weights_rows
 from loci_ecs.kernels.tables import WeightScratch
 
-__all__ = ["advance_rows_parallel", "weights_rows_parallel"]
+__all__ = ["advance_rows_parallel", "weights_rows_parallel", "advance_weights_rows_parallel"]
 
 PARALLEL_CHUNKS = 64  # a constant keeps the kernels cacheable
 
@@ -45,3 +45,14 @@ def weights_rows_parallel(rows, m, state, program, sequences, scratch):
         lo = c * m // chunks
         hi = (c + 1) * m // chunks
         weights_rows(rows[lo:hi], hi - lo, state, program, sequences, _chunk_scratch(scratch))
+
+
+@njit(cache=True, parallel=True)
+def advance_weights_rows_parallel(rows, m, dt, state, program, sequences, scratch):
+    """:func:`~loci_ecs.kernels.animtree.advance_weights_rows` over numba's threads (each chunk
+    advances its rows, then weighs them: a row's weights read only its own state)."""
+    chunks = min(PARALLEL_CHUNKS, max(m, 1))
+    for c in prange(chunks):
+        lo = c * m // chunks
+        hi = (c + 1) * m // chunks
+        advance_weights_rows(rows[lo:hi], hi - lo, dt, state, program, sequences, _chunk_scratch(scratch))
