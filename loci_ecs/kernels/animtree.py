@@ -74,7 +74,7 @@ def synced_time(phase, knots, start, count):
     return cyc * d + knots[start + i] + f * (knots[start + i + 1] - knots[start + i])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def active_time(tau, loop, period, start, length):
     """Unwrapped time a stage has played at sequence clock ``tau`` (monotonic in ``tau``).
 
@@ -243,7 +243,7 @@ def advance_weights_rows(rows, m, dt, state, program, sequences, scratch):
     _weights_rows(rows, m, state, program, sequences, scratch)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _give(child, wgv, gwv, pslot, node_slot, wg, gw, fb):
     wg[child] = wgv
     gw[child] = gwv
@@ -254,7 +254,7 @@ def _give(child, wgv, gwv, pslot, node_slot, wg, gw, fb):
             fb[cslot, b] = 1.0 if pslot < 0 else fb[pslot, b]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _write_term(a, t, w, pslot, term_mslot, fb, term_w, term_on, term_bw):
     term_w[a, t] = w
     if pslot < 0:
