@@ -187,3 +187,52 @@ def test_parallel_kernels_match_serial_bit_for_bit():
     local_to_model_kernel_parallel(*args, r2, p2)
     np.testing.assert_array_equal(r1, r2)
     np.testing.assert_array_equal(p1, p2)
+
+
+@pytest.mark.parametrize("b", [9, 16])
+def test_vectorised_clip_blend_matches_the_per_bone_reference_in_and_out_of_the_fade_zone(b):
+    """The template's clip-term fast path (component-major, bones padded to 8, hard sign in the
+    vector loop and fade-zone bones redone one by one) against ref_blend on nlerped samples."""
+    from loci_ecs.animtree import Blend, Clip, Tree, compile_tree
+    from loci_ecs.kernels.sampling import frame_pair
+    from loci_ecs.motion import ClipLibrary, SampledClip
+    from loci_ecs.skeleton import Skeleton
+
+    rng = np.random.default_rng(b)
+    n = 1500
+    parents = np.array([-1] + [0] * (b - 1), np.int32)
+    skel = Skeleton([f"j{i}" for i in range(b)], parents, rng.normal(size=(b, 3)))
+    lib = ClipLibrary(skel, {nm: SampledClip(1 / 30, unit(rng, (13, b)), rng.normal(size=(13, 3))) for nm in "ab"})
+    tpl = compile_tree(Tree(Blend((Clip("a", start="p"), Clip("b", start="q")), weights="w"),
+                            params={"p": 0.0, "q": 0.0, "w": (0.5, 0.5)}), lib)
+    st = tpl.new_state(n)
+    dur = float(lib.duration[0])
+    st.params[:, tpl.param_slice("p")] = rng.uniform(0, dur, (n, 1))
+    st.params[:, tpl.param_slice("q")] = rng.uniform(0, dur, (n, 1))
+    x = rng.uniform(0.05, 0.95, n)
+    st.params[:, tpl.param_slice("w")] = np.stack([1 - x, x], 1)
+    st.restart_rows(np.arange(n))
+    tpl.update_weights(st, n)
+    rot = np.zeros((n, b, 4), np.float32)
+    root = np.zeros((n, 3), np.float32)
+    tpl.blend(st, n, rot, root)
+    samples = np.zeros((2, n, b, 4))
+    roots = np.zeros((2, n, 3))
+    for leaf in range(2):
+        c = int(tpl.leaf_clip[leaf])
+        o = int(lib.offset[c])
+        for a in range(n):
+            i0, i1, u = frame_pair(st.time[a, leaf], lib.duration[c], True, lib.n_frames[c], lib.frame_time[c])
+            q = (1 - u) * lib.rotations[o + i0].astype(float) + u * lib.rotations[o + i1].astype(float)
+            samples[leaf, a] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+            roots[leaf, a] = (1 - u) * lib.root_positions[o + i0] + u * lib.root_positions[o + i1]
+    weights = np.broadcast_to(st.term_w[:n, :2].T[:, :, None], (2, n, b))
+    want, want_root = ref_blend(samples, roots, weights, lib.rest_rotations.astype(float), lib.rest_root, 1e-3,
+                                HEMISPHERE_EPS)
+    err = np.minimum(np.abs(rot - want).max(-1), np.abs(rot + want).max(-1))
+    assert err.max() < 1e-6, err.max()
+    np.testing.assert_allclose(root, want_root, atol=1e-5)
+    acc = weights[0, :, :, None] * samples[0]  # the accumulator before the second term
+    d = np.einsum("abk,abk->ab", acc, samples[1])
+    fade = np.abs(d) < HEMISPHERE_EPS * np.linalg.norm(acc, axis=-1)
+    assert fade.sum() > 20  # the second pass ran for some bones

@@ -68,15 +68,17 @@ def padded_bones(n_bones: int) -> int:
 
 def _component_major(library) -> np.ndarray:
     """``library.rotations`` as (F, 4, padded_bones(B)) float32 (pad bones: the identity), one copy
-    per library shared by its templates."""
+    per library (and rotations array) shared by its templates. It is made when a template is
+    compiled: a library's packed frames are not meant to change afterwards."""
     rot = library.rotations
     f, b = rot.shape[0], rot.shape[1]
-    soa = _SOA.get(library)
-    if soa is None or soa.shape != (f, 4, padded_bones(b)):
-        soa = np.zeros((f, 4, padded_bones(b)), np.float32)
-        soa[:, 3, b:] = 1.0
-        soa[:, :, :b] = np.asarray(rot, dtype=np.float32).transpose(0, 2, 1)
-        _SOA[library] = soa
+    cached = _SOA.get(library)
+    if cached is not None and cached[0] is rot:
+        return cached[1]
+    soa = np.zeros((f, 4, padded_bones(b)), np.float32)
+    soa[:, 3, b:] = 1.0
+    soa[:, :, :b] = np.asarray(rot, dtype=np.float32).transpose(0, 2, 1)
+    _SOA[library] = (rot, soa)
     return soa
 
 

@@ -23,6 +23,15 @@ their rotations, rest-filled like the root position and divided by the total wei
 
 Skipping. Contributions whose weight is ``<= 0`` for a bone are not sampled for it; terms whose
 weight is ``<= WEIGHT_EPS`` for an actor are skipped by the template (see ``term_on``).
+
+Layout (speed only; the values are those of a plain per-bone loop). Clip terms with a scalar
+weight (no mask) read ``clips.rotations_soa`` (F, 4, Bp), the library's rotations component-major
+with the bones padded by identities to a multiple of 8, and accumulate into a component-major
+``acc (5, Bp)``, so LLVM vectorises their loops over bones with no scalar remainder. Their
+smooth sign runs in two passes: every bone outside the fade zone (the hard sign, which needs no
+``sqrt(|acc|^2)``) in the vector loop, then the few inside it one by one. Masked terms and
+additive outputs keep the per-bone loop. The small helpers are inlined at numba IR level
+(``inline="always"``): as calls they cost ~180 ns per actor in B1.
 """
 
 from __future__ import annotations
