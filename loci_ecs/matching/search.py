@@ -1,21 +1,28 @@
-"""Batched exact nearest-frame search with bounding-box pruning (Holden's two block levels, best first).
+"""Batched exact nearest-frame search: box-bounded blocks, shared block passes, SIMD scans with partial sums.
 
 One kernel call serves every actor of an index list (those whose search timer ran out or whose
 desired trajectory changed sharply). The frames are searched in the tables' search order (see
-:func:`~loci_ecs.matching.database.search_order`: blocks of 16 and 64 frames that are close in
-feature space). Per actor, the best cost starts at the actor's current frame (when that frame is
-searchable under the actor's tag mask); then the lower bounds of all 64-blocks (the squared
-distance from the query to the block's box) are computed in one vectorised pass, the few blocks
-with the lowest bounds are visited first (a low best early), then every other block whose bound
-does not exceed the best; inside, 16-blocks whose bound exceeds the best are skipped, and the
-costs of a 16-block's frames are computed together (feature-major block storage, so the loop over
-the 16 frames is SIMD; no per-frame early exit, which would stop vectorisation).
+:func:`~loci_ecs.matching.database.search_order`: blocks of 128 frames that are close in feature
+space). The listed actors are taken 32 at a time. Per actor, the best cost starts at the actor's
+current frame (when that frame is searchable under the actor's tag mask); the lower bounds of all
+blocks (the squared distance from the query to the block's box) are computed in one vectorised
+pass and the block with the lowest bound is scanned first (a low best early). Then one pass over
+the blocks scans each block for every actor of the batch whose bound does not exceed its best, so
+a block comes from memory once for all the queries that need it (1.1-1.3x over visiting blocks
+best first per query, measured). A block is scanned six feature rows at a time for all its 128
+frames together (feature-major storage: the loop over frames is long and numba's loop vectoriser
+makes it SIMD; a loop over 16 frames was unrolled and left scalar, as numba runs no SLP
+vectoriser), and left as soon as no partial sum is at or below the best. The rows are the features
+by decreasing variance (``tables.feature_order``), so partial sums grow fast.
 
-Exactness: a box bound and a frame's cost are float32 sums over the features in the same order,
-each bound term is at most the frame's term (rounding is monotone) and so is each partial sum,
-so a skipped block can never hold a cost at or below the best: the result is the exact
-minimum of the float32 squared distance over frames with ``frame_tags & mask != 0``. Ties keep the
-current frame, else the lowest frame index.
+Exactness: a frame's cost, its partial sums and a box bound are float32 sums over the features in
+the same order (``feature_order``), each bound term is at most the frame's term (rounding is
+monotone) and so is each partial sum, and a partial sum never exceeds the full sum (the terms are
+nonnegative), so a skipped block or an abandoned scan can never hold a cost at or below the best:
+the result is the exact minimum of that float32 squared distance over frames with ``frame_tags &
+mask != 0`` (it differs from a sum in the features' own order by float32 rounding only). Ties keep
+the current frame, else the lowest frame index; every frame at the best cost is reached (bounds
+and partial sums are compared with ``<=``), so the result does not depend on the visiting order.
 """
 
 from __future__ import annotations
@@ -23,26 +30,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from loci_ecs.matching.database import LARGE_BLOCK, SMALL_BLOCK, SearchTables
+from loci_ecs.matching.database import SearchTables
 
-_FIRST_VISITS = 4   # 64-blocks visited in increasing bound order before the scan in index order
+_CHUNK = 6     # feature rows summed between two tests of a block's partial costs
+_BATCH = 32    # queries whose block pass is shared (1.1-1.3x over one query at a time at 166 per call;
+              # 128 measured the same, and its scratch (128 x 27 query rows) was more than a frame may allocate)
 
 __all__ = ["search_frames", "brute_force_search", "switch_needed"]
-
-
-@njit(cache=True, inline="always")
-def _box_cost(q, lo, hi, d):
-    """Squared distance of ``q (D,)`` to the box ``[lo, hi] (D,)`` (the previous layout's bound)."""
-    c = np.float32(0.0)
-    for k in range(d):
-        v = q[k]
-        if v < lo[k]:
-            e = lo[k] - v
-            c += e * e
-        elif v > hi[k]:
-            e = v - hi[k]
-            c += e * e
-    return c
 
 
 @njit(cache=True)
@@ -61,36 +55,46 @@ def _box_bounds(q, lo, hi, out):
 
 
 @njit(cache=True)
-def _block_costs(q, block, out):
-    """``out[j]`` = squared distance of ``q (D,)`` to frame ``j`` of ``block (D, 16)``, summed in feature order."""
-    d, m = block.shape
-    for j in range(m):
-        out[j] = np.float32(0.0)
-    for k in range(d):
+def _partial_costs(q, block, k0, k1, acc):
+    """``acc[j] += sum over rows k0 <= k < k1 of (q[k] - block[k, j])^2`` (a long inner loop over the
+    block's frames, which numba's loop vectoriser turns into SIMD)."""
+    m = block.shape[1]
+    for k in range(k0, k1):
         v = q[k]
         for j in range(m):
             e = v - block[k, j]
-            out[j] += e * e
-    return out
+            acc[j] += e * e
 
 
 @njit(cache=True)
-def _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost):
-    """Visit the 16-blocks of 64-block ``lb``; returns the updated (best, best_i)."""
-    per = LARGE_BLOCK // SMALL_BLOCK
-    _box_bounds(q, tables.small_min[lb], tables.small_max[lb], small_bound)
-    for s_j in range(per):
-        sb = lb * per + s_j
-        if (tables.small_tags[sb] & mask) == 0 or not small_bound[s_j] <= best:
-            continue
-        _block_costs(q, tables.block_features[sb], frame_cost)
-        for j in range(SMALL_BLOCK):
-            i = sb * SMALL_BLOCK + j
-            if (tables.block_tags[i] & mask) == 0:
-                continue
-            c = frame_cost[j]
-            fr = tables.block_frame[i]
-            if c < best or (c == best and best_i != cur and fr < best_i):
+def _n_at_most(acc, best):
+    """How many ``acc[j] <= best`` (an integer reduction, vectorised)."""
+    n = 0
+    for j in range(acc.shape[0]):
+        n += acc[j] <= best
+    return n
+
+
+@njit(cache=True)
+def _scan_block(block, slot_tags, slot_frame, q, mask, best, best_i, cur, acc, chunk):
+    """Costs of the frames of one block ``block (D, W)`` (slots' tags and frames ``(W,)``), ``chunk``
+    rows at a time; the block is left as soon as no partial sum is at or below the best (a partial
+    sum never exceeds the full one). Returns the updated (best, best_i)."""
+    d, w = block.shape
+    for j in range(w):
+        acc[j] = np.float32(0.0)
+    k0 = 0
+    while k0 < d:
+        k1 = min(k0 + chunk, d)
+        _partial_costs(q, block, k0, k1, acc)
+        if _n_at_most(acc, best) == 0:
+            return best, best_i
+        k0 = k1
+    for j in range(w):
+        c = acc[j]
+        if c <= best and (slot_tags[j] & mask) != 0:
+            fr = slot_frame[j]
+            if c < best or (best_i != cur and fr < best_i):
                 best = c
                 best_i = fr
     return best, best_i
@@ -108,44 +112,80 @@ def search_frames(tables, queries, actors, n_actors, current_frame, tag_mask, ou
     out_frame : (N,) int32 ; out_cost : (N,) float32 — written for the listed actors only
         (frame -1 and cost inf when no frame matches the mask)
     """
+    return _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, _CHUNK, _BATCH)
+
+
+@njit(cache=True)
+def _search(tables, queries, actors, n_actors, current_frame, tag_mask, out_frame, out_cost, chunk, batch):
     feat = tables.features
     ftags = tables.frame_tags
+    order = tables.feature_order
     f, d = feat.shape
-    n_large = tables.large_min.shape[1]
-    # scratch, per call (not per actor)
-    bound = np.empty(n_large, np.float32)
-    small_bound = np.empty(LARGE_BLOCK // SMALL_BLOCK, np.float32)
-    frame_cost = np.empty(SMALL_BLOCK, np.float32)
-    for a_i in range(n_actors):
-        a = actors[a_i]
-        q = queries[a]
-        mask = tag_mask[a]
-        best = np.float32(np.inf)
-        best_i = -1
-        cur = current_frame[a]
-        if cur >= 0 and cur < f and (ftags[cur] & mask) != 0:
-            c = np.float32(0.0)
+    n_blocks = tables.block_min.shape[1]
+    w = tables.block_features.shape[2]
+    nb_ = min(batch, max(n_actors, 1))
+    # scratch, per call: at most ``batch`` queries at a time, whatever the actor count
+    qp = np.empty((nb_, d), np.float32)
+    bound = np.empty(n_blocks, np.float32)
+    bound_t = np.empty((n_blocks, nb_), np.float32)   # block-major: the pass over blocks reads a row
+    best = np.empty(nb_, np.float32)
+    best_i = np.empty(nb_, np.int64)
+    cur_b = np.empty(nb_, np.int64)
+    mask_b = np.empty(nb_, np.uint64)
+    acc = np.empty(w, np.float32)
+    for start in range(0, n_actors, nb_):
+        m = min(nb_, n_actors - start)
+        for i in range(m):
+            a = actors[start + i]
+            q = qp[i]
             for k in range(d):
-                e = q[k] - feat[cur, k]
-                c += e * e
-            best = c
-            best_i = cur
-        _box_bounds(q, tables.large_min, tables.large_max, bound)
-        for lb in range(n_large):
-            if (tables.large_tags[lb] & mask) == 0:
-                bound[lb] = np.inf
-        # the most promising blocks first (a low best early prunes the rest), then the others in order
-        for _ in range(_FIRST_VISITS):
-            lb = np.argmin(bound)
-            if not bound[lb] <= best:
-                break
-            best, best_i = _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost)
-            bound[lb] = np.inf
-        for lb in range(n_large):
-            if bound[lb] <= best:
-                best, best_i = _scan_large(tables, q, mask, lb, best, best_i, cur, small_bound, frame_cost)
-        out_frame[a] = best_i
-        out_cost[a] = best
+                q[k] = queries[a, order[k]]
+            mask = tag_mask[a]
+            bb = np.float32(np.inf)
+            bi = -1
+            cur = current_frame[a]
+            if cur >= 0 and cur < f and (ftags[cur] & mask) != 0:
+                c = np.float32(0.0)
+                for k in range(d):   # the same terms in the same order as the block scan
+                    e = q[k] - feat[cur, order[k]]
+                    c += e * e
+                bb = c
+                bi = cur
+            _box_bounds(q, tables.block_min, tables.block_max, bound)
+            # NaN marks a block not to visit (no frame under the mask, or already scanned): it
+            # compares false with any best, an infinite best included
+            lowest = -1
+            for b in range(n_blocks):
+                if (tables.block_union[b] & mask) == 0:
+                    bound[b] = np.nan
+                elif lowest < 0 or bound[b] < bound[lowest]:
+                    lowest = b
+            # the most promising block first: a low best before the pass over all blocks
+            if lowest >= 0 and bound[lowest] <= bb:
+                s0 = lowest * w
+                bb, bi = _scan_block(tables.block_features[lowest], tables.block_tags[s0:s0 + w],
+                                     tables.block_frame[s0:s0 + w], q, mask, bb, bi, cur, acc, chunk)
+                bound[lowest] = np.nan
+            for b in range(n_blocks):
+                bound_t[b, i] = bound[b]
+            best[i] = bb
+            best_i[i] = bi
+            cur_b[i] = cur
+            mask_b[i] = mask
+        # block by block, every query of the batch whose bound does not exceed its best: a block
+        # is read from memory once for all the queries that need it
+        for b in range(n_blocks):
+            s0 = b * w
+            row = bound_t[b]
+            for i in range(m):
+                if row[i] <= best[i]:
+                    best[i], best_i[i] = _scan_block(tables.block_features[b], tables.block_tags[s0:s0 + w],
+                                                     tables.block_frame[s0:s0 + w], qp[i], mask_b[i], best[i],
+                                                     best_i[i], cur_b[i], acc, chunk)
+        for i in range(m):
+            a = actors[start + i]
+            out_frame[a] = best_i[i]
+            out_cost[a] = best[i]
     return out_frame
 
 
