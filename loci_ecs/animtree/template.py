@@ -31,6 +31,7 @@ delta leaf scaled by the additive weight ``alpha``. It feeds root motion and eve
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
@@ -40,9 +41,11 @@ from loci_ecs.animtree.lift import build_lift
 from loci_ecs.animtree.spec import Tree
 from loci_ecs.animtree.state import AnimState
 from loci_ecs.errors import LociKeyError, LociValueError
-from loci_ecs.kernels.animtree import advance_rows, floor_lift_rows, weights_rows
+from loci_ecs.kernels.animtree import advance_rows, advance_weights_rows, floor_lift_rows, weights_rows
 from loci_ecs.kernels.inertial import StageInertiaTables, inertialize_stages, inertialize_stages_parallel
-from loci_ecs.kernels.parallel_tree import advance_rows_parallel, weights_rows_parallel
+from loci_ecs.kernels.parallel_tree import (
+    advance_rows_parallel, advance_weights_rows_parallel, weights_rows_parallel,
+)
 from loci_ecs.kernels.blending import (
     HEMISPHERE_EPS, REST_FILL_WEIGHT, additive_combine, additive_translations, blend_group, blend_group_parallel,
 )
@@ -52,6 +55,32 @@ from loci_ecs.kernels.tables import (
 from loci_ecs.threads import LIGHT_PARALLEL_MIN_ROWS, parallel_rows
 
 __all__ = ["TreeError", "Template", "AnimState", "compile_tree", "evaluate"]
+
+_SOA: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+SOA_LANES = 8  # the blend's bone loops run over B rounded up to this, so no scalar remainder is left
+
+
+def padded_bones(n_bones: int) -> int:
+    """``n_bones`` rounded up to a multiple of :data:`SOA_LANES`."""
+    return -(-int(n_bones) // SOA_LANES) * SOA_LANES
+
+
+def _component_major(library) -> np.ndarray:
+    """``library.rotations`` as (F, 4, padded_bones(B)) float32 (pad bones: the identity), one copy
+    per library (and rotations array) shared by its templates. It is made when a template is
+    compiled: a library's packed frames are not meant to change afterwards."""
+    rot = library.rotations
+    f, b = rot.shape[0], rot.shape[1]
+    cached = _SOA.get(library)
+    if cached is not None and cached[0] is rot:
+        return cached[1]
+    soa = np.zeros((f, 4, padded_bones(b)), np.float32)
+    soa[:, 3, b:] = 1.0
+    soa[:, :, :b] = np.asarray(rot, dtype=np.float32).transpose(0, 2, 1)
+    _SOA[library] = (rot, soa)
+    return soa
 
 
 class Template:
@@ -175,8 +204,8 @@ class Template:
         self._rate = np.zeros(self.n_nodes)
         self._fb = np.zeros((max(self.n_slots, 1), b))
         self._kbuf = np.zeros(self.max_children)
-        self._wsum = np.zeros(b)
-        self._acc = np.zeros((b, 4))
+        self._wsum = np.zeros(padded_bones(b))
+        self._acc = np.zeros((5, padded_bones(b)))  # component-major as ClipTables.rotations_soa, + a row of flags
         self.n_translated = int(lib.n_translated)
         self._tacc = np.zeros((self.n_translated, 3))
         self._no_trans = np.zeros((1, 0, 3), np.float32)  # out_translations of a library without tracks
@@ -192,7 +221,8 @@ class Template:
                                         self.seq_n_stages, self.stage_start, self.stage_len, self.stage_overlap)
         self.scratch = WeightScratch(self._rate, self._wg, self._gw, self._fb, self._kbuf)
         self.clip_tables = ClipTables(lib.rotations, lib.root_positions, lib.offset, lib.n_frames, lib.frame_time,
-                                      lib.duration, lib.translations, lib.translated_bones)
+                                      lib.duration, lib.translations, lib.translated_bones,
+                                      _component_major(lib))
         self.leaves = LeafTables(self.leaf_clip, self.leaf_loop)
         self.group_terms = tuple(GroupTerms(*terms) for terms in self._group_terms)
         # the same tables as plain tuples: what the stage calls pass (numba types a NamedTuple
@@ -281,6 +311,17 @@ class Template:
         if not np.isfinite(dt):
             raise LociValueError(f"Expected a finite dt, got {dt!r}.")
         self._advance_rows(state, state._rows, n, dt)
+        state.dt = dt
+
+    def advance_and_update_weights(self, state: "AnimState", n: int, dt: float) -> None:
+        """:meth:`advance` then :meth:`update_weights` for rows [0, n), in one kernel call (the same result)."""
+        n = self._check(state, n)
+        dt = float(dt)
+        if not np.isfinite(dt):
+            raise LociValueError(f"Expected a finite dt, got {dt!r}.")
+        kernel = advance_weights_rows_parallel if parallel_rows(n, LIGHT_PARALLEL_MIN_ROWS) else advance_weights_rows
+        kernel(state._rows, n, dt, state.plain_tables, self._plain["program"], self._plain["sequences"],
+               self._plain["scratch"])
         state.dt = dt
 
     def update_weights(self, state: "AnimState", n: int) -> None:
@@ -376,6 +417,5 @@ def compile_tree(tree: Tree, library: Any) -> Template:
 def evaluate(template: Template, state: AnimState, n: int, dt: float, out_rotations: np.ndarray,
              out_root_positions: np.ndarray, out_translations: np.ndarray | None = None) -> None:
     """One frame of rows [0, n): advance, update weights, blend into the caller's float32 buffers."""
-    template.advance(state, n, dt)
-    template.update_weights(state, n)
+    template.advance_and_update_weights(state, n, dt)
     template.blend(state, n, out_rotations, out_root_positions, out_translations)

@@ -17,7 +17,7 @@ from loci_ecs.kernels.sampling import clamped_cell
 from loci_ecs.kernels.tables import ProgramTables, SequenceTables, StateTables, WeightScratch
 
 __all__ = ["KIND_CLIP", "KIND_BLEND", "KIND_SPACE", "KIND_MASK", "KIND_ADD", "KIND_SEQ", "KIND_SCALE",
-           "advance_rows", "weights_rows", "stage_weights", "active_time", "synced_time", "floor_lift_rows"]
+           "advance_rows", "weights_rows", "advance_weights_rows", "stage_weights", "active_time", "synced_time", "floor_lift_rows"]
 
 KIND_CLIP, KIND_BLEND, KIND_SPACE, KIND_MASK, KIND_ADD, KIND_SEQ, KIND_SCALE = range(7)
 
@@ -74,7 +74,7 @@ def synced_time(phase, knots, start, count):
     return cyc * d + knots[start + i] + f * (knots[start + i + 1] - knots[start + i])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def active_time(tau, loop, period, start, length):
     """Unwrapped time a stage has played at sequence clock ``tau`` (monotonic in ``tau``).
 
@@ -233,6 +233,17 @@ def _advance_rows(rows, m, dt, state, program, sequences, scratch):
 
 
 @njit(cache=True, error_model="numpy")
+def advance_weights_rows(rows, m, dt, state, program, sequences, scratch):
+    """:func:`advance_rows` then :func:`weights_rows` in one call (tables as NamedTuples or plain
+    tuples): the frame's playhead stage crosses the Python-to-numba boundary, which types and
+    unboxes every table array, once instead of twice."""
+    state, program = StateTables(*state), ProgramTables(*program)
+    sequences, scratch = SequenceTables(*sequences), WeightScratch(*scratch)
+    _advance_rows(rows, m, dt, state, program, sequences, scratch)
+    _weights_rows(rows, m, state, program, sequences, scratch)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _give(child, wgv, gwv, pslot, node_slot, wg, gw, fb):
     wg[child] = wgv
     gw[child] = gwv
@@ -243,7 +254,7 @@ def _give(child, wgv, gwv, pslot, node_slot, wg, gw, fb):
             fb[cslot, b] = 1.0 if pslot < 0 else fb[pslot, b]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _write_term(a, t, w, pslot, term_mslot, fb, term_w, term_on, term_bw):
     term_w[a, t] = w
     if pslot < 0:

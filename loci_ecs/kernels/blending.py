@@ -23,6 +23,15 @@ their rotations, rest-filled like the root position and divided by the total wei
 
 Skipping. Contributions whose weight is ``<= 0`` for a bone are not sampled for it; terms whose
 weight is ``<= WEIGHT_EPS`` for an actor are skipped by the template (see ``term_on``).
+
+Layout (speed only; the values are those of a plain per-bone loop). Clip terms with a scalar
+weight (no mask) read ``clips.rotations_soa`` (F, 4, Bp), the library's rotations component-major
+with the bones padded by identities to a multiple of 8, and accumulate into a component-major
+``acc (5, Bp)``, so LLVM vectorises their loops over bones with no scalar remainder. Their
+smooth sign runs in two passes: every bone outside the fade zone (the hard sign, which needs no
+``sqrt(|acc|^2)``) in the vector loop, then the few inside it one by one. Masked terms and
+additive outputs keep the per-bone loop. The small helpers are inlined at numba IR level
+(``inline="always"``): as calls they cost ~180 ns per actor in B1.
 """
 
 from __future__ import annotations
@@ -61,14 +70,13 @@ def smooth_sign(d, n2, eps):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
-    """Rest fill + normalise the accumulator ``acc (B, 4)`` f64 into row ``a`` of ``out_rot``; root from its sums."""
-    nb = out_rot.shape[1]
-    for b in range(nb):
-        ax = acc[b, 0]
-        ay = acc[b, 1]
-        az = acc[b, 2]
-        aw = acc[b, 3]
+def _finish_filled(acc, out_rot, a, wsum, rest_rot, fill, eps):
+    """Per bone: rest fill where ``wsum < fill``, normalise ``acc[:4]``, rest rotation where it cancelled."""
+    for b in range(out_rot.shape[1]):
+        ax = acc[0, b]
+        ay = acc[1, b]
+        az = acc[2, b]
+        aw = acc[3, b]
         f = fill - wsum[b]
         if f > 0.0:
             rx = rest_rot[b, 0]
@@ -92,6 +100,51 @@ def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, ws
             out_rot[a, b, 1] = ay * inv
             out_rot[a, b, 2] = az * inv
             out_rot[a, b, 3] = aw * inv
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
+def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, wsum, rest_rot, rest_root, fill, eps):
+    """Rest fill + normalise the accumulator ``acc[:4] (4, B)`` f64 into row ``a`` of ``out_rot``; root from its sums.
+
+    When every bone's weight reaches ``fill`` (a pose whose weights sum to 1) the bones are
+    normalised in one loop over B that LLVM vectorises (in place, a bone that cancelled to ~0
+    becomes exactly 0), then copied out; otherwise :func:`_finish_filled` runs per bone. The
+    maths is the same either way.
+    """
+    nb = out_rot.shape[1]
+    need = 0
+    for b in range(nb):
+        need += 1 if fill - wsum[b] > 0.0 else 0
+    if need:
+        _finish_filled(acc, out_rot, a, wsum, rest_rot, fill, eps)
+    else:
+        small = 0
+        for b in range(acc.shape[1]):  # padded bones too: no scalar remainder
+            ax = acc[0, b]
+            ay = acc[1, b]
+            az = acc[2, b]
+            aw = acc[3, b]
+            n2 = ax * ax + ay * ay + az * az + aw * aw
+            tiny = n2 < 1e-20
+            small += 1 if tiny else 0
+            inv = 1.0 / np.sqrt(n2)
+            inv = 0.0 if tiny else inv
+            acc[0, b] = ax * inv
+            acc[1, b] = ay * inv
+            acc[2, b] = az * inv
+            acc[3, b] = aw * inv
+        for b in range(nb):
+            out_rot[a, b, 0] = acc[0, b]
+            out_rot[a, b, 1] = acc[1, b]
+            out_rot[a, b, 2] = acc[2, b]
+            out_rot[a, b, 3] = acc[3, b]
+        if small:
+            for b in range(nb):
+                if acc[0, b] == 0.0 and acc[1, b] == 0.0 and acc[2, b] == 0.0 and acc[3, b] == 0.0:
+                    out_rot[a, b, 0] = rest_rot[b, 0]
+                    out_rot[a, b, 1] = rest_rot[b, 1]
+                    out_rot[a, b, 2] = rest_rot[b, 2]
+                    out_rot[a, b, 3] = rest_rot[b, 3]
     w0 = wsum[0]
     f0 = fill - w0
     if f0 > 0.0:
@@ -104,7 +157,7 @@ def _finish_actor(acc, out_rot, out_root, a, acc_root0, acc_root1, acc_root2, ws
     out_root[a, 2] = acc_root2 / w0
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill):
     """Rest fill + divide the translation sums ``tacc (T, 3)`` into row ``a`` of ``out_trans``."""
     for j in range(tacc.shape[0]):
@@ -120,20 +173,97 @@ def _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill):
         out_trans[a, j, 2] = tacc[j, 2] / w
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _zero(acc, wsum):
-    for b in range(acc.shape[0]):
+    for b in range(acc.shape[1]):
         wsum[b] = 0.0
-        acc[b, 0] = 0.0
-        acc[b, 1] = 0.0
-        acc[b, 2] = 0.0
-        acc[b, 3] = 0.0
+        acc[0, b] = 0.0
+        acc[1, b] = 0.0
+        acc[2, b] = 0.0
+        acc[3, b] = 0.0
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
+def _first_clip(rot, f0, f1, u, v, ws, acc, wsum):
+    """First contribution of an actor, scalar weight ``ws``: the accumulator is 0, so s = 1 on every bone.
+
+    rot : (F, 4, Bp) f32, the library's rotations component-major (bones padded with the identity to
+    Bp = ``acc.shape[1]``), so this loop over bones (and :func:`_add_clip`'s) vectorises."""
+    for b in range(acc.shape[1]):
+        qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
+        qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
+        qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
+        qw = v * rot[f0, 3, b] + u * rot[f1, 3, b]
+        s = ws / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        acc[0, b] = s * qx
+        acc[1, b] = s * qy
+        acc[2, b] = s * qz
+        acc[3, b] = s * qw
+        wsum[b] = ws
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
+def _add_clip(rot, f0, f1, u, v, ws, acc, wsum, eps):
+    """A further contribution with scalar weight ``ws``.
+
+    The loop over bones vectorises with the hard sign (``|d| >= eps |acc|``, or an empty
+    accumulator: :func:`smooth_sign`'s outer cases), which needs no square root of ``|acc|^2``;
+    a bone inside the fade zone is left alone and flagged in ``acc[4]``, and only when some bone
+    is flagged does a second loop add those bones with the full :func:`smooth_sign`. The values
+    are the same as one loop with :func:`smooth_sign`.
+    """
+    e2 = eps * eps
+    nb = acc.shape[1]
+    zone = 0
+    for b in range(nb):
+        qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
+        qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
+        qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
+        qw = v * rot[f0, 3, b] + u * rot[f1, 3, b]
+        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        ax = acc[0, b]
+        ay = acc[1, b]
+        az = acc[2, b]
+        aw = acc[3, b]
+        d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+        n2 = ax * ax + ay * ay + az * az + aw * aw
+        empty = n2 <= 1e-30
+        fade = (d * d < e2 * n2) & (n2 > 1e-30)
+        hard = 1.0 if (d > 0.0) | empty else -1.0
+        s = 0.0 if fade else ws * inv * hard
+        zone += 1 if fade else 0
+        acc[4, b] = 1.0 if fade else 0.0
+        acc[0, b] = ax + s * qx
+        acc[1, b] = ay + s * qy
+        acc[2, b] = az + s * qz
+        acc[3, b] = aw + s * qw
+        wsum[b] += ws
+    if zone:
+        for b in range(nb):
+            if acc[4, b] == 0.0:
+                continue
+            qx = v * rot[f0, 0, b] + u * rot[f1, 0, b]
+            qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
+            qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
+            qw = v * rot[f0, 3, b] + u * rot[f1, 3, b]
+            inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+            ax = acc[0, b]
+            ay = acc[1, b]
+            az = acc[2, b]
+            aw = acc[3, b]
+            d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+            s = ws * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
+            acc[0, b] = ax + s * qx
+            acc[1, b] = ay + s * qy
+            acc[2, b] = az + s * qz
+            acc[3, b] = aw + s * qw
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans):
     """:func:`blend_group` for rows [lo, hi) (the shared body of the serial and parallel kernels)."""
     lib_rot, lib_root, clip_offset = clips.rotations, clips.root_positions, clips.offset
+    soa = clips.rotations_soa
     lib_trans, trans_bones, buf_trans, rest_trans = clips.translations, clips.trans_bones, state.buf_trans, \
         rest.translations
     nt = trans_bones.shape[0]
@@ -173,36 +303,9 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
                 if empty and ms >= 0:
                     _zero(acc, wsum)
                 if ms < 0 and empty:
-                    # first contribution of this actor: the accumulator is 0, so s = 1 on every bone
-                    for b in range(nb):
-                        qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
-                        qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
-                        qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
-                        qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
-                        s = ws / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                        acc[b, 0] = s * qx
-                        acc[b, 1] = s * qy
-                        acc[b, 2] = s * qz
-                        acc[b, 3] = s * qw
-                        wsum[b] = ws
+                    _first_clip(soa, f0, f1, u, v, ws, acc, wsum)
                 elif ms < 0:
-                    for b in range(nb):
-                        qx = v * lib_rot[f0, b, 0] + u * lib_rot[f1, b, 0]
-                        qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
-                        qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
-                        qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
-                        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                        ax = acc[b, 0]
-                        ay = acc[b, 1]
-                        az = acc[b, 2]
-                        aw = acc[b, 3]
-                        d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
-                        s = ws * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-                        acc[b, 0] = ax + s * qx
-                        acc[b, 1] = ay + s * qy
-                        acc[b, 2] = az + s * qz
-                        acc[b, 3] = aw + s * qw
-                        wsum[b] += ws
+                    _add_clip(soa, f0, f1, u, v, ws, acc, wsum, eps)
                 else:
                     for b in range(nb):
                         w = term_bw[a, ms, b]
@@ -213,16 +316,16 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
                         qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
                         qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
                         inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                        ax = acc[b, 0]
-                        ay = acc[b, 1]
-                        az = acc[b, 2]
-                        aw = acc[b, 3]
+                        ax = acc[0, b]
+                        ay = acc[1, b]
+                        az = acc[2, b]
+                        aw = acc[3, b]
                         d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
                         s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-                        acc[b, 0] = ax + s * qx
-                        acc[b, 1] = ay + s * qy
-                        acc[b, 2] = az + s * qz
-                        acc[b, 3] = aw + s * qw
+                        acc[0, b] = ax + s * qx
+                        acc[1, b] = ay + s * qy
+                        acc[2, b] = az + s * qz
+                        acc[3, b] = aw + s * qw
                         wsum[b] += w
                 for j in range(nt):
                     w = ws if ms < 0 else term_bw[a, ms, trans_bones[j]]
@@ -248,15 +351,15 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
                     qy = bufs[src, a, b, 1]
                     qz = bufs[src, a, b, 2]
                     qw = bufs[src, a, b, 3]
-                    ax = acc[b, 0]
-                    ay = acc[b, 1]
-                    az = acc[b, 2]
-                    aw = acc[b, 3]
+                    ax = acc[0, b]
+                    ay = acc[1, b]
+                    az = acc[2, b]
+                    aw = acc[3, b]
                     s = w * smooth_sign(ax * qx + ay * qy + az * qz + aw * qw, ax * ax + ay * ay + az * az + aw * aw, eps)
-                    acc[b, 0] = ax + s * qx
-                    acc[b, 1] = ay + s * qy
-                    acc[b, 2] = az + s * qz
-                    acc[b, 3] = aw + s * qw
+                    acc[0, b] = ax + s * qx
+                    acc[1, b] = ay + s * qy
+                    acc[2, b] = az + s * qz
+                    acc[3, b] = aw + s * qw
                     wsum[b] += w
                 for j in range(nt):
                     w = ws if ms < 0 else term_bw[a, ms, trans_bones[j]]
@@ -277,7 +380,6 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
             _finish_trans(tacc, out_trans, a, trans_bones, wsum, rest_trans, fill)
 
 
-
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_rot, out_root, out_trans):
     """Sample + accumulate + normalise one accumulation group ``g`` of a template, rows [0, n).
@@ -289,7 +391,8 @@ def blend_group(n, g, clips, leaves, terms, state, rest, wsum, acc, tacc, out_ro
     The group's terms (in post-order) are clip leaves (``terms.kind 0``, ``terms.ref`` = leaf) or
     the outputs of additive sub-groups (``kind 1``, ``ref`` = buffer index into ``state.bufs``).
     Rows whose group is inactive (``state.group_on``) are left untouched.
-    wsum : (B,) f64, acc : (B, 4) f64 and tacc : (T, 3) f64 scratch (one actor's accumulators, float64).
+    wsum : (Bp,) f64, acc : (5, Bp) f64 (component-major; row 4 flags bones for a second pass) and
+    tacc : (T, 3) f64 scratch (one actor's accumulators, float64); Bp = ``clips.rotations_soa.shape[2]`` >= B.
     out_rot : (>=n, B, 4) f32 or f64, out_root : (>=n, 3) f32 or f64, out_trans : (>=n, T, 3) f32 or
     f64 (may be one of ``state.bufs`` / ``buf_root`` / ``buf_trans``).
     """
