@@ -69,13 +69,22 @@ def solve_aim(wr, wp, slots, parent_slots, fractions, axis_local, eye, limit, ta
     f = unit(qrot(wh, axis_local), (0.0, 0.0, 1.0))
     origin = add(ph, qrot(wh, eye))
     v = unit(sub(target, origin), f)
-    want = clamp_to_cone(f, v, limit, weight)
-    theta = _angle(f, want)
+    # the clamped turn of clamp_to_cone as an angle and axis (the pass below needs only those)
+    ang = _angle(f, v)
+    axis = unit(cross(f, v), (0.0, 0.0, 0.0))
+    if axis[0] == 0.0 and axis[1] == 0.0 and axis[2] == 0.0:
+        if dot(f, v) > 0.0:
+            return
+        up = (0.0, 1.0, 0.0)
+        axis = unit(sub(up, scale(f, dot(up, f))), any_orthogonal(f))
+    theta = weight * min(ang, limit)
     if theta < 1e-9:
         return
-    axis = unit(cross(f, want), any_orthogonal(f))
-    # pass 1: spread the turn; track the chain's new positions and rotations
-    cum = 0.0
+    # pass 1: spread the turn; track the chain's new positions and rotations. Every turn is about
+    # the same world axis, so the running turn's half-angle sine/cosine is summed by the angle
+    # addition formulas (one sin/cos per joint)
+    cs = 0.0  # sin, cos of half the turn so far (theta * sum of the earlier fractions)
+    cc = 1.0
     prev_p = (wp[slots[0], 0], wp[slots[0], 1], wp[slots[0], 2])
     new_p = prev_p
     w_par_new = (0.0, 0.0, 0.0, 1.0)
@@ -84,23 +93,27 @@ def solve_aim(wr, wp, slots, parent_slots, fractions, axis_local, eye, limit, ta
         ps = parent_slots[k]
         wpar = (wr[ps, 0], wr[ps, 1], wr[ps, 2], wr[ps, 3])
         pk = (wp[s, 0], wp[s, 1], wp[s, 2])
+        cum_q = (axis[0] * cs, axis[1] * cs, axis[2] * cs, cc)
         if k > 0:
-            new_p = add(new_p, qrot(qaxis_angle(axis, theta * cum), sub(pk, prev_p)))
+            new_p = add(new_p, qrot(cum_q, sub(pk, prev_p)))
         prev_p = pk
         j = joints[k]
         lq = (float(local_rot[a, j, 0]), float(local_rot[a, j, 1]), float(local_rot[a, j, 2]),
               float(local_rot[a, j, 3]))
-        turn = qaxis_angle(qrot(qconj(wpar), axis), theta * fractions[k])
-        lq = qmul(turn, lq)
+        half = 0.5 * theta * fractions[k]
+        sk = math.sin(half)
+        ck = math.cos(half)
+        la = qrot(qconj(wpar), axis)
+        lq = qmul((la[0] * sk, la[1] * sk, la[2] * sk, ck), lq)
         if k == m - 1:
-            w_par_new = qmul(qaxis_angle(axis, theta * cum), wpar)
-        cum += fractions[k]
+            w_par_new = qmul(cum_q, wpar)
+        cs, cc = cs * ck + cc * sk, cc * ck - cs * sk
         local_rot[a, j, 0] = lq[0]
         local_rot[a, j, 1] = lq[1]
         local_rot[a, j, 2] = lq[2]
         local_rot[a, j, 3] = lq[3]
     # pass 2: re-aim from the head's new position, correction on the last joint only
-    wh_new = qmul(qaxis_angle(axis, theta), wh)
+    wh_new = qmul((axis[0] * cs, axis[1] * cs, axis[2] * cs, cc), wh)  # the whole turn
     f_new = unit(qrot(wh_new, axis_local), f)
     origin_new = add(new_p, qrot(wh_new, eye))
     v2 = unit(sub(target, origin_new), f)

@@ -90,21 +90,25 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     _h, nx, ny, nz = terrain_height_normal(terrain, qx + 0.5 * (heel[0] + ball[0]), qz + 0.5 * (heel[2] + ball[2]))
     hh, _a, _b, _c = terrain_height_normal(terrain, qx + heel[0], qz + heel[2])
     hb, _a, _b, _c = terrain_height_normal(terrain, qx + ball[0], qz + ball[2])
-    span = max(math.sqrt((ball[0] - heel[0]) ** 2 + (ball[2] - heel[2]) ** 2), 1e-6)
-    nrm = (nx, ny, nz)
-    nu = max(ny, 1e-6)
-    p_normal = math.atan2(dot(nrm, fwd), nu)
-    p_chord = -math.atan2(hb - hh, span)
-    # the chord where it agrees with the normal (curved ground), the normal where it does not
-    # (a step edge between heel and ball): blended over 3 to 6 degrees of disagreement
-    t = min(max((abs(p_chord - p_normal) - 0.05) / 0.05, 0.0), 1.0)
-    pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
-    roll = min(max(math.atan2(dot(nrm, lat), nu), -limits[f, 1]), limits[f, 1])
-    tp = math.tan(pitch)
-    tr = math.tan(roll)
-    nc = unit((fwd[0] * tp + lat[0] * tr, 1.0, fwd[2] * tp + lat[2] * tr), (0.0, 1.0, 0.0))
-    tilt = qnlerp((0.0, 0.0, 0.0, 1.0), qarc((0.0, 1.0, 0.0), nc, (1.0, 0.0, 0.0)), align)
-    r = qmul(tilt, w_foot)
+    if nx == 0.0 and nz == 0.0 and hb == hh:
+        r = w_foot  # level support (flat ground, one stair tread): no tilt, exactly
+    else:
+        span = max(math.sqrt((ball[0] - heel[0]) ** 2 + (ball[2] - heel[2]) ** 2), 1e-6)
+        nrm = (nx, ny, nz)
+        nu = max(ny, 1e-6)
+        p_normal = math.atan2(dot(nrm, fwd), nu)
+        p_chord = -math.atan2(hb - hh, span)
+        # the chord where it agrees with the normal (curved ground), the normal where it does not
+        # (a step edge between heel and ball): blended over 3 to 6 degrees of disagreement
+        t = min(max((abs(p_chord - p_normal) - 0.05) / 0.05, 0.0), 1.0)
+        pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
+        tp = math.tan(pitch)
+        # tan(clamp(atan2(y, x))) is the clamped slope y / x itself
+        lim_r = math.tan(limits[f, 1])
+        tr = min(max(dot(nrm, lat) / nu, -lim_r), lim_r)
+        nc = unit((fwd[0] * tp + lat[0] * tr, 1.0, fwd[2] * tp + lat[2] * tr), (0.0, 1.0, 0.0))
+        tilt = qnlerp((0.0, 0.0, 0.0, 1.0), qarc((0.0, 1.0, 0.0), nc, (1.0, 0.0, 0.0)), align)
+        r = qmul(tilt, w_foot)
     # where the foot is shown now, before this frame's state change
     rpv = qrot(r, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
     x = c[0]

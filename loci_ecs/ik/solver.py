@@ -46,8 +46,11 @@ class IKRig(NamedTuple):
     """Per-skeleton tables, built once by :func:`build_rig` (B bones, K scratch joints,
     C = F legs + R reach chains, M aim joints, P sole points).
 
-    parents (B,) int32; rest_offsets (B, 3) f64; fk_joints (K,) int32 (ascending, ancestor-closed);
-    fk_slot (B,) int32 (-1: not computed); chains (C, 3) int32 (upper, middle, end; legs first);
+    parents (B,) int32; rest_offsets (B, 3) f64; fk_joints (K,) int32 (ancestor-closed: the
+    first ``n_fk_base`` ascending are the legs, the aim chain and their ancestors, the rest
+    ascending the reach chains' other joints, computed only for actors with a reach on);
+    fk_slot (B,) int32 (-1: not computed); n_fk_base : int; chains (C, 3) int32 (upper, middle,
+    end; legs first); chain_length (C,) f64 (upper + lower bone length);
     chain_hinge (C, 3) f64 (fallback hinge, upper joint's frame); chain_soft (C,) f64;
     n_feet : int (F); sole (F, P, 3) f64 (heel, ball in the ankle frame); foot_limits (F, 2) f64
     (max pitch, roll, radians); aim_joints / aim_slots / aim_parent_slots (M,) int32;
@@ -59,7 +62,9 @@ class IKRig(NamedTuple):
     rest_offsets: np.ndarray
     fk_joints: np.ndarray
     fk_slot: np.ndarray
+    n_fk_base: int
     chains: np.ndarray
+    chain_length: np.ndarray
     chain_hinge: np.ndarray
     chain_soft: np.ndarray
     n_feet: int
@@ -122,14 +127,14 @@ class IKPose(NamedTuple):
 
 
 @njit(**_JI)
-def _fk(rig, pose, a, wr, wp):
-    """World rotations/positions of rig.fk_joints for actor a into wr (K, 4), wp (K, 3)."""
+def _fk(rig, pose, a, wr, wp, hi):
+    """World rotations/positions of rig.fk_joints[:hi] for actor a into wr (K, 4), wp (K, 3)."""
     lr = pose.local_rot
     h = 0.5 * float(pose.world_yaw[a])
     sy = math.sin(h)
     cy = math.cos(h)
     yaw = (0.0, sy, 0.0, cy)
-    for k in range(rig.fk_joints.shape[0]):
+    for k in range(hi):
         j = rig.fk_joints[k]
         q = (float(lr[a, j, 0]), float(lr[a, j, 1]), float(lr[a, j, 2]), float(lr[a, j, 3]))
         if j == 0:
@@ -210,8 +215,9 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     drop_rate = st[6]
     n_reach = rig.chains.shape[0] - nf
     zero = (0.0, 0.0, 0.0)
+    k_base = rig.n_fk_base
     for a in range(lo, hi):
-        _fk(rig, pose, a, wr, wp)
+        _fk(rig, pose, a, wr, wp, k_base)
         w = float(inputs.plant_weight[a])
         if nf > 0:
             base = float(pose.world_pos[a, 1])
@@ -231,11 +237,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 frot[f, 1] = r[1]
                 frot[f, 2] = r[2]
                 frot[f, 3] = r[3]
-                j1 = rig.chains[f, 1]
-                j2 = rig.chains[f, 2]
-                full = math.sqrt(rig.rest_offsets[j1, 0] ** 2 + rig.rest_offsets[j1, 1] ** 2
-                                 + rig.rest_offsets[j1, 2] ** 2) + math.sqrt(
-                    rig.rest_offsets[j2, 0] ** 2 + rig.rest_offsets[j2, 1] ** 2 + rig.rest_offsets[j2, 2] ** 2)
+                full = rig.chain_length[f]
                 s0 = rig.fk_slot[rig.chains[f, 0]]
                 hip = (wp[s0, 0], wp[s0, 1], wp[s0, 2])
                 nd = pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop)
@@ -256,7 +258,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
             state.drop[a] = d
             if d != 0.0:
                 pose.root_pos[a, 1] -= d
-                for s in range(k):
+                for s in range(k_base):
                     wp[s, 1] -= d
             if w > 0.0:
                 for f in range(nf):
@@ -275,7 +277,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 if inputs.reach_weight[a, r_] > 0.0:
                     active = True
             if active:
-                _fk(rig, pose, a, wr, wp)
+                _fk(rig, pose, a, wr, wp, k)
                 for r_ in range(n_reach):
                     rw = float(inputs.reach_weight[a, r_])
                     if rw > 0.0:
@@ -405,12 +407,17 @@ def build_rig(
         raise LociValueError(f"Expected non-negative aim weights with a positive sum, got {aim_w.tolist()}.")
     if aim_j and 0 in aim_j:
         raise LociValueError("The root cannot be part of the aim chain.")
-    needed = set()
-    for j in [*chains_a.reshape(-1).tolist(), *aim_j]:
-        while j >= 0 and j not in needed:
-            needed.add(j)
-            j = int(parents[j])
-    fk_joints = np.array(sorted(needed), dtype=np.int32)
+    def closure(joints, have):
+        out = set()
+        for j in joints:
+            while j >= 0 and j not in have and j not in out:
+                out.add(j)
+                j = int(parents[j])
+        return sorted(out)
+
+    base = closure([*chains_a[: len(legs)].reshape(-1).tolist(), *aim_j], set())
+    extra = closure(chains_a[len(legs):].reshape(-1).tolist(), set(base))
+    fk_joints = np.array(base + extra, dtype=np.int32)  # a parent precedes its children in both parts
     fk_slot = np.full(n, -1, dtype=np.int32)
     fk_slot[fk_joints] = np.arange(fk_joints.size, dtype=np.int32)
     c = len(chains)
@@ -441,12 +448,15 @@ def build_rig(
     settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align, drop_rate], dtype=np.float64)
     if not np.all(np.isfinite(settings)) or np.any(settings[:5] < 0.0):
         raise LociValueError(f"Expected finite non-negative settings {SETTINGS}, got {settings.tolist()}.")
+    offs = np.asarray(skeleton.rest_offsets, dtype=np.float64)
+    lengths = np.array([math.sqrt(float(np.dot(offs[j1], offs[j1]))) + math.sqrt(float(np.dot(offs[j2], offs[j2])))
+                        for _, j1, j2 in chains], dtype=np.float64).reshape(-1)
     aim_slots = fk_slot[np.array(aim_j, dtype=np.int64)].astype(np.int32) if aim_j else np.zeros(0, np.int32)
     aim_par = fk_slot[parents[np.array(aim_j, dtype=np.int64)]].astype(np.int32) if aim_j else np.zeros(0, np.int32)
     return IKRig(
         parents=np.ascontiguousarray(parents, dtype=np.int32),
         rest_offsets=np.ascontiguousarray(skeleton.rest_offsets, dtype=np.float64),
-        fk_joints=fk_joints, fk_slot=fk_slot, chains=chains_a, chain_hinge=np.ascontiguousarray(hinge),
+        fk_joints=fk_joints, fk_slot=fk_slot, n_fk_base=len(base), chains=chains_a, chain_length=lengths, chain_hinge=np.ascontiguousarray(hinge),
         chain_soft=soft_a, n_feet=nf, sole=np.ascontiguousarray(sole_a), foot_limits=limits,
         aim_joints=np.array(aim_j, dtype=np.int32), aim_slots=aim_slots, aim_parent_slots=aim_par,
         aim_fractions=(aim_w / aim_w.sum()) if aim_j else np.zeros(0), aim_axis=axis,
