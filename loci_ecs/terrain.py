@@ -33,7 +33,7 @@ from loci_ecs.errors import LociTypeError, LociValueError
 
 __all__ = [
     "TerrainTable", "Terrain", "FlatTerrain", "Heightfield", "Stairs", "hills", "slope", "stairs",
-    "terrain_query", "terrain_height_normal",
+    "terrain_query", "terrain_height_normal", "terrain_support",
 ]
 
 KIND_FLAT = 0
@@ -94,6 +94,33 @@ def terrain_height_normal(t, x, z):
                 k = p[4]
         return p[5] + p[0] * k, 0.0, 1.0, 0.0
     return t.params[0], 0.0, 1.0, 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def terrain_support(t, x, z, ramp):
+    """Height a rigid foot's sole point at (x, z) must keep above: the terrain height, except
+    within ``ramp`` metres of a stair riser whose top is higher, where it rises linearly to
+    that top (reaching it at the edge). A foot's sole points are a few samples of a sole that
+    is longer (the toes reach past the ball), so an edge just ahead of a point already carries
+    it; and the need becomes continuous in x, z, so a point creeping over an edge does not jump
+    by a whole riser in one frame. Never below :func:`terrain_height_normal`'s height; equal to
+    it on flat ground and heightfields (continuous already)."""
+    h, _nx, _ny, _nz = terrain_height_normal(t, x, z)
+    if t.kind != KIND_STAIRS or ramp <= 0.0:
+        return h
+    p = t.params
+    s = (x - t.origin[0]) * p[2] + (z - t.origin[1]) * p[3]
+    d = p[1]
+    k = -1.0 if s < 0.0 else math.floor(s / d)  # tread index (-1: before the first riser)
+    hi = 1e300 if p[4] < 0.0 else p[4]
+    h_next = p[5] + p[0] * min(max(k + 2.0, 0.0), hi)
+    h_prev = p[5] + p[0] * min(max(k, 0.0), hi)
+    best = h
+    if h_next > h:
+        best = max(best, h + (h_next - h) * max(0.0, 1.0 - ((k + 1.0) * d - s) / ramp))
+    if h_prev > h and k >= 0.0:
+        best = max(best, h + (h_prev - h) * max(0.0, 1.0 - (s - k * d) / ramp))
+    return best
 
 
 @njit(cache=True, error_model="numpy")

@@ -16,7 +16,7 @@ Built on the public contract only (systems/simulation.py's module docstring):
   ``look_mode`` (0: the ``look_target`` field, 1: the system's ``camera``), ``reach_target`` /
   ``reach_pole`` / ``reach_weight``, ``ik_contact`` (written every frame from the clip markers
   unless ``contacts="field"``, then it is yours). State: ``ik_locked``, ``ik_lock``,
-  ``ik_alpha``, ``ik_pivot``, ``ik_drop``, ``ik_ground_ready``;
+  ``ik_alpha``, ``ik_pivot``, ``ik_drop``, ``ik_lift``, ``ik_prev_ankle``, ``ik_ground_ready``;
 - the system is a :class:`~loci_ecs.systems.base.BankSystem` placed ``after="root_motion"``
   (so before ``events`` and ``world_pose``): it moves the actor's base height onto the terrain
   (``bank.position[:, 1]``, :func:`loci_ecs.ik.drive.follow_ground`), computes the contact flags
@@ -61,7 +61,8 @@ def FIELDS(n_feet: int, n_reach: int) -> dict[str, tuple[tuple[int, ...], Any, A
     if f:
         fields.update({"ik_contact": ((f,), np.bool_, False), "ik_locked": ((f,), np.uint8, 0),
                        "ik_lock": ((f, 3), np.float64, 0.0), "ik_alpha": ((f,), np.float32, 0.0),
-                       "ik_pivot": ((f,), np.int32, 0)})
+                       "ik_pivot": ((f,), np.int32, 0), "ik_lift": ((f,), np.float32, 0.0),
+                       "ik_prev_ankle": ((f, 3), np.float32, 0.0)})
     if r:
         fields.update({"reach_target": ((r, 3), np.float32, 0.0), "reach_pole": ((r, 3), np.float32, 0.0),
                        "reach_weight": ((r,), np.float32, 0.0)})
@@ -155,7 +156,8 @@ class IKSystem(BankSystem):
             locked=f("ik_locked") if nf else np.zeros((n, 0), np.uint8),
             lock=f("ik_lock") if nf else np.zeros((n, 0, 3)),
             alpha=f("ik_alpha") if nf else empty_f,
-            pivot=f("ik_pivot") if nf else np.zeros((n, 0), np.int32), drop=f("ik_drop"))
+            pivot=f("ik_pivot") if nf else np.zeros((n, 0), np.int32), drop=f("ik_drop"),
+            lift=f("ik_lift") if nf else empty_f, prev=f("ik_prev_ankle") if nf else np.zeros((n, 0, 3), np.float32))
         solve_ik(rig, table, pose, inputs, state, float(dt))
 
     # -- setting targets ---------------------------------------------------------------------------

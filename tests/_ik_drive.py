@@ -131,3 +131,17 @@ def cycle_frames(clip, info, n_frames, dt, speed_factor=1.0, contact_bones=("Lef
         down, up = info.step_times[bone]
         contact[:, f] = ((local_t >= down) & (local_t < up)) if down < up else ((local_t >= down) | (local_t < up))
     return rot, root, contact
+
+
+def one_tread(run: Run, rig, terrain, foot: int, toes: float) -> np.ndarray:
+    """(T,) bool: heel, ball and the point ``toes`` metres past the ball (along heel -> ball) all
+    stand at one height: frames where a rigid foot can stand flat (the toes reach past the ball,
+    so a ball just short of a riser has no flat footing; the solver lifts it onto the edge)."""
+    pts = sole_world(run, rig, foot)
+    d = pts[:, 1] - pts[:, 0]
+    d[:, 1] = 0.0
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    tip = pts[:, 1] + toes * d
+    h = terrain.height(np.concatenate([pts[:, 0], pts[:, 1], tip]))
+    t = pts.shape[0]
+    return (np.abs(h[:t] - h[t:2 * t]) < 1e-9) & (np.abs(h[:t] - h[2 * t:]) < 1e-9)

@@ -17,11 +17,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from _ik_drive import Run, max_step, sole_gap, sole_world, support_drift
+from _ik_drive import Run, max_step, one_tread, sole_gap, support_drift
 from loci_ecs import BankSystem, Simulation
 from loci_ecs.animtree import Clip, Tree
 from loci_ecs.errors import LociValueError
 from loci_ecs.ik import build_rig, humanoid_rig
+from loci_ecs.ik.footplant import EDGE_RAMP
 from loci_ecs.procedural import humanoid, locomotion_clips
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.systems.ik import attach_ik
@@ -178,21 +179,15 @@ def test_terrain_contact_penetration_and_pops(name):
         assert sole_gap(base, RIG, terrain, f, REST).min() < -0.02  # without IK the feet sink in
         sel = ik.contact[:, f].copy()
         if name.startswith("stairs"):
-            # heel and ball on one tread (a foot landing across an edge cannot put both down)
-            pts = sole_world(ik, RIG, f)
-            h = terrain.height(pts.reshape(-1, 3)).reshape(pts.shape[:2])
-            sel &= np.abs(h[:, 0] - h[:, 1]) < 1e-9
+            # heel, ball and toes on one tread (a foot landing across an edge cannot put all down)
+            sel &= one_tread(ik, RIG, terrain, f, EDGE_RAMP)
             assert sel.sum() > 50
         assert np.abs(gap[sel]).max() <= 5e-3, (f, np.abs(gap[sel]).max())
     assert np.all(np.isfinite(ik.positions))
-    if name.startswith("stairs"):
-        # NOT FIXED: a swing foot whose toe crosses a step edge is lifted by the riser in one
-        # frame (the no-penetration rule), so the knee jumps (about 2.0x); smoothing it needs
-        # a look-ahead of the swing foot's terrain, not done yet
-        ratio = pops(base, ik)
-        assert 1.5 < ratio < 2.5, ratio  # known; this line fails when it gets fixed or worse
-    else:
-        assert pops(base, ik) <= 1.5
+    # on stairs too: the swing foot rises ahead of a step edge (look-ahead, rate-limited), a ball
+    # creeping over an edge in contact is carried by the edge ramp, and the pelvis comes back up
+    # at a bounded rate (the knee jumped 2.0x before those)
+    assert pops(base, ik) <= 1.5
 
 
 # -- look-at, reach, events, scripts ---------------------------------------------------------

@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _ik_drive import contact_windows, cycle_frames, drive, max_step, sole_gap, sole_world, support_drift
+from _ik_drive import contact_windows, cycle_frames, drive, max_step, one_tread, sole_gap, sole_world, support_drift
 from loci_ecs.ik import IKPose, build_rig, humanoid_rig, new_inputs, new_state, solve_ik
+from loci_ecs.ik.footplant import EDGE_RAMP
 from loci_ecs.procedural import cycle_info, humanoid, make_cycle
 from loci_ecs.skeleton import Skeleton
 from loci_ecs.terrain import FlatTerrain, hills, slope, stairs
@@ -74,18 +75,16 @@ def test_stairs_contact_and_penetration():
         gap = sole_gap(ik, RIG, terrain, f, REST)
         assert gap.min() >= -5e-3  # never into a tread, at any frame
         assert sole_gap(base, RIG, terrain, f, REST).min() < -0.1
-        # contact height where heel and ball stand on one tread (a foot landing across an edge
-        # toe-up cannot put its heel down without the toes entering the step above)
-        pts = sole_world(ik, RIG, f)
-        h = terrain.height(pts.reshape(-1, 3)).reshape(pts.shape[:2])
-        one_tread = np.abs(h[:, 0] - h[:, 1]) < 1e-9
-        sel = ik.contact[:, f] & one_tread
+        # contact height where heel, ball and toes stand on one tread (a foot landing across an
+        # edge toe-up cannot put its heel down without the toes entering the step above)
+        flat = one_tread(ik, RIG, terrain, f, EDGE_RAMP)
+        sel = ik.contact[:, f] & flat
         assert sel.sum() > 50
         assert np.abs(gap[sel]).max() <= 5e-3
         # skate: windows whose whole contact is on one tread
         drift = support_drift(ik, RIG, terrain, f)
         windows = [w for w in contact_windows(ik.contact[:, f]) if w[1] - w[0] >= 2]
-        clean = [d for d, (s, e) in zip(drift, windows) if one_tread[s:e].all()]
+        clean = [d for d, (s, e) in zip(drift, windows) if flat[s:e].all()]
         assert clean and max(clean) <= 1e-3
     assert np.all(np.isfinite(ik.positions))
 
@@ -106,8 +105,11 @@ def test_out_of_reach_feet_give_straight_legs_and_no_nan():
     from loci_ecs.fk import local_to_model
 
     _, pos = local_to_model(SKEL, lr.astype(np.float64), None, rp.astype(np.float64))
-    for side in ("Left", "Right"):
-        a, b, c = (pos[:, SKEL.index(side + s)] for s in ("UpLeg", "Leg", "Foot"))
+    for f, side in enumerate(("Left", "Right")):
+        # feet in contact reach for the pit floor at once; swing feet change height at most
+        # swing_rate m/s, so they go straight only once they have come down to it
+        down = contact[:, f]
+        a, b, c = (pos[down, SKEL.index(side + s)] for s in ("UpLeg", "Leg", "Foot"))
         u1 = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
         u2 = (c - b) / np.linalg.norm(c - b, axis=1, keepdims=True)
         assert np.degrees(np.arccos(np.clip(np.sum(u1 * u2, 1), -1, 1))).max() < 2.0

@@ -113,3 +113,33 @@ def test_from_image(tmp_path):
     hf = Heightfield.from_image(path, size=(5.0, 3.0), height_range=(-1.0, 2.0))
     np.testing.assert_allclose(hf.heights[0], -1.0 + 3.0 * grey[0] / 255.0)
     np.testing.assert_allclose(hf.height(np.array([[2.5, 1.0]])), [-1.0 + 3.0 * 127.5 / 255.0])
+
+
+def test_support_ramps_up_to_higher_stair_edges():
+    from numba import njit
+
+    from loci_ecs.terrain import terrain_support
+
+    @njit
+    def support(t, pts, ramp, out):
+        for i in range(pts.shape[0]):
+            out[i] = terrain_support(t, pts[i, 0], pts[i, 1], ramp)
+        return out
+
+    ramp = 0.05
+    rng = np.random.default_rng(7)
+    for st in (stairs(0.15, 0.3, origin=(0.5, -1.0), direction=0.4, n_steps=5), stairs(-0.12, 0.4)):
+        pts = rng.uniform(-3.0, 3.0, (400, 2))
+        got = support(st.table, pts, ramp, np.empty(400))
+        # brute force: the ramp from every point q within `ramp` along the ascent direction
+        u = np.array([np.sin(st.direction), np.cos(st.direction)])
+        off = np.linspace(-ramp, ramp, 2001)
+        q = pts[:, None, :] + off[None, :, None] * u
+        hq = st.height(q.reshape(-1, 2)).reshape(400, -1)
+        h0 = st.height(pts)
+        want = np.max(h0[:, None] + np.maximum(hq - h0[:, None], 0.0) * (1.0 - np.abs(off) / ramp), axis=1)
+        assert np.all(got >= h0)
+        np.testing.assert_allclose(got, want, atol=abs(st.step_height) / ramp * (2 * ramp / 2000) + 1e-12)  # grid spacing x slope
+    flat = hills(size=4.0, origin=(-2.0, -2.0), resolution=0.2)
+    pts = rng.uniform(-2.5, 2.5, (50, 2))
+    np.testing.assert_array_equal(support(flat.table, pts, ramp, np.empty(50)), flat.height(pts))

@@ -25,6 +25,15 @@ Per frame and foot, from the animated ankle ``c`` and foot rotation ``R``:
   the terrain under it: ``y = max_k(h(s_k) + clear_k - (R' p_k).y)`` — the foot rests on its
   highest support and never sinks into the ground (with flat terrain at the base height this
   reproduces the animated height exactly).
+* **Edges.** Heights for sole points come from :func:`loci_ecs.terrain.terrain_support`: within
+  ``EDGE_RAMP`` of a higher stair edge the support already rises towards the upper tread (the
+  toes reach past the ball), so the need is continuous as a point creeps over an edge.
+* **Swing.** A foot out of contact does not wait for the ground to push it: its ankle height
+  over the animation (``lift``) follows the highest need over its path ``ahead`` seconds on
+  (its horizontal velocity from last frame's animated ankle, sampled at half and all of that),
+  changing at most ``swing_rate`` m/s, and never below this frame's need. A toe swinging up a
+  step rises before the edge instead of being lifted by the riser in one frame; in contact the
+  need is met at once (a locked foot must stand on the ground).
 * **Pelvis.** The root is lowered by the least amount that brings every foot target within
   ``soft * L`` of its hip (``max_drop`` at most): at once for the feet in contact (or they
   would slide), at most ``drop_rate`` m/s for feet in swing (a swing foot reaching over a dip
@@ -39,18 +48,23 @@ import math
 from numba import njit
 
 from loci_ecs.ik._vec import _JI, dot, qarc, qmul, qnlerp, qrot, smoothstep, unit
-from loci_ecs.terrain import terrain_height_normal
+from loci_ecs.terrain import terrain_height_normal, terrain_support
 
 __all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop"]
 
 SOLE_POINTS = 2  # heel, ball
+_AHEAD_SAMPLES = 2  # look-ahead points along the swing foot's path (at ahead / 2 and ahead seconds)
+EDGE_RAMP = 0.05  # metres before a higher stair edge where a sole point's support starts rising
+_TELEPORT = 0.5  # metres per frame: an ankle moving further has no path to look along (spawn, jump)
 
 
 @njit(**_JI)
 def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, unlock_time, stretch,
-               hysteresis, locked, lock, alpha, pivot, a):
+               hysteresis, ahead, swing_rate, locked, lock, alpha, pivot, lift, prev, a):
     """Target ankle position and foot world rotation of foot ``f`` of actor ``a``; updates the
-    state arrays ``locked (n, F)``, ``lock (n, F, 3)``, ``alpha (n, F)``, ``pivot (n, F)`` in place.
+    state arrays ``locked (n, F)``, ``lock (n, F, 3)``, ``alpha (n, F)``, ``pivot (n, F)``,
+    ``lift (n, F)`` (the ankle's height over the animation last frame) and ``prev (n, F, 3)``
+    (last frame's animated ankle) in place.
 
     sole : (F, P, 3) sole points in the ankle frame; limits : (F, 2) max pitch, roll (radians).
     Returns (target (3,), foot rotation (4,)).
@@ -155,6 +169,26 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
             x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
             z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
     y, _g, _k, _gp = _height(terrain, r, sole, f, npts, clear, x, z, pv)
+    o = y - c[1]
+    if not contact and dt > 0.0:
+        # swing: rise early for the ground the foot is heading for, at most swing_rate m/s
+        need = o
+        px = c[0] - prev[a, f, 0]
+        pz = c[2] - prev[a, f, 2]
+        if ahead > 0.0 and px * px + pz * pz < _TELEPORT * _TELEPORT:
+            k = ahead / dt
+            for i in range(1, _AHEAD_SAMPLES + 1):
+                si = k * i / _AHEAD_SAMPLES
+                yi, _g, _k, _gp = _height(terrain, r, sole, f, npts, clear, x + px * si, z + pz * si, pv)
+                o = max(o, yi - c[1])
+        last = float(lift[a, f])
+        step = swing_rate * dt
+        o = max(need, min(max(o, last - step), last + step))
+        y = c[1] + o
+    lift[a, f] = o
+    prev[a, f, 0] = c[0]
+    prev[a, f, 1] = c[1]
+    prev[a, f, 2] = c[2]
     if locked[a, f] != 0:
         lock[a, f, 1] = y + rpv[1]
     return (x, y, z), r
@@ -169,7 +203,7 @@ def _height(terrain, r, sole, f, npts, clear, x, z, pv):
     ry = (0.0, 0.0, 0.0, 0.0)
     for k in range(min(npts, 4)):
         rp = qrot(r, (sole[f, k, 0], sole[f, k, 1], sole[f, k, 2]))
-        hk, _nx, _ny, _nz = terrain_height_normal(terrain, x + rp[0], z + rp[2])
+        hk = terrain_support(terrain, x + rp[0], z + rp[2], EDGE_RAMP)
         y = max(y, hk + clear[k] - rp[1])
         if k == 0:
             hs = (hk, hs[1], hs[2], hs[3])
@@ -198,10 +232,11 @@ def _height(terrain, r, sole, f, npts, clear, x, z, pv):
 
 @njit(**_JI)
 def pelvis_drop(hip, target, reach, max_drop):
-    """How far the hip must come down (>= 0) for ``target`` to lie within ``reach`` of it."""
+    """How far the hip must come down (>= 0) for ``target`` to lie within ``reach`` of it; 0 when
+    it lies further than ``reach`` horizontally (no drop brings it closer: the leg goes straight)."""
     dx = target[0] - hip[0]
     dz = target[2] - hip[2]
     horiz2 = dx * dx + dz * dz
     if horiz2 >= reach * reach:
-        return max_drop
+        return 0.0
     return max(hip[1] - target[1] - math.sqrt(reach * reach - horiz2), 0.0)

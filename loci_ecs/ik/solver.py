@@ -39,7 +39,8 @@ __all__ = [
 ]
 
 # indices into IKRig.settings
-SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time", "align", "drop_rate")
+SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time", "align", "drop_rate",
+            "swing_ahead", "swing_rate")
 
 
 class IKRig(NamedTuple):
@@ -85,7 +86,8 @@ class IKState(NamedTuple):
 
     locked (n, F) uint8; lock (n, F, 3) f64 — world pivot the foot is held at; alpha (n, F) f32 —
     lock blend (1 locked, falls to 0 after unlock); pivot (n, F) int32 — sole point held;
-    drop (n,) f32 — current pelvis drop, metres.
+    drop (n,) f32 — current pelvis drop, metres; lift (n, F) f32 — each ankle's height over
+    its animation last frame; prev (n, F, 3) f32 — last frame's animated ankle (world).
     """
 
     locked: np.ndarray
@@ -93,6 +95,8 @@ class IKState(NamedTuple):
     alpha: np.ndarray
     pivot: np.ndarray
     drop: np.ndarray
+    lift: np.ndarray
+    prev: np.ndarray
 
 
 class IKInputs(NamedTuple):
@@ -213,6 +217,8 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     rise = max(st[4], 1e-6)
     align = st[5]
     drop_rate = st[6]
+    ahead = st[7]
+    swing_rate = st[8]
     n_reach = rig.chains.shape[0] - nf
     zero = (0.0, 0.0, 0.0)
     k_base = rig.n_fk_base
@@ -228,8 +234,9 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 c = (wp[s2, 0], wp[s2, 1], wp[s2, 2])
                 wf = (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3])
                 t, r = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, align,
-                                  bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst,
-                                  state.locked, state.lock, state.alpha, state.pivot, a)
+                                  bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
+                                  swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
+                                  state.prev, a)
                 tgt[f, 0] = t[0]
                 tgt[f, 1] = t[1]
                 tgt[f, 2] = t[2]
@@ -250,11 +257,12 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
             prev = float(state.drop[a])
             # down at once for the feet in contact, else at most drop_rate m/s (a swing foot
             # reaching over a dip would jerk the whole upper body in one frame); back up easing
-            # with rise_time
+            # with rise_time, also at most drop_rate m/s (a big drop let go at once, as when a
+            # foot steps up onto a stair, would lift the hips in a pop)
             if need >= prev:
                 d = max(min(need, prev + drop_rate * dt), need_lock)
             else:
-                d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), need_lock)
+                d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), prev - drop_rate * dt, need_lock)
             state.drop[a] = d
             if d != 0.0:
                 pose.root_pos[a, 1] -= d
@@ -365,6 +373,8 @@ def build_rig(
     rise_time: float = 0.1,
     align: float = 1.0,
     drop_rate: float = 0.6,
+    swing_ahead: float = 0.12,
+    swing_rate: float = 1.5,
 ) -> IKRig:
     """An :class:`IKRig` for ``skeleton``.
 
@@ -383,6 +393,8 @@ def build_rig(
     max_drop, rise_time : pelvis drop limit (metres) and its easing time constant going back up (s)
     align : 0..1 how much feet follow the surface normal
     drop_rate : m/s the pelvis may go down at for feet in swing (feet in contact get their need at once)
+    swing_ahead, swing_rate : seconds a swing foot looks ahead along its path for the ground it will
+        need, and the m/s its height over the animation may change at (0 ahead: no look-ahead)
     """
     n = skeleton.n_bones
     parents = skeleton.parents
@@ -445,8 +457,9 @@ def build_rig(
     limits = np.broadcast_to(np.asarray(foot_limits, dtype=np.float64), (nf, 2)).copy()
     axis = np.asarray(aim_axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
-    settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align, drop_rate], dtype=np.float64)
-    if not np.all(np.isfinite(settings)) or np.any(settings[:5] < 0.0):
+    settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align, drop_rate, swing_ahead,
+                         swing_rate], dtype=np.float64)
+    if not np.all(np.isfinite(settings)) or np.any(settings[:5] < 0.0) or np.any(settings[7:] < 0.0):
         raise LociValueError(f"Expected finite non-negative settings {SETTINGS}, got {settings.tolist()}.")
     offs = np.asarray(skeleton.rest_offsets, dtype=np.float64)
     lengths = np.array([math.sqrt(float(np.dot(offs[j1], offs[j1]))) + math.sqrt(float(np.dot(offs[j2], offs[j2])))
@@ -486,7 +499,8 @@ def new_state(rig: IKRig, n: int) -> IKState:
     """Unlocked state for ``n`` actors."""
     f = rig.n_feet
     return IKState(locked=np.zeros((n, f), np.uint8), lock=np.zeros((n, f, 3)), alpha=np.zeros((n, f), np.float32),
-                   pivot=np.zeros((n, f), np.int32), drop=np.zeros(n, np.float32))
+                   pivot=np.zeros((n, f), np.int32), drop=np.zeros(n, np.float32),
+                   lift=np.zeros((n, f), np.float32), prev=np.zeros((n, f, 3), np.float32))
 
 
 def new_inputs(rig: IKRig, n: int) -> IKInputs:
@@ -517,7 +531,8 @@ def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IK
         "reach_target": (inputs.reach_target, (n, r, 3)), "reach_pole": (inputs.reach_pole, (n, r, 3)),
         "reach_weight": (inputs.reach_weight, (n, r)),
         "locked": (state.locked, (n, f)), "lock": (state.lock, (n, f, 3)), "alpha": (state.alpha, (n, f)),
-        "pivot": (state.pivot, (n, f)), "drop": (state.drop, (n,)),
+        "pivot": (state.pivot, (n, f)), "drop": (state.drop, (n,)), "lift": (state.lift, (n, f)),
+        "prev": (state.prev, (n, f, 3)),
     }
     for name, (arr, shape) in expect.items():
         if arr.shape != shape:
