@@ -4,7 +4,10 @@
 normals from the terrain's own batched query, so the drawn surface is the one the feet stand on:
 exact for heightfields whose cells the grid matches, risers of stairs as steep as one grid cell);
 :class:`TerrainDrawer` uploads it once and draws it opaque with a variant of the floor shader:
-the same box-filtered checker, in world x/z (so the tiles follow the surface), lit by the normal.
+the same box-filtered checker, in world x/z (so the tiles follow the surface), lit by the normal;
+faces steeper than about 45 degrees (stair risers) are lit by their own face normal in a plain
+tone instead of the checker, and the treads of stairs alternate in tone, so treads and risers
+read as distinct step faces.
 A renderer with a terrain (``renderer.terrain``, set by :func:`set_terrain`) draws it instead of
 the floor and skips the reflection, which only makes sense on a flat mirror.
 """
@@ -46,11 +49,22 @@ uniform vec3 u_color_a;
 uniform vec3 u_color_b;
 uniform vec3 u_light;      // world direction towards the light
 uniform vec3 u_background;
+uniform float u_band;      // stairs: the riser height (treads alternate in tone); 0: off
 out vec4 frag_color;
 """ + CHECKER_GLSL + """
 void main() {
-    vec3 rgb = mix(u_color_a, u_color_b, checker_parity(v_world.xz, u_tile));
-    float lit = 0.45 + 0.55 * max(dot(normalize(v_normal), normalize(u_light)), 0.0);
+    // the face's own normal: a stair riser is one steep row of cells whose vertex normals are
+    // the treads' +Y, so it would be lit (and checkered) as a tread and the steps would read as
+    // shifted squares; steep faces are shaded by the face normal in a plain riser tone instead
+    vec3 face = normalize(cross(dFdx(v_world), dFdy(v_world)));
+    if (face.y < 0.0) face = -face;
+    float steep = 1.0 - smoothstep(0.6, 0.8, face.y);
+    vec3 n = normalize(mix(normalize(v_normal), face, steep));
+    vec3 tread = mix(u_color_a, u_color_b, checker_parity(v_world.xz, u_tile));
+    if (u_band > 0.0 && mod(floor(v_world.y / u_band + 0.5), 2.0) > 0.5) tread *= 0.82;
+    vec3 riser = 0.5 * (u_color_a + u_color_b) * vec3(0.5, 0.47, 0.44);
+    vec3 rgb = mix(tread, riser, steep);
+    float lit = 0.45 + 0.55 * max(dot(n, normalize(u_light)), 0.0);
     float r = length(v_world.xz - u_center.xz) / u_half;
     float fade = 1.0 - smoothstep(0.7, 1.0, r);
     frag_color = vec4(mix(u_background, rgb * lit, fade), 1.0);
@@ -97,6 +111,7 @@ class TerrainDrawer:
         self.terrain = terrain
         self.half = float(half)
         self.center = np.array([float(center[0]), 0.0, float(center[-1])])
+        self.band = abs(float(getattr(terrain, "step_height", 0.0) or 0.0))  # stairs: alternate tread tones
         gl = renderer.gl
         renderer.window.switch_to()
         self._prog = ShaderProgram(Shader(TERRAIN_VS, "vertex"), Shader(TERRAIN_FS, "fragment"))
@@ -132,6 +147,7 @@ class TerrainDrawer:
         r._set(prog, "u_color_b", r.floor_colors[1])
         r._set(prog, "u_light", tuple(float(x) for x in r.light_dir))
         r._set(prog, "u_background", tuple(float(x) for x in r.background))
+        r._set(prog, "u_band", self.band)
         gl.glDisable(gl.GL_BLEND)
         gl.glBindVertexArray(self._vao)
         gl.glDrawElements(gl.GL_TRIANGLES, self.n_indices, gl.GL_UNSIGNED_INT, ctypes.c_void_p(0))
