@@ -29,8 +29,8 @@ Per frame and foot, from the animated ankle ``c`` and foot rotation ``R``:
   ``EDGE_RAMP`` of a higher stair edge the support already rises towards the upper tread (the
   toes reach past the ball), so the need is continuous as a point creeps over an edge.
 * **Swing.** A foot out of contact does not wait for the ground to push it: its ankle height
-  over the animation (``lift``) follows the highest need over its path ``ahead`` seconds on
-  (its horizontal velocity from last frame's animated ankle, sampled at half and all of that),
+  over the animation (``lift``) follows the higher of this frame's need and the need where its
+  path takes it ``ahead`` seconds on (its horizontal velocity from last frame's animated ankle),
   changing at most ``swing_rate`` m/s, and never below this frame's need. A toe swinging up a
   step rises before the edge instead of being lifted by the riser in one frame; in contact the
   need is met at once (a locked foot must stand on the ground).
@@ -53,7 +53,8 @@ from loci_ecs.terrain import terrain_height_normal, terrain_support
 __all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop"]
 
 SOLE_POINTS = 2  # heel, ball
-_AHEAD_SAMPLES = 2  # look-ahead points along the swing foot's path (at ahead / 2 and ahead seconds)
+_AHEAD_SAMPLES = 1  # look-ahead points along the swing foot's path, evenly spaced up to `ahead` s on
+# (one is enough on these terrains: stairs pops and hills results were the same with two)
 EDGE_RAMP = 0.05  # metres before a higher stair edge where a sole point's support starts rising
 _TELEPORT = 0.5  # metres per frame: an ankle moving further has no path to look along (spawn, jump)
 
