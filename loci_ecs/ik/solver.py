@@ -39,15 +39,19 @@ __all__ = [
 ]
 
 # indices into IKRig.settings
-SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time", "align", "drop_rate")
+SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time", "align", "drop_rate",
+            "swing_ahead", "swing_rate")
 
 
 class IKRig(NamedTuple):
     """Per-skeleton tables, built once by :func:`build_rig` (B bones, K scratch joints,
     C = F legs + R reach chains, M aim joints, P sole points).
 
-    parents (B,) int32; rest_offsets (B, 3) f64; fk_joints (K,) int32 (ascending, ancestor-closed);
-    fk_slot (B,) int32 (-1: not computed); chains (C, 3) int32 (upper, middle, end; legs first);
+    parents (B,) int32; rest_offsets (B, 3) f64; fk_joints (K,) int32 (ancestor-closed: the
+    first ``n_fk_base`` ascending are the legs, the aim chain and their ancestors, the rest
+    ascending the reach chains' other joints, computed only for actors with a reach on);
+    fk_slot (B,) int32 (-1: not computed); n_fk_base : int; chains (C, 3) int32 (upper, middle,
+    end; legs first); chain_length (C,) f64 (upper + lower bone length);
     chain_hinge (C, 3) f64 (fallback hinge, upper joint's frame); chain_soft (C,) f64;
     n_feet : int (F); sole (F, P, 3) f64 (heel, ball in the ankle frame); foot_limits (F, 2) f64
     (max pitch, roll, radians); aim_joints / aim_slots / aim_parent_slots (M,) int32;
@@ -59,7 +63,9 @@ class IKRig(NamedTuple):
     rest_offsets: np.ndarray
     fk_joints: np.ndarray
     fk_slot: np.ndarray
+    n_fk_base: int
     chains: np.ndarray
+    chain_length: np.ndarray
     chain_hinge: np.ndarray
     chain_soft: np.ndarray
     n_feet: int
@@ -80,7 +86,8 @@ class IKState(NamedTuple):
 
     locked (n, F) uint8; lock (n, F, 3) f64 — world pivot the foot is held at; alpha (n, F) f32 —
     lock blend (1 locked, falls to 0 after unlock); pivot (n, F) int32 — sole point held;
-    drop (n,) f32 — current pelvis drop, metres.
+    drop (n,) f32 — current pelvis drop, metres; lift (n, F) f32 — each ankle's height over
+    its animation last frame; prev (n, F, 3) f32 — last frame's animated ankle (world).
     """
 
     locked: np.ndarray
@@ -88,6 +95,8 @@ class IKState(NamedTuple):
     alpha: np.ndarray
     pivot: np.ndarray
     drop: np.ndarray
+    lift: np.ndarray
+    prev: np.ndarray
 
 
 class IKInputs(NamedTuple):
@@ -122,14 +131,14 @@ class IKPose(NamedTuple):
 
 
 @njit(**_JI)
-def _fk(rig, pose, a, wr, wp):
-    """World rotations/positions of rig.fk_joints for actor a into wr (K, 4), wp (K, 3)."""
+def _fk(rig, pose, a, wr, wp, hi):
+    """World rotations/positions of rig.fk_joints[:hi] for actor a into wr (K, 4), wp (K, 3)."""
     lr = pose.local_rot
     h = 0.5 * float(pose.world_yaw[a])
     sy = math.sin(h)
     cy = math.cos(h)
     yaw = (0.0, sy, 0.0, cy)
-    for k in range(rig.fk_joints.shape[0]):
+    for k in range(hi):
         j = rig.fk_joints[k]
         q = (float(lr[a, j, 0]), float(lr[a, j, 1]), float(lr[a, j, 2]), float(lr[a, j, 3]))
         if j == 0:
@@ -208,10 +217,13 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     rise = max(st[4], 1e-6)
     align = st[5]
     drop_rate = st[6]
+    ahead = st[7]
+    swing_rate = st[8]
     n_reach = rig.chains.shape[0] - nf
     zero = (0.0, 0.0, 0.0)
+    k_base = rig.n_fk_base
     for a in range(lo, hi):
-        _fk(rig, pose, a, wr, wp)
+        _fk(rig, pose, a, wr, wp, k_base)
         w = float(inputs.plant_weight[a])
         if nf > 0:
             base = float(pose.world_pos[a, 1])
@@ -222,8 +234,9 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 c = (wp[s2, 0], wp[s2, 1], wp[s2, 2])
                 wf = (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3])
                 t, r = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, align,
-                                  bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst,
-                                  state.locked, state.lock, state.alpha, state.pivot, a)
+                                  bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
+                                  swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
+                                  state.prev, a)
                 tgt[f, 0] = t[0]
                 tgt[f, 1] = t[1]
                 tgt[f, 2] = t[2]
@@ -231,11 +244,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 frot[f, 1] = r[1]
                 frot[f, 2] = r[2]
                 frot[f, 3] = r[3]
-                j1 = rig.chains[f, 1]
-                j2 = rig.chains[f, 2]
-                full = math.sqrt(rig.rest_offsets[j1, 0] ** 2 + rig.rest_offsets[j1, 1] ** 2
-                                 + rig.rest_offsets[j1, 2] ** 2) + math.sqrt(
-                    rig.rest_offsets[j2, 0] ** 2 + rig.rest_offsets[j2, 1] ** 2 + rig.rest_offsets[j2, 2] ** 2)
+                full = rig.chain_length[f]
                 s0 = rig.fk_slot[rig.chains[f, 0]]
                 hip = (wp[s0, 0], wp[s0, 1], wp[s0, 2])
                 nd = pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop)
@@ -248,15 +257,16 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
             prev = float(state.drop[a])
             # down at once for the feet in contact, else at most drop_rate m/s (a swing foot
             # reaching over a dip would jerk the whole upper body in one frame); back up easing
-            # with rise_time
+            # with rise_time, also at most drop_rate m/s (a big drop let go at once, as when a
+            # foot steps up onto a stair, would lift the hips in a pop)
             if need >= prev:
                 d = max(min(need, prev + drop_rate * dt), need_lock)
             else:
-                d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), need_lock)
+                d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), prev - drop_rate * dt, need_lock)
             state.drop[a] = d
             if d != 0.0:
                 pose.root_pos[a, 1] -= d
-                for s in range(k):
+                for s in range(k_base):
                     wp[s, 1] -= d
             if w > 0.0:
                 for f in range(nf):
@@ -275,7 +285,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 if inputs.reach_weight[a, r_] > 0.0:
                     active = True
             if active:
-                _fk(rig, pose, a, wr, wp)
+                _fk(rig, pose, a, wr, wp, k)
                 for r_ in range(n_reach):
                     rw = float(inputs.reach_weight[a, r_])
                     if rw > 0.0:
@@ -363,6 +373,8 @@ def build_rig(
     rise_time: float = 0.1,
     align: float = 1.0,
     drop_rate: float = 0.6,
+    swing_ahead: float = 0.12,
+    swing_rate: float = 1.5,
 ) -> IKRig:
     """An :class:`IKRig` for ``skeleton``.
 
@@ -381,6 +393,8 @@ def build_rig(
     max_drop, rise_time : pelvis drop limit (metres) and its easing time constant going back up (s)
     align : 0..1 how much feet follow the surface normal
     drop_rate : m/s the pelvis may go down at for feet in swing (feet in contact get their need at once)
+    swing_ahead, swing_rate : seconds a swing foot looks ahead along its path for the ground it will
+        need, and the m/s its height over the animation may change at (0 ahead: no look-ahead)
     """
     n = skeleton.n_bones
     parents = skeleton.parents
@@ -405,12 +419,17 @@ def build_rig(
         raise LociValueError(f"Expected non-negative aim weights with a positive sum, got {aim_w.tolist()}.")
     if aim_j and 0 in aim_j:
         raise LociValueError("The root cannot be part of the aim chain.")
-    needed = set()
-    for j in [*chains_a.reshape(-1).tolist(), *aim_j]:
-        while j >= 0 and j not in needed:
-            needed.add(j)
-            j = int(parents[j])
-    fk_joints = np.array(sorted(needed), dtype=np.int32)
+    def closure(joints, have):
+        out = set()
+        for j in joints:
+            while j >= 0 and j not in have and j not in out:
+                out.add(j)
+                j = int(parents[j])
+        return sorted(out)
+
+    base = closure([*chains_a[: len(legs)].reshape(-1).tolist(), *aim_j], set())
+    extra = closure(chains_a[len(legs):].reshape(-1).tolist(), set(base))
+    fk_joints = np.array(base + extra, dtype=np.int32)  # a parent precedes its children in both parts
     fk_slot = np.full(n, -1, dtype=np.int32)
     fk_slot[fk_joints] = np.arange(fk_joints.size, dtype=np.int32)
     c = len(chains)
@@ -438,15 +457,19 @@ def build_rig(
     limits = np.broadcast_to(np.asarray(foot_limits, dtype=np.float64), (nf, 2)).copy()
     axis = np.asarray(aim_axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
-    settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align, drop_rate], dtype=np.float64)
-    if not np.all(np.isfinite(settings)) or np.any(settings[:5] < 0.0):
+    settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align, drop_rate, swing_ahead,
+                         swing_rate], dtype=np.float64)
+    if not np.all(np.isfinite(settings)) or np.any(settings[:5] < 0.0) or np.any(settings[7:] < 0.0):
         raise LociValueError(f"Expected finite non-negative settings {SETTINGS}, got {settings.tolist()}.")
+    offs = np.asarray(skeleton.rest_offsets, dtype=np.float64)
+    lengths = np.array([math.sqrt(float(np.dot(offs[j1], offs[j1]))) + math.sqrt(float(np.dot(offs[j2], offs[j2])))
+                        for _, j1, j2 in chains], dtype=np.float64).reshape(-1)
     aim_slots = fk_slot[np.array(aim_j, dtype=np.int64)].astype(np.int32) if aim_j else np.zeros(0, np.int32)
     aim_par = fk_slot[parents[np.array(aim_j, dtype=np.int64)]].astype(np.int32) if aim_j else np.zeros(0, np.int32)
     return IKRig(
         parents=np.ascontiguousarray(parents, dtype=np.int32),
         rest_offsets=np.ascontiguousarray(skeleton.rest_offsets, dtype=np.float64),
-        fk_joints=fk_joints, fk_slot=fk_slot, chains=chains_a, chain_hinge=np.ascontiguousarray(hinge),
+        fk_joints=fk_joints, fk_slot=fk_slot, n_fk_base=len(base), chains=chains_a, chain_length=lengths, chain_hinge=np.ascontiguousarray(hinge),
         chain_soft=soft_a, n_feet=nf, sole=np.ascontiguousarray(sole_a), foot_limits=limits,
         aim_joints=np.array(aim_j, dtype=np.int32), aim_slots=aim_slots, aim_parent_slots=aim_par,
         aim_fractions=(aim_w / aim_w.sum()) if aim_j else np.zeros(0), aim_axis=axis,
@@ -476,7 +499,8 @@ def new_state(rig: IKRig, n: int) -> IKState:
     """Unlocked state for ``n`` actors."""
     f = rig.n_feet
     return IKState(locked=np.zeros((n, f), np.uint8), lock=np.zeros((n, f, 3)), alpha=np.zeros((n, f), np.float32),
-                   pivot=np.zeros((n, f), np.int32), drop=np.zeros(n, np.float32))
+                   pivot=np.zeros((n, f), np.int32), drop=np.zeros(n, np.float32),
+                   lift=np.zeros((n, f), np.float32), prev=np.zeros((n, f, 3), np.float32))
 
 
 def new_inputs(rig: IKRig, n: int) -> IKInputs:
@@ -507,7 +531,8 @@ def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IK
         "reach_target": (inputs.reach_target, (n, r, 3)), "reach_pole": (inputs.reach_pole, (n, r, 3)),
         "reach_weight": (inputs.reach_weight, (n, r)),
         "locked": (state.locked, (n, f)), "lock": (state.lock, (n, f, 3)), "alpha": (state.alpha, (n, f)),
-        "pivot": (state.pivot, (n, f)), "drop": (state.drop, (n,)),
+        "pivot": (state.pivot, (n, f)), "drop": (state.drop, (n,)), "lift": (state.lift, (n, f)),
+        "prev": (state.prev, (n, f, 3)),
     }
     for name, (arr, shape) in expect.items():
         if arr.shape != shape:
