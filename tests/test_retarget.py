@@ -141,6 +141,7 @@ def test_walk_onto_gltf_humanoid(walks, gltf_skeletons, walk, target):
         report[side]["flat_ankle_minus_rest_m"] = round(flat - rest_ankle, 4)
         report[side]["stance_ankle_median_minus_rest_m"] = round(float(np.median(ht[cs])) - rest_ankle, 4)
         assert abs(flat - rest_ankle) < 0.05 * leg_t, str(report)  # CMU's floor rises ~6% of a leg
+        assert abs(flat - rest_ankle) < 0.02, str(report)  # the issue's bar: within 2 cm (both models in metres)
     # facing: the hips' forward direction (left-right x up) matches the source's
     def forward(pos, m):
         side = pos[:, m["l_thigh"]] - pos[:, m["r_thigh"]]
