@@ -203,6 +203,23 @@ def _first_clip(rot, f0, f1, u, v, ws, acc, wsum):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
+def _add_smooth(acc, b, qx, qy, qz, qw, w, eps):
+    """Add ``w`` times the unit quaternion along ``(qx, qy, qz, qw)`` (not normalised) to bone ``b``
+    of the component-major accumulator ``acc (5, Bp)``, signed by :func:`smooth_sign` against it."""
+    inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    ax = acc[0, b]
+    ay = acc[1, b]
+    az = acc[2, b]
+    aw = acc[3, b]
+    d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
+    s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
+    acc[0, b] = ax + s * qx
+    acc[1, b] = ay + s * qy
+    acc[2, b] = az + s * qz
+    acc[3, b] = aw + s * qw
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST, inline="always")
 def _add_clip(rot, f0, f1, u, v, ws, acc, wsum, eps):
     """A further contribution with scalar weight ``ws``.
 
@@ -246,17 +263,7 @@ def _add_clip(rot, f0, f1, u, v, ws, acc, wsum, eps):
             qy = v * rot[f0, 1, b] + u * rot[f1, 1, b]
             qz = v * rot[f0, 2, b] + u * rot[f1, 2, b]
             qw = v * rot[f0, 3, b] + u * rot[f1, 3, b]
-            inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-            ax = acc[0, b]
-            ay = acc[1, b]
-            az = acc[2, b]
-            aw = acc[3, b]
-            d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
-            s = ws * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-            acc[0, b] = ax + s * qx
-            acc[1, b] = ay + s * qy
-            acc[2, b] = az + s * qz
-            acc[3, b] = aw + s * qw
+            _add_smooth(acc, b, qx, qy, qz, qw, ws, eps)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -315,17 +322,7 @@ def _blend_group_rows(lo, hi, g, clips, leaves, terms, state, rest, wsum, acc, t
                         qy = v * lib_rot[f0, b, 1] + u * lib_rot[f1, b, 1]
                         qz = v * lib_rot[f0, b, 2] + u * lib_rot[f1, b, 2]
                         qw = v * lib_rot[f0, b, 3] + u * lib_rot[f1, b, 3]
-                        inv = 1.0 / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                        ax = acc[0, b]
-                        ay = acc[1, b]
-                        az = acc[2, b]
-                        aw = acc[3, b]
-                        d = (ax * qx + ay * qy + az * qz + aw * qw) * inv
-                        s = w * inv * smooth_sign(d, ax * ax + ay * ay + az * az + aw * aw, eps)
-                        acc[0, b] = ax + s * qx
-                        acc[1, b] = ay + s * qy
-                        acc[2, b] = az + s * qz
-                        acc[3, b] = aw + s * qw
+                        _add_smooth(acc, b, qx, qy, qz, qw, w, eps)
                         wsum[b] += w
                 for j in range(nt):
                     w = ws if ms < 0 else term_bw[a, ms, trans_bones[j]]
