@@ -31,6 +31,8 @@ import numpy as np
 from numba import njit
 
 from loci_ecs.errors import LociValueError
+from loci_ecs.events import MAX_DROPPED, _last_le, _last_lt
+from loci_ecs.kernels.events import _add_dropped
 from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
 from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, inertial_state, inertialize_transition,
                                            inertialize_update, pose_buffers)
@@ -201,37 +203,6 @@ def mark_jumps(switch, rows, n_rows, n, jumped):
     return jumped
 
 
-@njit(cache=True, inline="always")
-def _first_after(m, d, x, closed):
-    """The smallest k with ``m + k d > x`` (``>= x`` when ``closed``), d > 0; the float test decides."""
-    k = np.floor((x - m) / d)
-    for _ in range(4):  # the estimate is at most one off; settle it with the comparison itself
-        lo = m + (k - 1.0) * d
-        if (lo >= x) if closed else (lo > x):
-            k -= 1.0
-            continue
-        here = m + k * d
-        if not ((here >= x) if closed else (here > x)):
-            k += 1.0
-            continue
-        break
-    return k
-
-
-@njit(cache=True, inline="always")
-def _last_at_or_before(m, d, x):
-    """The largest k with ``m + k d <= x``, d > 0."""
-    k = np.floor((x - m) / d)
-    for _ in range(4):
-        if m + k * d > x:
-            k -= 1.0
-        elif m + (k + 1.0) * d <= x:
-            k += 1.0
-        else:
-            break
-    return k
-
-
 @njit(cache=True)
 def playhead_crossings(playback, clip_map, m_start, m_time, m_id, window_from, window_jump, playhead, dt, n,
                        out_row, out_marker, out_time):
@@ -283,13 +254,14 @@ def playhead_crossings(playback, clip_map, m_start, m_time, m_id, window_from, w
                 t = t - np.floor(t / period) * period
                 if t >= period:
                     t = 0.0
-                k0 = _first_after(t, period, t0, closed)
-                k1 = _last_at_or_before(t, period, t1)
-                cnt = k1 - k0 + 1.0
+                # occurrences in (t0, t1], or [t0, t1] when closed: the event kernel's exact counts
+                k0 = _last_lt(t, period, t0) if closed else _last_le(t, period, t0)
+                cnt = _last_le(t, period, t1) - k0
                 if not cnt > 0.0:
                     continue
                 if cnt > MAX_CROSSINGS_PER_MARKER:
-                    dropped += int(cnt - MAX_CROSSINGS_PER_MARKER)
+                    # float first: int() of a count past 2**63 is undefined
+                    dropped = _add_dropped(dropped, int(min(cnt - MAX_CROSSINGS_PER_MARKER, float(MAX_DROPPED))))
                     cnt = MAX_CROSSINGS_PER_MARKER
                 for q in range(int(cnt)):
                     if found < cap:
