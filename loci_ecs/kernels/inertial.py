@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from loci_ecs.events import _last_le
 from loci_ecs.kernels.spring import (LN2, MIN_HALFLIFE, apply_rotation_offset, decay_rotation_offset, decay_spring,
                                      qmul, quat_exp_vec, quat_log_vec, store_rotation_offset)
 
@@ -208,7 +209,7 @@ class StageInertiaState(NamedTuple):
 @njit(cache=True, inline="always")
 def _occurrence_after(b, first, period, x):
     """The first occurrence ``b + c * period > x`` of a looping change (``c >= 1`` when ``first``)."""
-    c = np.floor((x - b) / period) + 1.0
+    c = _last_le(b, period, x) + 1.0
     if first and c < 1.0:
         c = 1.0
     return b + c * period
@@ -217,7 +218,7 @@ def _occurrence_after(b, first, period, x):
 @njit(cache=True, inline="always")
 def _occurrence_at_or_before(b, first, period, x):
     """The last occurrence ``<= x`` of a looping change; -inf when there is none (``first``, before 1 period)."""
-    c = np.floor((x - b) / period)
+    c = _last_le(b, period, x)
     if first and c < 1.0:
         return -np.inf
     return b + c * period
