@@ -304,21 +304,22 @@ class Template:
         kernel = weights_rows_parallel if parallel_rows(m, LIGHT_PARALLEL_MIN_ROWS) else weights_rows
         kernel(rows, m, state.plain_tables, self._plain["program"], self._plain["sequences"], self._plain["scratch"])
 
-    def advance(self, state: "AnimState", n: int, dt: float) -> None:
-        """``prev_time = time; time += dt * effective speed`` for rows [0, n) (negative speed: reverse)."""
-        n = self._check(state, n)
+    @staticmethod
+    def _step(dt: float) -> float:
         dt = float(dt)
         if not np.isfinite(dt):
             raise LociValueError(f"Expected a finite dt, got {dt!r}.")
+        return dt
+
+    def advance(self, state: "AnimState", n: int, dt: float) -> None:
+        """``prev_time = time; time += dt * effective speed`` for rows [0, n) (negative speed: reverse)."""
+        n, dt = self._check(state, n), self._step(dt)
         self._advance_rows(state, state._rows, n, dt)
-        state.dt = dt
+        state.dt = dt  # the step the inertial stage kernel decays by (Template.blend)
 
     def advance_and_update_weights(self, state: "AnimState", n: int, dt: float) -> None:
         """:meth:`advance` then :meth:`update_weights` for rows [0, n), in one kernel call (the same result)."""
-        n = self._check(state, n)
-        dt = float(dt)
-        if not np.isfinite(dt):
-            raise LociValueError(f"Expected a finite dt, got {dt!r}.")
+        n, dt = self._check(state, n), self._step(dt)
         kernel = advance_weights_rows_parallel if parallel_rows(n, LIGHT_PARALLEL_MIN_ROWS) else advance_weights_rows
         kernel(state._rows, n, dt, state.plain_tables, self._plain["program"], self._plain["sequences"],
                self._plain["scratch"])
