@@ -100,12 +100,7 @@ class AnimEventSystem(BankSystem):
     def _detect(self, bank):
         source = bank.pose_source
         if source is not None:  # a pose source that plays clips reports its own crossings
-            found, dropped = source.find_crossings(bank, self.out_row, self.out_marker, self.out_time)
-            if found > self.out_row.size:
-                self._alloc(max(found, 2 * self.out_row.size))
-                found, dropped = source.find_crossings(bank, self.out_row, self.out_marker, self.out_time)
-            self.dropped += dropped
-            return found
+            return self._fill(lambda: source.find_crossings(bank, self.out_row, self.out_marker, self.out_time))
         t, s, m = bank.template, bank.state, bank.markers
         threshold = float(self.sim.event_weight_threshold)
         if parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS):  # both rules (leaf_sync all -1: the per-leaf one)
@@ -120,12 +115,18 @@ class AnimEventSystem(BankSystem):
             kernel = find_crossings
             args = (m.start, m.time, m.marker_id, m.duration, t.leaf_clip, t.leaf_loop, s.prev_time, s.time, s.weight,
                     threshold, bank.n)
-        found, dropped = kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
-        if found > self.out_row.size:
-            self._alloc(max(found, 2 * self.out_row.size))
-            found, dropped = kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time)
+        found = self._fill(lambda: kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time))
         if kernel is find_crossings_parallel and 4 * found > self.out_row.size:
             self._grow_to = max(self._grow_to, 8 * found)  # slack for the per-chunk shares (after this bank)
+        return found
+
+    def _fill(self, call) -> int:
+        """``call()`` -> (found, dropped) into the output buffers; grown and called again when they
+        were too small (the buffer protocol of the kernels and of ``pose_source.find_crossings``)."""
+        found, dropped = call()
+        if found > self.out_row.size:
+            self._alloc(max(found, 2 * self.out_row.size))
+            found, dropped = call()
         self.dropped += dropped
         return found
 
