@@ -311,7 +311,7 @@ class Simulation:
     # -- content ------------------------------------------------------------------------------
     def add_clips(self, skeleton: Skeleton, clips: Mapping[str, Any], *, root_motion: bool = True,
                   detect_footsteps: bool = True, motion_root: int | str | None = None, loop_seams: Any = False,
-                  seam_window: float = 0.2, floor_contact: bool = False) -> ClipLibrary:
+                  seam_window: float = 0.2, floor_contact: bool = False, pin_feet: bool = False) -> ClipLibrary:
         """Register the clips that trees for ``skeleton`` may name; returns the packed library.
 
         root_motion : store clips in place and drive each actor's Transform from the root track
@@ -329,12 +329,14 @@ class Simulation:
             every clip's seam is measured either way (``library.seam(name)``).
         floor_contact : resample clips whose planted feet would dip under their recorded height
             between frames (:mod:`loci_ecs.motion.plant`; ``library.dips`` reports before/after).
+        pin_feet : hold planted foot joints still where they landed, removing capture foot skate
+            (:mod:`loci_ecs.motion.footskate`; ``library.skates`` reports before/after).
         """
         clips_in = clips
         if detect_footsteps:
             clips = {name: _with_footsteps(skeleton, clip) for name, clip in clips.items()}
         lib = ClipLibrary(skeleton, clips, root_motion=root_motion, motion_root=motion_root, loop_seams=loop_seams,
-                          seam_window=seam_window, floor_contact=floor_contact)
+                          seam_window=seam_window, floor_contact=floor_contact, pin_feet=pin_feet)
         self._libraries[id(skeleton)] = (skeleton, lib, dict(clips_in))
         return lib
 

@@ -122,6 +122,9 @@ class ClipLibrary:
     are first cut to whole footfall cycles (:func:`~loci_ecs.motion.seams.trim_to_cycles`; the kept
     window, in the source clip's seconds, is in ``loop_windows``), then those whose seam is bad get
     it closed over ``seam_window`` seconds (:func:`~loci_ecs.motion.seams.close_seam`).
+    pin_feet : hold planted foot joints still (:func:`~loci_ecs.motion.footskate.clean_foot_skate`,
+    looped clips across their seam); ``skates`` then holds one
+    :class:`~loci_ecs.motion.footskate.SkateReport` per clip (None per clip when off).
     floor_contact : resample clips whose planted feet dip under their recorded height between
     frames (:func:`~loci_ecs.motion.plant.upsample_for_contacts`); ``dips`` then holds one
     :class:`~loci_ecs.motion.plant.DipReport` per clip (None per clip when off).
@@ -129,7 +132,7 @@ class ClipLibrary:
 
     def __init__(self, skeleton: Skeleton, clips: Mapping[str, Any], root_motion: bool = True,
                  resample_rate: float = 60.0, motion_root: int | str | None = None, loop_seams: Any = False,
-                 seam_window: float = SEAM_WINDOW, floor_contact: bool = False):
+                 seam_window: float = SEAM_WINDOW, floor_contact: bool = False, pin_feet: bool = False):
         if not isinstance(skeleton, Skeleton):
             raise LociValueError(f"Expected a Skeleton, got {type(skeleton).__name__}.")
         if not isinstance(clips, Mapping) or not clips:
@@ -151,6 +154,7 @@ class ClipLibrary:
         names: list[str] = []
         sampled: list[SampledClip] = []
         dips: list[Any] = []
+        skates: list[Any] = []
         windows: list[tuple[float, float]] = []
         for name, clip in clips.items():
             if not isinstance(name, str) or not name:
@@ -169,6 +173,12 @@ class ClipLibrary:
             if name in seam_names:  # a looped take: whole footfall cycles first (motion.seams)
                 sc, window = trim_to_cycles(sc)
             windows.append(window)
+            skate = None
+            if pin_feet:  # planted joints held still (motion.footskate), before any resampling
+                from loci_ecs.motion.footskate import clean_foot_skate
+
+                sc, skate = clean_foot_skate(skeleton, sc, loop=name in seam_names)
+            skates.append(skate)
             dip = None
             if floor_contact:
                 from loci_ecs.motion.plant import upsample_for_contacts
@@ -232,6 +242,7 @@ class ClipLibrary:
             tr[sl] = t[:, tb]
         self.seams: tuple[SeamReport, ...] = tuple(seams)
         self.dips: tuple[Any, ...] = tuple(dips)
+        self.skates: tuple[Any, ...] = tuple(skates)
         self.loop_windows: tuple[tuple[float, float], ...] = tuple(windows)
         self.rotations = np.ascontiguousarray(rot, dtype=np.float32)
         self.root_positions = np.ascontiguousarray(root, dtype=np.float32)

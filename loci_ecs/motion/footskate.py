@@ -1,0 +1,324 @@
+"""Foot-skate cleanup at packing time: planted foot joints stay where they landed.
+
+Motion capture rarely holds a planted foot perfectly still: marker noise, soft tissue and the
+solver's fit let it slide a few millimetres per frame (ACCAD's Female1 C03 run about 4 mm per
+60 Hz frame at 1.7 m during its contacts). Blending two such takes adds their slides. This module
+removes the slide from the clip itself, once, when the library packs it (Kovar, Schreiner and
+Gleicher 2002, "Footskate cleanup for motion capture editing", reduced to per-joint pins and an
+analytic leg solve), so nothing changes at run time.
+
+1. **Pins.** World joint positions come from FK of the clip as captured (root track included).
+   A foot joint (:func:`loci_ecs.contacts.find_feet`: ankle and toe) is *planted* on a frame when
+   *low* on a frame when it is within ``PIN_HEIGHT`` of the skeleton size of its lowest height
+   within ``floor_window`` seconds, and *slow* when its ground-plane speed towards the previous
+   or the next frame (the slower) is under ``PIN_SPEED`` sizes per second. Each run of low
+   and slow frames (at least two) is a *pin*, grown by up to ``PIN_EXTEND`` seconds either side
+   while the joint stays low, so it also covers the landing and the lift-off. The pin sits at the
+   joint's mean ground-plane (X, Z) position over its slow frames. Heights are never changed.
+2. **Targets.** ``lerp(captured, pin, w)`` with ``w`` 1 on the pin, easing to 0 by a smoothstep
+   over ``ramp`` seconds on either side, so the joint slows into its spot and out of it without a
+   jump. Overlapping ramps are weight-averaged.
+3. **Loops.** A clip played looped (``loop=True``: frame ``F - 1`` is the seam, equal to frame 0)
+   is pinned on a timeline unrolled over three periods (the neighbouring periods moved by the
+   clip's own root displacement and turn over one period), so a contact across the seam is one pin.
+4. **Solve.** Per frame and leg, the ankle goes to its target (the toe's offset when only the toe
+   is planted, i.e. heel-off) by the analytic two-bone solve of :mod:`loci_ecs.ik.twobone` (hip and
+   knee, animated bend plane kept; a target out of reach is moved back towards the captured ankle
+   until the bent leg reaches it, so a pin never lifts a foot), and the foot keeps its captured
+   world orientation, turned by
+   the shortest arc that points it at the toe's target. Only the hip, knee and ankle rotations of
+   the legs change; the root track, and so root motion, is untouched.
+
+:func:`foot_skate` measures the quantity the cleanup removes (mean ground-plane travel per frame of
+planted joints, in clip units per 60 Hz frame) so a report can give it before and after.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy.ndimage import minimum_filter1d
+
+from loci_ecs.errors import LociValueError
+from loci_ecs.fk import local_to_model
+from loci_ecs.ik._vec import _J, any_orthogonal, dot, load3, load4, norm, qarc, qconj, qmul, qrot, store4, sub, unit
+from loci_ecs.ik.twobone import solve_two_bone
+from loci_ecs.math import heading_angle, quat_conjugate, quat_from_axis_angle, quat_normalize, quat_rotate
+from loci_ecs.motion.sampled import SampledClip
+from loci_ecs.skeleton import Skeleton
+
+__all__ = ["PIN_HEIGHT", "PIN_SPEED", "PIN_RAMP", "PIN_EXTEND", "SkateReport", "foot_skate", "clean_foot_skate"]
+
+PIN_HEIGHT = 0.015  # of the skeleton size (2.6 cm at 1.7 m)
+PIN_SPEED = 0.35  # skeleton sizes per second (0.6 m/s at 1.7 m)
+PIN_RAMP = 0.1  # seconds of ease in and out around a pin
+PIN_EXTEND = 0.05  # seconds a pin may grow past its slow frames while the joint is low
+_MIN_FRAMES = 2
+_REACH = 0.998  # of a leg's length: the farthest an ankle target may be from its hip
+
+
+@dataclass(frozen=True)
+class SkateReport:
+    """Mean ground-plane slide of planted foot joints per 60 Hz frame (clip units), before and after."""
+
+    before: float
+    after: float
+    pins: int
+
+    def describe(self, size: float) -> str:
+        k = 1700.0 / size  # mm at 1.7 m
+        return f"foot skate {self.before * k:.2f} -> {self.after * k:.2f} mm per frame ({self.pins} pins)"
+
+
+@dataclass(frozen=True)
+class _Leg:
+    hip: int
+    knee: int
+    ankle: int
+    toe: int  # -1: no toe joint
+
+
+def _legs(skeleton: Skeleton) -> list[_Leg]:
+    from loci_ecs.contacts import find_feet
+
+    legs = []
+    par = skeleton.parents
+    for f in find_feet(skeleton):
+        ankle = int(f.joints[0])
+        knee = int(par[ankle])
+        hip = int(par[knee]) if knee > 0 else -1
+        if hip <= 0:  # the chain needs a parent above the hip (the pelvis) to be a leg
+            continue
+        toe = int(f.joints[1]) if len(f.joints) > 1 else -1
+        legs.append(_Leg(hip, knee, ankle, toe))
+    return legs
+
+
+def _world(skeleton: Skeleton, clip: SampledClip) -> tuple[np.ndarray, np.ndarray]:
+    tr = clip.translations
+    if tr is not None:
+        tr = np.array(tr, dtype=np.float64)
+        tr[:, 0] = clip.root_positions
+    return local_to_model(skeleton, quat_normalize(np.asarray(clip.rotations, np.float64)), tr,
+                          np.asarray(clip.root_positions, np.float64))
+
+
+def _planted(xz: np.ndarray, y: np.ndarray, ft: float, size: float, floor_window: float) -> tuple[np.ndarray, np.ndarray]:
+    """(low (F, J) bool, slow (F, J) bool) (module docstring, 1)."""
+    half = max(1, int(round(0.5 * floor_window / ft)))
+    floor = minimum_filter1d(y, size=2 * half + 1, axis=0, mode="nearest")
+    step = np.linalg.norm(np.diff(xz, axis=0), axis=-1) / ft  # (F - 1, J)
+    edge = np.full((1,) + step.shape[1:], np.inf)
+    speed = np.minimum(np.concatenate([edge, step]), np.concatenate([step, edge]))  # the slower side
+    return y - floor <= PIN_HEIGHT * size, speed <= PIN_SPEED * size
+
+
+def _runs(on: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) of the True runs of a 1-D bool array."""
+    d = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
+def _pins(low: np.ndarray, slow: np.ndarray, extend: int) -> list[tuple[int, int]]:
+    """[start, end) of one joint's pins: runs of low and slow frames (at least ``_MIN_FRAMES``),
+    grown by up to ``extend`` frames either side while the joint stays low (its landing and its
+    lift-off); pins that then touch are merged."""
+    pins: list[tuple[int, int]] = []
+    n = low.shape[0]
+    for s, e in _runs(low & slow):
+        if e - s < _MIN_FRAMES:
+            continue
+        s2, e2 = s, e
+        while s2 > 0 and low[s2 - 1] and s - s2 < extend:
+            s2 -= 1
+        while e2 < n and low[e2] and e2 - e < extend:
+            e2 += 1
+        if pins and s2 <= pins[-1][1]:
+            s2 = pins.pop()[0]
+        pins.append((s2, e2))
+    return pins
+
+
+def _offsets(xz: np.ndarray, pins: list[tuple[int, int]], slow: np.ndarray, ramp: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-plane target offsets (F, 2) of one joint and its pin weight (F,) (module docstring, 2).
+
+    The target is ``lerp(captured, pin, w)``: ``w`` is 1 on a pin and eases to 0 over ``ramp``
+    frames on either side, so the joint slows into its pin and out of it without a jump.
+    """
+    n = xz.shape[0]
+    acc = np.zeros((n, 2))
+    wsum = np.zeros(n)
+    idx = np.arange(n)
+    for s, e in pins:
+        still = slow[s:e]
+        pin = xz[s:e][still].mean(axis=0)
+        dist = np.maximum(s - idx, idx - (e - 1)).clip(min=0)
+        x = np.clip(1.0 - dist / (ramp + 1.0), 0.0, 1.0)
+        w = x * x * (3.0 - 2.0 * x)
+        acc += w[:, None] * (pin[None] - xz)
+        wsum += w
+    return acc / np.maximum(wsum, 1.0)[:, None], np.minimum(wsum, 1.0)
+
+
+def _period_transform(root_rot: np.ndarray, root_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Turn (quaternion about +Y) and ground-plane shift taking frame 0's heading frame to frame F - 1's."""
+    yaw = np.unwrap(heading_angle(root_rot))
+    turn = quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), float(yaw[-1] - yaw[0]))
+    p0 = root_pos[0].copy()
+    p1 = root_pos[-1].copy()
+    p0[1] = p1[1] = 0.0
+    return turn, p1 - quat_rotate(turn, p0)
+
+
+def _unrolled(pos: np.ndarray, turn: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """(3N + 1, J, 3) joint positions over three periods of a loop with N = F - 1 (module docstring, 3)."""
+    body = pos[:-1]
+    inv = quat_conjugate(turn)
+    before = quat_rotate(inv, body - shift)
+    after = quat_rotate(turn, body) + shift
+    last = quat_rotate(turn, after[:1]) + shift
+    return np.concatenate([before, body, after, last])
+
+
+def foot_skate(skeleton: Skeleton, clip: SampledClip, floor_window: float = 2.0) -> float:
+    """Mean ground-plane travel per 60 Hz frame of planted foot joints (clip units; 0 when none)."""
+    from loci_ecs.contacts import skeleton_size
+
+    legs = _legs(skeleton)
+    joints = [j for lg in legs for j in ((lg.ankle, lg.toe) if lg.toe >= 0 else (lg.ankle,))]
+    if not joints or clip.n_frames < 3:
+        return 0.0
+    _, pos = _world(skeleton, clip)
+    p = pos[:, joints]
+    ft = float(clip.frame_time)
+    low, slow = _planted(p[..., [0, 2]], p[..., 1], ft, skeleton_size(skeleton), floor_window)
+    on = low & slow
+    step = np.zeros(on.shape)
+    step[1:] = np.linalg.norm(np.diff(p[..., [0, 2]], axis=0), axis=-1)
+    ok = on.copy()
+    ok[0] = False
+    return float(step[ok].mean() * (1.0 / 60.0) / ft) if ok.any() else 0.0
+
+
+def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, ramp: float = PIN_RAMP,
+                     floor_window: float = 2.0) -> tuple[SampledClip, SkateReport]:
+    """``clip`` with its planted foot joints pinned (module docstring) and a :class:`SkateReport`.
+
+    loop : the clip is played looped (its last frame is the seam); ramp : seconds of ease in and
+    out. Returns the same clip object (and an all-zero report) when the skeleton has no legs.
+    """
+    from loci_ecs.contacts import skeleton_size
+
+    if not isinstance(clip, SampledClip):
+        raise LociValueError(f"Expected a SampledClip, got {type(clip).__name__}.")
+    if not (np.isfinite(ramp) and ramp >= 0.0):
+        raise LociValueError(f"Expected a pin ramp >= 0 s, got {ramp!r}.")
+    legs = _legs(skeleton)
+    if not legs or clip.n_frames < 4:
+        return clip, SkateReport(0.0, 0.0, 0)
+    before = foot_skate(skeleton, clip, floor_window)
+    ft = float(clip.frame_time)
+    size = skeleton_size(skeleton)
+    wrot, wpos = _world(skeleton, clip)
+    n = clip.n_frames
+    joints = [j for lg in legs for j in ((lg.ankle, lg.toe) if lg.toe >= 0 else (lg.ankle,))]
+    p = wpos[:, joints]
+    if loop:
+        turn, shift = _period_transform(np.asarray(clip.rotations[:, 0], np.float64), wpos[:, 0])
+        p = _unrolled(p, turn, shift)
+        lo = n - 1
+    else:
+        lo = 0
+    low, slow = _planted(p[..., [0, 2]], p[..., 1], ft, size, floor_window)
+    ramp_frames = int(round(ramp / ft))
+    off = np.zeros((n, len(joints), 2))
+    weight = np.zeros((n, len(joints)))
+    pins = 0
+    for k in range(len(joints)):
+        found = _pins(low[:, k], slow[:, k], int(round(PIN_EXTEND / ft)))
+        o, w = _offsets(p[:, k, [0, 2]], found, slow[:, k], ramp_frames)
+        off[:, k], weight[:, k] = o[lo:lo + n], w[lo:lo + n]
+        pins += sum(1 for s, e in found if lo <= s < lo + n - int(loop))
+    rot = quat_normalize(np.array(clip.rotations, dtype=np.float64))
+    col = {j: k for k, j in enumerate(joints)}
+    par = skeleton.parents
+    offsets = np.asarray(skeleton.rest_offsets, np.float64)
+    if clip.translations is not None:
+        local_t = np.array(clip.translations, np.float64)
+    else:
+        local_t = np.broadcast_to(offsets, (n,) + offsets.shape).copy()
+    for lg in legs:
+        a = col[lg.ankle]
+        t = col[lg.toe] if lg.toe >= 0 else a
+        _solve_leg(rot, wrot, wpos, local_t, int(par[lg.hip]), lg.hip, lg.knee, lg.ankle, lg.toe,
+                   off[:, a], weight[:, a], off[:, t], weight[:, t], _hinge(wrot, wpos, lg))
+    out = dataclasses.replace(clip, rotations=rot)
+    return out, SkateReport(before, foot_skate(skeleton, out, floor_window), pins)
+
+
+def _hinge(wrot: np.ndarray, wpos: np.ndarray, lg: _Leg) -> np.ndarray:
+    """The knee's mean bend axis in the hip's frame (the solve's fallback plane near a straight leg)."""
+    a, b, c = wpos[:, lg.hip], wpos[:, lg.knee], wpos[:, lg.ankle]
+    cr = np.cross(b - a, c - b)
+    local = quat_rotate(quat_conjugate(wrot[:, lg.hip]), cr)
+    m = local.sum(axis=0)
+    nm = np.linalg.norm(m)
+    return m / nm if nm > 1e-12 else np.array([1.0, 0.0, 0.0])
+
+
+@njit(**_J)
+def _reachable(a, b, c, at):
+    """``at`` moved back towards the captured ankle ``c`` until the leg (hip a, knee b) reaches it
+    bent (within ``_REACH`` of its length), so an out-of-reach pin never lifts the foot."""
+    r = _REACH * (norm(sub(b, a)) + norm(sub(c, b)))
+    d0 = sub(c, a)
+    dd = sub(at, c)
+    k0 = dot(d0, d0) - r * r
+    if dot(sub(at, a), sub(at, a)) <= r * r:
+        return at
+    if k0 >= 0.0:
+        return c
+    k2 = dot(dd, dd)
+    k1 = dot(d0, dd)
+    s = (-k1 + math.sqrt(k1 * k1 - k2 * k0)) / k2
+    return (c[0] + s * dd[0], c[1] + s * dd[1], c[2] + s * dd[2])
+
+
+@njit(**_J)
+def _solve_leg(rot, wrot, wpos, local_t, pelvis, hip, knee, ankle, toe, off_a, w_a, off_t, w_t, hinge):
+    """Per frame: hip and knee solved so the ankle reaches its target, the foot aimed at the toe's.
+
+    off_a, off_t : (F, 2) ground-plane offsets of the ankle's and the toe's targets; w_a, w_t : (F,)
+    their pin weights. An ankle that is not fully pinned follows the toe's offset by the rest
+    (heel-off: the foot pivots about the planted toe), so a planted toe is met exactly.
+    """
+    hinge_t = (hinge[0], hinge[1], hinge[2])
+    zero = (0.0, 0.0, 0.0)
+    for f in range(rot.shape[0]):
+        wt = w_t[f] if toe >= 0 else 0.0
+        if w_a[f] <= 0.0 and wt <= 0.0:
+            continue
+        a = load3(wpos, f, hip)
+        b = load3(wpos, f, knee)
+        c = load3(wpos, f, ankle)
+        ox = w_a[f] * off_a[f, 0] + (1.0 - w_a[f]) * (off_t[f, 0] if wt > 0.0 else 0.0)
+        oz = w_a[f] * off_a[f, 1] + (1.0 - w_a[f]) * (off_t[f, 1] if wt > 0.0 else 0.0)
+        at = _reachable(a, b, c, (c[0] + ox, c[1], c[2] + oz))
+        w_ankle = load4(wrot, f, ankle)
+        lu, lm, wm, nb, nc = solve_two_bone(
+            a, b, c, load4(wrot, f, pelvis), load4(wrot, f, hip), load4(wrot, f, knee), load4(rot, f, hip),
+            load4(rot, f, knee), load3(local_t, f, knee), load3(local_t, f, ankle), at, zero, hinge_t, 0.999, 1.0)
+        store4(rot, f, hip, lu)
+        store4(rot, f, knee, lm)
+        wa = w_ankle
+        if wt > 0.0:
+            t0 = load3(wpos, f, toe)
+            tt = (t0[0] + off_t[f, 0], t0[1], t0[2] + off_t[f, 1])
+            u0 = unit(qrot(w_ankle, load3(local_t, f, toe)), (0.0, 0.0, 1.0))
+            u1 = unit(sub(tt, nc), u0)
+            wa = qmul(qarc(u0, u1, any_orthogonal(u0)), w_ankle)
+        store4(rot, f, ankle, qmul(qconj(wm), wa))

@@ -1,0 +1,108 @@
+"""Foot-skate cleanup at packing time (loci_ecs.motion.footskate), on real takes and the procedural walk.
+
+Checked from outside: the issue's contact metric (tests/_quality.py) on 60 Hz playback with root
+motion, and the cleaned clip itself (which joints changed, heights, the root track).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from _quality import record, skate_stats
+from loci_ecs.animtree import Clip, Tree
+from loci_ecs.contacts import detect_foot_contacts
+from loci_ecs.errors import LociValueError
+from loci_ecs.fk import local_to_model
+from loci_ecs.motion.footskate import _legs, clean_foot_skate, foot_skate
+from loci_ecs.motion.seams import trim_to_cycles
+from loci_ecs.procedural import humanoid, locomotion_clips
+from loci_ecs.systems.simulation import Simulation
+
+TAKES = {"walk": "accad_Female1_B03_Walk1.bvh", "run": "accad_Female1_C03_Run.bvh"}
+
+
+def _take(bvh_dir, name):
+    from loci_ecs.io import load_bvh
+
+    b = load_bvh(bvh_dir / TAKES[name])
+    clip, _ = trim_to_cycles(dataclasses.replace(b.clip, markers=detect_foot_contacts(b.skeleton, b.clip)))
+    return b.skeleton, clip
+
+
+@pytest.mark.parametrize("name, gain", [("walk", 0.7), ("run", 0.85)])
+def test_cleanup_changes_only_the_legs_and_cuts_the_slide(bvh_dir, name, gain):
+    """The run gains less: its legs are nearly straight at landing, and pins out of reach are
+    only followed as far as the bent leg reaches (the foot is never lifted)."""
+    skel, clip = _take(bvh_dir, name)
+    out, rep = clean_foot_skate(skel, clip, loop=True)
+    assert rep.pins >= 2 and rep.after < gain * rep.before, rep
+    assert foot_skate(skel, clip) == pytest.approx(rep.before)
+    np.testing.assert_array_equal(out.root_positions, clip.root_positions)  # root motion untouched
+    legs = {j for lg in _legs(skel) for j in (lg.hip, lg.knee, lg.ankle)}
+    other = [b for b in range(skel.n_bones) if b not in legs]
+    np.testing.assert_allclose(out.rotations[:, other], clip.rotations[:, other], atol=0)
+    _, p0 = local_to_model(skel, clip.rotations, None, clip.root_positions)
+    _, p1 = local_to_model(skel, out.rotations, None, clip.root_positions)
+    ankles = [lg.ankle for lg in _legs(skel)]
+    # ankle heights are kept (targets keep the captured height and are moved back within reach)
+    assert np.abs(p1[:, ankles, 1] - p0[:, ankles, 1]).max() < 1e-4 * 150.0  # 0.1 mm (soft IK at full reach)
+    assert np.isfinite(out.rotations).all()
+    np.testing.assert_allclose(np.linalg.norm(out.rotations, axis=-1), 1.0, atol=1e-9)
+
+
+def test_cleaned_takes_skate_less_when_played(bvh_dir):
+    """The issue's metric on 60 Hz playback: ACCAD walk 1.55 mm and run 3.73 mm per contact frame
+    without the cleanup (loop seams and floor contact on in both cases)."""
+    from loci_ecs.io import load_bvh
+
+    w = load_bvh(bvh_dir / TAKES["walk"])
+    r = load_bvh(bvh_dir / TAKES["run"])
+    got = {}
+    for pin in (False, True):
+        for name in ("walk", "run"):
+            sim = Simulation()
+            sim.add_clips(w.skeleton, {"walk": w.clip, "run": r.clip}, loop_seams=True, floor_contact=True,
+                          pin_feet=pin)
+            e = sim.spawn_actor(w.skeleton, Tree(Clip(name)))
+            got[pin, name] = skate_stats(record(sim, e, w.skeleton, 6.0, events=False))
+            sim.close()
+    assert got[True, "walk"][0] < 0.7 and got[False, "walk"][0] > 1.2
+    assert got[True, "run"][0] < 0.85 * got[False, "run"][0] and got[False, "run"][0] > 3.0
+    for name in ("walk", "run"):  # the feet still touch down as often
+        assert got[True, name][2] >= got[False, name][2] - 0.03
+
+
+def test_a_clean_walk_stays_as_it_was():
+    skel = humanoid()
+    clip = locomotion_clips(skel)["walk"]
+    out, rep = clean_foot_skate(skel, clip, loop=True)
+    assert rep.before < 0.002 * 1.7 and rep.after <= rep.before + 1e-4
+    _, p0 = local_to_model(skel, clip.rotations, None, clip.root_positions)
+    _, p1 = local_to_model(skel, out.rotations, None, clip.root_positions)
+    moved = np.linalg.norm(p1 - p0, axis=-1)
+    assert moved.mean() < 0.002 and moved.max() < 0.05  # metres: pins sit within the small slide
+
+
+def test_a_sliding_foot_is_pinned():
+    """Negative control built by hand: the procedural walk with its root track stretched by 8%
+    makes every planted foot slide; the cleanup takes most of it out again."""
+    skel = humanoid()
+    clip = locomotion_clips(skel)["walk"]
+    root = clip.root_positions.copy()
+    root[:, [0, 2]] *= 1.08
+    sliding = dataclasses.replace(clip, root_positions=root)
+    assert foot_skate(skel, sliding) > 2.5 * foot_skate(skel, clip)
+    out, rep = clean_foot_skate(skel, sliding, loop=True)
+    assert rep.after < 0.5 * rep.before, rep
+
+
+def test_bad_input_is_refused():
+    skel = humanoid()
+    clip = locomotion_clips(skel)["walk"]
+    with pytest.raises(LociValueError, match="SampledClip"):
+        clean_foot_skate(skel, object())
+    with pytest.raises(LociValueError, match="ramp"):
+        clean_foot_skate(skel, clip, ramp=-1.0)
