@@ -40,15 +40,18 @@ def test_cleanup_changes_only_the_legs_and_cuts_the_slide(bvh_dir, name, gain):
     out, rep = clean_foot_skate(skel, clip, loop=True)
     assert rep.pins >= 2 and rep.after < gain * rep.before, rep
     assert foot_skate(skel, clip) == pytest.approx(rep.before)
-    np.testing.assert_array_equal(out.root_positions, clip.root_positions)  # root motion untouched
+    np.testing.assert_array_equal(out.root_positions[:, [0, 2]], clip.root_positions[:, [0, 2]])  # root motion
+    lowered = out.root_positions[:, 1] - clip.root_positions[:, 1]  # the level floor: a line, or nothing
+    np.testing.assert_allclose(np.diff(lowered, 2), 0.0, atol=1e-9)
     legs = {j for lg in _legs(skel) for j in (lg.hip, lg.knee, lg.ankle)}
     other = [b for b in range(skel.n_bones) if b not in legs]
     np.testing.assert_allclose(out.rotations[:, other], clip.rotations[:, other], atol=0)
     _, p0 = local_to_model(skel, clip.rotations, None, clip.root_positions)
-    _, p1 = local_to_model(skel, out.rotations, None, clip.root_positions)
+    _, p1 = local_to_model(skel, out.rotations, None, out.root_positions)
     ankles = [lg.ankle for lg in _legs(skel)]
-    # ankle heights are kept (targets keep the captured height and are moved back within reach)
-    assert np.abs(p1[:, ankles, 1] - p0[:, ankles, 1]).max() < 1e-4 * 150.0  # 0.1 mm (soft IK at full reach)
+    # ankle heights follow the root's levelling only (targets keep the captured height and are
+    # moved back within reach); 0.1 mm for the soft IK at full reach
+    assert np.abs(p1[:, ankles, 1] - p0[:, ankles, 1] - lowered[:, None]).max() < 1e-4 * 150.0
     assert np.isfinite(out.rotations).all()
     np.testing.assert_allclose(np.linalg.norm(out.rotations, axis=-1), 1.0, atol=1e-9)
 
@@ -69,10 +72,32 @@ def test_cleaned_takes_skate_less_when_played(bvh_dir):
             e = sim.spawn_actor(w.skeleton, Tree(Clip(name)))
             got[pin, name] = skate_stats(record(sim, e, w.skeleton, 6.0, events=False))
             sim.close()
-    assert got[True, "walk"][0] < 0.7 and got[False, "walk"][0] > 1.2
+    assert got[True, "walk"][0] < 0.8 and got[False, "walk"][0] > 1.2
     assert got[True, "run"][0] < 0.85 * got[False, "run"][0] and got[False, "run"][0] > 3.0
-    for name in ("walk", "run"):  # the feet still touch down as often
+    for name in ("walk", "run"):  # the feet still touch down as often (the levelled walk: twice as often)
         assert got[True, name][2] >= got[False, name][2] - 0.03
+    assert got[True, "walk"][2] > 0.4 > got[False, "walk"][2]
+
+
+def test_a_sloping_capture_floor_is_levelled(bvh_dir):
+    """ACCAD's B03 walk: its planted feet rise over the take; after the cleanup the contact heights
+    fit a flat line (and without ``level`` the root height is untouched)."""
+    from loci_ecs.motion.footskate import _floor_slope  # noqa: F401  (the rule under test)
+
+    skel, clip = _take(bvh_dir, "walk")
+
+    def contact_rise(c):
+        _, pos = local_to_model(skel, c.rotations, None, c.root_positions)
+        y = pos[:, [lg.ankle for lg in _legs(skel)], 1]
+        low = y <= y.min(axis=0) + 0.1 * (y.max(axis=0) - y.min(axis=0))  # roughly the stances
+        t = np.nonzero(low)[0]
+        return np.polyfit(t, y[low], 1)[0] * (c.n_frames - 1)
+
+    out, _ = clean_foot_skate(skel, clip, loop=True)
+    flat, _ = clean_foot_skate(skel, clip, loop=True, level=False)
+    assert contact_rise(clip) > 3.0  # cm over the take
+    assert abs(contact_rise(out)) < 1.0
+    np.testing.assert_array_equal(flat.root_positions, clip.root_positions)
 
 
 def test_a_clean_walk_stays_as_it_was():

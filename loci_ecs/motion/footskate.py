@@ -8,13 +8,13 @@ Gleicher 2002, "Footskate cleanup for motion capture editing", reduced to per-jo
 analytic leg solve), so nothing changes at run time.
 
 1. **Pins.** World joint positions come from FK of the clip as captured (root track included).
-   A foot joint (:func:`loci_ecs.contacts.find_feet`: ankle and toe) is *planted* on a frame when
-   *low* on a frame when it is within ``PIN_HEIGHT`` of the skeleton size of its lowest height
+   A foot joint (:func:`loci_ecs.contacts.find_feet`: ankle and toe) is *low* on a frame when it
+   is within ``PIN_HEIGHT`` of the skeleton size of its lowest height
    within ``floor_window`` seconds, and *slow* when its ground-plane speed towards the previous
    or the next frame (the slower) is under ``PIN_SPEED`` sizes per second. Each run of low
    and slow frames (at least two) is a *pin*, grown by up to ``PIN_EXTEND`` seconds either side
    while the joint stays low, so it also covers the landing and the lift-off. The pin sits at the
-   joint's mean ground-plane (X, Z) position over its slow frames. Heights are never changed.
+   joint's mean ground-plane (X, Z) position over its slow frames. Pins never change heights.
 2. **Targets.** ``lerp(captured, pin, w)`` with ``w`` 1 on the pin, easing to 0 by a smoothstep
    over ``ramp`` seconds on either side, so the joint slows into its spot and out of it without a
    jump. Overlapping ramps are weight-averaged.
@@ -25,9 +25,15 @@ analytic leg solve), so nothing changes at run time.
    is planted, i.e. heel-off) by the analytic two-bone solve of :mod:`loci_ecs.ik.twobone` (hip and
    knee, animated bend plane kept; a target out of reach is moved back towards the captured ankle
    until the bent leg reaches it, so a pin never lifts a foot), and the foot keeps its captured
-   world orientation, turned by
-   the shortest arc that points it at the toe's target. Only the hip, knee and ankle rotations of
-   the legs change; the root track, and so root motion, is untouched.
+   world orientation, turned by the shortest arc that points it at the toe's target. Only the
+   hip, knee and ankle rotations of the legs change (and the root height, step 5); the root's
+   ground track, so root motion, is untouched.
+5. **Level floor.** Capture floors are not always level (in ACCAD's Female1 B03 walk the planted
+   feet rise about 7 cm over the take, so a looped walk climbs and the issue's contact test,
+   against one floor height, finds few contacts). With ``level`` (the default) the pins' heights
+   (each joint's against its median pin height) are fitted with a line over the clip; when it
+   rises more than ``LEVEL_TOLERANCE`` of the skeleton size over the clip, the root height is
+   lowered along that line (about the clip's middle), so the contacts land at one height.
 
 :func:`foot_skate` measures the quantity the cleanup removes (mean ground-plane travel per frame of
 planted joints, in clip units per 60 Hz frame) so a report can give it before and after.
@@ -51,12 +57,13 @@ from loci_ecs.math import heading_angle, quat_conjugate, quat_from_axis_angle, q
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["PIN_HEIGHT", "PIN_SPEED", "PIN_RAMP", "PIN_EXTEND", "SkateReport", "foot_skate", "clean_foot_skate"]
+__all__ = ["PIN_HEIGHT", "PIN_SPEED", "PIN_RAMP", "PIN_EXTEND", "LEVEL_TOLERANCE", "SkateReport", "foot_skate", "clean_foot_skate"]
 
 PIN_HEIGHT = 0.015  # of the skeleton size (2.6 cm at 1.7 m)
 PIN_SPEED = 0.35  # skeleton sizes per second (0.6 m/s at 1.7 m)
 PIN_RAMP = 0.1  # seconds of ease in and out around a pin
 PIN_EXTEND = 0.05  # seconds a pin may grow past its slow frames while the joint is low
+LEVEL_TOLERANCE = 0.005  # of the skeleton size: a floor rising less than this over a clip is left alone
 _MIN_FRAMES = 2
 _REACH = 0.998  # of a leg's length: the farthest an ankle target may be from its hip
 
@@ -205,11 +212,12 @@ def foot_skate(skeleton: Skeleton, clip: SampledClip, floor_window: float = 2.0)
 
 
 def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, ramp: float = PIN_RAMP,
-                     floor_window: float = 2.0) -> tuple[SampledClip, SkateReport]:
+                     floor_window: float = 2.0, level: bool = True) -> tuple[SampledClip, SkateReport]:
     """``clip`` with its planted foot joints pinned (module docstring) and a :class:`SkateReport`.
 
     loop : the clip is played looped (its last frame is the seam); ramp : seconds of ease in and
-    out. Returns the same clip object (and an all-zero report) when the skeleton has no legs.
+    out; level : also level a sloping capture floor (module docstring, 5). Returns the same clip
+    object (and an all-zero report) when the skeleton has no legs.
     """
     from loci_ecs.contacts import skeleton_size
 
@@ -238,11 +246,24 @@ def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, 
     off = np.zeros((n, len(joints), 2))
     weight = np.zeros((n, len(joints)))
     pins = 0
+    heights = []  # (frame in the clip, pin height above the joint's median pin height)
     for k in range(len(joints)):
         found = _pins(low[:, k], slow[:, k], int(round(PIN_EXTEND / ft)))
         o, w = _offsets(p[:, k, [0, 2]], found, slow[:, k], ramp_frames)
         off[:, k], weight[:, k] = o[lo:lo + n], w[lo:lo + n]
-        pins += sum(1 for s, e in found if lo <= s < lo + n - int(loop))
+        mine = [(s, e) for s, e in found if lo <= s < lo + n - int(loop)]
+        pins += len(mine)
+        hk = [(float(np.flatnonzero(slow[s:e, k]).mean() + s - lo), float(p[s:e, k, 1][slow[s:e, k]].mean()))
+              for s, e in mine]
+        if hk:
+            mid = float(np.median([h for _, h in hk]))
+            heights += [(t, h - mid) for t, h in hk]
+    slope = _floor_slope(heights, n, LEVEL_TOLERANCE * size) if level else 0.0
+    if slope != 0.0:  # a capture floor that rises or falls: level it by the root height (docstring, 5)
+        root = np.array(clip.root_positions, dtype=np.float64)
+        root[:, 1] -= slope * (np.arange(n) - 0.5 * (n - 1))
+        clip = dataclasses.replace(clip, root_positions=root)
+        wrot, wpos = _world(skeleton, clip)
     rot = quat_normalize(np.array(clip.rotations, dtype=np.float64))
     col = {j: k for k, j in enumerate(joints)}
     par = skeleton.parents
@@ -258,6 +279,19 @@ def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, 
                    off[:, a], weight[:, a], off[:, t], weight[:, t], _hinge(wrot, wpos, lg))
     out = dataclasses.replace(clip, rotations=rot)
     return out, SkateReport(before, foot_skate(skeleton, out, floor_window), pins)
+
+
+def _floor_slope(heights: list, n: int, tol: float) -> float:
+    """Least-squares slope (clip units per frame) of pin heights over the clip; 0 when the pins span
+    less than half the clip or the fitted rise over the whole clip is within ``tol``."""
+    if len(heights) < 3:
+        return 0.0
+    t = np.array([x for x, _ in heights])
+    h = np.array([y for _, y in heights])
+    if t.max() - t.min() < 0.5 * (n - 1):
+        return 0.0
+    slope = float(np.polyfit(t, h, 1)[0])
+    return slope if abs(slope) * (n - 1) > tol else 0.0
 
 
 def _hinge(wrot: np.ndarray, wpos: np.ndarray, lg: _Leg) -> np.ndarray:
