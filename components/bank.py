@@ -39,7 +39,8 @@ from typing import Any
 import numpy as np
 
 from loci_ecs.errors import LociKeyError, LociLookupError, LociValueError
-from loci_ecs.events import MarkerTable
+from loci_ecs.animtree.steps import build_step_shifts
+from loci_ecs.events import MarkerTable, no_shifts
 from loci_ecs.animtree.compiler import ROLE_BLEND_WEIGHTS
 from loci_ecs.limits import PARAM_LIMIT, check_blend_weights, check_bounded
 from loci_ecs.rootmotion import RootTracks
@@ -193,6 +194,9 @@ class ActorBank:
         self.root_tracks = RootTracks.from_library(self.library)
         self.leaf_moves = ~np.asarray(template.leaf_is_delta, dtype=np.bool_)  # additive deltas don't move the root
         self.markers = MarkerTable.from_library(self.library)
+        # where a sync group's blended feet step, per leader, marker row, partner (loci_ecs.animtree.steps)
+        self.step_shifts = build_step_shifts(template, self.markers, self.library.marker_bone) if template.n_sync \
+            else no_shifts()
         self.activities = None  # an ActivitySet once Simulation.spawn_script fills this bank
         self.pose_source: Any = None  # the system that makes this bank's pose instead of its tree (module docstring)
         self.params = ParamViews(self)

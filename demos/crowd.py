@@ -121,7 +121,7 @@ class Crowd:
         self.sim = Simulation()
         # real takes do not loop cleanly: cross-fade their seams when packing (procedural cycles do loop)
         real = clips_dir is not None
-        self.sim.add_clips(self.skeleton, self.clips, loop_seams=real, floor_contact=real)
+        self.sim.add_clips(self.skeleton, self.clips, loop_seams=real, floor_contact=real, pin_feet=real)
         self.steering = attach_steering(
             self.sim, obstacles=[np.asarray(p) * k for p in sc.obstacles], flow=flow,
             gaits=Gaits(min_speed=0.05 * k), radius=float(sc.radius[0]) * k, neighbour_dist=sc.neighbour_dist * k,

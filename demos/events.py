@@ -34,7 +34,7 @@ def build(clip_path: Path | None = None, verbose: bool = True):
 
     sim = loci.Simulation()
     real = clip_path is not None  # a take's loop seam is cross-faded, its planted feet kept off the floor
-    sim.add_clips(skeleton, clips, loop_seams=real, floor_contact=real)
+    sim.add_clips(skeleton, clips, loop_seams=real, floor_contact=real, pin_feet=real)
     sim.spawn_actor(skeleton, Tree(Clip("walk")))
     counts: dict[str, int] = {}
 

@@ -14,14 +14,19 @@ Rules (frame-rate independent, exactly once per crossing):
   (:data:`DEFAULT_WEIGHT_THRESHOLD`), so a faded-out branch stays quiet.
 * Spawning and seeking move ``prev`` together with ``time``: no marker fires for the jump.
 * Sync groups (:func:`find_crossings_grouped`; ``loci_ecs.animtree.spec.SYNC_DOC``): footstep
-  markers (:data:`STEP_MARKERS`, ``foot_down``) on a leaf of a sync group fire only from the
-  group's *leading* leaf (the largest weight; the lowest leaf index on ties) and only while the
-  group's summed leaf weight is at least ``threshold``, so a blend of synced cycles reports one
-  footstep per step, not one per leaf. The leader's own crossings are reported (its leaf and
-  unwrapped time). ``foot_down`` points are sync points, so every member reaches them at the same
-  group phase and a change of leader between frames neither repeats nor skips a step. Other
-  markers, ``foot_up`` included, keep the per-leaf rule: in a walk/run blend the first member to
-  lift a foot says so, which is when the blended foot leaves the ground.
+  markers (:data:`STEP_MARKERS`, ``foot_down`` and ``foot_up``) on a leaf of a sync group fire only
+  from the group's *leading* leaf (the largest weight; the lowest leaf index on ties) and only
+  while the group's summed leaf weight is at least ``threshold``, so a blend of synced cycles
+  reports one footstep per step, not one per leaf. The leader's crossings are reported (its leaf
+  and unwrapped time). A leader's footstep marker is moved to where the *blended* foot lands or
+  lifts (:mod:`loci_ecs.animtree.steps`): a walk lifts its foot after the other foot lands, a run
+  before, so their blend lifts it in between. The shift is ``shift[l, j, o, u]`` seconds of the
+  leader's clip, ``o`` its heaviest partner in the group and ``u = w_o / (w_l + w_o)``, linear
+  between the table's fractions; 0 for a member alone. At ``u = 1/2`` either leader's table points
+  at the same blended step, so a change of leader there neither repeats nor skips it. A marker
+  whose weights change fires when the playhead passes its current time (a shift that moves back
+  over the playhead in one step is not repeated; one that moves forward past it is not skipped).
+  Other markers keep the per-leaf rule.
 
 Bounded work for any input: occurrences are counted in closed form (a floor/ceil of the window over
 the duration plus at most ``_FIX_STEPS`` rounding corrections), never by stepping k, so the cost per
@@ -38,9 +43,9 @@ import numpy as np
 from numba import njit
 
 __all__ = ["DEFAULT_WEIGHT_THRESHOLD", "MAX_CROSSINGS_PER_LEAF", "MAX_DROPPED", "STEP_MARKERS", "MarkerTable",
-           "find_crossings", "find_crossings_grouped"]
+           "find_crossings", "find_crossings_grouped", "no_shifts"]
 
-STEP_MARKERS = ("foot_down",)
+STEP_MARKERS = ("foot_down", "foot_up")
 
 DEFAULT_WEIGHT_THRESHOLD = 0.25
 MAX_CROSSINGS_PER_LEAF = 10_000
@@ -56,9 +61,11 @@ class MarkerTable:
     marker_id : ndarray, shape (n_markers,), int64 — index into the library's marker arrays
     step : ndarray, shape (n_markers,), bool — footstep markers (:data:`STEP_MARKERS`), fired once per
         sync group (``marker_step`` is given in library order; None: no footsteps)
+    name_id : ndarray, shape (n_markers,), int64 — marker name ids (``marker_name``, library order;
+        None: all 0), to match one step across the members of a sync group
     """
 
-    def __init__(self, n_clips: int, marker_clip, marker_time, duration, marker_step=None):
+    def __init__(self, n_clips: int, marker_clip, marker_time, duration, marker_step=None, marker_name=None):
         marker_clip = np.asarray(marker_clip, dtype=np.int64)
         marker_time = np.asarray(marker_time, dtype=np.float64)
         order = np.lexsort((marker_time, marker_clip))
@@ -67,6 +74,8 @@ class MarkerTable:
         self.clip = marker_clip[order]
         step = np.zeros(marker_clip.shape[0], bool) if marker_step is None else np.asarray(marker_step, dtype=bool)
         self.step = np.ascontiguousarray(step[order])
+        self.name_id = np.zeros(marker_clip.shape[0], np.int64) if marker_name is None else \
+            np.ascontiguousarray(np.asarray(marker_name, dtype=np.int64)[order])
         counts = np.bincount(self.clip, minlength=n_clips) if self.clip.size else np.zeros(n_clips, np.int64)
         self.start = np.zeros(n_clips + 1, dtype=np.int64)
         np.cumsum(counts, out=self.start[1:])
@@ -75,8 +84,13 @@ class MarkerTable:
     @classmethod
     def from_library(cls, library) -> "MarkerTable":
         names = np.array([n in STEP_MARKERS for n in library.marker_names] + [False], dtype=bool)
-        return cls(len(library.duration), library.marker_clip, library.marker_time, library.duration,
-                   names[np.asarray(library.marker_name_id, dtype=np.int64)])
+        ids = np.asarray(library.marker_name_id, dtype=np.int64)
+        return cls(len(library.duration), library.marker_clip, library.marker_time, library.duration, names[ids], ids)
+
+
+def no_shifts() -> np.ndarray:
+    """The step-shift table of a template without sync groups (never read)."""
+    return np.zeros((1, 1, 1, 2))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -140,30 +154,34 @@ def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_t
     Returns (n_found, n_dropped). When ``n_found > capacity_out`` only the first capacity_out are
     written: grow the buffers to ``n_found`` and call again.
     """
-    return _crossings(m_start, m_time, m_id, np.zeros(m_time.shape[0], np.bool_), duration, leaf_clip, leaf_loop,
-                      np.full(leaf_clip.shape[0], -1, np.int32), prev_time, time, weight, threshold, n,
-                      out_row, out_leaf, out_marker, out_time)
+    return _crossings(m_start, m_time, m_id, np.zeros(m_time.shape[0], np.bool_), np.zeros((1, 1, 1, 2)), duration,
+                      leaf_clip, leaf_loop, np.full(leaf_clip.shape[0], -1, np.int32), prev_time, time, weight,
+                      threshold, n, out_row, out_leaf, out_marker, out_time)
 
 
 @njit(cache=True, error_model="numpy")
-def find_crossings_grouped(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
-                           time, weight, threshold, n, out_row, out_leaf, out_marker, out_time):
+def find_crossings_grouped(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync,
+                           prev_time, time, weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     """:func:`find_crossings` with the sync-group rule for footstep markers (module docstring).
 
-    m_step : (n_markers,) bool, ``MarkerTable.step``; leaf_sync : (n_leaves,) int32 sync group of each
-    leaf, -1 for none (``Template.leaf_sync``). Other arguments and the result as :func:`find_crossings`.
+    m_step : (n_markers,) bool, ``MarkerTable.step``; m_shift : (n_leaves, n_markers, n_leaves, U) float64,
+    :func:`loci_ecs.animtree.steps.build_step_shifts` (:func:`no_shifts`, or any other shape: no step
+    moves); leaf_sync : (n_leaves,) int32 sync group of each leaf, -1 for none
+    (``Template.leaf_sync``). Other arguments and the result as :func:`find_crossings`.
     """
-    return _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
-                      weight, threshold, n, out_row, out_leaf, out_marker, out_time)
+    return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
+                      time, weight, threshold, n, out_row, out_leaf, out_marker, out_time)
 
 
 @njit(cache=True, error_model="numpy")
-def _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time, weight,
-               threshold, n, out_row, out_leaf, out_marker, out_time):
+def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
+               weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     cap = out_row.shape[0]
     found = 0
     dropped = 0
     n_leaves = leaf_clip.shape[0]
+    tabled = m_shift.shape[0] == n_leaves and m_shift.shape[1] == m_time.shape[0] and m_shift.shape[2] == n_leaves \
+        and m_shift.shape[3] >= 2  # a step table for these leaves and markers (no_shifts(): none)
     for r in range(n):
         for l in range(n_leaves):
             own = weight[r, l] >= threshold  # the per-leaf rule
@@ -190,6 +208,18 @@ def _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, le
                 if not (steps if m_step[j] else own):
                     continue
                 t = m_time[j]
+                if m_step[j] and g >= 0 and tabled:  # where the blended foot steps (module docstring)
+                    o = -1
+                    for q in range(n_leaves):
+                        if q != l and leaf_sync[q] == g and weight[r, q] > 0.0 and (o < 0 or weight[r, q] > weight[r, o]):
+                            o = q
+                    if o >= 0:
+                        wo = np.float64(weight[r, o])
+                        u = wo / (wo + np.float64(weight[r, l]))
+                        x = min(max(u, 0.0), 1.0) * (m_shift.shape[3] - 1)
+                        k0 = min(int(x), m_shift.shape[3] - 2)
+                        f = x - k0
+                        t += (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
                 if leaf_loop[l] and d > 0.0:
                     t = t - np.floor(t / d) * d
                     if t >= d:

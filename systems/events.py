@@ -105,12 +105,12 @@ class AnimEventSystem(BankSystem):
         threshold = float(self.sim.event_weight_threshold)
         if parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS):  # both rules (leaf_sync all -1: the per-leaf one)
             kernel = find_crossings_parallel
-            args = (m.start, m.time, m.marker_id, m.step, m.duration, t.leaf_clip, t.leaf_loop, t.leaf_sync,
-                    s.prev_time, s.time, s.weight, threshold, bank.n)
+            args = (m.start, m.time, m.marker_id, m.step, bank.step_shifts, m.duration, t.leaf_clip, t.leaf_loop,
+                    t.leaf_sync, s.prev_time, s.time, s.weight, threshold, bank.n)
         elif t.n_sync:  # the sync-group footstep rule
             kernel = find_crossings_grouped
-            args = (m.start, m.time, m.marker_id, m.step, m.duration, t.leaf_clip, t.leaf_loop, t.leaf_sync,
-                    s.prev_time, s.time, s.weight, threshold, bank.n)
+            args = (m.start, m.time, m.marker_id, m.step, bank.step_shifts, m.duration, t.leaf_clip, t.leaf_loop,
+                    t.leaf_sync, s.prev_time, s.time, s.weight, threshold, bank.n)
         else:  # no sync group: every marker by the per-leaf rule (the same result, without the group checks)
             kernel = find_crossings
             args = (m.start, m.time, m.marker_id, m.duration, t.leaf_clip, t.leaf_loop, s.prev_time, s.time, s.weight,

@@ -8,10 +8,12 @@ import numpy as np
 
 
 def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, thr, leaf_sync=None,
-          marker_step=None):
+          marker_step=None, marker_shift=None):
     """Every marker occurrence in each leaf's window. With ``leaf_sync``/``marker_step``: footstep
     markers of a synced leaf fire only from its group's heaviest leaf (lowest index on ties) while
-    the group's summed weight reaches ``thr`` (loci_ecs.events docstring)."""
+    the group's summed weight reaches ``thr`` (loci_ecs.events docstring). ``marker_shift``
+    (n_leaves, n_markers, n_leaves, U), library marker order: the leader's footstep moves by the
+    table at its heaviest weighed partner's fraction ``w_o / (w_l + w_o)``, linear in between."""
     out = []
     for r in range(prev.shape[0]):
         for l in range(len(leaf_clip)):
@@ -31,6 +33,14 @@ def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, w
                 if not (steps if is_step else own):
                     continue
                 t = marker_time[m]
+                if is_step and marker_shift is not None and leaf_sync[l] >= 0:
+                    mates = [o for o in range(len(leaf_clip)) if o != l and leaf_sync[o] == leaf_sync[l]
+                             and weight[r, o] > 0]
+                    if mates:
+                        o = max(mates, key=lambda q: (float(weight[r, q]), -q))
+                        u = float(weight[r, o]) / (float(weight[r, o]) + float(weight[r, l]))
+                        table = marker_shift[l, m, o]
+                        t += float(np.interp(u, np.linspace(0.0, 1.0, table.size), table))
                 if leaf_loop[l]:
                     t = t - math.floor(t / d) * d
                     if t >= d:

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from _reference import brute
-from loci_ecs.events import MAX_CROSSINGS_PER_LEAF, MarkerTable, find_crossings, find_crossings_grouped
+from loci_ecs.events import MAX_CROSSINGS_PER_LEAF, MarkerTable, find_crossings, find_crossings_grouped, no_shifts
 
 
 def run_kernel(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, thr, cap=4):
@@ -80,14 +80,16 @@ def test_absurd_dt_is_capped_and_reported():
 
 
 def run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight,
-                thr, cap=4):
+                thr, cap=4, shift=None):
+    """The grouped kernel; ``shift`` as brute's ``marker_shift`` (library order; None: no step table)."""
     table = MarkerTable(len(duration), marker_clip, marker_time, duration, marker_step)
+    rows = no_shifts() if shift is None else np.ascontiguousarray(shift[:, table.marker_id])
     out = []
     while True:
         bufs = [np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap)]
-        found, dropped = find_crossings_grouped(table.start, table.time, table.marker_id, table.step, table.duration,
-                                                leaf_clip, leaf_loop, leaf_sync, prev, cur, weight, thr,
-                                                prev.shape[0], *bufs)
+        found, dropped = find_crossings_grouped(table.start, table.time, table.marker_id, table.step, rows,
+                                                table.duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight,
+                                                thr, prev.shape[0], *bufs)
         if found <= cap:
             break
         cap = found
@@ -126,6 +128,34 @@ def test_grouped_footsteps_fire_from_the_leader_only_against_brute_force(seed, s
                                                    cur, weight, 0.25)
 
 
+@settings(max_examples=120, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([0.01, 0.3, 1.0, 5.0]))
+def test_step_tables_move_the_leaders_footsteps_against_brute_force(seed, scale):
+    """The sync-group step table (loci_ecs.animtree.steps): a leader's footstep marker moves by the
+    table at its heaviest weighed partner's fraction; a member without a weighed partner and
+    other markers do not move."""
+    rng = np.random.default_rng(seed)
+    n_clips, m, n_leaves, n = 3, 8, 5, 6
+    duration = rng.uniform(0.2, 2.0, n_clips)
+    marker_clip = rng.integers(0, n_clips, m)
+    marker_time = rng.uniform(0, 1, m) * duration[marker_clip]
+    marker_step = rng.random(m) < 0.6
+    leaf_clip = rng.integers(0, n_clips, n_leaves).astype(np.int32)
+    leaf_loop = rng.random(n_leaves) < 0.8
+    leaf_sync = rng.integers(-1, 2, n_leaves).astype(np.int32)
+    prev = rng.normal(0, 3, (n, n_leaves))
+    cur = prev + rng.normal(0, scale, (n, n_leaves))
+    weight = rng.random((n, n_leaves)).astype(np.float32)
+    weight[1, 1:] = 0.0  # a leader whose partners weigh nothing: no shift
+    shift = rng.uniform(-0.5, 0.5, (n_leaves, m, n_leaves, 11)) * rng.uniform(0, 1)
+    got = run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur,
+                      weight, 0.25, shift=shift)
+    want = brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, 0.25, leaf_sync,
+                 marker_step, shift)
+    assert [g[:3] for g in got] == [w[:3] for w in want]
+    np.testing.assert_allclose([g[3] for g in got], [w[3] for w in want], atol=1e-9)
+
+
 def test_a_synced_pair_reports_one_footstep_and_both_other_markers():
     # two leaves of one group on clips with a footstep at 0.5 and a plain marker at 0.6
     mc, mt, ms = np.array([0, 0, 1, 1]), np.array([0.5, 0.6, 0.5, 0.6]), np.array([True, False, True, False])
@@ -137,6 +167,16 @@ def test_a_synced_pair_reports_one_footstep_and_both_other_markers():
     assert len(free) == 4  # negative control: ungrouped, both leaves step
     quiet = run_grouped(*args, np.array([0, 0], np.int32), prev, cur, np.array([[0.15, 0.2]], np.float32), 0.25)
     assert [(g[1], g[2]) for g in quiet] == [(1, 2)]  # group loud enough (0.35), leaves are not
+    # a step table moving leaf 1's footstep by +0.3 s at the partner's fraction 0.45: out of the window
+    shift = np.zeros((2, 4, 2, 2))
+    shift[1, 2, 0] = (0.3 / 0.55, 0.0)  # value at u: (1 - u) * a, = 0.3 at u = 0.45
+    moved = run_grouped(*args, np.array([0, 0], np.int32), prev, cur, np.array([[0.45, 0.55]], np.float32), 0.25,
+                        shift=shift)
+    assert [(g[1], g[2]) for g in moved] == [(0, 1), (1, 3)]  # the footstep now lies at 0.8, past 0.7
+    back = shift.copy()
+    back[1, 2, 0] = (-0.6 / 0.55, 0.0)  # to -0.1, i.e. 0.9 of the previous loop: out of the window too
+    assert [(g[1], g[2]) for g in run_grouped(*args, np.array([0, 0], np.int32), prev, cur,
+                                              np.array([[0.45, 0.55]], np.float32), 0.25, shift=back)] == [(0, 1), (1, 3)]
 
 
 def test_parallel_crossings_equal_the_serial_kernel_in_order_and_fall_back_when_a_share_overflows():
@@ -158,6 +198,7 @@ def test_parallel_crossings_equal_the_serial_kernel_in_order_and_fall_back_when_
     cur = prev + rng.uniform(0, 0.05, (n + 5, n_leaves))
     cur[7, 0] = prev[7, 0] + 1e9 * duration[leaf_clip[0]]  # an absurd step: capped, dropped counted
     weight = rng.random((n + 5, n_leaves)).astype(np.float32)
+    shifts = rng.uniform(-0.2, 0.2, (n_leaves, m, n_leaves, 5))  # step tables move the leaders' footsteps
     before = set_threads(2)
     try:
         for leaf_sync in (np.full(n_leaves, -1, np.int32), np.array([0, 0, -1, 1], np.int32)):
@@ -166,8 +207,9 @@ def test_parallel_crossings_equal_the_serial_kernel_in_order_and_fall_back_when_
                 for kernel in (find_crossings_grouped, find_crossings_parallel):
                     bufs = [np.full(cap, -7, np.int64), np.full(cap, -7, np.int64), np.full(cap, -7, np.int64),
                             np.full(cap, np.nan)]
-                    found, dropped = kernel(table.start, table.time, table.marker_id, table.step, table.duration,
-                                            leaf_clip, leaf_loop, leaf_sync, prev, cur, weight, 0.25, n, *bufs)
+                    found, dropped = kernel(table.start, table.time, table.marker_id, table.step, shifts,
+                                            table.duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight, 0.25,
+                                            n, *bufs)
                     k = min(found, cap)
                     outs.append((found, dropped, [b[:k].tolist() for b in bufs]))
                 assert outs[0][0] > 10_000 and outs[0][1] > 0

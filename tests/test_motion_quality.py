@@ -36,7 +36,7 @@ def alone():
     return walk, run, np.minimum(foot_floor(walk), foot_floor(run))
 
 
-@pytest.mark.parametrize("v", [1.8, 2.2, 2.6, 3.0, 3.4])
+@pytest.mark.parametrize("v", [1.5, 1.8, 2.2, 2.6, 3.0, 3.4])
 def test_synced_blend_keeps_feet_on_the_floor_and_planted(alone, v):
     walk, run, floor = alone
     rec = play(gait(v, floor_lift=True))
@@ -46,7 +46,7 @@ def test_synced_blend_keeps_feet_on_the_floor_and_planted(alone, v):
     # never less contact than the faster leaf alone (the issue's "within 10 points of the slower
     # leaf" is not reached: see the report)
     assert frac >= skate_stats(run)[2] - 0.02
-    assert event_agreement(rec) >= (0.85 if v < 2.0 else 0.9)
+    assert event_agreement(rec) >= 0.93  # the group's step table (loci_ecs.animtree.steps)
 
 
 def test_unsynced_blend_fails_the_same_checks(alone):
@@ -107,13 +107,14 @@ def test_floor_lift_table_is_zero_for_a_member_alone_and_only_on_root_groups():
     assert compile_tree(gait(2.0), lib).lift is None  # off by default
 
 
-def _accad(bvh_dir, tree, seconds=10.0):
+def _accad(bvh_dir, tree, seconds=10.0, pin_feet=True):
     from loci_ecs.io import load_bvh
 
     w = load_bvh(bvh_dir / "accad_Female1_B03_Walk1.bvh")
     r = load_bvh(bvh_dir / "accad_Female1_C03_Run.bvh")
     sim = Simulation()
-    lib = sim.add_clips(w.skeleton, {"walk": w.clip, "run": r.clip}, loop_seams=True, floor_contact=True)
+    lib = sim.add_clips(w.skeleton, {"walk": w.clip, "run": r.clip}, loop_seams=True, floor_contact=True,
+                        pin_feet=pin_feet)
     e = sim.spawn_actor(w.skeleton, tree)
     rec = record(sim, e, w.skeleton, seconds)
     tpl = sim.banks[0].template
@@ -121,7 +122,13 @@ def _accad(bvh_dir, tree, seconds=10.0):
     return rec, lib, tpl
 
 
-def test_accad_walk_run_half_and_half(bvh_dir):
+def tpl_of(bvh_dir):
+    from loci_ecs.animtree import Blend
+
+    return _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), floor_lift=True)), seconds=0.1)[2]
+
+
+def test_accad_walk_run_blends(bvh_dir):
     from loci_ecs.animtree import Blend
 
     from _quality import vertical_pops
@@ -129,11 +136,55 @@ def test_accad_walk_run_half_and_half(bvh_dir):
     walk, lib, _ = _accad(bvh_dir, Tree(Clip("walk")))
     run, _, _ = _accad(bvh_dir, Tree(Clip("run")))
     floor = np.minimum(foot_floor(walk), foot_floor(run))
-    rec, _, tpl = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), floor_lift=True)))
-    assert list(tpl.knot_count) == [11, 3]  # 5 left-right cycles of the walk with 1 of the (trimmed) run
-    assert below_floor_mm(rec, floor) <= 5.0
-    assert event_agreement(rec) >= 0.9
+    assert list(tpl_of(bvh_dir).knot_count) == [11, 3]  # 5 left-right cycles of the walk, 1 of the (trimmed) run
     own = np.linalg.norm(np.diff(walk.pos[:200], axis=0), axis=-1).max()
-    assert vertical_pops(rec).max() <= 1.5 * own
+    for u in (0.25, 0.5, 0.75):
+        rec, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (1 - u, u), floor_lift=True)))
+        assert below_floor_mm(rec, floor) <= 5.0
+        assert event_agreement(rec) >= 0.9, u
+        assert vertical_pops(rec).max() <= 1.5 * own
     free, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), sync=False)))
     assert below_floor_mm(free, floor) > 20.0 and event_agreement(free) < 0.8  # negative control
+
+
+def test_step_table_gives_either_leader_the_same_blended_steps():
+    """At equal weights either member may lead (ties, or a speed change crossing the midpoint): both
+    members' tables must put each foot's step at the same group phase, or a change of leader would
+    repeat or skip it. The table is zero without a partner weight and for other markers."""
+    from loci_ecs.animtree import compile_tree
+    from loci_ecs.animtree.lift import _synced
+    from loci_ecs.animtree.steps import STEP_WEIGHTS, _phase, build_step_shifts
+    from loci_ecs.events import MarkerTable
+    from loci_ecs.motion import ClipLibrary
+
+    lib = ClipLibrary(SKEL, CLIPS)
+    tpl = compile_tree(gait(2.0), lib)
+    table = MarkerTable.from_library(lib)
+    shift = build_step_shifts(tpl, table, lib.marker_bone)
+    assert shift.shape == (2, table.time.shape[0], 2, STEP_WEIGHTS)
+    half = STEP_WEIGHTS // 2  # u = 0.5
+    names = np.asarray(lib.marker_names)[np.asarray(lib.marker_name_id)[table.marker_id]]
+    bones = np.asarray(lib.marker_bone)[table.marker_id]
+    knots = [tpl.knots[tpl.knot_start[lf]:tpl.knot_start[lf] + tpl.knot_count[lf]] for lf in range(2)]
+
+    def steps(lf):
+        c = int(tpl.leaf_clip[lf])
+        out = {}
+        for j in range(table.start[c], table.start[c + 1]):
+            if names[j] in ("foot_down", "foot_up"):
+                t = float(table.time[j]) + shift[lf, j, 1 - lf, half]
+                # back to the group phase through the leader's warp (inverse of _synced)
+                ph, _ = _phase(knots[lf], float(tpl.leaf_duration[lf]), t)
+                assert abs(_synced(np.array([ph]), knots[lf])[0] - (knots[lf][0] + (t - knots[lf][0])
+                                                                   % tpl.leaf_duration[lf])) < 1e-9
+                out[(names[j], int(bones[j]))] = ph % (len(knots[lf]) - 1)
+            else:
+                assert not shift[lf, j].any()
+        return out
+
+    a, b = steps(0), steps(1)
+    assert a.keys() == b.keys() and len(a) == 4
+    for k in a:
+        d = (a[k] - b[k] + 1.0) % 2.0 - 1.0
+        assert abs(d) <= 2.5 / 48, (k, a[k], b[k])  # within the table's phase sampling
+    assert any(abs(shift[0, j, 1, half]) > 0.05 for j in range(table.time.shape[0]))  # it does move steps

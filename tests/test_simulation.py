@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from _reference import brute
 from loci_ecs.components import StaleHandleError
 from loci_ecs.animtree import Blend, Clip, Tree
+from loci_ecs.events import STEP_MARKERS
 from loci_ecs.procedural import humanoid, locomotion_clips
 from loci_ecs.systems.simulation import Simulation
 
@@ -109,10 +110,14 @@ def test_events_fire_exactly_once_against_brute_force(content, seed):
         snap = _record(sim)
         for e, (bank, prev, cur, w) in snap.items():
             lib, t = bank.library, bank.template
-            step = np.isin(np.asarray(lib.marker_names)[np.asarray(lib.marker_name_id)], ["foot_down"])
+            step = np.isin(np.asarray(lib.marker_names)[np.asarray(lib.marker_name_id)], list(STEP_MARKERS))
+            shift = None
+            if t.n_sync:  # the bank's step table is in marker-table row order; brute takes library order
+                shift = np.empty_like(bank.step_shifts)
+                shift[:, bank.markers.marker_id] = bank.step_shifts
             for (_, _, m, _) in brute(np.asarray(lib.marker_clip), np.asarray(lib.marker_time), np.asarray(lib.duration),
                                       np.asarray(t.leaf_clip), np.asarray(t.leaf_loop), prev[None], cur[None], w[None],
-                                      sim.event_weight_threshold, np.asarray(t.leaf_sync), step):
+                                      sim.event_weight_threshold, np.asarray(t.leaf_sync), step, shift):
                 want[(e, m)] = want.get((e, m), 0) + 1
         # random despawns and spawns between steps
         live = sim.entities()

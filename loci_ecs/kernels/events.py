@@ -27,7 +27,7 @@ def _add_dropped(total, extra):
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def find_crossings_parallel(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
+def find_crossings_parallel(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
                             weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     """:func:`loci_ecs.events.find_crossings_grouped` over numba's threads (same arguments, same result;
     with ``leaf_sync`` all -1 it is also :func:`loci_ecs.events.find_crossings`)."""
@@ -39,13 +39,13 @@ def find_crossings_parallel(m_start, m_time, m_id, m_step, duration, leaf_clip, 
         lo = c * n // chunks
         hi = (c + 1) * n // chunks
         o = c * share
-        f, d = _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time[lo:hi],
+        f, d = _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time[lo:hi],
                           time[lo:hi], weight[lo:hi], threshold, hi - lo, out_row[o:o + share],
                           out_leaf[o:o + share], out_marker[o:o + share], out_time[o:o + share])
         found[c] = f
         dropped[c] = d
     if found.max() > share:  # a share overflowed: the serial kernel, into the full buffers
-        return _crossings(m_start, m_time, m_id, m_step, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
+        return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
                           weight, threshold, n, out_row, out_leaf, out_marker, out_time)
     total = 0
     lost = 0
