@@ -1,4 +1,5 @@
-"""``loci-ecs info FILE``: print a BVH or ASF/AMC file's skeleton tree, frames, rate, channel orders and warnings."""
+"""``loci-ecs info FILE``: print a BVH or ASF/AMC file's skeleton tree, frames, rate, channel orders,
+loop seam, foot skate and warnings."""
 
 from __future__ import annotations
 
@@ -50,6 +51,20 @@ def seam_line(clip) -> str:
     return rep.describe() + advice
 
 
+def feet_line(mocap) -> str:
+    """Foot skate of the planted feet and the capture floor's rise (:mod:`loci_ecs.motion.footskate`)."""
+    from loci_ecs.contacts import find_feet, skeleton_size
+    from loci_ecs.motion.footskate import floor_rise, foot_skate
+
+    sk, clip = mocap.skeleton, mocap.clip
+    if not find_feet(sk) or clip.n_frames < 4:
+        return "no feet found"
+    mm = 1700.0 / skeleton_size(sk)  # clip units -> mm at 1.7 m
+    skate, rise = foot_skate(sk, clip) * mm, floor_rise(sk, clip) * mm
+    advice = "; add_clips(pin_feet=True) pins them and levels the floor" if skate > 1.0 or abs(rise) > 8.5 else ""
+    return f"planted feet slide {skate:.2f} mm per 60 Hz frame, the floor rises {rise:.0f} mm over the take (at 1.7 m){advice}"
+
+
 def describe(mocap) -> list[str]:
     """The report lines for a loaded Mocap (also used by tests)."""
     sk, clip = mocap.skeleton, mocap.clip
@@ -63,6 +78,7 @@ def describe(mocap) -> list[str]:
              f"non-root joints with position channels: {n_pos}",
              *_units_lines(mocap),
              f"loop: {seam_line(clip)}",
+             f"feet: {feet_line(mocap)}",
              "skeleton:"]
     lines += ["  " + s for s in sk.tree_lines()]
     lines.append(f"warnings: {len(mocap.warnings)}")

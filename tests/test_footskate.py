@@ -131,3 +131,14 @@ def test_bad_input_is_refused():
         clean_foot_skate(skel, object())
     with pytest.raises(LociValueError, match="ramp"):
         clean_foot_skate(skel, clip, ramp=-1.0)
+
+
+def test_info_reports_the_slide_and_the_floor(bvh_dir):
+    import re
+
+    from loci_ecs.demos.info import feet_line
+    from loci_ecs.io import load_bvh
+
+    walk = feet_line(load_bvh(bvh_dir / TAKES["walk"]))
+    slide, rise = map(float, re.search(r"slide ([\d.]+) mm .* rises (-?\d+) mm", walk).groups())
+    assert 1.0 < slide < 4.0 and 40 < rise < 100 and "pin_feet=True" in walk  # the floor climbs ~7 cm

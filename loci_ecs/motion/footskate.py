@@ -57,7 +57,7 @@ from loci_ecs.math import heading_angle, quat_conjugate, quat_from_axis_angle, q
 from loci_ecs.motion.sampled import SampledClip
 from loci_ecs.skeleton import Skeleton
 
-__all__ = ["PIN_HEIGHT", "PIN_SPEED", "PIN_RAMP", "PIN_EXTEND", "LEVEL_TOLERANCE", "SkateReport", "foot_skate", "clean_foot_skate"]
+__all__ = ["PIN_HEIGHT", "PIN_SPEED", "PIN_RAMP", "PIN_EXTEND", "LEVEL_TOLERANCE", "SkateReport", "foot_skate", "floor_rise", "clean_foot_skate"]
 
 PIN_HEIGHT = 0.015  # of the skeleton size (2.6 cm at 1.7 m)
 PIN_SPEED = 0.35  # skeleton sizes per second (0.6 m/s at 1.7 m)
@@ -253,11 +253,7 @@ def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, 
         off[:, k], weight[:, k] = o[lo:lo + n], w[lo:lo + n]
         mine = [(s, e) for s, e in found if lo <= s < lo + n - int(loop)]
         pins += len(mine)
-        hk = [(float(np.flatnonzero(slow[s:e, k]).mean() + s - lo), float(p[s:e, k, 1][slow[s:e, k]].mean()))
-              for s, e in mine]
-        if hk:
-            mid = float(np.median([h for _, h in hk]))
-            heights += [(t, h - mid) for t, h in hk]
+        heights += _pin_heights(p[:, k, 1], slow[:, k], mine, lo)
     slope = _floor_slope(heights, n, LEVEL_TOLERANCE * size) if level else 0.0
     if slope != 0.0:  # a capture floor that rises or falls: level it by the root height (docstring, 5)
         root = np.array(clip.root_positions, dtype=np.float64)
@@ -279,6 +275,34 @@ def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, 
                    off[:, a], weight[:, a], off[:, t], weight[:, t], _hinge(wrot, wpos, lg))
     out = dataclasses.replace(clip, rotations=rot)
     return out, SkateReport(before, foot_skate(skeleton, out, floor_window), pins)
+
+
+def _pin_heights(y: np.ndarray, slow: np.ndarray, pins: list, lo: int) -> list:
+    """[(frame in the clip, height above the joint's median pin height)] of one joint's pins."""
+    hk = [(float(np.flatnonzero(slow[s:e]).mean() + s - lo), float(y[s:e][slow[s:e]].mean())) for s, e in pins]
+    if not hk:
+        return []
+    mid = float(np.median([h for _, h in hk]))
+    return [(t, h - mid) for t, h in hk]
+
+
+def floor_rise(skeleton: Skeleton, clip: SampledClip, floor_window: float = 2.0) -> float:
+    """How far the planted feet rise over the clip (clip units; the fitted line of step 5, whatever
+    its size), 0 when the pins do not span half the clip."""
+    from loci_ecs.contacts import skeleton_size
+
+    legs = _legs(skeleton)
+    joints = [j for lg in legs for j in ((lg.ankle, lg.toe) if lg.toe >= 0 else (lg.ankle,))]
+    if not joints or clip.n_frames < 4:
+        return 0.0
+    _, pos = _world(skeleton, clip)
+    p = pos[:, joints]
+    ft = float(clip.frame_time)
+    low, slow = _planted(p[..., [0, 2]], p[..., 1], ft, skeleton_size(skeleton), floor_window)
+    heights = []
+    for k in range(len(joints)):
+        heights += _pin_heights(p[:, k, 1], slow[:, k], _pins(low[:, k], slow[:, k], int(round(PIN_EXTEND / ft))), 0)
+    return _floor_slope(heights, clip.n_frames, 0.0) * (clip.n_frames - 1)
 
 
 def _floor_slope(heights: list, n: int, tol: float) -> float:
