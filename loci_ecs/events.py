@@ -204,22 +204,25 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
                 continue  # non-finite playheads are rejected at the boundary; here they fire nothing
             c = leaf_clip[l]
             d = duration[c]
+            # the leader's heaviest weighed partner and its fraction: where the blended foot steps
+            o = -1
+            k0 = 0
+            f = 0.0
+            if steps and g >= 0 and tabled:
+                for q in range(n_leaves):
+                    if q != l and leaf_sync[q] == g and weight[r, q] > 0.0 and (o < 0 or weight[r, q] > weight[r, o]):
+                        o = q
+                if o >= 0:
+                    wo = np.float64(weight[r, o])
+                    x = min(max(wo / (wo + np.float64(weight[r, l])), 0.0), 1.0) * (m_shift.shape[3] - 1)
+                    k0 = min(int(x), m_shift.shape[3] - 2)
+                    f = x - k0
             for j in range(m_start[c], m_start[c + 1]):
                 if not (steps if m_step[j] else own):
                     continue
                 t = m_time[j]
-                if m_step[j] and g >= 0 and tabled:  # where the blended foot steps (module docstring)
-                    o = -1
-                    for q in range(n_leaves):
-                        if q != l and leaf_sync[q] == g and weight[r, q] > 0.0 and (o < 0 or weight[r, q] > weight[r, o]):
-                            o = q
-                    if o >= 0:
-                        wo = np.float64(weight[r, o])
-                        u = wo / (wo + np.float64(weight[r, l]))
-                        x = min(max(u, 0.0), 1.0) * (m_shift.shape[3] - 1)
-                        k0 = min(int(x), m_shift.shape[3] - 2)
-                        f = x - k0
-                        t += (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
+                if m_step[j] and o >= 0:  # moved by the step table (module docstring)
+                    t += (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
                 if leaf_loop[l] and d > 0.0:
                     t = t - np.floor(t / d) * d
                     if t >= d:
