@@ -58,7 +58,8 @@ def test_cleanup_changes_only_the_legs_and_cuts_the_slide(bvh_dir, name, gain):
 
 def test_cleaned_takes_skate_less_when_played(bvh_dir):
     """The issue's metric on 60 Hz playback: ACCAD walk 1.55 mm and run 3.73 mm per contact frame
-    without the cleanup (loop seams and floor contact on in both cases)."""
+    without the cleanup (loop seams and floor contact on in both cases; the library pins after
+    resampling, so a 30 fps take's landings between its frames are pinned too)."""
     from loci_ecs.io import load_bvh
 
     w = load_bvh(bvh_dir / TAKES["walk"])
@@ -72,8 +73,9 @@ def test_cleaned_takes_skate_less_when_played(bvh_dir):
             e = sim.spawn_actor(w.skeleton, Tree(Clip(name)))
             got[pin, name] = skate_stats(record(sim, e, w.skeleton, 6.0, events=False))
             sim.close()
-    assert got[True, "walk"][0] < 0.8 and got[False, "walk"][0] > 1.2
-    assert got[True, "run"][0] < 0.85 * got[False, "run"][0] and got[False, "run"][0] > 3.0
+    # the issue's bar for skate during contact is 1.5 mm per frame
+    assert got[True, "walk"][0] < 0.6 and got[False, "walk"][0] > 1.2
+    assert got[True, "run"][0] < 1.5 and got[False, "run"][0] > 3.0
     for name in ("walk", "run"):  # the feet still touch down as often (the levelled walk: twice as often)
         assert got[True, name][2] >= got[False, name][2] - 0.03
     assert got[True, "walk"][2] > 0.4 > got[False, "walk"][2]

@@ -173,18 +173,19 @@ class ClipLibrary:
             if name in seam_names:  # a looped take: whole footfall cycles first (motion.seams)
                 sc, window = trim_to_cycles(sc)
             windows.append(window)
-            skate = None
-            if pin_feet:  # planted joints held still (motion.footskate), before any resampling
-                from loci_ecs.motion.footskate import clean_foot_skate
-
-                sc, skate = clean_foot_skate(skeleton, sc, loop=name in seam_names)
-            skates.append(skate)
             dip = None
             if floor_contact:
                 from loci_ecs.motion.plant import upsample_for_contacts
 
                 sc, dip = upsample_for_contacts(skeleton, sc)
             dips.append(dip)
+            skate = None
+            if pin_feet:  # planted joints held still (motion.footskate), after resampling: at 30 fps a
+                # landing falls between frames, at the packed rate it is pinned too
+                from loci_ecs.motion.footskate import clean_foot_skate
+
+                sc, skate = clean_foot_skate(skeleton, sc, loop=name in seam_names)
+            skates.append(skate)
             names.append(name)
             sampled.append(sc)
         self.clip_names: tuple[str, ...] = tuple(names)
