@@ -10,6 +10,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from _quality import record, skate_stats
 from loci_ecs.animtree import Clip, Tree
@@ -144,3 +145,31 @@ def test_info_reports_the_slide_and_the_floor(bvh_dir):
     walk = feet_line(load_bvh(bvh_dir / TAKES["walk"]))
     slide, rise = map(float, re.search(r"slide ([\d.]+) mm .* rises (-?\d+) mm", walk).groups())
     assert 1.0 < slide < 4.0 and 40 < rise < 100 and "pin_feet=True" in walk  # the floor climbs ~7 cm
+
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), far=st.floats(0.0, 3.0))
+def test_reachable_targets_keep_their_height_and_stay_within_the_bent_leg(seed, far):
+    """_reachable: a target within reach comes back as is; one beyond is moved back along the
+    ground towards the captured ankle until ``_REACH`` of the leg's length, never up or down."""
+    from loci_ecs.motion.footskate import _REACH, _reachable
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(0, 1, 3)
+    b = a + rng.normal(0, 1, 3) * [0.3, 1.0, 0.3] - [0, 0.45, 0]
+    c = b + rng.normal(0, 1, 3) * [0.3, 1.0, 0.3] - [0, 0.45, 0]
+    length = np.linalg.norm(b - a) + np.linalg.norm(c - b)
+    d = rng.normal(0, 1, 2) * far * length
+    at = np.array([c[0] + d[0], c[1], c[2] + d[1]])
+    got = np.array(_reachable(tuple(a), tuple(b), tuple(c), tuple(at)))
+    assert np.isfinite(got).all() and got[1] == c[1]
+    r = _REACH * length
+    if np.linalg.norm(at - a) <= r:
+        np.testing.assert_array_equal(got, at)
+    elif np.linalg.norm(c - a) >= r:
+        np.testing.assert_array_equal(got, c)  # the captured leg is itself straight: leave it
+    else:
+        assert abs(np.linalg.norm(got - a) - r) < 1e-9 * max(1.0, r)
+        s = np.dot(got - c, at - c) / np.dot(at - c, at - c)  # on the segment from c towards at
+        assert 0.0 <= s <= 1.0 and np.linalg.norm(c + s * (at - c) - got) < 1e-9 * max(1.0, r)
