@@ -173,3 +173,21 @@ def test_reachable_targets_keep_their_height_and_stay_within_the_bent_leg(seed, 
         assert abs(np.linalg.norm(got - a) - r) < 1e-9 * max(1.0, r)
         s = np.dot(got - c, at - c) / np.dot(at - c, at - c)  # on the segment from c towards at
         assert 0.0 <= s <= 1.0 and np.linalg.norm(c + s * (at - c) - got) < 1e-9 * max(1.0, r)
+
+
+def test_every_shared_take_packs_finite_and_never_slides_more(bvh_dir):
+    """The whole BVH corpus through add_clips with every packing-time fix on: finite, and no take
+    comes out sliding more than it went in (a cleanup that would is not kept)."""
+    from loci_ecs.io import load_bvh
+
+    checked = 0
+    for path in sorted(bvh_dir.glob("*.bvh")):
+        take = load_bvh(path)
+        sim = Simulation()
+        lib = sim.add_clips(take.skeleton, {"take": take.clip}, loop_seams=True, floor_contact=True, pin_feet=True)
+        sim.close()
+        assert np.isfinite(lib.rotations).all() and np.isfinite(lib.root_positions).all(), path.name
+        rep = lib.skates[0]
+        assert rep.after <= rep.before + 1e-12, (path.name, rep)
+        checked += rep.pins > 0
+    assert checked >= 50  # most takes have planted feet to pin

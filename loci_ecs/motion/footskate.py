@@ -32,8 +32,12 @@ analytic leg solve), so nothing changes at run time.
    feet rise about 7 cm over the take, so a looped walk climbs and the issue's contact test,
    against one floor height, finds few contacts). With ``level`` (the default) the pins' heights
    (each joint's against its median pin height) are fitted with a line over the clip; when it
-   rises more than ``LEVEL_TOLERANCE`` of the skeleton size over the clip, the root height is
-   lowered along that line (about the clip's middle), so the contacts land at one height.
+   rises more than ``LEVEL_TOLERANCE`` of the skeleton size over the clip and explains at least
+   ``LEVEL_FIT`` of their variance (not a jump or a climb), the root height is lowered along that
+   line (about the clip's middle), so the contacts land at one height.
+6. **Never worse.** When the cleaned clip slides more than the take by :func:`foot_skate` (its
+   contacts misread, e.g. a shuffle the rule sees as pins), the take is kept as it was and the
+   report says 0 pins.
 
 :func:`foot_skate` measures the quantity the cleanup removes (mean ground-plane travel per frame of
 planted joints, in clip units per 60 Hz frame) so a report can give it before and after.
@@ -64,6 +68,7 @@ PIN_SPEED = 0.35  # skeleton sizes per second (0.6 m/s at 1.7 m)
 PIN_RAMP = 0.1  # seconds of ease in and out around a pin
 PIN_EXTEND = 0.05  # seconds a pin may grow past its slow frames while the joint is low
 LEVEL_TOLERANCE = 0.005  # of the skeleton size: a floor rising less than this over a clip is left alone
+LEVEL_FIT = 0.5  # the least share of the pin heights' variance a sloping floor must explain
 _MIN_FRAMES = 2
 _REACH = 0.998  # of a leg's length: the farthest an ankle target may be from its hip
 
@@ -229,6 +234,7 @@ def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, 
     if not legs or clip.n_frames < 4:
         return clip, SkateReport(0.0, 0.0, 0)
     before = foot_skate(skeleton, clip, floor_window)
+    original = clip
     ft = float(clip.frame_time)
     size = skeleton_size(skeleton)
     wrot, wpos = _world(skeleton, clip)
@@ -274,7 +280,10 @@ def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, 
         _solve_leg(rot, wrot, wpos, local_t, int(par[lg.hip]), lg.hip, lg.knee, lg.ankle, lg.toe,
                    off[:, a], weight[:, a], off[:, t], weight[:, t], _hinge(wrot, wpos, lg))
     out = dataclasses.replace(clip, rotations=rot)
-    return out, SkateReport(before, foot_skate(skeleton, out, floor_window), pins)
+    after = foot_skate(skeleton, out, floor_window)
+    if after > before:  # pins that do not help (contacts the rule misreads): keep the take (docstring, 6)
+        return original, SkateReport(before, before, 0)
+    return out, SkateReport(before, after, pins)
 
 
 def _pin_heights(y: np.ndarray, slow: np.ndarray, pins: list, lo: int) -> list:
@@ -307,15 +316,19 @@ def floor_rise(skeleton: Skeleton, clip: SampledClip, floor_window: float = 2.0)
 
 def _floor_slope(heights: list, n: int, tol: float) -> float:
     """Least-squares slope (clip units per frame) of pin heights over the clip; 0 when the pins span
-    less than half the clip or the fitted rise over the whole clip is within ``tol``."""
+    less than half the clip, the line explains less than ``LEVEL_FIT`` of their variance, or the
+    fitted rise over the whole clip is within ``tol``."""
     if len(heights) < 3:
         return 0.0
     t = np.array([x for x, _ in heights])
     h = np.array([y for _, y in heights])
     if t.max() - t.min() < 0.5 * (n - 1):
         return 0.0
-    slope = float(np.polyfit(t, h, 1)[0])
-    return slope if abs(slope) * (n - 1) > tol else 0.0
+    slope, icept = np.polyfit(t, h, 1)
+    resid = h - (slope * t + icept)
+    if np.sum(resid ** 2) > (1.0 - LEVEL_FIT) * np.sum((h - h.mean()) ** 2):
+        return 0.0  # pin heights that a line does not explain (jumps, stairs): no slope to level
+    return float(slope) if abs(slope) * (n - 1) > tol else 0.0
 
 
 def _hinge(wrot: np.ndarray, wpos: np.ndarray, lg: _Leg) -> np.ndarray:

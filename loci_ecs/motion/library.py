@@ -86,6 +86,17 @@ def remove_root_heading(root_rotations: np.ndarray) -> np.ndarray:
     return quat_normalize(quat_multiply(quat_conjugate(twist), q))
 
 
+def _cyclic(clip: SampledClip, window: tuple[float, float], full: float) -> bool:
+    """Whether a clip to be looped really is one cycle: cut to whole footfall cycles (``window`` is
+    not the whole ``full`` seconds), or already ending as it starts (its seam not bad, measured as
+    packed: heading removed)."""
+    if window != (0.0, full):
+        return True
+    q = quat_normalize(np.asarray(clip.rotations, dtype=np.float64))
+    q[:, 0] = remove_root_heading(q[:, 0])
+    return not measure_seam(q, clip.root_positions).bad(SEAM_FACTOR)
+
+
 def _chain_above(skeleton: Skeleton, m: int, rot: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Model rotation (F, 4) and position (F, 3) of the parent of bone ``m`` (> 0) per frame."""
     chain = []
@@ -169,7 +180,8 @@ class ClipLibrary:
                 raise LociValueError(f"Clip {name!r}: expected a SampledClip or a Motion, got {type(clip).__name__}.")
             if sc.n_bones != b:
                 raise LociValueError(f"Clip {name!r} has {sc.n_bones} bones, the skeleton has {b}.")
-            window = (0.0, sc.duration)
+            full = sc.duration
+            window = (0.0, full)
             if name in seam_names:  # a looped take: whole footfall cycles first (motion.seams)
                 sc, window = trim_to_cycles(sc)
             windows.append(window)
@@ -184,7 +196,7 @@ class ClipLibrary:
                 # landing falls between frames, at the packed rate it is pinned too
                 from loci_ecs.motion.footskate import clean_foot_skate
 
-                sc, skate = clean_foot_skate(skeleton, sc, loop=name in seam_names)
+                sc, skate = clean_foot_skate(skeleton, sc, loop=name in seam_names and _cyclic(sc, window, full))
             skates.append(skate)
             names.append(name)
             sampled.append(sc)
