@@ -15,7 +15,8 @@ Rules (frame-rate independent, exactly once per crossing):
 * Spawning and seeking move ``prev`` together with ``time``: no marker fires for the jump.
 * Sync groups (:func:`find_crossings_grouped`; ``loci_ecs.animtree.spec.SYNC_DOC``): footstep
   markers (:data:`STEP_MARKERS`, ``foot_down`` and ``foot_up``) on a leaf of a sync group fire only
-  from the group's *leading* leaf (the largest weight; the lowest leaf index on ties) and only
+  from the group's *leading* leaf (the largest weight among the members whose clips have footstep
+  markers, so an unmarked idle does not silence a walk; the lowest leaf index on ties) and only
   while the group's summed leaf weight is at least ``threshold``, so a blend of synced cycles
   reports one footstep per step, not one per leaf. The leader's crossings are reported (its leaf
   and unwrapped time). A leader's footstep marker is moved to where the *blended* foot lands or
@@ -182,18 +183,24 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
     n_leaves = leaf_clip.shape[0]
     tabled = m_shift.shape[0] == n_leaves and m_shift.shape[1] == m_time.shape[0] and m_shift.shape[2] == n_leaves \
         and m_shift.shape[3] >= 2  # a step table for these leaves and markers (no_shifts(): none)
+    # which leaves play a clip with footstep markers (only they lead a group's footsteps)
+    stepper = np.zeros(n_leaves, np.bool_)
+    for l in range(n_leaves):
+        for j in range(m_start[leaf_clip[l]], m_start[leaf_clip[l] + 1]):
+            if m_step[j]:
+                stepper[l] = True
     for r in range(n):
         for l in range(n_leaves):
             own = weight[r, l] >= threshold  # the per-leaf rule
             steps = own  # footstep markers: the group's leader, while the group is loud enough
             g = leaf_sync[l]
             if g >= 0:
-                lead = True
+                lead = stepper[l]
                 tot = 0.0
                 for o in range(n_leaves):
                     if leaf_sync[o] == g:
                         tot += weight[r, o]
-                        if weight[r, o] > weight[r, l] or (weight[r, o] == weight[r, l] and o < l):
+                        if stepper[o] and (weight[r, o] > weight[r, l] or (weight[r, o] == weight[r, l] and o < l)):
                             lead = False
                 steps = lead and tot >= threshold
             if not (own or steps):

@@ -10,8 +10,8 @@ import numpy as np
 def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, thr, leaf_sync=None,
           marker_step=None, marker_shift=None):
     """Every marker occurrence in each leaf's window. With ``leaf_sync``/``marker_step``: footstep
-    markers of a synced leaf fire only from its group's heaviest leaf (lowest index on ties) while
-    the group's summed weight reaches ``thr`` (loci_ecs.events docstring). ``marker_shift``
+    markers of a synced leaf fire only from its group's heaviest leaf with footstep markers (lowest
+    index on ties) while the group's summed weight reaches ``thr`` (loci_ecs.events docstring). ``marker_shift``
     (n_leaves, n_markers, n_leaves, U), library marker order: the leader's footstep moves by the
     table at its heaviest weighed partner's fraction ``w_o / (w_l + w_o)``, linear in between."""
     out = []
@@ -21,7 +21,9 @@ def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, w
             steps = own
             if leaf_sync is not None and leaf_sync[l] >= 0:
                 mates = [o for o in range(len(leaf_clip)) if leaf_sync[o] == leaf_sync[l]]
-                best = max(mates, key=lambda o: (float(weight[r, o]), -o))
+                marked = [o for o in mates if marker_step is not None
+                          and any(marker_step[m] for m in np.nonzero(marker_clip == leaf_clip[o])[0])]
+                best = max(marked, key=lambda o: (float(weight[r, o]), -o)) if marked else -1
                 steps = best == l and sum(float(weight[r, o]) for o in mates) >= thr
             a, b = prev[r, l], cur[r, l]
             if a == b:

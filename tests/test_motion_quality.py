@@ -188,3 +188,12 @@ def test_step_table_gives_either_leader_the_same_blended_steps():
         d = (a[k] - b[k] + 1.0) % 2.0 - 1.0
         assert abs(d) <= 2.5 / 48, (k, a[k], b[k])  # within the table's phase sampling
     assert any(abs(shift[0, j, 1, half]) > 0.05 for j in range(table.time.shape[0]))  # it does move steps
+
+
+def test_an_unmarked_idle_leading_the_group_does_not_silence_the_walks_steps():
+    """idle / walk / run on speed at 0.3 m/s: the idle (no foot markers) weighs most; the walk
+    leads the footsteps, moved by the table to where the blended feet step. With the idle leading
+    (the old rule) no footstep fired at all and events agreed on 12% of frames."""
+    tree = Tree(BlendSpace1D("v", (Clip("idle"), Clip("walk"), Clip("run")), (0.0, 1.4, 3.5)), {"v": 0.3})
+    rec = play(tree, seconds=6.0)
+    assert event_agreement(rec) >= 0.85

@@ -52,7 +52,8 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
   lookup). Feet never go under the floor by more than the table's interpolation error; the swing
   foot rises with the body. Without those conditions the flag does nothing.
 * Footsteps (``foot_down`` / ``foot_up`` markers) of a group fire once per step, from its leading
-  member (the largest weight, the lowest leaf index on ties) while the members' summed weight
+  member (the largest weight among members with footstep markers, the lowest leaf index on ties)
+  while the members' summed weight
   reaches the event threshold, moved to where the *blended* foot lands and lifts: a table of the
   blended pose's contacts per partner weight, built at compile time
   (:mod:`loci_ecs.animtree.steps`). Other markers keep the per-leaf rule (see
