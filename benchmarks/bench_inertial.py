@@ -1,7 +1,7 @@
 """Inertialization benchmark: the activity-switch, the motion-matching and the sequence-stage inertializers.
 
-(``--only-matching``: motion matching's frame, one clip's sampling against sampling plus the
-offsets, see :func:`_matching_cases`.)
+(``--only-matching``: motion matching's frame, one clip's sampling against sampling with the
+offsets applied in the same pass, see :func:`_matching_cases`.)
 
 N actors (10,000) of B bones (24), random unit rotations, half-life 0.1 s, dt = 1/60. Times
 ``inertialize_blended`` (loci_ecs/kernels/inertial.py) on a frame where every row switches and on
@@ -52,12 +52,15 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def _matching_cases(n: int, rounds: int) -> None:
-    """Motion matching's frame: one clip's sampling (``sample_frames``) against sampling plus the
-    offsets' decay-and-apply (``inertialize_update``) while every actor's offsets decay (set again
-    before each timed frame, outside the timing) and once they settled (the copy path); procedural
-    database, actors at random frames, alternating rounds, medians."""
+    """Motion matching's frame: one clip's sampling (``sample_frames``) against sampling with the
+    offsets applied in the same pass (``sample_inertialized``) while every actor's offsets decay and
+    once they settled, and against the two-pass form (``sample_frames`` then ``inertialize_update``).
+    The offsets are those of a real jump: every actor switches from the pose it shows at one random
+    frame to another random frame (``inertialize_transition``) and plays 2 frames; that spring state
+    is put back before each timed frame (outside the timing). Procedural database, every actor at its
+    own frame, alternating rounds (round 0 warms, is dropped), medians."""
     from loci_ecs.matching import build_database
-    from loci_ecs.matching.player import sample_frames
+    from loci_ecs.matching.sampling import sample_frames, sample_inertialized
     from loci_ecs.procedural import humanoid, locomotion_clips
 
     sk = humanoid()
@@ -65,42 +68,50 @@ def _matching_cases(n: int, rounds: int) -> None:
     pb = db.playback
     b = pb.rotations.shape[1]
     rng = np.random.default_rng(5)
-    head = rng.uniform(0, pb.rotations.shape[0] - 2, n)
+    nf = pb.rotations.shape[0]
+    head = rng.uniform(0, nf - 2, n)
     rows = np.arange(n, dtype=np.int64)
-    play, shown = pose_buffers(n, b), pose_buffers(n, b)
+    play, shown, dest = pose_buffers(n, b), pose_buffers(n, b), pose_buffers(n, b)
     st = inertial_state(n, b)
-    off0 = rng.normal(0, 0.3, (n, b, 3)).astype(np.float32)
-    vel0 = rng.normal(0, 2.0, (n, b, 3)).astype(np.float32)
     halflife = np.full(n, 0.1)
     dt = 1.0 / 60.0
+    work = np.zeros(n, np.int64)
+    sample_frames(pb, rng.uniform(0, nf - 2, n), rows, n, shown)      # what each actor shows before its jump
+    sample_frames(pb, head, rows, n, dest)                            # where it jumps to
+    inertialize_transition(st, shown, dest, rows, n, np.ones(n, bool))
+    for _ in range(2):
+        sample_inertialized(pb, head, rows, n, st, halflife, dt, shown, work)
+    decay0 = st.decay.copy()
+    moving = float(np.mean(decay0[:, 0] != 0.0))  # an actor whose two poses agree has no offset: settled at once
 
     def decaying():
-        st.rot_offset[:] = off0
-        st.rot_offset_vel[:] = vel0
+        st.decay[:] = decay0
 
     def settled():
-        st.rot_offset[:] = 0.0
-        st.rot_offset_vel[:] = 0.0
+        st.decay[:] = 0.0
 
     cases = {
         "one clip's sampling": (None, lambda: sample_frames(pb, head, rows, n, play)),
-        "sampling + offsets decaying": (decaying, lambda: (sample_frames(pb, head, rows, n, play),
-                                                           inertialize_update(st, halflife, dt, play, shown))),
-        "sampling + offsets settled": (settled, lambda: (sample_frames(pb, head, rows, n, play),
-                                                         inertialize_update(st, halflife, dt, play, shown))),
+        "sampling + offsets decaying": (decaying, lambda: sample_inertialized(pb, head, rows, n, st, halflife, dt,
+                                                                              shown, work)),
+        "sampling + offsets settled": (settled, lambda: sample_inertialized(pb, head, rows, n, st, halflife, dt,
+                                                                            shown, work)),
+        "two passes, decaying": (decaying, lambda: (sample_frames(pb, head, rows, n, play),
+                                                    inertialize_update(st, halflife, dt, play, shown))),
     }
     times = {k: [] for k in cases}
-    for _ in range(rounds):
+    for _ in range(rounds + 1):
         for name, (prep, fn) in cases.items():
             if prep is not None:
                 prep()
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
-    ref = float(np.median(times["one clip's sampling"]))
-    print(f"motion matching frame, actors={n} bones={b} ({rounds} alternating rounds, median ms, 1 thread)")
+    ref = float(np.median(times["one clip's sampling"][1:]))
+    print(f"motion matching frame, actors={n} bones={b} ({rounds} alternating rounds, median ms, 1 thread; "
+          f"rows with offsets while decaying {moving:.2%})")
     for name in cases:
-        ms = float(np.median(times[name]))
+        ms = float(np.median(times[name][1:]))
         print(f"  {name:34s} {ms * 1e3:8.2f} ms  {ms / ref:5.2f}x")
 
 

@@ -46,11 +46,11 @@ from numba import njit
 from loci_ecs.animtree import Clip, Tree
 from loci_ecs.errors import LociValueError
 from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
-from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition,
-                                           inertialize_update, pose_buffers)
+from loci_ecs.matching.inertialize import DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition, pose_buffers
 from loci_ecs.matching.player import (DEFAULT_SYNC, ActorState, SyncParams, _dest_heads, _jump, _world_root_velocity,
                                       advance_playheads, mark_jumps, playhead_crossings, sample_frames,
                                       select_searchers, sync_character)
+from loci_ecs.matching.sampling import sample_inertialized
 from loci_ecs.matching.search import search_frames, switch_needed
 from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
                                           QueryTables, TrajectoryState, build_queries, trajectory_update)
@@ -78,8 +78,9 @@ def _fields(n_bones: int) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
         "mm_traj_yaw_rate": ((), np.float64, 0.0),
         "mm_angular_velocity": ((b, 3), np.float32, 0.0), "mm_root": ((4,), np.float32, 0.0),
         "mm_root_rate": ((4,), np.float32, 0.0),
-        "mm_rot_offset": ((b, 3), np.float32, 0.0), "mm_rot_offset_vel": ((b, 3), np.float32, 0.0),
+        "mm_rot_offset": ((3, b), np.float32, 0.0), "mm_rot_offset_vel": ((3, b), np.float32, 0.0),
         "mm_root_offset": ((4,), np.float32, 0.0), "mm_root_offset_vel": ((4,), np.float32, 0.0),
+        "mm_decay": ((4,), np.float64, 0.0), "mm_extent": ((2,), np.float32, 0.0),
         "mm_window_from": ((), np.float64, 0.0), "mm_window_jump": ((), np.bool_, False),
     }
 
@@ -140,11 +141,12 @@ class MatchingSystem(BankSystem):
         s = self._scratch.get(id(bank))
         if s is None or s["cap"] < bank.capacity:
             cap, b, d = bank.capacity, self.database.n_bones, self.database.n_features
-            s = {"cap": cap, "playing": pose_buffers(cap, b), "dest": pose_buffers(cap, b),
+            s = {"cap": cap, "dest": pose_buffers(cap, b),
                  "queries": np.zeros((cap, d), np.float32), "best_frame": np.full(cap, -1, np.int32),
                  "best_cost": np.zeros(cap, np.float32), "switch": np.zeros(cap, np.bool_),
                  "rows": np.zeros(cap, np.int64), "dest_head": np.zeros(cap), "all": np.arange(cap, dtype=np.int64),
-                 "root_velocity": np.zeros((cap, 3)), "fresh": np.zeros(cap, np.int64)}
+                 "root_velocity": np.zeros((cap, 3)), "fresh": np.zeros(cap, np.int64),
+                 "work": np.zeros(cap, np.int64)}
             self._scratch[id(bank)] = s
         return s
 
@@ -160,7 +162,7 @@ class MatchingSystem(BankSystem):
         f["mm_frame"][rows] = self.start_frame
         f["mm_timer"][rows] = 0.0
         for name in ("mm_traj_velocity", "mm_traj_acceleration", "mm_traj_yaw_rate", "mm_last_velocity",
-                     "mm_rot_offset", "mm_rot_offset_vel", "mm_root_offset", "mm_root_offset_vel"):
+                     "mm_rot_offset", "mm_rot_offset_vel", "mm_root_offset", "mm_root_offset_vel", "mm_decay", "mm_extent"):
             f[name][rows] = 0
         f["mm_force"][rows] = True
         f["mm_window_from"][rows] = self.start_frame   # nothing played yet: the first window opens here
@@ -183,8 +185,7 @@ class MatchingSystem(BankSystem):
                         v("mm_last_velocity"), v("mm_last_yaw"))
         shown = PoseBuffers(bank.local_rotations[:n], v("mm_angular_velocity"), v("mm_root"), v("mm_root_rate"))
         offsets = InertialState(v("mm_rot_offset"), v("mm_rot_offset_vel"), v("mm_root_offset"),
-                                v("mm_root_offset_vel"))
-        playing = PoseBuffers(*(a[:n] for a in s["playing"]))
+                                v("mm_root_offset_vel"), v("mm_decay"), v("mm_extent"))
         dest = PoseBuffers(*(a[:n] for a in s["dest"]))
         dvel, dyaw, ph, rh = v("desired_velocity"), v("desired_yaw"), v("mm_position_halflife"), v("mm_rotation_halflife")
         if fresh.size:  # a fresh actor shows its start frame before any switch blends from it
@@ -211,8 +212,7 @@ class MatchingSystem(BankSystem):
         np.copyto(v("mm_window_from"), st.playhead)   # this step's event window opens here (find_crossings)
         self.dt = float(dt)
         advance_playheads(db.playback, st, shown.root, dt)
-        sample_frames(db.playback, st.playhead, s["all"], n, playing)
-        inertialize_update(offsets, v("halflife"), dt, playing, shown)
+        sample_inertialized(db.playback, st.playhead, s["all"], n, offsets, v("halflife"), dt, shown, s["work"])
         rv = s["root_velocity"][:n]
         _world_root_velocity(shown.root, st.root_yaw, rv)
         sync_character(traj, st, shown.root, self.sync, dt)

@@ -172,9 +172,9 @@ def test_decay_spring_halflife():
 
 
 def test_update_equals_the_per_bone_reference_and_settles_to_a_copy():
-    """inertialize_update against decay_spring + apply_rotation_offset per channel and bone (float64
-    numpy loop); offsets that fall under SETTLED are dropped, and from then on the shown pose is the
-    playing one, exactly."""
+    """inertialize_update against decay_spring per channel and scipy's rotation product per bone
+    (float64 loop): the doubled Gibbs offset x applied as normalise((x / 2, 1) * dst); offsets that
+    fall under SETTLED are dropped, and from then on the shown pose is the playing one, exactly."""
     from scipy.spatial.transform import Rotation
 
     from loci_ecs.kernels.spring import decay_spring
@@ -187,24 +187,29 @@ def test_update_equals_the_per_bone_reference_and_settles_to_a_copy():
     dst.angular_velocity[:] = rng.normal(size=(n, b, 3))
     dst.root[:] = rng.normal(size=(n, 4))
     st = inertial_state(n, b)
-    st.rot_offset[1:] = rng.normal(0, 0.6, (n - 1, b, 3))
-    st.rot_offset_vel[1:] = rng.normal(0, 3, (n - 1, b, 3))
+    st.rot_offset[1:] = rng.normal(0, 0.6, (n - 1, 3, b))
+    st.rot_offset_vel[1:] = rng.normal(0, 3, (n - 1, 3, b))
     st.root_offset[1:] = rng.normal(size=(n - 1, 4))
+    st.decay[1:] = (1.0, 0.0, 0.0, 1.0)   # as a switch leaves it
+    st.extent[1:, 0] = np.maximum(np.abs(st.rot_offset[1:]).max(axis=(1, 2)), np.abs(st.root_offset[1:]).max(axis=1))
+    st.extent[1:, 1] = np.abs(st.rot_offset_vel[1:]).max(axis=(1, 2))
     h = np.array([0.1, 0.1, 0.05, 0.2, 0.3])
-    x0 = st.rot_offset.astype(np.float64)
-    v0 = st.rot_offset_vel.astype(np.float64)
+    x = st.rot_offset.transpose(0, 2, 1).astype(np.float64)
+    v = st.rot_offset_vel.transpose(0, 2, 1).astype(np.float64)
     out = pose_buffers(n, b)
-    inertialize_update(st, h, dt, dst, out)
-    for a in range(n):
-        x, v = decay_spring(x0[a], v0[a], h[a], dt)
-        want = (Rotation.from_rotvec(x.reshape(-1, 3)) * Rotation.from_quat(dst.rotations[a])).as_quat()
-        got = out.rotations[a].astype(np.float64)
-        got *= np.sign(np.sum(got * want, axis=-1, keepdims=True))
-        assert np.abs(got - want).max() < 2e-6, a
-        assert np.abs(out.angular_velocity[a] - (dst.angular_velocity[a] + v)).max() < 1e-4
+    for _ in range(3):
+        inertialize_update(st, h, dt, dst, out)
+        for a in range(n):
+            x[a], v[a] = decay_spring(x[a], v[a], h[a], dt)
+            off = Rotation.from_quat(np.c_[0.5 * x[a], np.ones(b)])
+            want = (off * Rotation.from_quat(dst.rotations[a])).as_quat()
+            got = out.rotations[a].astype(np.float64)
+            got *= np.sign(np.sum(got * want, axis=-1, keepdims=True))
+            assert np.abs(got - want).max() < 2e-6, a
+            assert np.abs(out.angular_velocity[a] - (dst.angular_velocity[a] + v[a])).max() < 1e-4
     assert np.array_equal(out.rotations[0], dst.rotations[0])   # no offset: a plain copy
     for _ in range(600):                                        # 10 s: every offset settles
         inertialize_update(st, h, dt, dst, out)
-    assert not st.rot_offset.any() and not st.rot_offset_vel.any() and not st.root_offset.any()
+    assert not st.decay.any()
     assert np.array_equal(out.rotations, dst.rotations) and np.array_equal(out.root, dst.root)
     assert SETTLED < 1e-6

@@ -6,6 +6,7 @@ switches and a spring-damper trajectory controller, as plain kernels over per-ac
 - :mod:`~loci_ecs.matching.build` -- building it serially, in a process pool or on Dask
 - :mod:`~loci_ecs.matching.search` -- the batched search kernel and the switch rule
 - :mod:`~loci_ecs.matching.inertialize` -- offsets stored at a switch, decayed every frame
+- :mod:`~loci_ecs.matching.sampling` -- the database pose at each playhead, offsets applied in the same pass
 - :mod:`~loci_ecs.matching.trajectory` -- desired velocity/facing -> predicted trajectory -> queries
 - :mod:`~loci_ecs.matching.player` -- :class:`MatchingPlayer`, the whole loop for N actors
 """
@@ -19,6 +20,7 @@ from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, Pose
                                            inertialize_transition, inertialize_update, pose_buffers)
 from loci_ecs.matching.player import (DEFAULT_SYNC, MatchingPlayer, SyncParams, sample_frames, sync_character,
                                       sync_params)
+from loci_ecs.matching.sampling import sample_inertialized
 from loci_ecs.matching.search import brute_force_search, search_frames, switch_needed
 from loci_ecs.matching.trajectory import (HORIZON_SECONDS, QueryTables, TrajectoryState, build_queries,
                                           predict_trajectory, trajectory_state, trajectory_update)
@@ -28,6 +30,6 @@ __all__ = [
     "MatchingPlayer", "N_FEATURES", "PlaybackTables", "PoseBuffers", "QueryTables", "SearchTables",
     "TrajectoryState", "brute_force_search", "build_database", "build_queries", "clip_features", "clip_loops",
     "expected_hash", "group_slices", "horizon_frames", "inertial_state", "inertialize_transition",
-    "inertialize_update", "pose_buffers", "predict_trajectory", "sample_frames", "search_frames", "search_tables",
+    "inertialize_update", "pose_buffers", "predict_trajectory", "sample_frames", "sample_inertialized", "search_frames", "search_tables",
     "switch_needed", "trajectory_state", "trajectory_update",
 ]

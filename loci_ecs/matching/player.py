@@ -11,7 +11,8 @@ One :meth:`MatchingPlayer.step` (``dt`` seconds):
 4. switches (unless the best frame is the current one or next to it) store inertialization
    offsets from the shown pose to the destination frame, and move the playhead there;
 5. playheads advance (loops wrap over their seam, other clips clamp at their last frame); the
-   database pose is sampled (nlerp between frames), offsets decay and are applied, and the
+   database pose is sampled (nlerp between frames) with the decaying offsets applied in the same
+   pass (:func:`~loci_ecs.matching.sampling.sample_inertialized`), and the
    character's root integrates the database root motion (heading-frame velocity and yaw rate);
 6. the character is pulled towards its simulation, by at most half its own speed (Holden's
    adjustment by velocity), and optionally clamped to it (:class:`SyncParams`,
@@ -34,8 +35,8 @@ from loci_ecs.errors import LociValueError
 from loci_ecs.events import MAX_DROPPED, _last_le, _last_lt
 from loci_ecs.kernels.events import _add_dropped
 from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
-from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, inertial_state, inertialize_transition,
-                                           inertialize_update, pose_buffers)
+from loci_ecs.matching.inertialize import DEFAULT_HALFLIFE, inertial_state, inertialize_transition, pose_buffers
+from loci_ecs.matching.sampling import sample_frames, sample_inertialized
 from loci_ecs.matching.search import search_frames, switch_needed
 from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
                                           QueryTables, build_queries, trajectory_state, trajectory_update,
@@ -64,57 +65,6 @@ class ActorState(NamedTuple):
     root_yaw: np.ndarray
     last_velocity: np.ndarray
     last_yaw: np.ndarray
-
-
-@njit(cache=True)
-def sample_frames(playback, playhead, rows, n_rows, out):
-    """Database pose at ``playhead[rows[:n_rows]]`` into ``out`` (PoseBuffers, same rows).
-
-    playback : PlaybackTables ; playhead : (N,) float64 packed frame positions
-    """
-    rot = playback.rotations
-    nb = rot.shape[1]
-    for r_i in range(n_rows):
-        a = rows[r_i]
-        p = playhead[a]
-        if p < 0.0:  # no destination (nothing matched the tag mask): leave the row as it is
-            continue
-        i = int(np.floor(p))
-        u = p - i
-        c = playback.frame_clip[i]
-        last = playback.clip_offset[c] + playback.clip_n_frames[c] - 1
-        j = i + 1
-        if j > last:
-            j = last
-            u = 0.0
-        ft = playback.clip_frame_time[c]
-        for b in range(nb):
-            d = 0.0
-            for k in range(4):
-                d += rot[i, b, k] * rot[j, b, k]
-            sgn = 1.0 if d >= 0.0 else -1.0
-            n2 = 0.0
-            for k in range(4):
-                v = (1.0 - u) * rot[i, b, k] + u * sgn * rot[j, b, k]
-                out.rotations[a, b, k] = v
-                n2 += v * v
-            inv = 1.0 / np.sqrt(n2)
-            for k in range(4):
-                out.rotations[a, b, k] *= inv
-            for k in range(3):
-                out.angular_velocity[a, b, k] = playback.angular_velocity[i, b, k]
-        h = playback.root_height
-        out.root[a, 0] = (1.0 - u) * h[i] + u * h[j]
-        if j > i:
-            out.root_rate[a, 0] = (h[j] - h[i]) / ft
-        elif i > playback.clip_offset[c]:
-            out.root_rate[a, 0] = (h[i] - h[i - 1]) / ft
-        else:
-            out.root_rate[a, 0] = 0.0
-        for k in range(3):
-            out.root[a, 1 + k] = playback.root_velocity[i, k]
-            out.root_rate[a, 1 + k] = 0.0
-    return out
 
 
 @njit(cache=True)
@@ -468,7 +418,6 @@ class MatchingPlayer:
         self.query_tables = QueryTables(db.features, db.mean, db.scale, HORIZON_SECONDS.copy())
         b = db.n_bones
         self.shown = pose_buffers(n, b)      # what each actor shows (the output)
-        self._playing = pose_buffers(n, b)   # the database pose at each playhead
         self._dest = pose_buffers(n, b)      # destination frames of this step's switches
         self.offsets = inertial_state(n, b)
         self.queries = np.zeros((n, db.n_features), np.float32)
@@ -481,8 +430,9 @@ class MatchingPlayer:
         self.n_searched = 0
         self.n_switched = 0
         self.root_velocity = np.zeros((n, 3))
-        sample_frames(db.playback, self.state.playhead, self._all, n, self._playing)
-        inertialize_update(self.offsets, self.halflife, 0.0, self._playing, self.shown)
+        self._work = np.zeros(n, np.int64)   # sample_inertialized's row split
+        sample_inertialized(db.playback, self.state.playhead, self._all, n, self.offsets, self.halflife, 0.0,
+                            self.shown, self._work)
 
     # -- outputs ----------------------------------------------------------------------------
     @property
@@ -527,7 +477,7 @@ class MatchingPlayer:
         else:
             self.n_switched = 0
         advance_playheads(db.playback, st, self.shown.root, dt)
-        sample_frames(db.playback, st.playhead, self._all, self.n_actors, self._playing)
-        inertialize_update(self.offsets, self.halflife, dt, self._playing, self.shown)
+        sample_inertialized(db.playback, st.playhead, self._all, self.n_actors, self.offsets, self.halflife, dt,
+                            self.shown, self._work)
         _world_root_velocity(self.shown.root, st.root_yaw, self.root_velocity)
         sync_character(self.trajectory, st, self.shown.root, self.sync, dt)
