@@ -143,15 +143,14 @@ def inertialize_transition(state, src, dst, actors, n_actors, switch):
 
 
 @njit(cache=True, inline="always")
-def step_decay(state, a, halflife, dt):
-    """Advance actor ``a``'s spring matrix by ``dt`` s; returns (m00, m01, m10, m11), all 0 when
-    the actor has no offset. Once the offsets are bounded under :data:`SETTLED` (values and rates,
+def step_decay(state, a, cxx, cxv, cvx, cvv):
+    """Advance actor ``a``'s spring matrix by one step, the step's matrix given (``spring_coefficients(
+    halflife, dt)``); returns (m00, m01, m10, m11), all 0 when the actor has no offset. Once the offsets are bounded under :data:`SETTLED` (values and rates,
     from ``extent``) the matrix is zeroed: from then on the actor shows its animation unchanged."""
     d = state.decay
     m00, m01, m10, m11 = d[a, 0], d[a, 1], d[a, 2], d[a, 3]
     if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
         return 0.0, 0.0, 0.0, 0.0
-    cxx, cxv, cvx, cvv = spring_coefficients(halflife, dt)
     n00 = cxx * m00 + cxv * m10
     n01 = cxx * m01 + cxv * m11
     n10 = cvx * m00 + cvv * m10
@@ -179,8 +178,13 @@ def inertialize_update(state, halflife, dt, dst, out):
     """
     n, nb = dst.rotations.shape[0], dst.rotations.shape[1]
     nr = dst.root.shape[1]
+    h_last = np.nan
+    cxx, cxv, cvx, cvv = 1.0, 0.0, 0.0, 1.0
     for a in range(n):
-        m00, m01, m10, m11 = step_decay(state, a, halflife[a], dt)
+        if not halflife[a] == h_last:  # actors mostly share a half-life: one exp for a run of them
+            cxx, cxv, cvx, cvv = spring_coefficients(halflife[a], dt)
+            h_last = halflife[a]
+        m00, m01, m10, m11 = step_decay(state, a, cxx, cxv, cvx, cvv)
         if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
             for b in range(nb):
                 for k in range(4):

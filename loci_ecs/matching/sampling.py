@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from loci_ecs.kernels.spring import spring_coefficients
 from loci_ecs.matching.inertialize import step_decay
 
 __all__ = ["sample_frames", "sample_inertialized"]
@@ -46,18 +47,38 @@ def _frame_pair(playback, p):
 
 
 @njit(cache=True, inline="always")
-def _sample_root(playback, i, j, u, c, a, out):
+def _root_height(playback, i, j, u, c):
+    """Root height at the playhead and its rate (finite difference within the clip)."""
     h = playback.root_height
-    out.root[a, 0] = (1.0 - u) * h[i] + u * h[j]
+    rate = 0.0
     if j > i:
-        out.root_rate[a, 0] = (h[j] - h[i]) / playback.clip_frame_time[c]
+        rate = (h[j] - h[i]) / playback.clip_frame_time[c]
     elif i > playback.clip_offset[c]:
-        out.root_rate[a, 0] = (h[i] - h[i - 1]) / playback.clip_frame_time[c]
-    else:
-        out.root_rate[a, 0] = 0.0
-    for k in range(3):
-        out.root[a, 1 + k] = playback.root_velocity[i, k]
-        out.root_rate[a, 1 + k] = 0.0
+        rate = (h[i] - h[i - 1]) / playback.clip_frame_time[c]
+    return (1.0 - u) * h[i] + u * h[j], rate
+
+
+@njit(cache=True, inline="always")
+def _sample_root(playback, i, j, u, c, a, out):
+    """The root channels (height, vx, vz, yaw rate) and their rates of row ``a``. The four channels
+    are written out (a loop over ``root.shape[1]`` was vectorised with run-time checks, ~40 ns a row)."""
+    y, rate = _root_height(playback, i, j, u, c)
+    out.root[a, 0] = y
+    out.root_rate[a, 0] = rate
+    for k in range(1, 4):
+        out.root[a, k] = playback.root_velocity[i, k - 1]
+        out.root_rate[a, k] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _sample_root_offset(playback, i, j, u, c, a, out, m00, m01, m10, m11, off, off_v):
+    """:func:`_sample_root` plus the offsets ``m00 off + m01 off_v`` (rates ``m10 off + m11 off_v``)."""
+    y, rate = _root_height(playback, i, j, u, c)
+    out.root[a, 0] = y + (m00 * off[a, 0] + m01 * off_v[a, 0])
+    out.root_rate[a, 0] = rate + (m10 * off[a, 0] + m11 * off_v[a, 0])
+    for k in range(1, 4):
+        out.root[a, k] = playback.root_velocity[i, k - 1] + (m00 * off[a, k] + m01 * off_v[a, k])
+        out.root_rate[a, k] = m10 * off[a, k] + m11 * off_v[a, k]
 
 
 @njit(cache=True, inline="always")
@@ -162,12 +183,8 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
             wrow[k0] = ai[k0] + (rx * g[b] + rv * gv[b])
             wrow[k0 + 1] = ai[k0 + 1] + (rx * g[nb + b] + rv * gv[nb + b])
             wrow[k0 + 2] = ai[k0 + 2] + (rx * g[2 * nb + b] + rv * gv[2 * nb + b])
-        _sample_root(playback, i, j, u, c, a, out)
-        for k in range(out.root.shape[1]):
-            x0 = state.root_offset[a, k]
-            v0 = state.root_offset_vel[a, k]
-            out.root[a, k] += m00 * x0 + m01 * v0
-            out.root_rate[a, k] += m10 * x0 + m11 * v0
+        _sample_root_offset(playback, i, j, u, c, a, out, m00, m01, m10, m11, state.root_offset,
+                            state.root_offset_vel)
     return out
 
 
@@ -186,9 +203,14 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
     """
     n_on = 0
     n_off = n_rows
+    h_last = np.nan
+    cxx, cxv, cvx, cvv = 1.0, 0.0, 0.0, 1.0
     for r_i in range(n_rows):
         a = rows[r_i]
-        m00, m01, m10, m11 = step_decay(state, a, halflife[a], dt)
+        if not halflife[a] == h_last:  # actors mostly share a half-life: one exp for a run of them
+            cxx, cxv, cvx, cvv = spring_coefficients(halflife[a], dt)
+            h_last = halflife[a]
+        m00, m01, m10, m11 = step_decay(state, a, cxx, cxv, cvx, cvv)
         if playhead[a] < 0.0:
             continue
         if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
@@ -197,6 +219,11 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
         else:
             work[n_on] = a
             n_on += 1
+    lo, hi = n_off, n_rows - 1
+    while lo < hi:  # back to the rows' order (a row order walked backwards measured 1.5x slower)
+        work[lo], work[hi] = work[hi], work[lo]
+        lo += 1
+        hi -= 1
     _offset_rows(playback, playhead, work, n_on, state, out)
     sample_frames(playback, playhead, work[n_off:n_rows], n_rows - n_off, out)
     return out
