@@ -4,8 +4,9 @@
 :class:`~loci_ecs.matching.inertialize.PoseBuffers`. :func:`sample_inertialized` does the same and
 applies the actor's decaying offsets (:mod:`loci_ecs.matching.inertialize`) in the same per-bone
 loop, straight into the shown pose: the offset rotation ``(x / 2, 1)`` multiplies the unnormalised
-nlerp and one normalisation serves both, so a transition costs one sampling plus a few multiply-adds
-per bone, and an actor without offsets costs exactly the sampling (it runs the same loop).
+nlerp and one normalisation serves both, so an actor whose offsets decay costs one sampling plus
+per bone six loads, six multiply-adds for the offset, twelve for the product and the rates' add; an
+actor without offsets runs :func:`sample_frames` itself (the rows are split first).
 
 Why the loops look as they do (each measured, 10,000 actors x 31 bones): the per-bone maths runs in
 float32 (the pose's precision) with fast-math flags (``1 / sqrt`` becomes one ``rsqrt`` step);
@@ -13,7 +14,8 @@ the arrays are flat views indexed ``4 b + k`` with the constant 4 (a 2-D view's 
 run-time value and keeps LLVM's loop vectoriser off); the offsets are stored components-then-bones
 (an index ``3 b`` next to ``4 b`` in one loop also keeps it off); ``error_model="numpy"`` (a Python
 division check is an early exit that stops vectorisation). LLVM then runs 8 bones per AVX2
-instruction; the rates are a separate, stride-1 loop.
+instruction (31 bones: three vector steps and seven scalar ones); the rates are a loop of their
+own. Measured with ``benchmarks/bench_inertial.py --only-matching``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,6 @@ __all__ = ["sample_frames", "sample_inertialized"]
 
 _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}  # no nnan / ninf: a NaN pose stays NaN
 _ONE = np.float32(1.0)
-_HALF = np.float32(0.5)
 
 
 @njit(cache=True, inline="always")
@@ -68,17 +69,6 @@ def _sample_root(playback, i, j, u, c, a, out):
     for k in range(1, 4):
         out.root[a, k] = playback.root_velocity[i, k - 1]
         out.root_rate[a, k] = 0.0
-
-
-@njit(cache=True, inline="always")
-def _sample_root_offset(playback, i, j, u, c, a, out, m00, m01, m10, m11, off, off_v):
-    """:func:`_sample_root` plus the offsets ``m00 off + m01 off_v`` (rates ``m10 off + m11 off_v``)."""
-    y, rate = _root_height(playback, i, j, u, c)
-    out.root[a, 0] = y + (m00 * off[a, 0] + m01 * off_v[a, 0])
-    out.root_rate[a, 0] = rate + (m10 * off[a, 0] + m11 * off_v[a, 0])
-    for k in range(1, 4):
-        out.root[a, k] = playback.root_velocity[i, k - 1] + (m00 * off[a, k] + m01 * off_v[a, k])
-        out.root_rate[a, k] = m10 * off[a, k] + m11 * off_v[a, k]
 
 
 @njit(cache=True, inline="always")
@@ -183,8 +173,23 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
             wrow[k0] = ai[k0] + (rx * g[b] + rv * gv[b])
             wrow[k0 + 1] = ai[k0 + 1] + (rx * g[nb + b] + rv * gv[nb + b])
             wrow[k0 + 2] = ai[k0 + 2] + (rx * g[2 * nb + b] + rv * gv[2 * nb + b])
-        _sample_root_offset(playback, i, j, u, c, a, out, m00, m01, m10, m11, state.root_offset,
-                            state.root_offset_vel)
+        _sample_root(playback, i, j, u, c, a, out)
+    return out
+
+
+@njit(cache=True)
+def _root_offsets(rows, n_rows, state, out):
+    """Add the root offsets of rows that have them (a pass of its own: inside the bone kernel's row
+    loop the same eight multiply-adds measured ~7% of the row, the spring matrix kept alive across
+    the SIMD loops)."""
+    for r_i in range(n_rows):
+        a = rows[r_i]
+        m00, m01, m10, m11 = state.decay[a, 0], state.decay[a, 1], state.decay[a, 2], state.decay[a, 3]
+        for k in range(4):
+            x0 = state.root_offset[a, k]
+            v0 = state.root_offset_vel[a, k]
+            out.root[a, k] += m00 * x0 + m01 * v0
+            out.root_rate[a, k] += m10 * x0 + m11 * v0
     return out
 
 
@@ -225,5 +230,6 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
         lo += 1
         hi -= 1
     _offset_rows(playback, playhead, work, n_on, state, out)
+    _root_offsets(work, n_on, state, out)
     sample_frames(playback, playhead, work[n_off:n_rows], n_rows - n_off, out)
     return out
