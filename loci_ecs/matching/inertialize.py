@@ -143,11 +143,12 @@ def inertialize_transition(state, src, dst, actors, n_actors, switch):
 
 
 @njit(cache=True, inline="always")
-def step_decay(state, a, cxx, cxv, cvx, cvv):
-    """Advance actor ``a``'s spring matrix by one step, the step's matrix given (``spring_coefficients(
-    halflife, dt)``); returns (m00, m01, m10, m11), all 0 when the actor has no offset. Once the offsets are bounded under :data:`SETTLED` (values and rates,
+def step_decay(decay, extent, a, cxx, cxv, cvx, cvv):
+    """Advance actor ``a``'s spring matrix (``decay``, an InertialState's) by one step, the step's
+    matrix given (``spring_coefficients(halflife, dt)``); returns (m00, m01, m10, m11), all 0 when
+    the actor has no offset. Once the offsets are bounded under :data:`SETTLED` (values and rates,
     from ``extent``) the matrix is zeroed: from then on the actor shows its animation unchanged."""
-    d = state.decay
+    d = decay
     m00, m01, m10, m11 = d[a, 0], d[a, 1], d[a, 2], d[a, 3]
     if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
         return 0.0, 0.0, 0.0, 0.0
@@ -155,7 +156,7 @@ def step_decay(state, a, cxx, cxv, cvx, cvv):
     n01 = cxx * m01 + cxv * m11
     n10 = cvx * m00 + cvv * m10
     n11 = cvx * m01 + cvv * m11
-    ex, ev = state.extent[a, 0], state.extent[a, 1]
+    ex, ev = extent[a, 0], extent[a, 1]
     if abs(n00) * ex + abs(n01) * ev < SETTLED and abs(n10) * ex + abs(n11) * ev < SETTLED:
         n00, n01, n10, n11 = 0.0, 0.0, 0.0, 0.0
     d[a, 0] = n00
@@ -184,7 +185,7 @@ def inertialize_update(state, halflife, dt, dst, out):
         if not halflife[a] == h_last:  # actors mostly share a half-life: one exp for a run of them
             cxx, cxv, cvx, cvv = spring_coefficients(halflife[a], dt)
             h_last = halflife[a]
-        m00, m01, m10, m11 = step_decay(state, a, cxx, cxv, cvx, cvv)
+        m00, m01, m10, m11 = step_decay(state.decay, state.extent, a, cxx, cxv, cvx, cvv)
         if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
             for b in range(nb):
                 for k in range(4):

@@ -10,10 +10,12 @@ actor without offsets runs :func:`sample_frames` itself (the rows are split firs
 
 Why the loops look as they do (each measured, 10,000 actors x 31 bones): the per-bone maths runs in
 float32 (the pose's precision) with fast-math flags (``1 / sqrt`` becomes one ``rsqrt`` step);
-the arrays are flat views indexed ``4 b + k`` with the constant 4 (a 2-D view's row stride is a
-run-time value and keeps LLVM's loop vectoriser off); the offsets are stored components-then-bones
-(an index ``3 b`` next to ``4 b`` in one loop also keeps it off); ``error_model="numpy"`` (a Python
-division check is an early exit that stops vectorisation). LLVM then runs 8 bones per AVX2
+the pose arrays are viewed as (rows, 4 B) and indexed ``[row, 4 b + k]`` (in a (rows, B, 4) view
+the bone stride is a run-time value, which keeps LLVM's loop vectoriser off); the offsets are stored
+components-then-bones (an index ``3 b`` next to ``4 b`` in one loop also keeps it off);
+``error_model="numpy"`` (a Python division check is an early exit that stops vectorisation); every
+array is taken out of its named tuple before the row loop (an attribute read or a slice inside the
+loop costs a reference-count increment and decrement, which measured 40% of the sampling). LLVM then runs 8 bones per AVX2
 instruction (31 bones: three vector steps and seven scalar ones); the rates are a loop of their
 own. Measured with ``benchmarks/bench_inertial.py --only-matching``.
 """
@@ -33,13 +35,13 @@ _ONE = np.float32(1.0)
 
 
 @njit(cache=True, inline="always")
-def _frame_pair(playback, p):
+def _frame_pair(frame_clip, clip_offset, clip_n_frames, p):
     """The frames ``i``, ``j`` and the fraction ``u`` of packed playhead ``p`` (``j`` clamps to the
     clip's last frame), and the clip ``c``."""
     i = int(np.floor(p))
     u = p - i
-    c = playback.frame_clip[i]
-    last = playback.clip_offset[c] + playback.clip_n_frames[c] - 1
+    c = frame_clip[i]
+    last = clip_offset[c] + clip_n_frames[c] - 1
     j = i + 1
     if j > last:
         j = last
@@ -48,45 +50,42 @@ def _frame_pair(playback, p):
 
 
 @njit(cache=True, inline="always")
-def _root_height(playback, i, j, u, c):
-    """Root height at the playhead and its rate (finite difference within the clip)."""
-    h = playback.root_height
+def _sample_root(height, root_velocity, clip_offset, clip_frame_time, i, j, u, c, a, root, root_rate):
+    """The root channels (height, vx, vz, yaw rate) and their rates of row ``a``, written out channel
+    by channel (a loop over ``root.shape[1]`` was vectorised with run-time checks, ~40 ns a row)."""
     rate = 0.0
     if j > i:
-        rate = (h[j] - h[i]) / playback.clip_frame_time[c]
-    elif i > playback.clip_offset[c]:
-        rate = (h[i] - h[i - 1]) / playback.clip_frame_time[c]
-    return (1.0 - u) * h[i] + u * h[j], rate
+        rate = (height[j] - height[i]) / clip_frame_time[c]
+    elif i > clip_offset[c]:
+        rate = (height[i] - height[i - 1]) / clip_frame_time[c]
+    root[a, 0] = (1.0 - u) * height[i] + u * height[j]
+    root[a, 1] = root_velocity[i, 0]
+    root[a, 2] = root_velocity[i, 1]
+    root[a, 3] = root_velocity[i, 2]
+    root_rate[a, 0] = rate
+    root_rate[a, 1] = 0.0
+    root_rate[a, 2] = 0.0
+    root_rate[a, 3] = 0.0
 
 
 @njit(cache=True, inline="always")
-def _sample_root(playback, i, j, u, c, a, out):
-    """The root channels (height, vx, vz, yaw rate) and their rates of row ``a``. The four channels
-    are written out (a loop over ``root.shape[1]`` was vectorised with run-time checks, ~40 ns a row)."""
-    y, rate = _root_height(playback, i, j, u, c)
-    out.root[a, 0] = y
-    out.root_rate[a, 0] = rate
-    for k in range(1, 4):
-        out.root[a, k] = playback.root_velocity[i, k - 1]
-        out.root_rate[a, k] = 0.0
-
-
-@njit(cache=True, inline="always")
-def _nlerp_bones(ri, rj, u0, u1, orow, nb):
-    """``orow[4 b + k]`` = the nlerp of bone ``b`` between flat frames ``ri`` and ``rj`` (float32)."""
+def _nlerp_bones(rot, i, j, u0, u1, o_rot, a, nb):
+    """``o_rot[a, 4 b + k]`` = the nlerp of bone ``b`` between frames ``i`` and ``j`` of ``rot``
+    ((F, 4 B) and (N, 4 B) views, float32)."""
     for b in range(nb):
         i0 = 4 * b
-        d = ri[i0] * rj[i0] + ri[i0 + 1] * rj[i0 + 1] + ri[i0 + 2] * rj[i0 + 2] + ri[i0 + 3] * rj[i0 + 3]
-        us = u1 if d >= 0.0 else -u1
-        x = u0 * ri[i0] + us * rj[i0]
-        y = u0 * ri[i0 + 1] + us * rj[i0 + 1]
-        z = u0 * ri[i0 + 2] + us * rj[i0 + 2]
-        w = u0 * ri[i0 + 3] + us * rj[i0 + 3]
+        ax, ay, az, aw = rot[i, i0], rot[i, i0 + 1], rot[i, i0 + 2], rot[i, i0 + 3]
+        bx, by, bz, bw = rot[j, i0], rot[j, i0 + 1], rot[j, i0 + 2], rot[j, i0 + 3]
+        us = u1 if ax * bx + ay * by + az * bz + aw * bw >= 0.0 else -u1
+        x = u0 * ax + us * bx
+        y = u0 * ay + us * by
+        z = u0 * az + us * bz
+        w = u0 * aw + us * bw
         inv = _ONE / np.sqrt(x * x + y * y + z * z + w * w)
-        orow[i0] = x * inv
-        orow[i0 + 1] = y * inv
-        orow[i0 + 2] = z * inv
-        orow[i0 + 3] = w * inv
+        o_rot[a, i0] = x * inv
+        o_rot[a, i0 + 1] = y * inv
+        o_rot[a, i0 + 2] = z * inv
+        o_rot[a, i0 + 3] = w * inv
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -96,25 +95,25 @@ def sample_frames(playback, playhead, rows, n_rows, out):
     playback : PlaybackTables ; playhead : (N,) float64 packed frame positions (a negative one: no
     destination, the row is left as it is) ; rows : (K,) int ; out : PoseBuffers, C-contiguous
     """
-    nb = playback.rotations.shape[1]
-    rot = playback.rotations.reshape(-1)
-    av = playback.angular_velocity.reshape(-1)
-    o_rot = out.rotations.reshape(-1)
-    o_w = out.angular_velocity.reshape(-1)
-    n4, n3 = 4 * nb, 3 * nb
+    nf, nb = playback.rotations.shape[0], playback.rotations.shape[1]
+    na = out.rotations.shape[0]
+    rot = playback.rotations.reshape(nf, 4 * nb)
+    av = playback.angular_velocity.reshape(nf, 3 * nb)
+    o_rot = out.rotations.reshape(na, 4 * nb)
+    o_w = out.angular_velocity.reshape(na, 3 * nb)
+    frame_clip, clip_offset, clip_n = playback.frame_clip, playback.clip_offset, playback.clip_n_frames
+    clip_ft, height, root_vel = playback.clip_frame_time, playback.root_height, playback.root_velocity
+    root, root_rate = out.root, out.root_rate
     for r_i in range(n_rows):
         a = rows[r_i]
         p = playhead[a]
         if p < 0.0:
             continue
-        i, j, u, c = _frame_pair(playback, p)
-        ai = av[i * n3:(i + 1) * n3]
-        wrow = o_w[a * n3:(a + 1) * n3]
-        _nlerp_bones(rot[i * n4:(i + 1) * n4], rot[j * n4:(j + 1) * n4], np.float32(1.0 - u), np.float32(u),
-                     o_rot[a * n4:(a + 1) * n4], nb)
-        for m in range(n3):
-            wrow[m] = ai[m]
-        _sample_root(playback, i, j, u, c, a, out)
+        i, j, u, c = _frame_pair(frame_clip, clip_offset, clip_n, p)
+        _nlerp_bones(rot, i, j, np.float32(1.0 - u), np.float32(u), o_rot, a, nb)
+        for m in range(3 * nb):
+            o_w[a, m] = av[i, m]
+        _sample_root(height, root_vel, clip_offset, clip_ft, i, j, u, c, a, root, root_rate)
     return out
 
 
@@ -122,58 +121,53 @@ def sample_frames(playback, playhead, rows, n_rows, out):
 def _offset_rows(playback, playhead, rows, n_rows, state, out):
     """Sampling with the offsets of spring matrices already stepped, for rows that all have offsets
     and a playhead (no branch on either in this loop: a per-row branch here measured 1.5x slower)."""
-    nb = playback.rotations.shape[1]
-    rot = playback.rotations.reshape(-1)
-    av = playback.angular_velocity.reshape(-1)
-    o_rot = out.rotations.reshape(-1)
-    o_w = out.angular_velocity.reshape(-1)
-    g_all = state.rot_offset.reshape(-1)
-    v_all = state.rot_offset_vel.reshape(-1)
-    dec = state.decay
-    n4, n3 = 4 * nb, 3 * nb
+    nf, nb = playback.rotations.shape[0], playback.rotations.shape[1]
+    na, ns = out.rotations.shape[0], state.rot_offset.shape[0]
+    rot = playback.rotations.reshape(nf, 4 * nb)
+    av = playback.angular_velocity.reshape(nf, 3 * nb)
+    o_rot = out.rotations.reshape(na, 4 * nb)
+    o_w = out.angular_velocity.reshape(na, 3 * nb)
+    g = state.rot_offset.reshape(ns, 3 * nb)     # per row: x, y, z runs of nb
+    gv = state.rot_offset_vel.reshape(ns, 3 * nb)
+    frame_clip, clip_offset, clip_n = playback.frame_clip, playback.clip_offset, playback.clip_n_frames
+    clip_ft, height, root_vel = playback.clip_frame_time, playback.root_height, playback.root_velocity
+    root, root_rate, dec = out.root, out.root_rate, state.decay
     for r_i in range(n_rows):
         a = rows[r_i]
-        m00, m01, m10, m11 = dec[a, 0], dec[a, 1], dec[a, 2], dec[a, 3]
-        i, j, u, c = _frame_pair(playback, playhead[a])
-        ri = rot[i * n4:(i + 1) * n4]
-        rj = rot[j * n4:(j + 1) * n4]
-        ai = av[i * n3:(i + 1) * n3]
-        orow = o_rot[a * n4:(a + 1) * n4]
-        wrow = o_w[a * n3:(a + 1) * n3]
-        g = g_all[a * n3:(a + 1) * n3]  # x, y, z runs of nb
-        gv = v_all[a * n3:(a + 1) * n3]
+        i, j, u, c = _frame_pair(frame_clip, clip_offset, clip_n, playhead[a])
         u0 = np.float32(1.0 - u)
         u1 = np.float32(u)
-        cx = np.float32(0.5 * m00)  # the offset's half-vector: (x / 2, 1) is the unnormalised rotation
-        cv = np.float32(0.5 * m01)
+        cx = np.float32(0.5 * dec[a, 0])  # the offset's half-vector: (x / 2, 1) is the unnormalised rotation
+        cv = np.float32(0.5 * dec[a, 1])
         for b in range(nb):
             i0 = 4 * b
-            d = ri[i0] * rj[i0] + ri[i0 + 1] * rj[i0 + 1] + ri[i0 + 2] * rj[i0 + 2] + ri[i0 + 3] * rj[i0 + 3]
-            us = u1 if d >= 0.0 else -u1
-            x = u0 * ri[i0] + us * rj[i0]
-            y = u0 * ri[i0 + 1] + us * rj[i0 + 1]
-            z = u0 * ri[i0 + 2] + us * rj[i0 + 2]
-            w = u0 * ri[i0 + 3] + us * rj[i0 + 3]
-            ox = cx * g[b] + cv * gv[b]
-            oy = cx * g[nb + b] + cv * gv[nb + b]
-            oz = cx * g[2 * nb + b] + cv * gv[2 * nb + b]
+            ax, ay, az, aw = rot[i, i0], rot[i, i0 + 1], rot[i, i0 + 2], rot[i, i0 + 3]
+            bx, by, bz, bw = rot[j, i0], rot[j, i0 + 1], rot[j, i0 + 2], rot[j, i0 + 3]
+            us = u1 if ax * bx + ay * by + az * bz + aw * bw >= 0.0 else -u1
+            x = u0 * ax + us * bx
+            y = u0 * ay + us * by
+            z = u0 * az + us * bz
+            w = u0 * aw + us * bw
+            ox = cx * g[a, b] + cv * gv[a, b]
+            oy = cx * g[a, nb + b] + cv * gv[a, nb + b]
+            oz = cx * g[a, 2 * nb + b] + cv * gv[a, 2 * nb + b]
             qx = x + ox * w + oy * z - oz * y  # (ox, oy, oz, 1) * (x, y, z, w)
             qy = y - ox * z + oy * w + oz * x
             qz = z + ox * y - oy * x + oz * w
             qw = w - ox * x - oy * y - oz * z
             inv = _ONE / np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)  # the nlerp's and the offset's norm
-            orow[i0] = qx * inv
-            orow[i0 + 1] = qy * inv
-            orow[i0 + 2] = qz * inv
-            orow[i0 + 3] = qw * inv
-        rx = np.float32(m10)
-        rv = np.float32(m11)
+            o_rot[a, i0] = qx * inv
+            o_rot[a, i0 + 1] = qy * inv
+            o_rot[a, i0 + 2] = qz * inv
+            o_rot[a, i0 + 3] = qw * inv
+        rx = np.float32(dec[a, 2])
+        rv = np.float32(dec[a, 3])
         for b in range(nb):
             k0 = 3 * b
-            wrow[k0] = ai[k0] + (rx * g[b] + rv * gv[b])
-            wrow[k0 + 1] = ai[k0 + 1] + (rx * g[nb + b] + rv * gv[nb + b])
-            wrow[k0 + 2] = ai[k0 + 2] + (rx * g[2 * nb + b] + rv * gv[2 * nb + b])
-        _sample_root(playback, i, j, u, c, a, out)
+            o_w[a, k0] = av[i, k0] + (rx * g[a, b] + rv * gv[a, b])
+            o_w[a, k0 + 1] = av[i, k0 + 1] + (rx * g[a, nb + b] + rv * gv[a, nb + b])
+            o_w[a, k0 + 2] = av[i, k0 + 2] + (rx * g[a, 2 * nb + b] + rv * gv[a, 2 * nb + b])
+        _sample_root(height, root_vel, clip_offset, clip_ft, i, j, u, c, a, root, root_rate)
     return out
 
 
@@ -182,14 +176,13 @@ def _root_offsets(rows, n_rows, state, out):
     """Add the root offsets of rows that have them (a pass of its own: inside the bone kernel's row
     loop the same eight multiply-adds measured ~7% of the row, the spring matrix kept alive across
     the SIMD loops)."""
+    dec, off, off_v, root, root_rate = state.decay, state.root_offset, state.root_offset_vel, out.root, out.root_rate
     for r_i in range(n_rows):
         a = rows[r_i]
-        m00, m01, m10, m11 = state.decay[a, 0], state.decay[a, 1], state.decay[a, 2], state.decay[a, 3]
+        m00, m01, m10, m11 = dec[a, 0], dec[a, 1], dec[a, 2], dec[a, 3]
         for k in range(4):
-            x0 = state.root_offset[a, k]
-            v0 = state.root_offset_vel[a, k]
-            out.root[a, k] += m00 * x0 + m01 * v0
-            out.root_rate[a, k] += m10 * x0 + m11 * v0
+            root[a, k] += m00 * off[a, k] + m01 * off_v[a, k]
+            root_rate[a, k] += m10 * off[a, k] + m11 * off_v[a, k]
     return out
 
 
@@ -210,12 +203,13 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
     n_off = n_rows
     h_last = np.nan
     cxx, cxv, cvx, cvv = 1.0, 0.0, 0.0, 1.0
+    decay, extent = state.decay, state.extent
     for r_i in range(n_rows):
         a = rows[r_i]
         if not halflife[a] == h_last:  # actors mostly share a half-life: one exp for a run of them
             cxx, cxv, cvx, cvv = spring_coefficients(halflife[a], dt)
             h_last = halflife[a]
-        m00, m01, m10, m11 = step_decay(state, a, cxx, cxv, cvx, cvv)
+        m00, m01, m10, m11 = step_decay(decay, extent, a, cxx, cxv, cvx, cvv)
         if playhead[a] < 0.0:
             continue
         if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
