@@ -132,6 +132,7 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
     frame_clip, clip_offset, clip_n = playback.frame_clip, playback.clip_offset, playback.clip_n_frames
     clip_ft, height, root_vel = playback.clip_frame_time, playback.root_height, playback.root_velocity
     root, root_rate, dec = out.root, out.root_rate, state.decay
+    off, off_v = state.root_offset, state.root_offset_vel
     for r_i in range(n_rows):
         a = rows[r_i]
         i, j, u, c = _frame_pair(frame_clip, clip_offset, clip_n, playhead[a])
@@ -168,17 +169,6 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
             o_w[a, k0 + 1] = av[i, k0 + 1] + (rx * g[a, nb + b] + rv * gv[a, nb + b])
             o_w[a, k0 + 2] = av[i, k0 + 2] + (rx * g[a, 2 * nb + b] + rv * gv[a, 2 * nb + b])
         _sample_root(height, root_vel, clip_offset, clip_ft, i, j, u, c, a, root, root_rate)
-    return out
-
-
-@njit(cache=True)
-def _root_offsets(rows, n_rows, state, out):
-    """Add the root offsets of rows that have them (a pass of its own: inside the bone kernel's row
-    loop the same eight multiply-adds measured ~7% of the row, the spring matrix kept alive across
-    the SIMD loops)."""
-    dec, off, off_v, root, root_rate = state.decay, state.root_offset, state.root_offset_vel, out.root, out.root_rate
-    for r_i in range(n_rows):
-        a = rows[r_i]
         m00, m01, m10, m11 = dec[a, 0], dec[a, 1], dec[a, 2], dec[a, 3]
         for k in range(4):
             root[a, k] += m00 * off[a, k] + m01 * off_v[a, k]
@@ -224,6 +214,5 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
         lo += 1
         hi -= 1
     _offset_rows(playback, playhead, work, n_on, state, out)
-    _root_offsets(work, n_on, state, out)
     sample_frames(playback, playhead, work[n_off:n_rows], n_rows - n_off, out)
     return out
