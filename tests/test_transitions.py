@@ -315,7 +315,7 @@ def test_inertial_stage_spec_errors():
     once = compile_tree(Tree(Sequence((Stage(Clip("walk"), transition="inertial"), Stage(Clip("run"))))), lib)
     assert once.n_inertial_seqs == 0
     plain = compile_tree(_stage_tree("crossfade"), lib)
-    assert plain.n_inertial_seqs == 0 and plain.new_state(4).stage_g0.shape == (4, 0, 3)   # pays nothing
+    assert plain.n_inertial_seqs == 0 and plain.new_state(4).stage_g0.shape == (4, 3, 0)   # pays nothing
 
 
 STAGE_SCRIPT = """<actor>

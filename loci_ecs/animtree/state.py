@@ -70,8 +70,8 @@ class AnimState:
         shapes.update({
             "stage_seq_prev": ((ki,), np.float64), "stage_hist": ((2, bi, 4), np.float32),
             "stage_hist_y": ((two,), np.float32), "stage_hist_n": (one, np.int32), "stage_hist_dt": (one, np.float64),
-            "stage_raw": ((bi, 4), np.float32), "stage_raw_y": (one, np.float32), "stage_g0": ((bi, 3), np.float32),
-            "stage_gv": ((bi, 3), np.float32), "stage_y_off": ((two,), np.float32), "stage_clock": (one, np.float64),
+            "stage_raw": ((bi, 4), np.float32), "stage_raw_y": (one, np.float32), "stage_g0": ((3, bi), np.float32),
+            "stage_gv": ((3, bi), np.float32), "stage_y_off": ((two,), np.float32), "stage_clock": (one, np.float64),
             "stage_halflife": (one, np.float64), "stage_phase": (one, np.uint8),
         })
         old = self.capacity

@@ -185,7 +185,7 @@ class StageInertiaState(NamedTuple):
     hist_y : (cap, 2) float32 -- the shown root height likewise ; hist_n : (cap,) int32 frames recorded (0-2)
     hist_dt : (cap,) float64 -- the step between the two recorded frames (s)
     raw : (cap, B, 4) float32 ; raw_y : (cap,) float32 -- the new pose and height at the change
-    g0, gv : (cap, B, 3) float32 -- offsets (Gibbs vectors) and their rates
+    g0, gv : (cap, 3, B) float32 -- offsets (Gibbs vectors) and their rates, components then bones
     y_off : (cap, 2) float32 -- root-height offset and its rate
     clock : (cap,) float64 s since the change ; halflife : (cap,) float64 s
     phase : (cap,) uint8 -- 0 nothing to apply, 1 decaying, 2 changed last frame (rates not known yet)
@@ -250,12 +250,12 @@ def _stage_switch(a, dt, h, st, out_rot, out_root):
         if ow < 0.0:
             ox, oy, oz, ow = -ox, -oy, -oz, -ow
         ow = max(ow, 1e-6)  # a half-turn offset has no finite Gibbs vector: bounded, not inf
-        st.g0[a, b, 0] = ox / ow
-        st.g0[a, b, 1] = oy / ow
-        st.g0[a, b, 2] = oz / ow
-        st.gv[a, b, 0] = wx  # the old motion's angular velocity, until the new one's is known
-        st.gv[a, b, 1] = wy
-        st.gv[a, b, 2] = wz
+        st.g0[a, 0, b] = ox / ow
+        st.g0[a, 1, b] = oy / ow
+        st.g0[a, 2, b] = oz / ow
+        st.gv[a, 0, b] = wx  # the old motion's angular velocity, until the new one's is known
+        st.gv[a, 1, b] = wy
+        st.gv[a, 2, b] = wz
         for k in range(4):
             st.raw[a, b, k] = q[k]
     vy = 0.0
@@ -278,25 +278,25 @@ def _stage_rates(a, dt, st, out_rot, out_root):
         r = st.raw[a, b]
         dx, dy, dz, dw = qmul(q[0], q[1], q[2], q[3], -r[0], -r[1], -r[2], r[3])
         vx, vy, vz = quat_log_vec(dx, dy, dz, dw)
-        gx = st.g0[a, b, 0]
-        gy = st.g0[a, b, 1]
-        gz = st.g0[a, b, 2]
+        gx = st.g0[a, 0, b]
+        gy = st.g0[a, 1, b]
+        gz = st.g0[a, 2, b]
         inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy + gz * gz)
         ox, oy, oz, ow = gx * inv, gy * inv, gz * inv, inv
         # the new motion's velocity as the shown pose sees it: rotated by the offset
         tx, ty, tz, tw = qmul(ox, oy, oz, ow, vx / dt, vy / dt, vz / dt, 0.0)
         rx, ry, rz, _ = qmul(tx, ty, tz, tw, -ox, -oy, -oz, ow)
-        ax = st.gv[a, b, 0] - rx
-        ay = st.gv[a, b, 1] - ry
-        az = st.gv[a, b, 2] - rz
+        ax = st.gv[a, 0, b] - rx
+        ay = st.gv[a, 1, b] - ry
+        az = st.gv[a, 2, b] - rz
         ex, ey, ez, ew = quat_exp_vec(ax * _GIBBS_EPS, ay * _GIBBS_EPS, az * _GIBBS_EPS)
         mx, my, mz, mw = qmul(ex, ey, ez, ew, ox, oy, oz, ow)
         if mw < 0.0:
             mx, my, mz, mw = -mx, -my, -mz, -mw
         mw = max(mw, 1e-6)
-        st.gv[a, b, 0] = (mx / mw - gx) / _GIBBS_EPS
-        st.gv[a, b, 1] = (my / mw - gy) / _GIBBS_EPS
-        st.gv[a, b, 2] = (mz / mw - gz) / _GIBBS_EPS
+        st.gv[a, 0, b] = (mx / mw - gx) / _GIBBS_EPS
+        st.gv[a, 1, b] = (my / mw - gy) / _GIBBS_EPS
+        st.gv[a, 2, b] = (mz / mw - gz) / _GIBBS_EPS
     st.y_off[a, 1] -= (out_root[a, 1] - st.raw_y[a]) / dt
     st.phase[a] = 1
 
@@ -313,6 +313,11 @@ def _stage_rows(lo, hi, dt, tables, st, seq_time, weight, out_rot, out_root):
     g0, gv, y_off = st.g0, st.gv, st.y_off
     hist, hist_y, hist_n, hist_dt = st.hist, st.hist_y, st.hist_n, st.hist_dt
     nb = out_rot.shape[1]
+    # (rows, 4 B) and (rows, 3 B) views: the decay loop's strides are then constants and LLVM runs
+    # it 8 bones at a time (offsets stored components-then-bones for the same reason)
+    rot2 = out_rot.reshape(out_rot.shape[0], 4 * nb)
+    g02 = g0.reshape(g0.shape[0], 3 * nb)
+    gv2 = gv.reshape(gv.shape[0], 3 * nb)
     for a in range(lo, hi):
         # 1. did a clock cross an inertial stage start (or is one near: record the shown pose)?
         h_switch = -1.0
@@ -376,16 +381,17 @@ def _stage_rows(lo, hi, dt, tables, st, seq_time, weight, out_rot, out_root):
             ca = np.float32(e * (1.0 + y * t))
             cb = np.float32(e * t)
             for b in range(nb):
-                gx = ca * g0[a, b, 0] + cb * gv[a, b, 0]
-                gy = ca * g0[a, b, 1] + cb * gv[a, b, 1]
-                gz = ca * g0[a, b, 2] + cb * gv[a, b, 2]
+                i0 = 4 * b
+                gx = ca * g02[a, b] + cb * gv2[a, b]
+                gy = ca * g02[a, nb + b] + cb * gv2[a, nb + b]
+                gz = ca * g02[a, 2 * nb + b] + cb * gv2[a, 2 * nb + b]
                 ow = _ONE32 / np.sqrt(_ONE32 + gx * gx + gy * gy + gz * gz)
                 ox, oy, oz = gx * ow, gy * ow, gz * ow
-                qx, qy, qz, qw = out_rot[a, b, 0], out_rot[a, b, 1], out_rot[a, b, 2], out_rot[a, b, 3]
-                out_rot[a, b, 0] = ow * qx + ox * qw + oy * qz - oz * qy   # (offset) * (blended)
-                out_rot[a, b, 1] = ow * qy - ox * qz + oy * qw + oz * qx
-                out_rot[a, b, 2] = ow * qz + ox * qy - oy * qx + oz * qw
-                out_rot[a, b, 3] = ow * qw - ox * qx - oy * qy - oz * qz
+                qx, qy, qz, qw = rot2[a, i0], rot2[a, i0 + 1], rot2[a, i0 + 2], rot2[a, i0 + 3]
+                rot2[a, i0] = ow * qx + ox * qw + oy * qz - oz * qy   # (offset) * (blended)
+                rot2[a, i0 + 1] = ow * qy - ox * qz + oy * qw + oz * qx
+                rot2[a, i0 + 2] = ow * qz + ox * qy - oy * qx + oz * qw
+                rot2[a, i0 + 3] = ow * qw - ox * qx - oy * qy - oz * qz
             out_root[a, 1] += ca * y_off[a, 0] + cb * y_off[a, 1]
             if phase[a] == 1 and t > STAGE_DECAY_HALFLIVES * halflife[a]:
                 phase[a] = 0
