@@ -168,11 +168,24 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
             o_w[a, k0] = av[i, k0] + (rx * g[a, b] + rv * gv[a, b])
             o_w[a, k0 + 1] = av[i, k0 + 1] + (rx * g[a, nb + b] + rv * gv[a, nb + b])
             o_w[a, k0 + 2] = av[i, k0 + 2] + (rx * g[a, 2 * nb + b] + rv * gv[a, 2 * nb + b])
-        _sample_root(height, root_vel, clip_offset, clip_ft, i, j, u, c, a, root, root_rate)
+        # the root channels with their offsets, written once each (a loop over the four channels, or
+        # adding to what _sample_root wrote, measured ~7% of the row)
         m00, m01, m10, m11 = dec[a, 0], dec[a, 1], dec[a, 2], dec[a, 3]
-        for k in range(4):
-            root[a, k] += m00 * off[a, k] + m01 * off_v[a, k]
-            root_rate[a, k] += m10 * off[a, k] + m11 * off_v[a, k]
+        o0, o1, o2, o3 = off[a, 0], off[a, 1], off[a, 2], off[a, 3]
+        p0, p1, p2, p3 = off_v[a, 0], off_v[a, 1], off_v[a, 2], off_v[a, 3]
+        rate = 0.0
+        if j > i:
+            rate = (height[j] - height[i]) / clip_ft[c]
+        elif i > clip_offset[c]:
+            rate = (height[i] - height[i - 1]) / clip_ft[c]
+        root[a, 0] = (1.0 - u) * height[i] + u * height[j] + (m00 * o0 + m01 * p0)
+        root[a, 1] = root_vel[i, 0] + (m00 * o1 + m01 * p1)
+        root[a, 2] = root_vel[i, 1] + (m00 * o2 + m01 * p2)
+        root[a, 3] = root_vel[i, 2] + (m00 * o3 + m01 * p3)
+        root_rate[a, 0] = rate + (m10 * o0 + m11 * p0)
+        root_rate[a, 1] = m10 * o1 + m11 * p1
+        root_rate[a, 2] = m10 * o2 + m11 * p2
+        root_rate[a, 3] = m10 * o3 + m11 * p3
     return out
 
 
