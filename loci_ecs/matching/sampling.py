@@ -50,25 +50,6 @@ def _frame_pair(frame_clip, clip_offset, clip_n_frames, p):
 
 
 @njit(cache=True, inline="always")
-def _sample_root(height, root_velocity, clip_offset, clip_frame_time, i, j, u, c, a, root, root_rate):
-    """The root channels (height, vx, vz, yaw rate) and their rates of row ``a``, written out channel
-    by channel (a loop over ``root.shape[1]`` was vectorised with run-time checks, ~40 ns a row)."""
-    rate = 0.0
-    if j > i:
-        rate = (height[j] - height[i]) / clip_frame_time[c]
-    elif i > clip_offset[c]:
-        rate = (height[i] - height[i - 1]) / clip_frame_time[c]
-    root[a, 0] = (1.0 - u) * height[i] + u * height[j]
-    root[a, 1] = root_velocity[i, 0]
-    root[a, 2] = root_velocity[i, 1]
-    root[a, 3] = root_velocity[i, 2]
-    root_rate[a, 0] = rate
-    root_rate[a, 1] = 0.0
-    root_rate[a, 2] = 0.0
-    root_rate[a, 3] = 0.0
-
-
-@njit(cache=True, inline="always")
 def _nlerp_bones(rot, i, j, u0, u1, o_rot, a, nb):
     """``o_rot[a, 4 b + k]`` = the nlerp of bone ``b`` between frames ``i`` and ``j`` of ``rot``
     ((F, 4 B) and (N, 4 B) views, float32)."""
@@ -113,7 +94,21 @@ def sample_frames(playback, playhead, rows, n_rows, out):
         _nlerp_bones(rot, i, j, np.float32(1.0 - u), np.float32(u), o_rot, a, nb)
         for m in range(3 * nb):
             o_w[a, m] = av[i, m]
-        _sample_root(height, root_vel, clip_offset, clip_ft, i, j, u, c, a, root, root_rate)
+        # the root channels written out here: the same lines as an inline helper taking the arrays
+        # measured 20% of the sampling (reference counts on its array arguments)
+        rate = 0.0
+        if j > i:
+            rate = (height[j] - height[i]) / clip_ft[c]
+        elif i > clip_offset[c]:
+            rate = (height[i] - height[i - 1]) / clip_ft[c]
+        root[a, 0] = (1.0 - u) * height[i] + u * height[j]
+        root[a, 1] = root_vel[i, 0]
+        root[a, 2] = root_vel[i, 1]
+        root[a, 3] = root_vel[i, 2]
+        root_rate[a, 0] = rate
+        root_rate[a, 1] = 0.0
+        root_rate[a, 2] = 0.0
+        root_rate[a, 3] = 0.0
     return out
 
 
@@ -168,8 +163,8 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
             o_w[a, k0] = av[i, k0] + (rx * g[a, b] + rv * gv[a, b])
             o_w[a, k0 + 1] = av[i, k0 + 1] + (rx * g[a, nb + b] + rv * gv[a, nb + b])
             o_w[a, k0 + 2] = av[i, k0 + 2] + (rx * g[a, 2 * nb + b] + rv * gv[a, 2 * nb + b])
-        # the root channels with their offsets, written once each (a loop over the four channels, or
-        # adding to what _sample_root wrote, measured ~7% of the row)
+        # the root channels with their offsets, written once each (a loop over the four channels
+        # adding to what a root helper wrote measured 0.5 ms of 3.4)
         m00, m01, m10, m11 = dec[a, 0], dec[a, 1], dec[a, 2], dec[a, 3]
         o0, o1, o2, o3 = off[a, 0], off[a, 1], off[a, 2], off[a, 3]
         p0, p1, p2, p3 = off_v[a, 0], off_v[a, 1], off_v[a, 2], off_v[a, 3]
