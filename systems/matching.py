@@ -46,7 +46,8 @@ from numba import njit
 from loci_ecs.animtree import Clip, Tree
 from loci_ecs.errors import LociValueError
 from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
-from loci_ecs.matching.inertialize import DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition, pose_buffers
+from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition,
+                                           pose_buffers)
 from loci_ecs.matching.player import (DEFAULT_SYNC, ActorState, SyncParams, _dest_heads, _jump, _world_root_velocity,
                                       advance_playheads, mark_jumps, playhead_crossings, sample_frames,
                                       select_searchers, sync_character)
@@ -162,7 +163,8 @@ class MatchingSystem(BankSystem):
         f["mm_frame"][rows] = self.start_frame
         f["mm_timer"][rows] = 0.0
         for name in ("mm_traj_velocity", "mm_traj_acceleration", "mm_traj_yaw_rate", "mm_last_velocity",
-                     "mm_rot_offset", "mm_rot_offset_vel", "mm_root_offset", "mm_root_offset_vel", "mm_decay", "mm_extent"):
+                     "mm_rot_offset", "mm_rot_offset_vel", "mm_root_offset", "mm_root_offset_vel", "mm_decay",
+                     "mm_extent"):
             f[name][rows] = 0
         f["mm_force"][rows] = True
         f["mm_window_from"][rows] = self.start_frame   # nothing played yet: the first window opens here

@@ -142,7 +142,8 @@ def test_sample_inertialized_matches_the_reference_through_a_decay(db, kind):
             rv[a] = src.root_rate[a].astype(np.float64) - dst.root_rate[a]
     got = st.rot_offset.transpose(0, 2, 1).reshape(-1, 3).astype(np.float64)
     # the stored offset is that rotation (compared as rotations: near a half-turn the vector is ill-conditioned)
-    assert _angle_deg(np.c_[0.5 * got, np.ones(len(got))], np.c_[0.5 * x.reshape(-1, 3), np.ones(len(got))]).max() < 1e-3
+    ones = np.ones((len(got), 1))
+    assert _angle_deg(np.c_[0.5 * got, ones], np.c_[0.5 * x.reshape(-1, 3), ones]).max() < 1e-3
     shown, two, play = pose_buffers(n, b), pose_buffers(n, b), pose_buffers(n, b)
     st2 = type(st)(*(f.copy() for f in st))
     work = np.zeros(n, np.int64)

@@ -14,7 +14,9 @@ carries the 2x2 spring matrix accumulated since (``decay``: one product with
 mid-decay is followed exactly), and the offset now is ``x = m00 x0 + m01 v0``, its rate ``v = m10 x0
 + m11 v0``, for every channel of the actor. Applied to the playing animation: ``out = normalise((x /
 2, 1) * dst)``, ``out_w = dst_w + v``. The shown pose therefore starts at the source, keeps its
-velocity across the switch and converges to the destination animation.
+velocity across the switch (to first order in the offset: the spring's rate is taken as the angular
+velocity, as the rotation-vector form before this one did) and converges to the destination
+animation.
 
 Two ways to apply: :func:`inertialize_update` on a sampled pose (two passes), and
 :func:`~loci_ecs.matching.sampling.sample_inertialized`, which samples the database and applies the

@@ -4,8 +4,8 @@
 :class:`~loci_ecs.matching.inertialize.PoseBuffers`. :func:`sample_inertialized` does the same and
 applies the actor's decaying offsets (:mod:`loci_ecs.matching.inertialize`) in the same per-bone
 loop, straight into the shown pose: the offset rotation ``(x / 2, 1)`` multiplies the unnormalised
-nlerp and one normalisation serves both, so an actor whose offsets decay costs one sampling plus
-per bone six loads, six multiply-adds for the offset, twelve for the product and the rates' add; an
+nlerp and one normalisation serves both. An actor whose offsets decay costs one sampling plus, per
+bone, six loads and six multiply-adds for the offset, twelve for the product and the rates' add; an
 actor without offsets runs :func:`sample_frames` itself (the rows are split first).
 
 Why the loops look as they do (each measured, 10,000 actors x 31 bones): the per-bone maths runs in
@@ -14,10 +14,11 @@ the pose arrays are viewed as (rows, 4 B) and indexed ``[row, 4 b + k]`` (in a (
 the bone stride is a run-time value, which keeps LLVM's loop vectoriser off); the offsets are stored
 components-then-bones (an index ``3 b`` next to ``4 b`` in one loop also keeps it off);
 ``error_model="numpy"`` (a Python division check is an early exit that stops vectorisation); every
-array is taken out of its named tuple before the row loop (an attribute read or a slice inside the
-loop costs a reference-count increment and decrement, which measured 40% of the sampling). LLVM then runs 8 bones per AVX2
-instruction (31 bones: three vector steps and seven scalar ones); the rates are a loop of their
-own. Measured with ``benchmarks/bench_inertial.py --only-matching``.
+array is taken out of its named tuple before the row loop, and the root channels are written in the
+loop, not by a helper taking arrays (an attribute read, a slice or a helper's array argument in the
+loop costs reference-count calls: 40% and 20% of the sampling). LLVM then runs 8 bones per AVX2
+instruction (31 bones: three vector steps and seven scalar ones); the rates are a loop of their own.
+Measured with ``benchmarks/bench_inertial.py --only-matching``.
 """
 
 from __future__ import annotations
