@@ -145,26 +145,20 @@ def inertialize_transition(state, src, dst, actors, n_actors, switch):
 
 
 @njit(cache=True, inline="always")
-def step_decay(decay, extent, a, cxx, cxv, cvx, cvv):
-    """Advance actor ``a``'s spring matrix (``decay``, an InertialState's) by one step, the step's
-    matrix given (``spring_coefficients(halflife, dt)``); returns (m00, m01, m10, m11), all 0 when
-    the actor has no offset. Once the offsets are bounded under :data:`SETTLED` (values and rates,
-    from ``extent``) the matrix is zeroed: from then on the actor shows its animation unchanged."""
-    d = decay
-    m00, m01, m10, m11 = d[a, 0], d[a, 1], d[a, 2], d[a, 3]
+def step_decay(m00, m01, m10, m11, ex, ev, cxx, cxv, cvx, cvv):
+    """One step of an actor's spring matrix ``m`` (an InertialState's ``decay`` row), the step's matrix
+    given (``spring_coefficients(halflife, dt)``); returns the new (m00, m01, m10, m11). All 0 stays
+    0 (no offset); once the offsets are bounded under :data:`SETTLED` (values and rates, from the
+    ``extent`` ``ex``, ``ev``) it becomes 0: from then on the actor shows its animation unchanged.
+    Scalars in and out: an inline helper taking the arrays cost reference counts per row."""
     if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     n00 = cxx * m00 + cxv * m10
     n01 = cxx * m01 + cxv * m11
     n10 = cvx * m00 + cvv * m10
     n11 = cvx * m01 + cvv * m11
-    ex, ev = extent[a, 0], extent[a, 1]
     if abs(n00) * ex + abs(n01) * ev < SETTLED and abs(n10) * ex + abs(n11) * ev < SETTLED:
-        n00, n01, n10, n11 = 0.0, 0.0, 0.0, 0.0
-    d[a, 0] = n00
-    d[a, 1] = n01
-    d[a, 2] = n10
-    d[a, 3] = n11
+        return 0.0, 0.0, 0.0, 0.0
     return n00, n01, n10, n11
 
 
@@ -187,7 +181,10 @@ def inertialize_update(state, halflife, dt, dst, out):
         if not halflife[a] == h_last:  # actors mostly share a half-life: one exp for a run of them
             cxx, cxv, cvx, cvv = spring_coefficients(halflife[a], dt)
             h_last = halflife[a]
-        m00, m01, m10, m11 = step_decay(state.decay, state.extent, a, cxx, cxv, cvx, cvv)
+        d = state.decay
+        m00, m01, m10, m11 = step_decay(d[a, 0], d[a, 1], d[a, 2], d[a, 3], state.extent[a, 0], state.extent[a, 1],
+                                        cxx, cxv, cvx, cvv)
+        d[a, 0], d[a, 1], d[a, 2], d[a, 3] = m00, m01, m10, m11
         if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
             for b in range(nb):
                 for k in range(4):

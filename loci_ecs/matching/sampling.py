@@ -190,7 +190,7 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
     """:func:`sample_frames` with each actor's offsets decayed by ``dt`` and applied (one pass).
 
     playback : PlaybackTables ; playhead : (N,) float64 ; rows : (K,) int
-    state : InertialState (spring matrices advance, see :func:`~loci_ecs.matching.inertialize.step_decay`)
+    state : InertialState (spring matrices advance: :func:`~loci_ecs.matching.inertialize.step_decay`)
     halflife : (N,) float -- s, per actor ; out : PoseBuffers -- what each actor shows (written)
     work : (>= K,) int64 -- scratch (the rows with offsets, then those without); returns ``out``
 
@@ -208,7 +208,9 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
         if not halflife[a] == h_last:  # actors mostly share a half-life: one exp for a run of them
             cxx, cxv, cvx, cvv = spring_coefficients(halflife[a], dt)
             h_last = halflife[a]
-        m00, m01, m10, m11 = step_decay(decay, extent, a, cxx, cxv, cvx, cvv)
+        m00, m01, m10, m11 = step_decay(decay[a, 0], decay[a, 1], decay[a, 2], decay[a, 3], extent[a, 0],
+                                        extent[a, 1], cxx, cxv, cvx, cvv)
+        decay[a, 0], decay[a, 1], decay[a, 2], decay[a, 3] = m00, m01, m10, m11
         if playhead[a] < 0.0:
             continue
         if m00 == 0.0 and m01 == 0.0 and m10 == 0.0 and m11 == 0.0:
