@@ -35,7 +35,7 @@ from loci_ecs.skeleton import Skeleton
 
 __all__ = [
     "IKRig", "IKState", "IKInputs", "IKPose", "build_rig", "humanoid_rig", "sole_points", "new_state",
-    "new_inputs", "solve_ik", "ik_kernel", "SETTINGS",
+    "new_inputs", "solve_ik", "ik_kernel", "ik_kernel_reference", "SETTINGS",
 ]
 
 # indices into IKRig.settings
@@ -297,9 +297,10 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
 
 
 @njit(**_J)
-def ik_kernel(rig, terrain, pose, inputs, state, dt):
-    """All rows of ``pose`` (see the module docstring); writes pose.local_rot / pose.root_pos and
-    updates ``state`` in place."""
+def ik_kernel_reference(rig, terrain, pose, inputs, state, dt):
+    """All rows of ``pose``, one actor at a time (see the module docstring); writes
+    pose.local_rot / pose.root_pos and updates ``state`` in place. The reference for the blocked
+    :func:`loci_ecs.ik.fast.ik_kernel` (same results), which :func:`solve_ik` runs."""
     _rows(0, pose.local_rot.shape[0], rig, terrain, pose, inputs, state, dt)
 
 
@@ -513,10 +514,13 @@ def new_inputs(rig: IKRig, n: int) -> IKInputs:
                     reach_weight=np.zeros((n, r), np.float32))
 
 
-def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IKState, dt: float) -> None:
-    """Validate shapes, then run :func:`ik_kernel` over every row of ``pose``.
+def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IKState, dt: float,
+             reference: bool = False) -> None:
+    """Validate shapes, then run :func:`ik_kernel` (the blocked kernel of :mod:`loci_ecs.ik.fast`)
+    over every row of ``pose``.
 
     terrain : a :class:`loci_ecs.terrain.Terrain` or its ``table``.
+    reference : run the per-actor :func:`ik_kernel_reference` instead (tests, benchmarks).
     """
     table = getattr(terrain, "table", terrain)
     n = pose.local_rot.shape[0]
@@ -539,4 +543,10 @@ def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IK
             raise LociValueError(f"Expected `{name}` to have shape {shape}, got {arr.shape}.")
     if not (math.isfinite(dt) and dt >= 0.0):
         raise LociValueError(f"Expected a finite dt >= 0, got {dt!r}.")
-    ik_kernel(rig, table, pose, inputs, state, float(dt))
+    kernel = ik_kernel_reference if reference else ik_kernel
+    kernel(rig, table, pose, inputs, state, float(dt))
+
+
+# the frame kernel: the blocked one (the package imports this module first, so fast finds the
+# helpers above defined when it imports them)
+from loci_ecs.ik.fast import ik_kernel  # noqa: E402

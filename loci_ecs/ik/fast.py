@@ -1,0 +1,471 @@
+"""The blocked IK frame kernel: :data:`LANES` actors side by side for the leg and aim solves.
+
+:func:`ik_kernel` gives the same results as :func:`loci_ecs.ik.solver.ik_kernel_reference`
+(the per-actor kernel, kept as the reference) to float64 rounding and the polynomial
+approximations of :mod:`loci_ecs.ik._lane` (below 1e-7 rad). Per block of ``LANES`` rows:
+
+1. **Per actor, scalar** (state machines and terrain lookups, as the reference): local-to-world
+   of the rig's base joints, foot planting of every leg, the pelvis drop. The inputs the solves
+   need are written into the block scratch, one column (lane) per actor, positions relative to
+   the actor's ``world_pos`` (so the solves work on small numbers).
+2. **Lanes, vectorised**: the two-bone solve of every leg (no pole: the animated bend plane) and
+   the look-at over the aim chain, each as one loop over the lanes with branch-free bodies
+   (``_lane``), which LLVM turns into packed AVX maths (4 doubles per register).
+3. **Scatter** of the solved local rotations into ``local_rotations``, for the lanes whose
+   plant / look weight is on.
+4. **Rare paths, per actor**: reach chains (arms) for the actors with a reach weight on, as the
+   reference (after the scatter: their FK sees the solved spine).
+
+Scratch: ``legs_in (F, _LEG_IN, LANES)``, ``legs_out (_LEG_OUT, LANES)``, ``aim_* (…, LANES)``
+f64, allocated once per call (sizes fixed by the rig, not by the actor count).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from loci_ecs.ik import _lane as V
+from loci_ecs.ik._vec import _J, _JI, add, cross, dot, qconj, qmul, qrot, scale, sub
+from loci_ecs.ik.footplant import pelvis_drop, plant_foot
+from loci_ecs.ik.solver import _chain, _fk
+
+__all__ = ["LANES", "ik_kernel"]
+
+LANES = 16
+# leg scratch rows: a, b, c, target (3 each), w_parent, w_upper, w_mid, w_end, l_upper, l_mid,
+# foot rotation (4 each), weight
+_A, _B, _C, _T = 0, 3, 6, 9
+_WPAR, _WU, _WM, _WE, _LU, _LM, _FROT = 12, 16, 20, 24, 28, 32, 36
+_W = 40
+_LEG_IN = 41
+_LEG_OUT = 12  # new l_upper, l_mid, l_end
+# aim scratch rows, per chain joint k: w_parent (4), position (3), local (4)
+_AIM_J = 11
+# aim per-lane state: head rotation (4), head position (3), target (3), weight, axis (3), theta,
+# active, f (3), sin / cos of the half turn so far, previous / new joint position (3 each),
+# the last joint's new parent rotation (4)
+_HR, _HP, _TG, _AW, _AX, _TH, _ON, _F, _CS, _CC, _PP, _NP, _WPN = 0, 4, 7, 10, 11, 14, 15, 16, 19, 20, 21, 24, 27
+_AIM_S = 31
+
+
+@njit(**_J)
+def _two_bone_lanes(li, lo, f, om, oe, hinge, soft):
+    """Leg f of every lane: the no-pole branch of :func:`loci_ecs.ik.twobone.solve_two_bone`,
+    branch-free, then the foot's local rotation as the reference's ``_chain`` (set_foot)."""
+    if li.shape[1] != _LEG_IN or li.shape[2] != LANES or lo.shape[0] != _LEG_OUT or lo.shape[1] != LANES:
+        return  # (the test tells LLVM the row strides: the lanes then vectorise without alias checks)
+    for l in range(LANES):
+        a = (li[f, _A, l], li[f, _A + 1, l], li[f, _A + 2, l])
+        b = (li[f, _B, l], li[f, _B + 1, l], li[f, _B + 2, l])
+        c = (li[f, _C, l], li[f, _C + 1, l], li[f, _C + 2, l])
+        target = (li[f, _T, l], li[f, _T + 1, l], li[f, _T + 2, l])
+        w_parent = (li[f, _WPAR, l], li[f, _WPAR + 1, l], li[f, _WPAR + 2, l], li[f, _WPAR + 3, l])
+        w_upper = (li[f, _WU, l], li[f, _WU + 1, l], li[f, _WU + 2, l], li[f, _WU + 3, l])
+        w_mid = (li[f, _WM, l], li[f, _WM + 1, l], li[f, _WM + 2, l], li[f, _WM + 3, l])
+        w_end = (li[f, _WE, l], li[f, _WE + 1, l], li[f, _WE + 2, l], li[f, _WE + 3, l])
+        l_upper = (li[f, _LU, l], li[f, _LU + 1, l], li[f, _LU + 2, l], li[f, _LU + 3, l])
+        l_mid = (li[f, _LM, l], li[f, _LM + 1, l], li[f, _LM + 2, l], li[f, _LM + 3, l])
+        frot = (li[f, _FROT, l], li[f, _FROT + 1, l], li[f, _FROT + 2, l], li[f, _FROT + 3, l])
+        weight = li[f, _W, l]
+        ab = sub(b, a)
+        bc = sub(c, b)
+        l1 = V.norm(ab)
+        l2 = V.norm(bc)
+        full = l1 + l2
+        down = V.unit(sub(c, a), (0.0, -1.0, 0.0))
+        dv = sub(target, a)
+        d = V.norm(dv)
+        dhat = V.unit(dv, down)
+        s = soft * full
+        gap = full - s
+        eased = s + gap * (1.0 - V.exp_neg(-(d - s) / max(gap, 1e-300)))
+        d = eased if (d > s and gap > 1e-12) else d
+        d = min(max(d, abs(l1 - l2) + 1e-9 * full), full * (1.0 - 1e-12))
+        tp = add(a, scale(dhat, d))
+        hw = qrot(w_upper, hinge)
+        cr = cross(ab, bc)
+        lim = 0.05 * l1 * l2
+        ncr = V.norm(cr)
+        cr = add(cr, scale(hw, max(lim - ncr, 0.0)))
+        n0 = V.unit(cr, hw)
+        n1 = V.unit(sub(n0, scale(dhat, dot(n0, dhat))), V.any_orthogonal(dhat))
+        bdir = cross(dhat, n1)
+        cos_a = (l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d)
+        cos_a = min(max(cos_a, -1.0), 1.0)
+        sin_a = math.sqrt(max(0.0, 1.0 - cos_a * cos_a))
+        bp = add(a, scale(add(scale(dhat, cos_a), scale(bdir, sin_a)), l1))
+        u0 = V.unit(ab, down)
+        u1 = V.unit(sub(bp, a), dhat)
+        q1 = V.qarc(u0, u1, V.any_orthogonal(u0))
+        m = qrot(q1, n0)
+        m = V.unit(sub(m, scale(u1, dot(m, u1))), n1)
+        n1p = V.unit(sub(n1, scale(u1, dot(n1, u1))), m)
+        qu = qmul(V.qarc(m, n1p, u1), q1)
+        e0 = V.unit(qrot(qu, bc), dhat)
+        e1 = V.unit(sub(tp, bp), dhat)
+        ql = V.qarc(e0, e1, n1)
+        wu = qmul(qu, w_upper)
+        wm = qmul(qmul(ql, qu), w_mid)
+        lu = V.qnlerp(l_upper, qmul(qconj(w_parent), wu), weight)
+        lm = V.qnlerp(l_mid, qmul(qconj(wu), wm), weight)
+        wm = qmul(qmul(w_parent, lu), lm)
+        le = qmul(qconj(wm), V.qnlerp(w_end, frot, weight))
+        lo[0, l] = lu[0]
+        lo[1, l] = lu[1]
+        lo[2, l] = lu[2]
+        lo[3, l] = lu[3]
+        lo[4, l] = lm[0]
+        lo[5, l] = lm[1]
+        lo[6, l] = lm[2]
+        lo[7, l] = lm[3]
+        lo[8, l] = le[0]
+        lo[9, l] = le[1]
+        lo[10, l] = le[2]
+        lo[11, l] = le[3]
+
+
+@njit(**_JI)
+def _angle(u, v):
+    c = cross(u, v)
+    return V.atan2_pos(math.sqrt(max(dot(c, c), 0.0)), dot(u, v))
+
+
+@njit(**_J)
+def _aim_setup(st, axis_local, eye, limit):
+    """The clamped turn of every lane (:func:`loci_ecs.ik.aim.solve_aim` before its first pass):
+    axis, angle and whether the lane turns at all."""
+    if st.shape[0] != _AIM_S or st.shape[1] != LANES:
+        return
+    for l in range(LANES):
+        wh = (st[_HR, l], st[_HR + 1, l], st[_HR + 2, l], st[_HR + 3, l])
+        ph = (st[_HP, l], st[_HP + 1, l], st[_HP + 2, l])
+        target = (st[_TG, l], st[_TG + 1, l], st[_TG + 2, l])
+        weight = st[_AW, l]
+        f = V.unit(qrot(wh, axis_local), (0.0, 0.0, 1.0))
+        origin = add(ph, qrot(wh, eye))
+        v = V.unit(sub(target, origin), f)
+        ang = _angle(f, v)
+        cr = cross(f, v)
+        ncr = V.norm(cr)
+        degenerate = ncr < 1e-12
+        axis = V.unit(cr, (0.0, 0.0, 0.0))
+        up = (0.0, 1.0, 0.0)
+        behind = V.unit(sub(up, scale(f, dot(up, f))), V.any_orthogonal(f))
+        axis = V.sel3(degenerate, behind, axis)
+        theta = weight * min(ang, limit)
+        on = weight > 0.0 and theta >= 1e-9 and not (degenerate and dot(f, v) > 0.0)
+        st[_AX, l] = axis[0]
+        st[_AX + 1, l] = axis[1]
+        st[_AX + 2, l] = axis[2]
+        st[_TH, l] = theta
+        st[_ON, l] = 1.0 if on else 0.0
+        st[_F, l] = f[0]
+        st[_F + 1, l] = f[1]
+        st[_F + 2, l] = f[2]
+        st[_CS, l] = 0.0
+        st[_CC, l] = 1.0
+
+
+@njit(**_J)
+def _aim_joint(st, aj, k, fraction, last):
+    """Pass 1 of the aim for chain joint k of every lane: its turn share, its new position on the
+    turned chain (tracked in the state rows) and, for the last joint, its parent's new rotation."""
+    if st.shape[0] != _AIM_S or st.shape[1] != LANES or aj.shape[1] != _AIM_J or aj.shape[2] != LANES:
+        return
+    for l in range(LANES):
+        axis = (st[_AX, l], st[_AX + 1, l], st[_AX + 2, l])
+        cs = st[_CS, l]
+        cc = st[_CC, l]
+        wpar = (aj[k, 0, l], aj[k, 1, l], aj[k, 2, l], aj[k, 3, l])
+        pk = (aj[k, 4, l], aj[k, 5, l], aj[k, 6, l])
+        lq = (aj[k, 7, l], aj[k, 8, l], aj[k, 9, l], aj[k, 10, l])
+        cum_q = (axis[0] * cs, axis[1] * cs, axis[2] * cs, cc)
+        prev_p = (st[_PP, l], st[_PP + 1, l], st[_PP + 2, l])
+        new_p = (st[_NP, l], st[_NP + 1, l], st[_NP + 2, l])
+        moved = add(new_p, qrot(cum_q, sub(pk, prev_p)))
+        new_p = V.sel3(k > 0, moved, pk)
+        half = 0.5 * st[_TH, l] * fraction
+        sk = V.sin_poly(half)
+        ck = V.cos_poly(half)
+        la = qrot(qconj(wpar), axis)
+        lq = qmul((la[0] * sk, la[1] * sk, la[2] * sk, ck), lq)
+        if last:
+            wpn = qmul(cum_q, wpar)
+            st[_WPN, l] = wpn[0]
+            st[_WPN + 1, l] = wpn[1]
+            st[_WPN + 2, l] = wpn[2]
+            st[_WPN + 3, l] = wpn[3]
+        st[_CS, l] = cs * ck + cc * sk
+        st[_CC, l] = cc * ck - cs * sk
+        st[_PP, l] = pk[0]
+        st[_PP + 1, l] = pk[1]
+        st[_PP + 2, l] = pk[2]
+        st[_NP, l] = new_p[0]
+        st[_NP + 1, l] = new_p[1]
+        st[_NP + 2, l] = new_p[2]
+        aj[k, 7, l] = lq[0]
+        aj[k, 8, l] = lq[1]
+        aj[k, 9, l] = lq[2]
+        aj[k, 10, l] = lq[3]
+
+
+@njit(**_J)
+def _aim_correct(st, aj, k, axis_local, eye, limit):
+    """Pass 2 of the aim: re-aim from the head's new position, the correction on joint k (the
+    last one)."""
+    if st.shape[0] != _AIM_S or st.shape[1] != LANES or aj.shape[1] != _AIM_J or aj.shape[2] != LANES:
+        return
+    for l in range(LANES):
+        axis = (st[_AX, l], st[_AX + 1, l], st[_AX + 2, l])
+        cs = st[_CS, l]
+        cc = st[_CC, l]
+        wh = (st[_HR, l], st[_HR + 1, l], st[_HR + 2, l], st[_HR + 3, l])
+        target = (st[_TG, l], st[_TG + 1, l], st[_TG + 2, l])
+        weight = st[_AW, l]
+        f = (st[_F, l], st[_F + 1, l], st[_F + 2, l])
+        new_p = (st[_NP, l], st[_NP + 1, l], st[_NP + 2, l])
+        wpn = (st[_WPN, l], st[_WPN + 1, l], st[_WPN + 2, l], st[_WPN + 3, l])
+        lq = (aj[k, 7, l], aj[k, 8, l], aj[k, 9, l], aj[k, 10, l])
+        wh_new = qmul((axis[0] * cs, axis[1] * cs, axis[2] * cs, cc), wh)
+        f_new = V.unit(qrot(wh_new, axis_local), f)
+        origin_new = add(new_p, qrot(wh_new, eye))
+        v2 = V.unit(sub(target, origin_new), f)
+        # clamp_to_cone(f, v2, limit, weight)
+        ang2 = _angle(f, v2)
+        cr2 = cross(f, v2)
+        deg2 = V.norm(cr2) < 1e-12
+        ax2 = V.unit(cr2, (0.0, 0.0, 0.0))
+        up = (0.0, 1.0, 0.0)
+        ax2 = V.sel3(deg2, V.unit(sub(up, scale(f, dot(up, f))), V.any_orthogonal(f)), ax2)
+        h2 = 0.5 * weight * min(ang2, limit)
+        s2 = V.sin_poly(h2)
+        c2 = V.cos_poly(h2)
+        turned = qrot((ax2[0] * s2, ax2[1] * s2, ax2[2] * s2, c2), f)
+        want2 = V.sel3(deg2 and dot(f, v2) > 0.0, f, turned)
+        r_ang = _angle(f_new, want2)
+        r_axis = V.unit(cross(f_new, want2), axis)
+        sr = V.sin_poly(0.5 * r_ang)
+        cr = V.cos_poly(0.5 * r_ang)
+        ra = qrot(qconj(wpn), r_axis)
+        nq = qmul((ra[0] * sr, ra[1] * sr, ra[2] * sr, cr), lq)
+        lq = V.sel4(r_ang >= 1e-12, nq, lq)
+        aj[k, 7, l] = lq[0]
+        aj[k, 8, l] = lq[1]
+        aj[k, 9, l] = lq[2]
+        aj[k, 10, l] = lq[3]
+
+
+@njit(**_JI)
+def _put3(s, i, r, l, v):
+    s[i, r, l] = v[0]
+    s[i, r + 1, l] = v[1]
+    s[i, r + 2, l] = v[2]
+
+
+@njit(**_JI)
+def _put4(s, i, r, l, q):
+    s[i, r, l] = q[0]
+    s[i, r + 1, l] = q[1]
+    s[i, r + 2, l] = q[2]
+    s[i, r + 3, l] = q[3]
+
+
+@njit(**_J)
+def ik_kernel(rig, terrain, pose, inputs, state, dt):
+    """All rows of ``pose`` (the module docstring of :mod:`loci_ecs.ik.solver` for the frame,
+    this module's for the blocks); writes pose.local_rot / pose.root_pos and updates ``state``."""
+    n = pose.local_rot.shape[0]
+    lr = pose.local_rot
+    k_all = rig.fk_joints.shape[0]
+    wr = np.empty((max(k_all, 1), 4))
+    wp = np.empty((max(k_all, 1), 3))
+    nf = rig.n_feet
+    n_aim = rig.aim_joints.shape[0]
+    legs_in = np.zeros((max(nf, 1), _LEG_IN, LANES))
+    legs_out = np.zeros((_LEG_OUT, LANES))
+    aim_st = np.zeros((_AIM_S, LANES))
+    aim_j = np.zeros((max(n_aim, 1), _AIM_J, LANES))
+    plant_on = np.zeros(LANES, np.bool_)
+    look_on = np.zeros(LANES, np.bool_)
+    st = rig.settings
+    unlock_time = max(st[0], 1e-6)
+    stretch = st[1]
+    hyst = st[2]
+    max_drop = st[3]
+    rise = max(st[4], 1e-6)
+    align = st[5]
+    drop_rate = st[6]
+    ahead = st[7]
+    swing_rate = st[8]
+    n_reach = rig.chains.shape[0] - nf
+    k_base = rig.n_fk_base
+    axis_local = (rig.aim_axis[0], rig.aim_axis[1], rig.aim_axis[2])
+    eye = (rig.aim_eye[0], rig.aim_eye[1], rig.aim_eye[2])
+    for lo in range(0, n, LANES):
+        m = min(LANES, n - lo)
+        any_plant = False
+        any_look = False
+        for l in range(LANES):
+            # a short last block repeats its first actor in the spare lanes (solved, not written)
+            a = lo + l if l < m else lo
+            if l >= m:
+                for f in range(nf):
+                    for r in range(_LEG_IN):
+                        legs_in[f, r, l] = legs_in[f, r, 0]
+                for r in range(_AIM_S):
+                    aim_st[r, l] = aim_st[r, 0]
+                for kk in range(n_aim):
+                    for r in range(_AIM_J):
+                        aim_j[kk, r, l] = aim_j[kk, r, 0]
+                plant_on[l] = False
+                look_on[l] = False
+                continue
+            _fk(rig, pose, a, wr, wp, k_base)
+            ox = float(pose.world_pos[a, 0])
+            oy = float(pose.world_pos[a, 1])
+            oz = float(pose.world_pos[a, 2])
+            w = float(inputs.plant_weight[a])
+            plant_on[l] = False
+            if nf > 0:
+                base = oy
+                need = 0.0
+                need_lock = 0.0
+                for f in range(nf):
+                    s2 = rig.fk_slot[rig.chains[f, 2]]
+                    c = (wp[s2, 0], wp[s2, 1], wp[s2, 2])
+                    wf = (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3])
+                    t, r_ = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, align,
+                                       bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
+                                       swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
+                                       state.prev, a)
+                    _put3(legs_in, f, _T, l, (t[0] - ox, t[1] - oy, t[2] - oz))
+                    _put4(legs_in, f, _FROT, l, r_)
+                    full = rig.chain_length[f]
+                    s0 = rig.fk_slot[rig.chains[f, 0]]
+                    hip = (wp[s0, 0], wp[s0, 1], wp[s0, 2])
+                    nd = pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop)
+                    need = max(need, nd)
+                    if inputs.contact[a, f]:
+                        need_lock = max(need_lock, nd)
+                wc = min(max(w, 0.0), 1.0)
+                need = min(need, max_drop) * wc
+                need_lock = min(need_lock, max_drop) * wc
+                prev = float(state.drop[a])
+                if need >= prev:
+                    d = max(min(need, prev + drop_rate * dt), need_lock)
+                else:
+                    d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), prev - drop_rate * dt, need_lock)
+                state.drop[a] = d
+                if d != 0.0:
+                    pose.root_pos[a, 1] -= d
+                    for s in range(k_base):
+                        wp[s, 1] -= d
+                if w > 0.0:
+                    plant_on[l] = True
+                    any_plant = True
+                    for f in range(nf):
+                        j0 = rig.chains[f, 0]
+                        j1 = rig.chains[f, 1]
+                        s0 = rig.fk_slot[j0]
+                        s1 = rig.fk_slot[j1]
+                        s2 = rig.fk_slot[rig.chains[f, 2]]
+                        sp = rig.fk_slot[rig.parents[j0]]
+                        _put3(legs_in, f, _A, l, (wp[s0, 0] - ox, wp[s0, 1] - oy, wp[s0, 2] - oz))
+                        _put3(legs_in, f, _B, l, (wp[s1, 0] - ox, wp[s1, 1] - oy, wp[s1, 2] - oz))
+                        _put3(legs_in, f, _C, l, (wp[s2, 0] - ox, wp[s2, 1] - oy, wp[s2, 2] - oz))
+                        _put4(legs_in, f, _WPAR, l, (wr[sp, 0], wr[sp, 1], wr[sp, 2], wr[sp, 3]))
+                        _put4(legs_in, f, _WU, l, (wr[s0, 0], wr[s0, 1], wr[s0, 2], wr[s0, 3]))
+                        _put4(legs_in, f, _WM, l, (wr[s1, 0], wr[s1, 1], wr[s1, 2], wr[s1, 3]))
+                        _put4(legs_in, f, _WE, l, (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3]))
+                        for q in range(4):
+                            legs_in[f, _LU + q, l] = lr[a, j0, q]
+                            legs_in[f, _LM + q, l] = lr[a, j1, q]
+                        legs_in[f, _W, l] = min(w, 1.0)
+            lw = float(inputs.look_weight[a])
+            look_on[l] = False
+            if lw > 0.0 and n_aim > 0:
+                look_on[l] = True
+                any_look = True
+                h = rig.aim_slots[n_aim - 1]
+                for q in range(4):
+                    aim_st[_HR + q, l] = wr[h, q]
+                aim_st[_HP, l] = wp[h, 0] - ox
+                aim_st[_HP + 1, l] = wp[h, 1] - oy
+                aim_st[_HP + 2, l] = wp[h, 2] - oz
+                aim_st[_TG, l] = float(inputs.look_target[a, 0]) - ox
+                aim_st[_TG + 1, l] = float(inputs.look_target[a, 1]) - oy
+                aim_st[_TG + 2, l] = float(inputs.look_target[a, 2]) - oz
+                aim_st[_AW, l] = min(lw, 1.0)
+                s_first = rig.aim_slots[0]
+                aim_st[_PP, l] = wp[s_first, 0] - ox
+                aim_st[_PP + 1, l] = wp[s_first, 1] - oy
+                aim_st[_PP + 2, l] = wp[s_first, 2] - oz
+                aim_st[_NP, l] = aim_st[_PP, l]
+                aim_st[_NP + 1, l] = aim_st[_PP + 1, l]
+                aim_st[_NP + 2, l] = aim_st[_PP + 2, l]
+                for kk in range(n_aim):
+                    s = rig.aim_slots[kk]
+                    ps = rig.aim_parent_slots[kk]
+                    j = rig.aim_joints[kk]
+                    for q in range(4):
+                        aim_j[kk, q, l] = wr[ps, q]
+                        aim_j[kk, 7 + q, l] = lr[a, j, q]
+                    aim_j[kk, 4, l] = wp[s, 0] - ox
+                    aim_j[kk, 5, l] = wp[s, 1] - oy
+                    aim_j[kk, 6, l] = wp[s, 2] - oz
+            elif l > 0:
+                # an idle lane still runs the lane loops: keep its numbers tame
+                for r in range(_AIM_S):
+                    aim_st[r, l] = aim_st[r, 0]
+                for kk in range(n_aim):
+                    for r in range(_AIM_J):
+                        aim_j[kk, r, l] = aim_j[kk, r, 0]
+        if any_plant:
+            for f in range(nf):
+                j0 = rig.chains[f, 0]
+                j1 = rig.chains[f, 1]
+                j2 = rig.chains[f, 2]
+                _two_bone_lanes(legs_in, legs_out, f,
+                                (rig.rest_offsets[j1, 0], rig.rest_offsets[j1, 1], rig.rest_offsets[j1, 2]),
+                                (rig.rest_offsets[j2, 0], rig.rest_offsets[j2, 1], rig.rest_offsets[j2, 2]),
+                                (rig.chain_hinge[f, 0], rig.chain_hinge[f, 1], rig.chain_hinge[f, 2]),
+                                rig.chain_soft[f])
+                for l in range(m):
+                    if plant_on[l]:
+                        a = lo + l
+                        for q in range(4):
+                            lr[a, j0, q] = legs_out[q, l]
+                            lr[a, j1, q] = legs_out[4 + q, l]
+                            lr[a, j2, q] = legs_out[8 + q, l]
+        if any_look:
+            _aim_setup(aim_st, axis_local, eye, rig.aim_limit)
+            for kk in range(n_aim):
+                _aim_joint(aim_st, aim_j, kk, rig.aim_fractions[kk], kk == n_aim - 1)
+            _aim_correct(aim_st, aim_j, n_aim - 1, axis_local, eye, rig.aim_limit)
+            for l in range(m):
+                if look_on[l] and aim_st[_ON, l] != 0.0:
+                    a = lo + l
+                    for kk in range(n_aim):
+                        j = rig.aim_joints[kk]
+                        for q in range(4):
+                            lr[a, j, q] = aim_j[kk, 7 + q, l]
+        if n_reach > 0:
+            for l in range(m):
+                a = lo + l
+                active = False
+                for r_ in range(n_reach):
+                    if inputs.reach_weight[a, r_] > 0.0:
+                        active = True
+                if active:
+                    _fk(rig, pose, a, wr, wp, k_all)
+                    for r_ in range(n_reach):
+                        rw = float(inputs.reach_weight[a, r_])
+                        if rw > 0.0:
+                            tg = (float(inputs.reach_target[a, r_, 0]), float(inputs.reach_target[a, r_, 1]),
+                                  float(inputs.reach_target[a, r_, 2]))
+                            pl = (float(inputs.reach_pole[a, r_, 0]), float(inputs.reach_pole[a, r_, 1]),
+                                  float(inputs.reach_pole[a, r_, 2]))
+                            _chain(rig, pose, a, wr, wp, nf + r_, tg, pl, min(rw, 1.0), (0.0, 0.0, 0.0, 1.0), False)
