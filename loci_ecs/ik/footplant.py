@@ -56,6 +56,8 @@ SOLE_POINTS = 2  # heel, ball
 _AHEAD_SAMPLES = 1  # look-ahead points along the swing foot's path, evenly spaced up to `ahead` s on
 # (one is enough on these terrains: stairs pops and hills results were the same with two)
 EDGE_RAMP = 0.05  # metres before a higher stair edge where a sole point's support starts rising
+_TAN_AGREE = math.tan(0.05)  # chord and normal pitch within 3 degrees: the chord's
+_TAN_DISAGREE = math.tan(0.10)  # more than 6 apart: the normal's
 _TELEPORT = 0.5  # metres per frame: an ankle moving further has no path to look along (spawn, jump)
 
 
@@ -111,13 +113,26 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
         span = max(math.sqrt((ball[0] - heel[0]) ** 2 + (ball[2] - heel[2]) ** 2), 1e-6)
         nrm = (nx, ny, nz)
         nu = max(ny, 1e-6)
-        p_normal = math.atan2(dot(nrm, fwd), nu)
-        p_chord = -math.atan2(hb - hh, span)
         # the chord where it agrees with the normal (curved ground), the normal where it does not
-        # (a step edge between heel and ball): blended over 3 to 6 degrees of disagreement
-        t = min(max((abs(p_chord - p_normal) - 0.05) / 0.05, 0.0), 1.0)
-        pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
-        tp = math.tan(pitch)
+        # (a step edge between heel and ball): blended over 3 to 6 degrees of disagreement.
+        # Both pitches lie in (-pi/2, pi/2), so the tangents decide without trig: the
+        # disagreement is below an angle x exactly when |tc - tn| < tan(x) (1 + tc tn), and
+        # tan(clamp(p, lim)) is the clamped tangent; only a blend in between needs the angles
+        tn = dot(nrm, fwd) / nu
+        tc = (hh - hb) / span
+        lim_p = math.tan(min(limits[f, 0], 0.5 * math.pi - 1e-9))
+        den = 1.0 + tc * tn
+        gap = abs(tc - tn)
+        if den > 0.0 and gap <= _TAN_AGREE * den:
+            tp = min(max(tc, -lim_p), lim_p)
+        elif den <= 0.0 or gap >= _TAN_DISAGREE * den:
+            tp = min(max(tn, -lim_p), lim_p)
+        else:
+            p_normal = math.atan2(dot(nrm, fwd), nu)
+            p_chord = -math.atan2(hb - hh, span)
+            t = min(max((abs(p_chord - p_normal) - 0.05) / 0.05, 0.0), 1.0)
+            pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
+            tp = math.tan(pitch)
         # tan(clamp(atan2(y, x))) is the clamped slope y / x itself
         lim_r = math.tan(limits[f, 1])
         tr = min(max(dot(nrm, lat) / nu, -lim_r), lim_r)
