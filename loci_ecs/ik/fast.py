@@ -259,6 +259,62 @@ def _aim_correct(st, aj, k, axis_local, eye, limit):
 
 
 @njit(**_JI)
+def _gather_fk(rig, pose, a, l, k_base, fr, fp, lq):
+    """Actor a into lane l: its root's world rotation / position (slot 0, as the reference's
+    ``_fk``) and the local rotations of the other base slots."""
+    lr = pose.local_rot
+    h = 0.5 * float(pose.world_yaw[a])
+    sy = math.sin(h)
+    cy = math.cos(h)
+    yaw = (0.0, sy, 0.0, cy)
+    q = (float(lr[a, 0, 0]), float(lr[a, 0, 1]), float(lr[a, 0, 2]), float(lr[a, 0, 3]))
+    w = qmul(yaw, q)
+    p = qrot(yaw, (float(pose.root_pos[a, 0]), float(pose.root_pos[a, 1]), float(pose.root_pos[a, 2])))
+    for c in range(4):
+        fr[0, c, l] = w[c]
+    fp[0, 0, l] = p[0] + pose.world_pos[a, 0]
+    fp[0, 1, l] = p[1] + pose.world_pos[a, 1]
+    fp[0, 2, l] = p[2] + pose.world_pos[a, 2]
+    for k in range(1, k_base):
+        j = rig.fk_joints[k]
+        for c in range(4):
+            lq[k, c, l] = lr[a, j, c]
+
+
+@njit(**_J)
+def _fk_lanes(fr, fp, lq, parent_slot, offsets, k_hi, pr, pp):
+    """World rotations / positions of slots 1 .. k_hi - 1 of every lane from their parents' (as
+    the reference's ``_fk``); fr (K, 4, LANES), fp (K, 3, LANES), lq (K, 4, LANES) locals;
+    parent_slot (K,), offsets (K, 3) rest offsets; pr (4, LANES), pp (3, LANES) scratch (the
+    parent's row is copied there first: reading and writing rows of one array at distances only
+    known at run time keeps LLVM from vectorising)."""
+    if fr.shape[1] != 4 or fr.shape[2] != LANES or fp.shape[1] != 3 or fp.shape[2] != LANES or \
+            lq.shape[1] != 4 or lq.shape[2] != LANES or pr.shape[0] != 4 or pr.shape[1] != LANES or \
+            pp.shape[0] != 3 or pp.shape[1] != LANES:
+        return
+    for k in range(1, k_hi):
+        ps = parent_slot[k]
+        off = (offsets[k, 0], offsets[k, 1], offsets[k, 2])
+        for c in range(4):
+            for l in range(LANES):
+                pr[c, l] = fr[ps, c, l]
+        for c in range(3):
+            for l in range(LANES):
+                pp[c, l] = fp[ps, c, l]
+        for l in range(LANES):
+            pw = (pr[0, l], pr[1, l], pr[2, l], pr[3, l])
+            w = qmul(pw, (lq[k, 0, l], lq[k, 1, l], lq[k, 2, l], lq[k, 3, l]))
+            o = qrot(pw, off)
+            fr[k, 0, l] = w[0]
+            fr[k, 1, l] = w[1]
+            fr[k, 2, l] = w[2]
+            fr[k, 3, l] = w[3]
+            fp[k, 0, l] = pp[0, l] + o[0]
+            fp[k, 1, l] = pp[1, l] + o[1]
+            fp[k, 2, l] = pp[2, l] + o[2]
+
+
+@njit(**_JI)
 def _put3(s, i, r, l, v):
     s[i, r, l] = v[0]
     s[i, r + 1, l] = v[1]
@@ -288,6 +344,19 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
     legs_out = np.zeros((_LEG_OUT, LANES))
     aim_st = np.zeros((_AIM_S, LANES))
     aim_j = np.zeros((max(n_aim, 1), _AIM_J, LANES))
+    k_base = rig.n_fk_base  # slot 0 is the root (fk_joints ascend)
+    fr = np.zeros((max(k_base, 1), 4, LANES))
+    fp = np.zeros((max(k_base, 1), 3, LANES))
+    lq = np.zeros((max(k_base, 1), 4, LANES))
+    fk_pr = np.zeros((4, LANES))
+    fk_pp = np.zeros((3, LANES))
+    fk_parent = np.zeros(max(k_base, 1), np.int64)
+    fk_offset = np.zeros((max(k_base, 1), 3))
+    for k in range(1, k_base):
+        j = rig.fk_joints[k]
+        fk_parent[k] = rig.fk_slot[rig.parents[j]]
+        for c in range(3):
+            fk_offset[k, c] = rig.rest_offsets[j, c]
     plant_on = np.zeros(LANES, np.bool_)
     look_on = np.zeros(LANES, np.bool_)
     st = rig.settings
@@ -301,11 +370,13 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
     ahead = st[7]
     swing_rate = st[8]
     n_reach = rig.chains.shape[0] - nf
-    k_base = rig.n_fk_base
     axis_local = (rig.aim_axis[0], rig.aim_axis[1], rig.aim_axis[2])
     eye = (rig.aim_eye[0], rig.aim_eye[1], rig.aim_eye[2])
     for lo in range(0, n, LANES):
         m = min(LANES, n - lo)
+        for l in range(LANES):
+            _gather_fk(rig, pose, lo + l if l < m else lo, l, k_base, fr, fp, lq)
+        _fk_lanes(fr, fp, lq, fk_parent, fk_offset, k_base, fk_pr, fk_pp)
         any_plant = False
         any_look = False
         for l in range(LANES):
@@ -323,7 +394,6 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                 plant_on[l] = False
                 look_on[l] = False
                 continue
-            _fk(rig, pose, a, wr, wp, k_base)
             ox = float(pose.world_pos[a, 0])
             oy = float(pose.world_pos[a, 1])
             oz = float(pose.world_pos[a, 2])
@@ -335,8 +405,8 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                 need_lock = 0.0
                 for f in range(nf):
                     s2 = rig.fk_slot[rig.chains[f, 2]]
-                    c = (wp[s2, 0], wp[s2, 1], wp[s2, 2])
-                    wf = (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3])
+                    c = (fp[s2, 0, l], fp[s2, 1, l], fp[s2, 2, l])
+                    wf = (fr[s2, 0, l], fr[s2, 1, l], fr[s2, 2, l], fr[s2, 3, l])
                     t, r_ = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, align,
                                        bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
                                        swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
@@ -345,7 +415,7 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                     _put4(legs_in, f, _FROT, l, r_)
                     full = rig.chain_length[f]
                     s0 = rig.fk_slot[rig.chains[f, 0]]
-                    hip = (wp[s0, 0], wp[s0, 1], wp[s0, 2])
+                    hip = (fp[s0, 0, l], fp[s0, 1, l], fp[s0, 2, l])
                     nd = pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop)
                     need = max(need, nd)
                     if inputs.contact[a, f]:
@@ -362,7 +432,7 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                 if d != 0.0:
                     pose.root_pos[a, 1] -= d
                     for s in range(k_base):
-                        wp[s, 1] -= d
+                        fp[s, 1, l] -= d
                 if w > 0.0:
                     plant_on[l] = True
                     any_plant = True
@@ -373,13 +443,13 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                         s1 = rig.fk_slot[j1]
                         s2 = rig.fk_slot[rig.chains[f, 2]]
                         sp = rig.fk_slot[rig.parents[j0]]
-                        _put3(legs_in, f, _A, l, (wp[s0, 0] - ox, wp[s0, 1] - oy, wp[s0, 2] - oz))
-                        _put3(legs_in, f, _B, l, (wp[s1, 0] - ox, wp[s1, 1] - oy, wp[s1, 2] - oz))
-                        _put3(legs_in, f, _C, l, (wp[s2, 0] - ox, wp[s2, 1] - oy, wp[s2, 2] - oz))
-                        _put4(legs_in, f, _WPAR, l, (wr[sp, 0], wr[sp, 1], wr[sp, 2], wr[sp, 3]))
-                        _put4(legs_in, f, _WU, l, (wr[s0, 0], wr[s0, 1], wr[s0, 2], wr[s0, 3]))
-                        _put4(legs_in, f, _WM, l, (wr[s1, 0], wr[s1, 1], wr[s1, 2], wr[s1, 3]))
-                        _put4(legs_in, f, _WE, l, (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3]))
+                        _put3(legs_in, f, _A, l, (fp[s0, 0, l] - ox, fp[s0, 1, l] - oy, fp[s0, 2, l] - oz))
+                        _put3(legs_in, f, _B, l, (fp[s1, 0, l] - ox, fp[s1, 1, l] - oy, fp[s1, 2, l] - oz))
+                        _put3(legs_in, f, _C, l, (fp[s2, 0, l] - ox, fp[s2, 1, l] - oy, fp[s2, 2, l] - oz))
+                        _put4(legs_in, f, _WPAR, l, (fr[sp, 0, l], fr[sp, 1, l], fr[sp, 2, l], fr[sp, 3, l]))
+                        _put4(legs_in, f, _WU, l, (fr[s0, 0, l], fr[s0, 1, l], fr[s0, 2, l], fr[s0, 3, l]))
+                        _put4(legs_in, f, _WM, l, (fr[s1, 0, l], fr[s1, 1, l], fr[s1, 2, l], fr[s1, 3, l]))
+                        _put4(legs_in, f, _WE, l, (fr[s2, 0, l], fr[s2, 1, l], fr[s2, 2, l], fr[s2, 3, l]))
                         for q in range(4):
                             legs_in[f, _LU + q, l] = lr[a, j0, q]
                             legs_in[f, _LM + q, l] = lr[a, j1, q]
@@ -391,18 +461,18 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                 any_look = True
                 h = rig.aim_slots[n_aim - 1]
                 for q in range(4):
-                    aim_st[_HR + q, l] = wr[h, q]
-                aim_st[_HP, l] = wp[h, 0] - ox
-                aim_st[_HP + 1, l] = wp[h, 1] - oy
-                aim_st[_HP + 2, l] = wp[h, 2] - oz
+                    aim_st[_HR + q, l] = fr[h, q, l]
+                aim_st[_HP, l] = fp[h, 0, l] - ox
+                aim_st[_HP + 1, l] = fp[h, 1, l] - oy
+                aim_st[_HP + 2, l] = fp[h, 2, l] - oz
                 aim_st[_TG, l] = float(inputs.look_target[a, 0]) - ox
                 aim_st[_TG + 1, l] = float(inputs.look_target[a, 1]) - oy
                 aim_st[_TG + 2, l] = float(inputs.look_target[a, 2]) - oz
                 aim_st[_AW, l] = min(lw, 1.0)
                 s_first = rig.aim_slots[0]
-                aim_st[_PP, l] = wp[s_first, 0] - ox
-                aim_st[_PP + 1, l] = wp[s_first, 1] - oy
-                aim_st[_PP + 2, l] = wp[s_first, 2] - oz
+                aim_st[_PP, l] = fp[s_first, 0, l] - ox
+                aim_st[_PP + 1, l] = fp[s_first, 1, l] - oy
+                aim_st[_PP + 2, l] = fp[s_first, 2, l] - oz
                 aim_st[_NP, l] = aim_st[_PP, l]
                 aim_st[_NP + 1, l] = aim_st[_PP + 1, l]
                 aim_st[_NP + 2, l] = aim_st[_PP + 2, l]
@@ -411,11 +481,11 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                     ps = rig.aim_parent_slots[kk]
                     j = rig.aim_joints[kk]
                     for q in range(4):
-                        aim_j[kk, q, l] = wr[ps, q]
+                        aim_j[kk, q, l] = fr[ps, q, l]
                         aim_j[kk, 7 + q, l] = lr[a, j, q]
-                    aim_j[kk, 4, l] = wp[s, 0] - ox
-                    aim_j[kk, 5, l] = wp[s, 1] - oy
-                    aim_j[kk, 6, l] = wp[s, 2] - oz
+                    aim_j[kk, 4, l] = fp[s, 0, l] - ox
+                    aim_j[kk, 5, l] = fp[s, 1, l] - oy
+                    aim_j[kk, 6, l] = fp[s, 2, l] - oz
             elif l > 0:
                 # an idle lane still runs the lane loops: keep its numbers tame
                 for r in range(_AIM_S):
