@@ -74,9 +74,10 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     """
     npts = sole.shape[1]
     # animated sole clearances and the foot's heading frame
+    ws = _rotated(w_foot, sole, f, npts)  # the sole points under the animated rotation, once
     clear = (0.0, 0.0, 0.0, 0.0)
     for k in range(min(npts, 4)):
-        rp = qrot(w_foot, (sole[f, k, 0], sole[f, k, 1], sole[f, k, 2]))
+        rp = ws[k]
         ck = max(c[1] + rp[1] - base, 0.0)
         if k == 0:
             clear = (ck, clear[1], clear[2], clear[3])
@@ -86,8 +87,8 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
             clear = (clear[0], clear[1], ck, clear[3])
         else:
             clear = (clear[0], clear[1], clear[2], ck)
-    heel = qrot(w_foot, (sole[f, 0, 0], sole[f, 0, 1], sole[f, 0, 2]))
-    ball = qrot(w_foot, (sole[f, npts - 1, 0], sole[f, npts - 1, 1], sole[f, npts - 1, 2]))
+    heel = ws[0]
+    ball = ws[npts - 1]
     fwd = unit((ball[0] - heel[0], 0.0, ball[2] - heel[2]), qrot(w_foot, (0.0, 0.0, 1.0)))
     fwd = unit((fwd[0], 0.0, fwd[2]), (0.0, 0.0, 1.0))
     lat = (fwd[2], 0.0, -fwd[0])  # cross(up, fwd)
@@ -99,7 +100,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     qz = c[2]
     if al > 0.0:
         s = smoothstep(al)
-        r0 = qrot(w_foot, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+        r0 = ws[pv]
         qx = c[0] + (lock[a, f, 0] - r0[0] - c[0]) * s
         qz = c[2] + (lock[a, f, 2] - r0[2] - c[2]) * s
     # the normal midway between heel and ball (on smooth ground its slope is the chord's between
@@ -109,6 +110,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     hb, _a, _b, _c = terrain_height_normal(terrain, qx + ball[0], qz + ball[2])
     if nx == 0.0 and nz == 0.0 and hb == hh:
         r = w_foot  # level support (flat ground, one stair tread): no tilt, exactly
+        rs = ws
     else:
         span = max(math.sqrt((ball[0] - heel[0]) ** 2 + (ball[2] - heel[2]) ** 2), 1e-6)
         nrm = (nx, ny, nz)
@@ -139,8 +141,9 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
         nc = unit((fwd[0] * tp + lat[0] * tr, 1.0, fwd[2] * tp + lat[2] * tr), (0.0, 1.0, 0.0))
         tilt = qnlerp((0.0, 0.0, 0.0, 1.0), qarc((0.0, 1.0, 0.0), nc, (1.0, 0.0, 0.0)), align)
         r = qmul(tilt, w_foot)
+        rs = _rotated(r, sole, f, npts)
     # where the foot is shown now, before this frame's state change
-    rpv = qrot(r, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+    rpv = rs[pv]
     x = c[0]
     z = c[2]
     if al > 0.0:
@@ -148,15 +151,15 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
         x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
         z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
     if contact:
-        y, gap_best, k_best, gap_pv = _height(terrain, r, sole, f, npts, clear, x, z, pv)
+        y, gap_best, k_best, gap_pv = _height(terrain, rs, npts, clear, x, z, pv)
         if not was_locked:
             pv = k_best  # lock where the foot is shown, holding the sole point that touches
-            rpv = qrot(r, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+            rpv = rs[pv]
             lock[a, f, 0] = x + rpv[0]
             lock[a, f, 2] = z + rpv[2]
             locked[a, f] = 1
         elif k_best != pv and gap_best < gap_pv - hysteresis:
-            rnew = qrot(r, (sole[f, k_best, 0], sole[f, k_best, 1], sole[f, k_best, 2]))
+            rnew = rs[k_best]
             lock[a, f, 0] = x + rnew[0]  # re-anchor at the shown pose: no jump
             lock[a, f, 2] = z + rnew[2]
             pv = k_best
@@ -184,7 +187,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
             s = smoothstep(al)
             x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
             z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
-    y, _g, _k, _gp = _height(terrain, r, sole, f, npts, clear, x, z, pv)
+    y, _g, _k, _gp = _height(terrain, rs, npts, clear, x, z, pv)
     o = y - c[1]
     if not contact and dt > 0.0:
         # swing: rise early for the ground the foot is heading for, at most swing_rate m/s
@@ -195,7 +198,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
             k = ahead / dt
             for i in range(1, _AHEAD_SAMPLES + 1):
                 si = k * i / _AHEAD_SAMPLES
-                yi, _g, _k, _gp = _height(terrain, r, sole, f, npts, clear, x + px * si, z + pz * si, pv)
+                yi, _g, _k, _gp = _height(terrain, rs, npts, clear, x + px * si, z + pz * si, pv)
                 o = max(o, yi - c[1])
         last = float(lift[a, f])
         step = swing_rate * dt
@@ -211,14 +214,26 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
 
 
 @njit(**_JI)
-def _height(terrain, r, sole, f, npts, clear, x, z, pv):
+def _rotated(q, sole, f, npts):
+    """Foot f's sole points (up to 4) turned by q, ankle-relative: ((3,) x 4), zeros past npts."""
+    z = (0.0, 0.0, 0.0)
+    p0 = qrot(q, (sole[f, 0, 0], sole[f, 0, 1], sole[f, 0, 2]))
+    p1 = qrot(q, (sole[f, 1, 0], sole[f, 1, 1], sole[f, 1, 2])) if npts > 1 else z
+    p2 = qrot(q, (sole[f, 2, 0], sole[f, 2, 1], sole[f, 2, 2])) if npts > 2 else z
+    p3 = qrot(q, (sole[f, 3, 0], sole[f, 3, 1], sole[f, 3, 2])) if npts > 3 else z
+    return (p0, p1, p2, p3)
+
+
+@njit(**_JI)
+def _height(terrain, rs, npts, clear, x, z, pv):
     """Ankle height that keeps every sole point at least its clearance above the terrain under it,
-    and the resulting gaps: returns (y, smallest gap, its point, gap of point pv)."""
+    and the resulting gaps: returns (y, smallest gap, its point, gap of point pv). rs : the sole
+    points under the foot's rotation (:func:`_rotated`)."""
     y = -1e300
     hs = (0.0, 0.0, 0.0, 0.0)
     ry = (0.0, 0.0, 0.0, 0.0)
     for k in range(min(npts, 4)):
-        rp = qrot(r, (sole[f, k, 0], sole[f, k, 1], sole[f, k, 2]))
+        rp = rs[k]
         hk = terrain_support(terrain, x + rp[0], z + rp[2], EDGE_RAMP)
         y = max(y, hk + clear[k] - rp[1])
         if k == 0:
