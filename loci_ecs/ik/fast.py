@@ -29,7 +29,7 @@ from numba import njit
 
 from loci_ecs.ik import _lane as V
 from loci_ecs.ik._vec import _J, _JI, add, cross, dot, qconj, qmul, qrot, scale, sub
-from loci_ecs.ik.footplant import pelvis_drop, plant_foot
+from loci_ecs.ik.footplant import foot_tangents, pelvis_drop, plant_foot
 from loci_ecs.ik.solver import _chain, _fk
 
 __all__ = ["LANES", "ik_kernel"]
@@ -360,6 +360,7 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
     plant_on = np.zeros(LANES, np.bool_)
     look_on = np.zeros(LANES, np.bool_)
     st = rig.settings
+    tan_limits = foot_tangents(rig.foot_limits)
     unlock_time = max(st[0], 1e-6)
     stretch = st[1]
     hyst = st[2]
@@ -407,7 +408,7 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                     s2 = rig.fk_slot[rig.chains[f, 2]]
                     c = (fp[s2, 0, l], fp[s2, 1, l], fp[s2, 2, l])
                     wf = (fr[s2, 0, l], fr[s2, 1, l], fr[s2, 2, l], fr[s2, 3, l])
-                    t, r_ = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, align,
+                    t, r_ = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, tan_limits, align,
                                        bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
                                        swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
                                        state.prev, a)

@@ -45,12 +45,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from loci_ecs.ik._vec import _JI, dot, qarc, qmul, qnlerp, qrot, smoothstep, unit
 from loci_ecs.terrain import terrain_height_normal, terrain_support
 
-__all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop"]
+__all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop", "foot_tangents"]
 
 SOLE_POINTS = 2  # heel, ball
 _AHEAD_SAMPLES = 1  # look-ahead points along the swing foot's path, evenly spaced up to `ahead` s on
@@ -62,14 +63,15 @@ _TELEPORT = 0.5  # metres per frame: an ankle moving further has no path to look
 
 
 @njit(**_JI)
-def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, unlock_time, stretch,
+def plant_foot(terrain, c, w_foot, base, sole, f, limits, tan_limits, align, contact, dt, unlock_time, stretch,
                hysteresis, ahead, swing_rate, locked, lock, alpha, pivot, lift, prev, a):
     """Target ankle position and foot world rotation of foot ``f`` of actor ``a``; updates the
     state arrays ``locked (n, F)``, ``lock (n, F, 3)``, ``alpha (n, F)``, ``pivot (n, F)``,
     ``lift (n, F)`` (the ankle's height over the animation last frame) and ``prev (n, F, 3)``
     (last frame's animated ankle) in place.
 
-    sole : (F, P, 3) sole points in the ankle frame; limits : (F, 2) max pitch, roll (radians).
+    sole : (F, P, 3) sole points in the ankle frame; limits : (F, 2) max pitch, roll (radians);
+    tan_limits : (F, 2) their tangents (:func:`foot_tangents`, once per frame, not per foot).
     Returns (target (3,), foot rotation (4,)).
     """
     npts = sole.shape[1]
@@ -122,7 +124,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
         # tan(clamp(p, lim)) is the clamped tangent; only a blend in between needs the angles
         tn = dot(nrm, fwd) / nu
         tc = (hh - hb) / span
-        lim_p = math.tan(min(limits[f, 0], 0.5 * math.pi - 1e-9))
+        lim_p = tan_limits[f, 0]
         den = 1.0 + tc * tn
         gap = abs(tc - tn)
         if den > 0.0 and gap <= _TAN_AGREE * den:
@@ -136,7 +138,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
             pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
             tp = math.tan(pitch)
         # tan(clamp(atan2(y, x))) is the clamped slope y / x itself
-        lim_r = math.tan(limits[f, 1])
+        lim_r = tan_limits[f, 1]
         tr = min(max(dot(nrm, lat) / nu, -lim_r), lim_r)
         nc = unit((fwd[0] * tp + lat[0] * tr, 1.0, fwd[2] * tp + lat[2] * tr), (0.0, 1.0, 0.0))
         tilt = qnlerp((0.0, 0.0, 0.0, 1.0), qarc((0.0, 1.0, 0.0), nc, (1.0, 0.0, 0.0)), align)
@@ -211,6 +213,16 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     if locked[a, f] != 0:
         lock[a, f, 1] = y + rpv[1]
     return (x, y, z), r
+
+
+@njit(**_JI)
+def foot_tangents(limits):
+    """(F, 2) tangents of the pitch (below pi / 2: clamping to more is no clamp) and roll limits."""
+    out = np.empty((limits.shape[0], 2))
+    for f in range(limits.shape[0]):
+        out[f, 0] = math.tan(min(limits[f, 0], 0.5 * math.pi - 1e-9))
+        out[f, 1] = math.tan(limits[f, 1])
+    return out
 
 
 @njit(**_JI)

@@ -29,7 +29,7 @@ from loci_ecs.errors import LociValueError
 from loci_ecs.fk import local_to_model
 from loci_ecs.ik._vec import _J, _JI, qconj, qmul, qnlerp, qrot
 from loci_ecs.ik.aim import solve_aim
-from loci_ecs.ik.footplant import SOLE_POINTS, pelvis_drop, plant_foot
+from loci_ecs.ik.footplant import SOLE_POINTS, foot_tangents, pelvis_drop, plant_foot
 from loci_ecs.ik.twobone import solve_two_bone
 from loci_ecs.skeleton import Skeleton
 
@@ -210,6 +210,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     tgt = np.empty((max(nf, 1), 3))
     frot = np.empty((max(nf, 1), 4))
     st = rig.settings
+    tan_limits = foot_tangents(rig.foot_limits)
     unlock_time = max(st[0], 1e-6)
     stretch = st[1]
     hyst = st[2]
@@ -233,7 +234,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 s2 = rig.fk_slot[rig.chains[f, 2]]
                 c = (wp[s2, 0], wp[s2, 1], wp[s2, 2])
                 wf = (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3])
-                t, r = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, align,
+                t, r = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, tan_limits, align,
                                   bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
                                   swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
                                   state.prev, a)
