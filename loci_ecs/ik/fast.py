@@ -4,20 +4,25 @@
 (the per-actor kernel, kept as the reference) to float64 rounding and the polynomial
 approximations of :mod:`loci_ecs.ik._lane` (below 1e-7 rad). Per block of ``LANES`` rows:
 
-1. **Per actor, scalar** (state machines and terrain lookups, as the reference): local-to-world
-   of the rig's base joints, foot planting of every leg, the pelvis drop. The inputs the solves
-   need are written into the block scratch, one column (lane) per actor, positions relative to
-   the actor's ``world_pos`` (so the solves work on small numbers).
-2. **Lanes, vectorised**: the two-bone solve of every leg (no pole: the animated bend plane) and
-   the look-at over the aim chain, each as one loop over the lanes with branch-free bodies
-   (``_lane``), which LLVM turns into packed AVX maths (4 doubles per register).
-3. **Scatter** of the solved local rotations into ``local_rotations``, for the lanes whose
+1. **Local-to-world, lanes**: each actor's root world transform (one sin/cos of its yaw) and its
+   base joints' local rotations are gathered into the block scratch, one column (lane) per
+   actor; then every base joint for all lanes at once (:func:`_fk_lanes`).
+2. **Per actor, scalar** (state machines and terrain lookups, as the reference): foot planting
+   of every leg and the pelvis drop; the inputs of the solves are written into the scratch,
+   positions relative to the actor's ``world_pos``.
+3. **Lanes**: the two-bone solve of every leg (no pole: the animated bend plane) and the
+   look-at over the aim chain, each a loop over the lanes with a branch-free body, which LLVM
+   turns into packed AVX maths (4 doubles a register; a constant trip count of 16 is also what
+   lets it vectorise at all: below 16 it will not add the run-time alias checks).
+4. **Scatter** of the solved local rotations into ``local_rotations``, for the lanes whose
    plant / look weight is on.
-4. **Rare paths, per actor**: reach chains (arms) for the actors with a reach weight on, as the
+5. **Rare paths, per actor**: reach chains (arms) for the actors with a reach weight on, as the
    reference (after the scatter: their FK sees the solved spine).
 
-Scratch: ``legs_in (F, _LEG_IN, LANES)``, ``legs_out (_LEG_OUT, LANES)``, ``aim_* (…, LANES)``
-f64, allocated once per call (sizes fixed by the rig, not by the actor count).
+The lane functions are separate (not inlined) kernels that first check their scratch's inner
+shapes against the constants: past that test LLVM knows the row strides and proves the rows
+apart. Scratch (``(..., LANES)`` f64, a few tens of KB) is allocated once per call, sized by the
+rig, not by the actor count.
 """
 
 from __future__ import annotations

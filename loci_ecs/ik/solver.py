@@ -1,6 +1,8 @@
-"""The IK frame: rig tables, per-actor state and inputs, and the one batched kernel.
+"""The IK frame: rig tables, per-actor state and inputs, and the per-actor reference kernel.
 
-One call of :func:`solve_ik` runs, per actor (row) and in this order:
+One call of :func:`solve_ik` runs, per actor (row) and in this order (:func:`ik_kernel_reference`
+one actor at a time; :func:`ik_kernel`, the blocked kernel of :mod:`loci_ecs.ik.fast` that
+:func:`solve_ik` runs, the same steps for blocks of actors side by side):
 
 1. local-to-world of only the joints the rig needs (the legs, the aim chain, the reach chains
    and their ancestors) into a small scratch, from the bank's ``local_rotations``,
