@@ -8,8 +8,8 @@ approximations of :mod:`loci_ecs.ik._lane` (below 1e-7 rad). Per block of ``LANE
    base joints' local rotations are gathered into the block scratch, one column (lane) per
    actor; then every base joint for all lanes at once (:func:`_fk_lanes`).
 2. **Per actor, scalar** (state machines and terrain lookups, as the reference): foot planting
-   of every leg and the pelvis drop; the inputs of the solves are written into the scratch,
-   positions relative to the actor's ``world_pos``.
+   of every leg and the pelvis drop (lowering the lanes' FK positions); the solves' other inputs
+   (targets, foot rotations, weights, look targets) are written into the scratch.
 3. **Lanes**: the two-bone solve of every leg (no pole: the animated bend plane) and the
    look-at over the aim chain, each a loop over the lanes with a branch-free body, which LLVM
    turns into packed AVX maths (4 doubles a register; a constant trip count of 16 is also what
@@ -40,15 +40,13 @@ from loci_ecs.ik.solver import _chain, _fk
 __all__ = ["LANES", "ik_kernel"]
 
 LANES = 16
-# leg scratch rows: a, b, c, target (3 each), w_parent, w_upper, w_mid, w_end, l_upper, l_mid,
-# foot rotation (4 each), weight
-_A, _B, _C, _T = 0, 3, 6, 9
-_WPAR, _WU, _WM, _WE, _LU, _LM, _FROT = 12, 16, 20, 24, 28, 32, 36
-_W = 40
-_LEG_IN = 41
+# leg scratch rows (the joints come straight from the FK scratch): target (3), foot rotation (4),
+# weight
+_T, _FROT, _W = 0, 3, 7
+_LEG_IN = 8
 _LEG_OUT = 12  # new l_upper, l_mid, l_end
-# aim scratch rows, per chain joint k: w_parent (4), position (3), local (4)
-_AIM_J = 11
+# aim output rows, per chain joint k: its new local rotation (4)
+_AIM_J = 4
 # aim per-lane state: head rotation (4), head position (3), target (3), weight, axis (3), theta,
 # active, f (3), sin / cos of the half turn so far, previous / new joint position (3 each),
 # the last joint's new parent rotation (4)
@@ -57,22 +55,28 @@ _AIM_S = 31
 
 
 @njit(**_J)
-def _two_bone_lanes(li, lo, f, om, oe, hinge, soft):
+def _two_bone_lanes(li, lo, f, fr, fp, lq, s0, s1, s2, sp, hinge, soft):
     """Leg f of every lane: the no-pole branch of :func:`loci_ecs.ik.twobone.solve_two_bone`,
-    branch-free, then the foot's local rotation as the reference's ``_chain`` (set_foot)."""
-    if li.shape[1] != _LEG_IN or li.shape[2] != LANES or lo.shape[0] != _LEG_OUT or lo.shape[1] != LANES:
-        return  # (the test tells LLVM the row strides: the lanes then vectorise without alias checks)
+    branch-free, then the foot's local rotation as the reference's ``_chain`` (set_foot).
+
+    li (F, _LEG_IN, LANES) targets, foot rotations, weights; lo (_LEG_OUT, LANES) out; fr, fp, lq
+    the FK scratch (:func:`_fk_lanes`, pelvis drop applied); s0, s1, s2, sp the slots of the
+    upper, middle and end joint and of the upper joint's parent."""
+    if li.shape[1] != _LEG_IN or li.shape[2] != LANES or lo.shape[0] != _LEG_OUT or lo.shape[1] != LANES or \
+            fr.shape[1] != 4 or fr.shape[2] != LANES or fp.shape[1] != 3 or fp.shape[2] != LANES or \
+            lq.shape[1] != 4 or lq.shape[2] != LANES:
+        return  # (the test tells LLVM the row strides: the lanes then vectorise)
     for l in range(LANES):
-        a = (li[f, _A, l], li[f, _A + 1, l], li[f, _A + 2, l])
-        b = (li[f, _B, l], li[f, _B + 1, l], li[f, _B + 2, l])
-        c = (li[f, _C, l], li[f, _C + 1, l], li[f, _C + 2, l])
+        a = (fp[s0, 0, l], fp[s0, 1, l], fp[s0, 2, l])
+        b = (fp[s1, 0, l], fp[s1, 1, l], fp[s1, 2, l])
+        c = (fp[s2, 0, l], fp[s2, 1, l], fp[s2, 2, l])
         target = (li[f, _T, l], li[f, _T + 1, l], li[f, _T + 2, l])
-        w_parent = (li[f, _WPAR, l], li[f, _WPAR + 1, l], li[f, _WPAR + 2, l], li[f, _WPAR + 3, l])
-        w_upper = (li[f, _WU, l], li[f, _WU + 1, l], li[f, _WU + 2, l], li[f, _WU + 3, l])
-        w_mid = (li[f, _WM, l], li[f, _WM + 1, l], li[f, _WM + 2, l], li[f, _WM + 3, l])
-        w_end = (li[f, _WE, l], li[f, _WE + 1, l], li[f, _WE + 2, l], li[f, _WE + 3, l])
-        l_upper = (li[f, _LU, l], li[f, _LU + 1, l], li[f, _LU + 2, l], li[f, _LU + 3, l])
-        l_mid = (li[f, _LM, l], li[f, _LM + 1, l], li[f, _LM + 2, l], li[f, _LM + 3, l])
+        w_parent = (fr[sp, 0, l], fr[sp, 1, l], fr[sp, 2, l], fr[sp, 3, l])
+        w_upper = (fr[s0, 0, l], fr[s0, 1, l], fr[s0, 2, l], fr[s0, 3, l])
+        w_mid = (fr[s1, 0, l], fr[s1, 1, l], fr[s1, 2, l], fr[s1, 3, l])
+        w_end = (fr[s2, 0, l], fr[s2, 1, l], fr[s2, 2, l], fr[s2, 3, l])
+        l_upper = (lq[s0, 0, l], lq[s0, 1, l], lq[s0, 2, l], lq[s0, 3, l])
+        l_mid = (lq[s1, 0, l], lq[s1, 1, l], lq[s1, 2, l], lq[s1, 3, l])
         frot = (li[f, _FROT, l], li[f, _FROT + 1, l], li[f, _FROT + 2, l], li[f, _FROT + 3, l])
         weight = li[f, _W, l]
         ab = sub(b, a)
@@ -175,18 +179,22 @@ def _aim_setup(st, axis_local, eye, limit):
 
 
 @njit(**_J)
-def _aim_joint(st, aj, k, fraction, last):
+def _aim_joint(st, aj, k, fraction, last, fr, fp, lq, s, ps):
     """Pass 1 of the aim for chain joint k of every lane: its turn share, its new position on the
-    turned chain (tracked in the state rows) and, for the last joint, its parent's new rotation."""
-    if st.shape[0] != _AIM_S or st.shape[1] != LANES or aj.shape[1] != _AIM_J or aj.shape[2] != LANES:
+    turned chain (tracked in the state rows) and, for the last joint, its parent's new rotation.
+    fr, fp, lq : the FK scratch; s, ps : the joint's slot and its parent's; writes aj[k] (its
+    new local rotation)."""
+    if st.shape[0] != _AIM_S or st.shape[1] != LANES or aj.shape[1] != _AIM_J or aj.shape[2] != LANES or \
+            fr.shape[1] != 4 or fr.shape[2] != LANES or fp.shape[1] != 3 or fp.shape[2] != LANES or \
+            lq.shape[1] != 4 or lq.shape[2] != LANES:
         return
     for l in range(LANES):
         axis = (st[_AX, l], st[_AX + 1, l], st[_AX + 2, l])
         cs = st[_CS, l]
         cc = st[_CC, l]
-        wpar = (aj[k, 0, l], aj[k, 1, l], aj[k, 2, l], aj[k, 3, l])
-        pk = (aj[k, 4, l], aj[k, 5, l], aj[k, 6, l])
-        lq = (aj[k, 7, l], aj[k, 8, l], aj[k, 9, l], aj[k, 10, l])
+        wpar = (fr[ps, 0, l], fr[ps, 1, l], fr[ps, 2, l], fr[ps, 3, l])
+        pk = (fp[s, 0, l], fp[s, 1, l], fp[s, 2, l])
+        lk = (lq[s, 0, l], lq[s, 1, l], lq[s, 2, l], lq[s, 3, l])
         cum_q = (axis[0] * cs, axis[1] * cs, axis[2] * cs, cc)
         prev_p = (st[_PP, l], st[_PP + 1, l], st[_PP + 2, l])
         new_p = (st[_NP, l], st[_NP + 1, l], st[_NP + 2, l])
@@ -196,7 +204,7 @@ def _aim_joint(st, aj, k, fraction, last):
         sk = V.sin_poly(half)
         ck = V.cos_poly(half)
         la = qrot(qconj(wpar), axis)
-        lq = qmul((la[0] * sk, la[1] * sk, la[2] * sk, ck), lq)
+        lk = qmul((la[0] * sk, la[1] * sk, la[2] * sk, ck), lk)
         if last:
             wpn = qmul(cum_q, wpar)
             st[_WPN, l] = wpn[0]
@@ -211,10 +219,10 @@ def _aim_joint(st, aj, k, fraction, last):
         st[_NP, l] = new_p[0]
         st[_NP + 1, l] = new_p[1]
         st[_NP + 2, l] = new_p[2]
-        aj[k, 7, l] = lq[0]
-        aj[k, 8, l] = lq[1]
-        aj[k, 9, l] = lq[2]
-        aj[k, 10, l] = lq[3]
+        aj[k, 0, l] = lk[0]
+        aj[k, 1, l] = lk[1]
+        aj[k, 2, l] = lk[2]
+        aj[k, 3, l] = lk[3]
 
 
 @njit(**_J)
@@ -233,7 +241,7 @@ def _aim_correct(st, aj, k, axis_local, eye, limit):
         f = (st[_F, l], st[_F + 1, l], st[_F + 2, l])
         new_p = (st[_NP, l], st[_NP + 1, l], st[_NP + 2, l])
         wpn = (st[_WPN, l], st[_WPN + 1, l], st[_WPN + 2, l], st[_WPN + 3, l])
-        lq = (aj[k, 7, l], aj[k, 8, l], aj[k, 9, l], aj[k, 10, l])
+        lq = (aj[k, 0, l], aj[k, 1, l], aj[k, 2, l], aj[k, 3, l])
         wh_new = qmul((axis[0] * cs, axis[1] * cs, axis[2] * cs, cc), wh)
         f_new = V.unit(qrot(wh_new, axis_local), f)
         origin_new = add(new_p, qrot(wh_new, eye))
@@ -257,10 +265,10 @@ def _aim_correct(st, aj, k, axis_local, eye, limit):
         ra = qrot(qconj(wpn), r_axis)
         nq = qmul((ra[0] * sr, ra[1] * sr, ra[2] * sr, cr), lq)
         lq = V.sel4(r_ang >= 1e-12, nq, lq)
-        aj[k, 7, l] = lq[0]
-        aj[k, 8, l] = lq[1]
-        aj[k, 9, l] = lq[2]
-        aj[k, 10, l] = lq[3]
+        aj[k, 0, l] = lq[0]
+        aj[k, 1, l] = lq[1]
+        aj[k, 2, l] = lq[2]
+        aj[k, 3, l] = lq[3]
 
 
 @njit(**_JI)
@@ -394,19 +402,13 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                         legs_in[f, r, l] = legs_in[f, r, 0]
                 for r in range(_AIM_S):
                     aim_st[r, l] = aim_st[r, 0]
-                for kk in range(n_aim):
-                    for r in range(_AIM_J):
-                        aim_j[kk, r, l] = aim_j[kk, r, 0]
                 plant_on[l] = False
                 look_on[l] = False
                 continue
-            ox = float(pose.world_pos[a, 0])
-            oy = float(pose.world_pos[a, 1])
-            oz = float(pose.world_pos[a, 2])
             w = float(inputs.plant_weight[a])
             plant_on[l] = False
             if nf > 0:
-                base = oy
+                base = float(pose.world_pos[a, 1])
                 need = 0.0
                 need_lock = 0.0
                 for f in range(nf):
@@ -417,7 +419,7 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                                        bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
                                        swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
                                        state.prev, a)
-                    _put3(legs_in, f, _T, l, (t[0] - ox, t[1] - oy, t[2] - oz))
+                    _put3(legs_in, f, _T, l, t)
                     _put4(legs_in, f, _FROT, l, r_)
                     full = rig.chain_length[f]
                     s0 = rig.fk_slot[rig.chains[f, 0]]
@@ -443,22 +445,6 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                     plant_on[l] = True
                     any_plant = True
                     for f in range(nf):
-                        j0 = rig.chains[f, 0]
-                        j1 = rig.chains[f, 1]
-                        s0 = rig.fk_slot[j0]
-                        s1 = rig.fk_slot[j1]
-                        s2 = rig.fk_slot[rig.chains[f, 2]]
-                        sp = rig.fk_slot[rig.parents[j0]]
-                        _put3(legs_in, f, _A, l, (fp[s0, 0, l] - ox, fp[s0, 1, l] - oy, fp[s0, 2, l] - oz))
-                        _put3(legs_in, f, _B, l, (fp[s1, 0, l] - ox, fp[s1, 1, l] - oy, fp[s1, 2, l] - oz))
-                        _put3(legs_in, f, _C, l, (fp[s2, 0, l] - ox, fp[s2, 1, l] - oy, fp[s2, 2, l] - oz))
-                        _put4(legs_in, f, _WPAR, l, (fr[sp, 0, l], fr[sp, 1, l], fr[sp, 2, l], fr[sp, 3, l]))
-                        _put4(legs_in, f, _WU, l, (fr[s0, 0, l], fr[s0, 1, l], fr[s0, 2, l], fr[s0, 3, l]))
-                        _put4(legs_in, f, _WM, l, (fr[s1, 0, l], fr[s1, 1, l], fr[s1, 2, l], fr[s1, 3, l]))
-                        _put4(legs_in, f, _WE, l, (fr[s2, 0, l], fr[s2, 1, l], fr[s2, 2, l], fr[s2, 3, l]))
-                        for q in range(4):
-                            legs_in[f, _LU + q, l] = lr[a, j0, q]
-                            legs_in[f, _LM + q, l] = lr[a, j1, q]
                         legs_in[f, _W, l] = min(w, 1.0)
             lw = float(inputs.look_weight[a])
             look_on[l] = False
@@ -468,45 +454,31 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                 h = rig.aim_slots[n_aim - 1]
                 for q in range(4):
                     aim_st[_HR + q, l] = fr[h, q, l]
-                aim_st[_HP, l] = fp[h, 0, l] - ox
-                aim_st[_HP + 1, l] = fp[h, 1, l] - oy
-                aim_st[_HP + 2, l] = fp[h, 2, l] - oz
-                aim_st[_TG, l] = float(inputs.look_target[a, 0]) - ox
-                aim_st[_TG + 1, l] = float(inputs.look_target[a, 1]) - oy
-                aim_st[_TG + 2, l] = float(inputs.look_target[a, 2]) - oz
+                aim_st[_HP, l] = fp[h, 0, l]
+                aim_st[_HP + 1, l] = fp[h, 1, l]
+                aim_st[_HP + 2, l] = fp[h, 2, l]
+                aim_st[_TG, l] = float(inputs.look_target[a, 0])
+                aim_st[_TG + 1, l] = float(inputs.look_target[a, 1])
+                aim_st[_TG + 2, l] = float(inputs.look_target[a, 2])
                 aim_st[_AW, l] = min(lw, 1.0)
                 s_first = rig.aim_slots[0]
-                aim_st[_PP, l] = fp[s_first, 0, l] - ox
-                aim_st[_PP + 1, l] = fp[s_first, 1, l] - oy
-                aim_st[_PP + 2, l] = fp[s_first, 2, l] - oz
+                aim_st[_PP, l] = fp[s_first, 0, l]
+                aim_st[_PP + 1, l] = fp[s_first, 1, l]
+                aim_st[_PP + 2, l] = fp[s_first, 2, l]
                 aim_st[_NP, l] = aim_st[_PP, l]
                 aim_st[_NP + 1, l] = aim_st[_PP + 1, l]
                 aim_st[_NP + 2, l] = aim_st[_PP + 2, l]
-                for kk in range(n_aim):
-                    s = rig.aim_slots[kk]
-                    ps = rig.aim_parent_slots[kk]
-                    j = rig.aim_joints[kk]
-                    for q in range(4):
-                        aim_j[kk, q, l] = fr[ps, q, l]
-                        aim_j[kk, 7 + q, l] = lr[a, j, q]
-                    aim_j[kk, 4, l] = fp[s, 0, l] - ox
-                    aim_j[kk, 5, l] = fp[s, 1, l] - oy
-                    aim_j[kk, 6, l] = fp[s, 2, l] - oz
             elif l > 0:
                 # an idle lane still runs the lane loops: keep its numbers tame
                 for r in range(_AIM_S):
                     aim_st[r, l] = aim_st[r, 0]
-                for kk in range(n_aim):
-                    for r in range(_AIM_J):
-                        aim_j[kk, r, l] = aim_j[kk, r, 0]
         if any_plant:
             for f in range(nf):
                 j0 = rig.chains[f, 0]
                 j1 = rig.chains[f, 1]
                 j2 = rig.chains[f, 2]
-                _two_bone_lanes(legs_in, legs_out, f,
-                                (rig.rest_offsets[j1, 0], rig.rest_offsets[j1, 1], rig.rest_offsets[j1, 2]),
-                                (rig.rest_offsets[j2, 0], rig.rest_offsets[j2, 1], rig.rest_offsets[j2, 2]),
+                _two_bone_lanes(legs_in, legs_out, f, fr, fp, lq, rig.fk_slot[j0], rig.fk_slot[j1], rig.fk_slot[j2],
+                                rig.fk_slot[rig.parents[j0]],
                                 (rig.chain_hinge[f, 0], rig.chain_hinge[f, 1], rig.chain_hinge[f, 2]),
                                 rig.chain_soft[f])
                 for l in range(m):
@@ -519,7 +491,8 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
         if any_look:
             _aim_setup(aim_st, axis_local, eye, rig.aim_limit)
             for kk in range(n_aim):
-                _aim_joint(aim_st, aim_j, kk, rig.aim_fractions[kk], kk == n_aim - 1)
+                _aim_joint(aim_st, aim_j, kk, rig.aim_fractions[kk], kk == n_aim - 1, fr, fp, lq, rig.aim_slots[kk],
+                           rig.aim_parent_slots[kk])
             _aim_correct(aim_st, aim_j, n_aim - 1, axis_local, eye, rig.aim_limit)
             for l in range(m):
                 if look_on[l] and aim_st[_ON, l] != 0.0:
@@ -527,7 +500,7 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                     for kk in range(n_aim):
                         j = rig.aim_joints[kk]
                         for q in range(4):
-                            lr[a, j, q] = aim_j[kk, 7 + q, l]
+                            lr[a, j, q] = aim_j[kk, q, l]
         if n_reach > 0:
             for l in range(m):
                 a = lo + l
