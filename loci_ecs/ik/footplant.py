@@ -77,18 +77,11 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, tan_limits, align, con
     npts = sole.shape[1]
     # animated sole clearances and the foot's heading frame
     ws = _rotated(w_foot, sole, f, npts)  # the sole points under the animated rotation, once
-    clear = (0.0, 0.0, 0.0, 0.0)
-    for k in range(min(npts, 4)):
-        rp = ws[k]
-        ck = max(c[1] + rp[1] - base, 0.0)
-        if k == 0:
-            clear = (ck, clear[1], clear[2], clear[3])
-        elif k == 1:
-            clear = (clear[0], ck, clear[2], clear[3])
-        elif k == 2:
-            clear = (clear[0], clear[1], ck, clear[3])
-        else:
-            clear = (clear[0], clear[1], clear[2], ck)
+    # (written out per point: a loop with a run-time index into the tuples costs more than the maths)
+    clear = (max(c[1] + ws[0][1] - base, 0.0),
+             max(c[1] + ws[1][1] - base, 0.0) if npts > 1 else 0.0,
+             max(c[1] + ws[2][1] - base, 0.0) if npts > 2 else 0.0,
+             max(c[1] + ws[3][1] - base, 0.0) if npts > 3 else 0.0)
     heel = ws[0]
     ball = ws[npts - 1]
     fwd = unit((ball[0] - heel[0], 0.0, ball[2] - heel[2]), qrot(w_foot, (0.0, 0.0, 1.0)))
@@ -241,34 +234,44 @@ def _height(terrain, rs, npts, clear, x, z, pv):
     """Ankle height that keeps every sole point at least its clearance above the terrain under it,
     and the resulting gaps: returns (y, smallest gap, its point, gap of point pv). rs : the sole
     points under the foot's rotation (:func:`_rotated`)."""
-    y = -1e300
-    hs = (0.0, 0.0, 0.0, 0.0)
-    ry = (0.0, 0.0, 0.0, 0.0)
-    for k in range(min(npts, 4)):
-        rp = rs[k]
-        hk = terrain_support(terrain, x + rp[0], z + rp[2], EDGE_RAMP)
-        y = max(y, hk + clear[k] - rp[1])
-        if k == 0:
-            hs = (hk, hs[1], hs[2], hs[3])
-            ry = (rp[1], ry[1], ry[2], ry[3])
-        elif k == 1:
-            hs = (hs[0], hk, hs[2], hs[3])
-            ry = (ry[0], rp[1], ry[2], ry[3])
-        elif k == 2:
-            hs = (hs[0], hs[1], hk, hs[3])
-            ry = (ry[0], ry[1], rp[1], ry[3])
-        else:
-            hs = (hs[0], hs[1], hs[2], hk)
-            ry = (ry[0], ry[1], ry[2], rp[1])
-    best = 1e300
+    # written out per point (npts is 1 to 4), in the order of the loop it stands for
+    h0 = terrain_support(terrain, x + rs[0][0], z + rs[0][2], EDGE_RAMP)
+    y = max(-1e300, h0 + clear[0] - rs[0][1])
+    h1 = 0.0
+    h2 = 0.0
+    h3 = 0.0
+    if npts > 1:
+        h1 = terrain_support(terrain, x + rs[1][0], z + rs[1][2], EDGE_RAMP)
+        y = max(y, h1 + clear[1] - rs[1][1])
+    if npts > 2:
+        h2 = terrain_support(terrain, x + rs[2][0], z + rs[2][2], EDGE_RAMP)
+        y = max(y, h2 + clear[2] - rs[2][1])
+    if npts > 3:
+        h3 = terrain_support(terrain, x + rs[3][0], z + rs[3][2], EDGE_RAMP)
+        y = max(y, h3 + clear[3] - rs[3][1])
+    best = y + rs[0][1] - h0  # point 0 always beats the 1e300 start
     kb = 0
-    gpv = 0.0
-    for k in range(min(npts, 4)):
-        g = y + ry[k] - hs[k]
+    gpv = best if pv == 0 else 0.0
+    if npts > 1:
+        g = y + rs[1][1] - h1
         if g < best - 1e-9:
             best = g
-            kb = k
-        if k == pv:
+            kb = 1
+        if pv == 1:
+            gpv = g
+    if npts > 2:
+        g = y + rs[2][1] - h2
+        if g < best - 1e-9:
+            best = g
+            kb = 2
+        if pv == 2:
+            gpv = g
+    if npts > 3:
+        g = y + rs[3][1] - h3
+        if g < best - 1e-9:
+            best = g
+            kb = 3
+        if pv == 3:
             gpv = g
     return y, best, kb, gpv
 
