@@ -45,47 +45,45 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from loci_ecs.ik._vec import _JI, dot, qarc, qmul, qnlerp, qrot, smoothstep, unit
 from loci_ecs.terrain import terrain_height_normal, terrain_support
 
-__all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop"]
+__all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop", "foot_tangents"]
 
 SOLE_POINTS = 2  # heel, ball
 _AHEAD_SAMPLES = 1  # look-ahead points along the swing foot's path, evenly spaced up to `ahead` s on
 # (one is enough on these terrains: stairs pops and hills results were the same with two)
 EDGE_RAMP = 0.05  # metres before a higher stair edge where a sole point's support starts rising
+_TAN_AGREE = math.tan(0.05)  # chord and normal pitch within 3 degrees: the chord's
+_TAN_DISAGREE = math.tan(0.10)  # more than 6 apart: the normal's
 _TELEPORT = 0.5  # metres per frame: an ankle moving further has no path to look along (spawn, jump)
 
 
 @njit(**_JI)
-def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, unlock_time, stretch,
+def plant_foot(terrain, c, w_foot, base, sole, f, limits, tan_limits, align, contact, dt, unlock_time, stretch,
                hysteresis, ahead, swing_rate, locked, lock, alpha, pivot, lift, prev, a):
     """Target ankle position and foot world rotation of foot ``f`` of actor ``a``; updates the
     state arrays ``locked (n, F)``, ``lock (n, F, 3)``, ``alpha (n, F)``, ``pivot (n, F)``,
     ``lift (n, F)`` (the ankle's height over the animation last frame) and ``prev (n, F, 3)``
     (last frame's animated ankle) in place.
 
-    sole : (F, P, 3) sole points in the ankle frame; limits : (F, 2) max pitch, roll (radians).
+    sole : (F, P, 3) sole points in the ankle frame; limits : (F, 2) max pitch, roll (radians);
+    tan_limits : (F, 2) their tangents (:func:`foot_tangents`, once per frame, not per foot).
     Returns (target (3,), foot rotation (4,)).
     """
     npts = sole.shape[1]
     # animated sole clearances and the foot's heading frame
-    clear = (0.0, 0.0, 0.0, 0.0)
-    for k in range(min(npts, 4)):
-        rp = qrot(w_foot, (sole[f, k, 0], sole[f, k, 1], sole[f, k, 2]))
-        ck = max(c[1] + rp[1] - base, 0.0)
-        if k == 0:
-            clear = (ck, clear[1], clear[2], clear[3])
-        elif k == 1:
-            clear = (clear[0], ck, clear[2], clear[3])
-        elif k == 2:
-            clear = (clear[0], clear[1], ck, clear[3])
-        else:
-            clear = (clear[0], clear[1], clear[2], ck)
-    heel = qrot(w_foot, (sole[f, 0, 0], sole[f, 0, 1], sole[f, 0, 2]))
-    ball = qrot(w_foot, (sole[f, npts - 1, 0], sole[f, npts - 1, 1], sole[f, npts - 1, 2]))
+    ws = _rotated(w_foot, sole, f, npts)  # the sole points under the animated rotation, once
+    # (written out per point: a loop with a run-time index into the tuples costs more than the maths)
+    clear = (max(c[1] + ws[0][1] - base, 0.0),
+             max(c[1] + ws[1][1] - base, 0.0) if npts > 1 else 0.0,
+             max(c[1] + ws[2][1] - base, 0.0) if npts > 2 else 0.0,
+             max(c[1] + ws[3][1] - base, 0.0) if npts > 3 else 0.0)
+    heel = ws[0]
+    ball = ws[npts - 1]
     fwd = unit((ball[0] - heel[0], 0.0, ball[2] - heel[2]), qrot(w_foot, (0.0, 0.0, 1.0)))
     fwd = unit((fwd[0], 0.0, fwd[2]), (0.0, 0.0, 1.0))
     lat = (fwd[2], 0.0, -fwd[0])  # cross(up, fwd)
@@ -97,7 +95,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     qz = c[2]
     if al > 0.0:
         s = smoothstep(al)
-        r0 = qrot(w_foot, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+        r0 = ws[pv]
         qx = c[0] + (lock[a, f, 0] - r0[0] - c[0]) * s
         qz = c[2] + (lock[a, f, 2] - r0[2] - c[2]) * s
     # the normal midway between heel and ball (on smooth ground its slope is the chord's between
@@ -107,25 +105,40 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
     hb, _a, _b, _c = terrain_height_normal(terrain, qx + ball[0], qz + ball[2])
     if nx == 0.0 and nz == 0.0 and hb == hh:
         r = w_foot  # level support (flat ground, one stair tread): no tilt, exactly
+        rs = ws
     else:
         span = max(math.sqrt((ball[0] - heel[0]) ** 2 + (ball[2] - heel[2]) ** 2), 1e-6)
         nrm = (nx, ny, nz)
         nu = max(ny, 1e-6)
-        p_normal = math.atan2(dot(nrm, fwd), nu)
-        p_chord = -math.atan2(hb - hh, span)
         # the chord where it agrees with the normal (curved ground), the normal where it does not
-        # (a step edge between heel and ball): blended over 3 to 6 degrees of disagreement
-        t = min(max((abs(p_chord - p_normal) - 0.05) / 0.05, 0.0), 1.0)
-        pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
-        tp = math.tan(pitch)
+        # (a step edge between heel and ball): blended over 3 to 6 degrees of disagreement.
+        # Both pitches lie in (-pi/2, pi/2), so the tangents decide without trig: the
+        # disagreement is below an angle x exactly when |tc - tn| < tan(x) (1 + tc tn), and
+        # tan(clamp(p, lim)) is the clamped tangent; only a blend in between needs the angles
+        tn = dot(nrm, fwd) / nu
+        tc = (hh - hb) / span
+        lim_p = tan_limits[f, 0]
+        den = 1.0 + tc * tn
+        gap = abs(tc - tn)
+        if den > 0.0 and gap <= _TAN_AGREE * den:
+            tp = min(max(tc, -lim_p), lim_p)
+        elif den <= 0.0 or gap >= _TAN_DISAGREE * den:
+            tp = min(max(tn, -lim_p), lim_p)
+        else:
+            p_normal = math.atan2(dot(nrm, fwd), nu)
+            p_chord = -math.atan2(hb - hh, span)
+            t = min(max((abs(p_chord - p_normal) - 0.05) / 0.05, 0.0), 1.0)
+            pitch = min(max(p_chord + (p_normal - p_chord) * t, -limits[f, 0]), limits[f, 0])
+            tp = math.tan(pitch)
         # tan(clamp(atan2(y, x))) is the clamped slope y / x itself
-        lim_r = math.tan(limits[f, 1])
+        lim_r = tan_limits[f, 1]
         tr = min(max(dot(nrm, lat) / nu, -lim_r), lim_r)
         nc = unit((fwd[0] * tp + lat[0] * tr, 1.0, fwd[2] * tp + lat[2] * tr), (0.0, 1.0, 0.0))
         tilt = qnlerp((0.0, 0.0, 0.0, 1.0), qarc((0.0, 1.0, 0.0), nc, (1.0, 0.0, 0.0)), align)
         r = qmul(tilt, w_foot)
+        rs = _rotated(r, sole, f, npts)
     # where the foot is shown now, before this frame's state change
-    rpv = qrot(r, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+    rpv = rs[pv]
     x = c[0]
     z = c[2]
     if al > 0.0:
@@ -133,15 +146,15 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
         x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
         z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
     if contact:
-        y, gap_best, k_best, gap_pv = _height(terrain, r, sole, f, npts, clear, x, z, pv)
+        y, gap_best, k_best, gap_pv = _height(terrain, rs, npts, clear, x, z, pv)
         if not was_locked:
             pv = k_best  # lock where the foot is shown, holding the sole point that touches
-            rpv = qrot(r, (sole[f, pv, 0], sole[f, pv, 1], sole[f, pv, 2]))
+            rpv = rs[pv]
             lock[a, f, 0] = x + rpv[0]
             lock[a, f, 2] = z + rpv[2]
             locked[a, f] = 1
         elif k_best != pv and gap_best < gap_pv - hysteresis:
-            rnew = qrot(r, (sole[f, k_best, 0], sole[f, k_best, 1], sole[f, k_best, 2]))
+            rnew = rs[k_best]
             lock[a, f, 0] = x + rnew[0]  # re-anchor at the shown pose: no jump
             lock[a, f, 2] = z + rnew[2]
             pv = k_best
@@ -169,7 +182,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
             s = smoothstep(al)
             x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
             z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
-    y, _g, _k, _gp = _height(terrain, r, sole, f, npts, clear, x, z, pv)
+    y, _g, _k, _gp = _height(terrain, rs, npts, clear, x, z, pv)
     o = y - c[1]
     if not contact and dt > 0.0:
         # swing: rise early for the ground the foot is heading for, at most swing_rate m/s
@@ -180,7 +193,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
             k = ahead / dt
             for i in range(1, _AHEAD_SAMPLES + 1):
                 si = k * i / _AHEAD_SAMPLES
-                yi, _g, _k, _gp = _height(terrain, r, sole, f, npts, clear, x + px * si, z + pz * si, pv)
+                yi, _g, _k, _gp = _height(terrain, rs, npts, clear, x + px * si, z + pz * si, pv)
                 o = max(o, yi - c[1])
         last = float(lift[a, f])
         step = swing_rate * dt
@@ -196,37 +209,69 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, align, contact, dt, un
 
 
 @njit(**_JI)
-def _height(terrain, r, sole, f, npts, clear, x, z, pv):
+def foot_tangents(limits):
+    """(F, 2) tangents of the pitch (below pi / 2: clamping to more is no clamp) and roll limits."""
+    out = np.empty((limits.shape[0], 2))
+    for f in range(limits.shape[0]):
+        out[f, 0] = math.tan(min(limits[f, 0], 0.5 * math.pi - 1e-9))
+        out[f, 1] = math.tan(limits[f, 1])
+    return out
+
+
+@njit(**_JI)
+def _rotated(q, sole, f, npts):
+    """Foot f's sole points (up to 4) turned by q, ankle-relative: ((3,) x 4), zeros past npts."""
+    z = (0.0, 0.0, 0.0)
+    p0 = qrot(q, (sole[f, 0, 0], sole[f, 0, 1], sole[f, 0, 2]))
+    p1 = qrot(q, (sole[f, 1, 0], sole[f, 1, 1], sole[f, 1, 2])) if npts > 1 else z
+    p2 = qrot(q, (sole[f, 2, 0], sole[f, 2, 1], sole[f, 2, 2])) if npts > 2 else z
+    p3 = qrot(q, (sole[f, 3, 0], sole[f, 3, 1], sole[f, 3, 2])) if npts > 3 else z
+    return (p0, p1, p2, p3)
+
+
+@njit(**_JI)
+def _height(terrain, rs, npts, clear, x, z, pv):
     """Ankle height that keeps every sole point at least its clearance above the terrain under it,
-    and the resulting gaps: returns (y, smallest gap, its point, gap of point pv)."""
-    y = -1e300
-    hs = (0.0, 0.0, 0.0, 0.0)
-    ry = (0.0, 0.0, 0.0, 0.0)
-    for k in range(min(npts, 4)):
-        rp = qrot(r, (sole[f, k, 0], sole[f, k, 1], sole[f, k, 2]))
-        hk = terrain_support(terrain, x + rp[0], z + rp[2], EDGE_RAMP)
-        y = max(y, hk + clear[k] - rp[1])
-        if k == 0:
-            hs = (hk, hs[1], hs[2], hs[3])
-            ry = (rp[1], ry[1], ry[2], ry[3])
-        elif k == 1:
-            hs = (hs[0], hk, hs[2], hs[3])
-            ry = (ry[0], rp[1], ry[2], ry[3])
-        elif k == 2:
-            hs = (hs[0], hs[1], hk, hs[3])
-            ry = (ry[0], ry[1], rp[1], ry[3])
-        else:
-            hs = (hs[0], hs[1], hs[2], hk)
-            ry = (ry[0], ry[1], ry[2], rp[1])
-    best = 1e300
+    and the resulting gaps: returns (y, smallest gap, its point, gap of point pv). rs : the sole
+    points under the foot's rotation (:func:`_rotated`)."""
+    # written out per point (npts is 1 to 4), in the order of the loop it stands for
+    h0 = terrain_support(terrain, x + rs[0][0], z + rs[0][2], EDGE_RAMP)
+    y = max(-1e300, h0 + clear[0] - rs[0][1])
+    h1 = 0.0
+    h2 = 0.0
+    h3 = 0.0
+    if npts > 1:
+        h1 = terrain_support(terrain, x + rs[1][0], z + rs[1][2], EDGE_RAMP)
+        y = max(y, h1 + clear[1] - rs[1][1])
+    if npts > 2:
+        h2 = terrain_support(terrain, x + rs[2][0], z + rs[2][2], EDGE_RAMP)
+        y = max(y, h2 + clear[2] - rs[2][1])
+    if npts > 3:
+        h3 = terrain_support(terrain, x + rs[3][0], z + rs[3][2], EDGE_RAMP)
+        y = max(y, h3 + clear[3] - rs[3][1])
+    best = y + rs[0][1] - h0  # point 0 always beats the 1e300 start
     kb = 0
-    gpv = 0.0
-    for k in range(min(npts, 4)):
-        g = y + ry[k] - hs[k]
+    gpv = best if pv == 0 else 0.0
+    if npts > 1:
+        g = y + rs[1][1] - h1
         if g < best - 1e-9:
             best = g
-            kb = k
-        if k == pv:
+            kb = 1
+        if pv == 1:
+            gpv = g
+    if npts > 2:
+        g = y + rs[2][1] - h2
+        if g < best - 1e-9:
+            best = g
+            kb = 2
+        if pv == 2:
+            gpv = g
+    if npts > 3:
+        g = y + rs[3][1] - h3
+        if g < best - 1e-9:
+            best = g
+            kb = 3
+        if pv == 3:
             gpv = g
     return y, best, kb, gpv
 

@@ -1,6 +1,8 @@
-"""The IK frame: rig tables, per-actor state and inputs, and the one batched kernel.
+"""The IK frame: rig tables, per-actor state and inputs, and the per-actor reference kernel.
 
-One call of :func:`solve_ik` runs, per actor (row) and in this order:
+One call of :func:`solve_ik` runs, per actor (row) and in this order (:func:`ik_kernel_reference`
+one actor at a time; :func:`ik_kernel`, the blocked kernel of :mod:`loci_ecs.ik.fast` that
+:func:`solve_ik` runs, the same steps for blocks of actors side by side):
 
 1. local-to-world of only the joints the rig needs (the legs, the aim chain, the reach chains
    and their ancestors) into a small scratch, from the bank's ``local_rotations``,
@@ -29,13 +31,13 @@ from loci_ecs.errors import LociValueError
 from loci_ecs.fk import local_to_model
 from loci_ecs.ik._vec import _J, _JI, qconj, qmul, qnlerp, qrot
 from loci_ecs.ik.aim import solve_aim
-from loci_ecs.ik.footplant import SOLE_POINTS, pelvis_drop, plant_foot
+from loci_ecs.ik.footplant import SOLE_POINTS, foot_tangents, pelvis_drop, plant_foot
 from loci_ecs.ik.twobone import solve_two_bone
 from loci_ecs.skeleton import Skeleton
 
 __all__ = [
     "IKRig", "IKState", "IKInputs", "IKPose", "build_rig", "humanoid_rig", "sole_points", "new_state",
-    "new_inputs", "solve_ik", "ik_kernel", "SETTINGS",
+    "new_inputs", "solve_ik", "ik_kernel", "ik_kernel_reference", "SETTINGS",
 ]
 
 # indices into IKRig.settings
@@ -210,6 +212,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     tgt = np.empty((max(nf, 1), 3))
     frot = np.empty((max(nf, 1), 4))
     st = rig.settings
+    tan_limits = foot_tangents(rig.foot_limits)
     unlock_time = max(st[0], 1e-6)
     stretch = st[1]
     hyst = st[2]
@@ -233,7 +236,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 s2 = rig.fk_slot[rig.chains[f, 2]]
                 c = (wp[s2, 0], wp[s2, 1], wp[s2, 2])
                 wf = (wr[s2, 0], wr[s2, 1], wr[s2, 2], wr[s2, 3])
-                t, r = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, align,
+                t, r = plant_foot(terrain, c, wf, base, rig.sole, f, rig.foot_limits, tan_limits, align,
                                   bool(inputs.contact[a, f]), dt, unlock_time, stretch, hyst, ahead,
                                   swing_rate, state.locked, state.lock, state.alpha, state.pivot, state.lift,
                                   state.prev, a)
@@ -297,9 +300,10 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
 
 
 @njit(**_J)
-def ik_kernel(rig, terrain, pose, inputs, state, dt):
-    """All rows of ``pose`` (see the module docstring); writes pose.local_rot / pose.root_pos and
-    updates ``state`` in place."""
+def ik_kernel_reference(rig, terrain, pose, inputs, state, dt):
+    """All rows of ``pose``, one actor at a time (see the module docstring); writes
+    pose.local_rot / pose.root_pos and updates ``state`` in place. The reference for the blocked
+    :func:`loci_ecs.ik.fast.ik_kernel` (same results), which :func:`solve_ik` runs."""
     _rows(0, pose.local_rot.shape[0], rig, terrain, pose, inputs, state, dt)
 
 
@@ -513,10 +517,13 @@ def new_inputs(rig: IKRig, n: int) -> IKInputs:
                     reach_weight=np.zeros((n, r), np.float32))
 
 
-def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IKState, dt: float) -> None:
-    """Validate shapes, then run :func:`ik_kernel` over every row of ``pose``.
+def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IKState, dt: float,
+             reference: bool = False) -> None:
+    """Validate shapes, then run :func:`ik_kernel` (the blocked kernel of :mod:`loci_ecs.ik.fast`)
+    over every row of ``pose``.
 
     terrain : a :class:`loci_ecs.terrain.Terrain` or its ``table``.
+    reference : run the per-actor :func:`ik_kernel_reference` instead (tests, benchmarks).
     """
     table = getattr(terrain, "table", terrain)
     n = pose.local_rot.shape[0]
@@ -539,4 +546,10 @@ def solve_ik(rig: IKRig, terrain: Any, pose: IKPose, inputs: IKInputs, state: IK
             raise LociValueError(f"Expected `{name}` to have shape {shape}, got {arr.shape}.")
     if not (math.isfinite(dt) and dt >= 0.0):
         raise LociValueError(f"Expected a finite dt >= 0, got {dt!r}.")
-    ik_kernel(rig, table, pose, inputs, state, float(dt))
+    kernel = ik_kernel_reference if reference else ik_kernel
+    kernel(rig, table, pose, inputs, state, float(dt))
+
+
+# the frame kernel: the blocked one (the package imports this module first, so fast finds the
+# helpers above defined when it imports them)
+from loci_ecs.ik.fast import ik_kernel  # noqa: E402
