@@ -142,8 +142,14 @@ def test_ground_following_keeps_actor_on_the_surface():
 
 # -- acceptance: planting, terrain, pops ---------------------------------------------------------
 
+def _holding_rig(skeleton):
+    return humanoid_rig(skeleton, lock_drop=1.0)  # locks hold at any pelvis drop (up to max_drop)
+
+
 def test_flat_locked_feet_do_not_drift():
-    base, ik = pair(FlatTerrain(), push=0.25)  # the root outruns the clip: the feet skate
+    # the root outruns the clip: the feet skate; holding them needs the pelvis lower, which the
+    # default rig does only up to lock_drop before it lets go (tests/test_ik_footplant.py)
+    base, ik = pair(FlatTerrain(), push=0.25, rig_for=_holding_rig)
     for f in range(2):
         d0 = support_drift(base, RIG, FlatTerrain(), f)
         d1 = support_drift(ik, RIG, FlatTerrain(), f)

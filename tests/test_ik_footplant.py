@@ -21,6 +21,7 @@ from loci_ecs.terrain import FlatTerrain, hills, slope, stairs
 
 SKEL = humanoid()
 RIG = humanoid_rig(SKEL)
+HOLD = humanoid_rig(SKEL, lock_drop=1.0)  # locks hold at any pelvis drop (up to max_drop)
 REST = 0.021  # the sole points (Toe joint height) sit this high above the sole on flat ground
 FPS = 60
 DT = 1.0 / FPS
@@ -34,8 +35,16 @@ def _runs(terrain, speed_factor=1.0, frames=300):
             drive(SKEL, RIG, terrain, rot, root, contact, DT, ik=True))
 
 
+def _runs_rig(rig, terrain, speed_factor=1.0, frames=300):
+    rot, root, contact = cycle_frames(CLIP, INFO, frames, DT, speed_factor)
+    return (drive(SKEL, rig, terrain, rot, root, contact, DT, ik=False),
+            drive(SKEL, rig, terrain, rot, root, contact, DT, ik=True))
+
+
 def test_locked_feet_do_not_skate_on_flat_ground():
-    base, ik = _runs(FlatTerrain(), speed_factor=1.25)  # the root outruns the clip: feet skate
+    # the root outruns the clip: the animated feet skate 0.2 m per contact, and holding them
+    # needs the pelvis lower (the default rig lets go instead: the next test)
+    base, ik = _runs_rig(HOLD, FlatTerrain(), speed_factor=1.25)
     for f in range(2):
         d0 = support_drift(base, RIG, FlatTerrain(), f)
         d1 = support_drift(ik, RIG, FlatTerrain(), f)
@@ -46,6 +55,23 @@ def test_locked_feet_do_not_skate_on_flat_ground():
         assert gap.min() >= -5e-3
     ratio = max_step(ik) / max_step(base)
     assert ratio.max() <= 1.5, (ratio.max(), SKEL.names[int(np.argmax(ratio))])
+    assert np.all(np.isfinite(ik.positions))
+
+
+def test_a_trailing_lock_is_let_go_before_it_pulls_the_pelvis_down():
+    # the same outrun with the default rig: a lock whose hold needs the pelvis more than
+    # lock_drop (3 cm) below the animated foot's own need lets go for the rest of its contact
+    _base, hold = _runs_rig(HOLD, FlatTerrain(), speed_factor=1.25)
+    base, ik = _runs_rig(RIG, FlatTerrain(), speed_factor=1.25)
+    own = drive(SKEL, RIG, FlatTerrain(), *cycle_frames(CLIP, INFO, 300, DT, 1.25)[:2],
+                np.zeros((300, 2), bool), DT).drop  # no contacts: the animation's own need
+    assert hold.drop.max() > 0.1  # holding costs a crouch (the check can fail)
+    assert ik.drop.max() <= own.max() + 0.03 + 0.6 * DT, (ik.drop.max(), own.max())
+    for f in range(2):
+        assert max(support_drift(ik, RIG, FlatTerrain(), f)) > 0.05  # it did let go
+        gap = sole_gap(ik, RIG, FlatTerrain(), f, REST)
+        assert np.abs(gap[ik.contact[:, f]]).max() <= 5e-3  # still on the ground
+    assert (max_step(ik) / max_step(base)).max() <= 1.5  # the let-go blends, no pop
     assert np.all(np.isfinite(ik.positions))
 
 

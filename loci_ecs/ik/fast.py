@@ -34,7 +34,7 @@ from numba import njit
 
 from loci_ecs.ik import _lane as V
 from loci_ecs.ik._vec import _J, _JI, add, cross, dot, qconj, qmul, qrot, scale, sub
-from loci_ecs.ik.footplant import foot_tangents, pelvis_drop, plant_foot
+from loci_ecs.ik.footplant import foot_tangents, let_go, plant_foot, settle_drop
 from loci_ecs.ik.solver import _chain, _fk
 
 __all__ = ["LANES", "ik_kernel"]
@@ -383,6 +383,7 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
     drop_rate = st[6]
     ahead = st[7]
     swing_rate = st[8]
+    lock_drop = st[9]
     n_reach = rig.chains.shape[0] - nf
     axis_local = (rig.aim_axis[0], rig.aim_axis[1], rig.aim_axis[2])
     eye = (rig.aim_eye[0], rig.aim_eye[1], rig.aim_eye[2])
@@ -424,18 +425,12 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                     full = rig.chain_length[f]
                     s0 = rig.fk_slot[rig.chains[f, 0]]
                     hip = (fp[s0, 0, l], fp[s0, 1, l], fp[s0, 2, l])
-                    nd = pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop)
+                    nd = let_go(hip, t, c, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop, lock_drop,
+                            state.locked, a, f)
                     need = max(need, nd)
                     if inputs.contact[a, f]:
                         need_lock = max(need_lock, nd)
-                wc = min(max(w, 0.0), 1.0)
-                need = min(need, max_drop) * wc
-                need_lock = min(need_lock, max_drop) * wc
-                prev = float(state.drop[a])
-                if need >= prev:
-                    d = max(min(need, prev + drop_rate * dt), need_lock)
-                else:
-                    d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), prev - drop_rate * dt, need_lock)
+                d = settle_drop(need, need_lock, float(state.drop[a]), w, max_drop, drop_rate, rise, dt)
                 state.drop[a] = d
                 if d != 0.0:
                     pose.root_pos[a, 1] -= d

@@ -20,7 +20,12 @@ Per frame and foot, from the animated ankle ``c`` and foot rotation ``R``:
   keeps a flat foot from flickering). While locked the ankle is ``pivot_world - R' p_pivot``
   horizontally: the foot rolls about the pivot and the pivot does not slide. When the flag turns
   off, ``alpha`` falls to 0 over ``unlock_time`` (smoothstep), blending the ankle from the lock to
-  the animation. A lock that falls more than ``max_stretch`` behind the animation is released.
+  the animation. A lock that falls more than ``max_stretch`` behind the animation, or whose hold
+  would need the pelvis more than ``lock_drop`` lower than the animated foot would
+  (:func:`let_go`), is *let go* (``locked == 2``): it blends to the animation as after a contact
+  and does not lock again until the contact flag has turned off and on. (Relocking at once would
+  only re-anchor it a little nearer and let it trail again: a turning or speed-scaled actor whose
+  animated foot slides would walk crouched, its pelvis held down by the trailing lock.)
 * **Height.** The ankle is raised so every sole point keeps at least its animated clearance above
   the terrain under it: ``y = max_k(h(s_k) + clear_k - (R' p_k).y)`` — the foot rests on its
   highest support and never sinks into the ground (with flat terrain at the base height this
@@ -51,7 +56,9 @@ from numba import njit
 from loci_ecs.ik._vec import _JI, dot, qarc, qmul, qnlerp, qrot, smoothstep, unit
 from loci_ecs.terrain import terrain_height_normal, terrain_support
 
-__all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop", "foot_tangents"]
+__all__ = ["SOLE_POINTS", "plant_foot", "pelvis_drop", "let_go", "settle_drop", "foot_tangents"]
+
+LET_GO = 2  # ``locked`` value of a foot let go during its contact (0 free, 1 locked)
 
 SOLE_POINTS = 2  # heel, ball
 _AHEAD_SAMPLES = 1  # look-ahead points along the swing foot's path, evenly spaced up to `ahead` s on
@@ -87,7 +94,8 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, tan_limits, align, con
     fwd = unit((ball[0] - heel[0], 0.0, ball[2] - heel[2]), qrot(w_foot, (0.0, 0.0, 1.0)))
     fwd = unit((fwd[0], 0.0, fwd[2]), (0.0, 0.0, 1.0))
     lat = (fwd[2], 0.0, -fwd[0])  # cross(up, fwd)
-    was_locked = locked[a, f] != 0
+    was_locked = locked[a, f] == 1
+    let_go_now = locked[a, f] == LET_GO
     al = float(alpha[a, f])
     pv = min(max(int(pivot[a, f]), 0), npts - 1)
     # surface alignment, clamped in pitch and roll; the normal is read where the foot is shown
@@ -145,7 +153,9 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, tan_limits, align, con
         s = smoothstep(al)
         x = c[0] + (lock[a, f, 0] - rpv[0] - c[0]) * s
         z = c[2] + (lock[a, f, 2] - rpv[2] - c[2]) * s
-    if contact:
+    if contact and let_go_now:
+        al = al - dt / unlock_time  # let go in this contact: follows the animation until it ends
+    elif contact:
         y, gap_best, k_best, gap_pv = _height(terrain, rs, npts, clear, x, z, pv)
         if not was_locked:
             pv = k_best  # lock where the foot is shown, holding the sole point that touches
@@ -165,12 +175,13 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, tan_limits, align, con
         ex = x - c[0]
         ez = z - c[2]
         if ex * ex + ez * ez > stretch * stretch:
-            locked[a, f] = 0
+            locked[a, f] = LET_GO
             al = 1.0 - dt / unlock_time
     elif was_locked:
         locked[a, f] = 0
         al = 1.0 - dt / unlock_time
     else:
+        locked[a, f] = 0  # a let-go foot may lock again at its next contact
         al = al - dt / unlock_time
     al = min(max(al, 0.0), 1.0)
     alpha[a, f] = al
@@ -203,7 +214,7 @@ def plant_foot(terrain, c, w_foot, base, sole, f, limits, tan_limits, align, con
     prev[a, f, 0] = c[0]
     prev[a, f, 1] = c[1]
     prev[a, f, 2] = c[2]
-    if locked[a, f] != 0:
+    if locked[a, f] == 1:
         lock[a, f, 1] = y + rpv[1]
     return (x, y, z), r
 
@@ -286,3 +297,33 @@ def pelvis_drop(hip, target, reach, max_drop):
     if horiz2 >= reach * reach:
         return 0.0
     return max(hip[1] - target[1] - math.sqrt(reach * reach - horiz2), 0.0)
+
+
+@njit(**_JI)
+def let_go(hip, target, ankle, reach, max_drop, lock_drop, locked, a, f):
+    """Pelvis drop foot ``f`` of actor ``a`` needs for ``target`` (:func:`pelvis_drop`); a locked
+    foot (``locked[a, f] == 1``) whose hold needs more than ``lock_drop`` beyond what its animated
+    ankle would need at the same height is let go (``locked[a, f] = LET_GO``)."""
+    nd = pelvis_drop(hip, target, reach, max_drop)
+    if locked[a, f] == 1 and nd > lock_drop:
+        own = pelvis_drop(hip, (ankle[0], target[1], ankle[2]), reach, max_drop)
+        if nd - own > lock_drop:
+            locked[a, f] = LET_GO
+    return nd
+
+
+@njit(**_JI)
+def settle_drop(need, need_lock, prev, weight, max_drop, drop_rate, rise, dt):
+    """This frame's pelvis drop from the feet's largest ``need`` and that of the feet in contact
+    (``need_lock``), last frame's drop ``prev`` and the plant weight (module docstring, Pelvis).
+
+    Down at once for the feet in contact, else at most ``drop_rate`` m/s (a swing foot reaching
+    over a dip would jerk the whole upper body in one frame); back up easing with ``rise``, also
+    at most ``drop_rate`` m/s (a big drop let go at once, as when a foot steps up onto a stair,
+    would lift the hips in a pop)."""
+    wc = min(max(weight, 0.0), 1.0)
+    need = min(need, max_drop) * wc
+    need_lock = min(need_lock, max_drop) * wc
+    if need >= prev:
+        return max(min(need, prev + drop_rate * dt), need_lock)
+    return max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), prev - drop_rate * dt, need_lock)

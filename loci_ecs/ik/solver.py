@@ -31,7 +31,7 @@ from loci_ecs.errors import LociValueError
 from loci_ecs.fk import local_to_model
 from loci_ecs.ik._vec import _J, _JI, qconj, qmul, qnlerp, qrot
 from loci_ecs.ik.aim import solve_aim
-from loci_ecs.ik.footplant import SOLE_POINTS, foot_tangents, pelvis_drop, plant_foot
+from loci_ecs.ik.footplant import SOLE_POINTS, foot_tangents, let_go, plant_foot, settle_drop
 from loci_ecs.ik.twobone import solve_two_bone
 from loci_ecs.skeleton import Skeleton
 
@@ -42,7 +42,7 @@ __all__ = [
 
 # indices into IKRig.settings
 SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time", "align", "drop_rate",
-            "swing_ahead", "swing_rate")
+            "swing_ahead", "swing_rate", "lock_drop")
 
 
 class IKRig(NamedTuple):
@@ -222,6 +222,7 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     drop_rate = st[6]
     ahead = st[7]
     swing_rate = st[8]
+    lock_drop = st[9]
     n_reach = rig.chains.shape[0] - nf
     zero = (0.0, 0.0, 0.0)
     k_base = rig.n_fk_base
@@ -250,22 +251,12 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                 full = rig.chain_length[f]
                 s0 = rig.fk_slot[rig.chains[f, 0]]
                 hip = (wp[s0, 0], wp[s0, 1], wp[s0, 2])
-                nd = pelvis_drop(hip, t, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop)
+                nd = let_go(hip, t, c, rig.chain_soft[f] * full * (1.0 - 1e-5), max_drop, lock_drop,
+                        state.locked, a, f)
                 need = max(need, nd)
                 if inputs.contact[a, f]:
                     need_lock = max(need_lock, nd)
-            wc = min(max(w, 0.0), 1.0)
-            need = min(need, max_drop) * wc
-            need_lock = min(need_lock, max_drop) * wc
-            prev = float(state.drop[a])
-            # down at once for the feet in contact, else at most drop_rate m/s (a swing foot
-            # reaching over a dip would jerk the whole upper body in one frame); back up easing
-            # with rise_time, also at most drop_rate m/s (a big drop let go at once, as when a
-            # foot steps up onto a stair, would lift the hips in a pop)
-            if need >= prev:
-                d = max(min(need, prev + drop_rate * dt), need_lock)
-            else:
-                d = max(prev + (need - prev) * (1.0 - math.exp(-dt / rise)), prev - drop_rate * dt, need_lock)
+            d = settle_drop(need, need_lock, float(state.drop[a]), w, max_drop, drop_rate, rise, dt)
             state.drop[a] = d
             if d != 0.0:
                 pose.root_pos[a, 1] -= d
@@ -379,6 +370,7 @@ def build_rig(
     drop_rate: float = 0.6,
     swing_ahead: float = 0.12,
     swing_rate: float = 1.5,
+    lock_drop: float = 0.03,
 ) -> IKRig:
     """An :class:`IKRig` for ``skeleton``.
 
@@ -399,6 +391,9 @@ def build_rig(
     drop_rate : m/s the pelvis may go down at for feet in swing (feet in contact get their need at once)
     swing_ahead, swing_rate : seconds a swing foot looks ahead along its path for the ground it will
         need, and the m/s its height over the animation may change at (0 ahead: no look-ahead)
+    lock_drop : metres of pelvis drop a lock may need beyond what its animated foot needs before
+        it lets go (a turning or speed-scaled walk slides its animated feet: held, the trailing
+        lock would pull the pelvis down)
     """
     n = skeleton.n_bones
     parents = skeleton.parents
@@ -462,7 +457,7 @@ def build_rig(
     axis = np.asarray(aim_axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
     settings = np.array([unlock_time, max_stretch, hysteresis, max_drop, rise_time, align, drop_rate, swing_ahead,
-                         swing_rate], dtype=np.float64)
+                         swing_rate, lock_drop], dtype=np.float64)
     if not np.all(np.isfinite(settings)) or np.any(settings[:5] < 0.0) or np.any(settings[7:] < 0.0):
         raise LociValueError(f"Expected finite non-negative settings {SETTINGS}, got {settings.tolist()}.")
     offs = np.asarray(skeleton.rest_offsets, dtype=np.float64)
