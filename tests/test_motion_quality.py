@@ -42,7 +42,7 @@ def test_synced_blend_keeps_feet_on_the_floor_and_planted(alone, v):
     rec = play(gait(v, floor_lift=True))
     assert below_floor_mm(rec, floor) <= 5.0
     mean, p95, frac = skate_stats(rec)
-    assert mean <= 1.5, (mean, p95)
+    assert mean <= (1.5 if v < 1.8 else 1.0), (mean, p95)  # the planting offsets (animtree.lift)
     # never less contact than the faster leaf alone (the issue's "within 10 points of the slower
     # leaf" is not reached: see the report)
     assert frac >= skate_stats(run)[2] - 0.02
@@ -143,8 +143,28 @@ def test_accad_walk_run_blends(bvh_dir):
         assert below_floor_mm(rec, floor) <= 5.0
         assert event_agreement(rec) >= 0.9, u
         assert vertical_pops(rec).max() <= 1.5 * own
+        # measured 1.29 / 1.55 / 1.64 (the run alone slides 1.29); 3.39 / 3.21 / 2.85 unplanted
+        assert skate_stats(rec)[0] <= 1.7, u
     free, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), sync=False)))
     assert below_floor_mm(free, floor) > 20.0 and event_agreement(free) < 0.8  # negative control
+
+
+def test_planting_offsets_are_what_keeps_the_accad_blend_planted(bvh_dir, monkeypatch):
+    """Negative control for the planting table: zeroed, the 50/50 ACCAD blend slides 3 mm again."""
+    from loci_ecs.animtree import Blend, lift
+
+    tree = Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), floor_lift=True))
+    tpl = tpl_of(bvh_dir)
+    plant = tpl.lift.plant  # (pairs, weights, phases + 1, 2) model-space root x, z offsets
+    assert np.abs(plant[:, [0, -1]]).max() == 0.0  # a member alone keeps its own motion
+    assert np.allclose(plant[:, :, 0], plant[:, :, -1])  # wraps
+    from loci_ecs.contacts import skeleton_size
+
+    assert 0.0 < np.abs(plant).max() < 0.04 * skeleton_size(tpl.skeleton)  # a few cm at most (45 mm at 1.7 m)
+    planted = skate_stats(_accad(bvh_dir, tree)[0])[0]
+    monkeypatch.setattr(lift, "_plant", lambda p, *a: np.zeros((p.shape[0], 2)))
+    sliding = skate_stats(_accad(bvh_dir, tree)[0])[0]
+    assert planted <= 1.7 and sliding > 2.5, (planted, sliding)
 
 
 def test_step_table_gives_either_leader_the_same_blended_steps():

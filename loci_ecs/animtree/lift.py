@@ -9,6 +9,22 @@ period (the least common multiple of the members' segment counts), the table hol
 nlerp of the two members' packed frames, FK), ``floor_j`` that joint's lowest height in the
 member clips. The blend stage adds the bilinear lookup to the root height
 (:func:`loci_ecs.kernels.animtree.floor_lift_rows`). See ``spec.SYNC_DOC``.
+
+**Planting** (the same flag, the same grid): a blend of a walk and a run slides its feet even
+when each member's feet are planted (their stances do not line up: 3 mm per frame on ACCAD
+takes). Per pair and weight, the blended feet's ground velocity is measured as the step table
+does (:mod:`loci_ecs.animtree.steps`: in-place velocity along the phase at the blended step
+rate, plus the blended root velocity and yaw rate). Where foot joints touch (within
+``PLANT_HEIGHT`` of the standing height above their floor and slower than ``PLANT_SPEED``), the
+model-space root is moved against their mean velocity; the offset is integrated over the
+period, its drift over the period spread evenly (the blend still travels at its blended root
+speed) and its mean removed: ``plant[pair, u, phase] = (dx, dz)``, added to the root's x, z by
+the blend stage. A weight's row is kept only where it lowers the tabulated slide; rows fade in
+over the first and last ``PLANT_TAPER`` of the weight, so a member alone (``u`` = 0 or 1) keeps
+its own motion (zeros) and a small weight change near it moves the body little. Measured
+(10 s, 60 Hz, the issue's contact rule): ACCAD walk/run blends at 25/50/75% run 3.39/3.21/2.85
+-> 1.29/1.55/1.64 mm per contact frame; the procedural pair from 1.8 to 3.4 m/s 1.0-1.25 ->
+0.5-0.7 mm. Offsets stay under 45 mm at 1.7 m.
 """
 
 from __future__ import annotations
@@ -22,10 +38,14 @@ from loci_ecs.fk import local_to_model
 from loci_ecs.kernels.animtree import KIND_SCALE
 from loci_ecs.kernels.tables import LiftTables
 
-__all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "build_lift"]
+__all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "PLANT_HEIGHT", "PLANT_SPEED", "build_lift"]
 
-LIFT_WEIGHTS = 11  # blend weights per pair (u = 0, 0.1, ..., 1)
+LIFT_WEIGHTS = 41  # blend weights per pair (u = 0, 0.025, ..., 1)
 LIFT_SAMPLES = 48  # phases per segment
+PLANT_HEIGHT = 0.012  # of the standing height: a foot joint this close to its floor may touch
+PLANT_SPEED = 0.5 / 1.7  # standing heights per second (0.5 m/s at 1.7 m): faster is a step, not a slide
+PLANT_TAPER = 0.2  # the offsets fade in over this much of the weight from each member alone
+PLANT_PASSES = 3  # solves, each with the feet that touch once the last one is applied
 
 
 def _sample(lib: Any, c: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -82,19 +102,70 @@ def build_lift(template: Any) -> LiftTables | None:
         _, pos = local_to_model(skel, lib.rotations[sl].astype(np.float64), None,
                                 lib.root_positions[sl].astype(np.float64))
         floor = np.minimum(floor, pos[:, joints, 1].min(axis=0))
+    from loci_ecs.animtree.steps import _at, _heading_velocity
+    from loci_ecs.contacts import skeleton_size
+
+    size = skeleton_size(skel)
     n_s = LIFT_SAMPLES * period
     phase = np.arange(n_s) * (period / n_s)
     us = np.linspace(0.0, 1.0, LIFT_WEIGHTS)
     table = np.zeros((len(leaves) - 1, LIFT_WEIGHTS, n_s + 1))
+    plant = np.zeros((len(leaves) - 1, LIFT_WEIGHTS, n_s + 1, 2))
     for i in range(len(leaves) - 1):
         ca, cb = int(template.leaf_clip[leaves[i]]), int(template.leaf_clip[leaves[i + 1]])
-        qa, pa = _sample(lib, ca, _synced(phase, knots[i]))
-        qb, pb = _sample(lib, cb, _synced(phase, knots[i + 1]))
+        ta, tb = _synced(phase, knots[i]), _synced(phase, knots[i + 1])
+        qa, pa = _sample(lib, ca, ta)
+        qb, pb = _sample(lib, cb, tb)
         qb = np.where(np.sum(qa * qb, axis=-1, keepdims=True) < 0.0, -qb, qb)
+        # each member's root velocity per second of its clip, times its clip seconds per segment
+        # (the phase warp's slope): per segment, times the blended rate below is per second
+        va = _at(_heading_velocity(lib, ca), lib, ca, ta) * np.gradient(ta, period / n_s)[:, None]
+        vb = _at(_heading_velocity(lib, cb), lib, cb, tb) * np.gradient(tb, period / n_s)[:, None]
         for k, u in enumerate(us):
             q = (1.0 - u) * qa + u * qb
             q /= np.linalg.norm(q, axis=-1, keepdims=True)
             _, pos = local_to_model(skel, q, None, (1.0 - u) * pa + u * pb)
-            table[i, k, :n_s] = np.maximum(0.0, (floor[None] - pos[:, joints, 1]).max(axis=1))
+            p = pos[:, joints]
+            table[i, k, :n_s] = np.maximum(0.0, (floor[None] - p[..., 1]).max(axis=1))
+            if 0 < k < LIFT_WEIGHTS - 1:
+                rate = (1.0 - u) * ks[i] / float(lib.duration[ca]) + u * ks[i + 1] / float(lib.duration[cb])
+                p[..., 1] += table[i, k, :n_s, None]
+                taper = min(1.0, u / PLANT_TAPER, (1.0 - u) / PLANT_TAPER)  # no jump from a member alone
+                plant[i, k, :n_s] = taper * _plant(p, ((1.0 - u) * va + u * vb) * rate, floor, size, rate,
+                                                   period / n_s)
         table[i, :, n_s] = table[i, :, 0]  # wraps
-    return LiftTables(np.int32(g), np.ascontiguousarray(leaves, dtype=np.int32), float(period), table)
+        plant[i, :, n_s] = plant[i, :, 0]
+    return LiftTables(np.int32(g), np.ascontiguousarray(leaves, dtype=np.int32), float(period), table, plant)
+
+
+def _plant(p: np.ndarray, root_vel: np.ndarray, floor: np.ndarray, size: float, rate: float,
+           step: float) -> np.ndarray:
+    """(S, 2) model-space root offsets that keep the touching feet of one blended cycle planted.
+
+    p : (S, J, 3) lifted in-place foot joint positions over the period (phase step ``step``
+    segments, ``rate`` segments / s); root_vel : (S, 3) blended root velocity (x, z, heading
+    frame) and yaw rate; floor : (J,) each joint's floor. Zeros when it would not lower the
+    touching feet's mean slide (module docstring, Planting).
+    """
+    dt = step / rate  # seconds per sample
+    dp = (np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0)) / (2.0 * dt)
+    spin = root_vel[:, 2, None, None] * np.stack([p[..., 2], -p[..., 0]], axis=-1)  # yaw x offset
+    vel = dp[..., [0, 2]] + root_vel[:, None, :2] + spin  # (S, J, 2) ground velocity
+    low = p[..., 1] - floor[None] <= PLANT_HEIGHT * size
+    fix = np.zeros((p.shape[0], 2))
+    for _ in range(PLANT_PASSES):  # a planted foot is slower: it touches on more samples; solve again
+        touch = low & (np.linalg.norm(vel + fix[:, None, :], axis=-1) < PLANT_SPEED * size)
+        n = touch.sum(axis=1)
+        fix = -np.where(n[:, None] > 0, (vel * touch[..., None]).sum(axis=1) / np.maximum(n, 1)[:, None], 0.0)
+        # no drift over the period (the blend travels at its root speed): the difference goes
+        # where no foot touches (swing, flight), evenly where feet always touch
+        free = (n == 0).astype(np.float64)
+        spread = free / free.mean() if free.any() else np.ones_like(free)
+        fix -= spread[:, None] * fix.mean(axis=0)[None]
+    touch = low & (np.linalg.norm(vel, axis=-1) < PLANT_SPEED * size)
+    off = np.concatenate([np.zeros((1, 2)), np.cumsum(fix[:-1], axis=0) * dt])
+    off -= off.mean(axis=0)
+    before = np.linalg.norm(vel[touch], axis=-1).mean() if touch.any() else 0.0
+    after = np.linalg.norm((vel + fix[:, None, :])[touch], axis=-1).mean() if touch.any() else 0.0
+
+    return off if after < before else np.zeros_like(off)

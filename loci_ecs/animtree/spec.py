@@ -50,7 +50,10 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
   members, how far the blended feet would go under the members' floor (each foot joint's lowest
   height in the member clips) and the blend stage raises the root by that much (bilinear
   lookup). Feet never go under the floor by more than the table's interpolation error; the swing
-  foot rises with the body. Without those conditions the flag does nothing.
+  foot rises with the body. A second table over the same grid moves the root's x, z against the
+  mean ground velocity of the blended feet that touch (:mod:`loci_ecs.animtree.lift`, Planting),
+  by a few centimetres, fading in over the first and last 20% of a pair's weight (a member alone
+  plays as authored). Without those conditions the flag does nothing.
 * Footsteps (``foot_down`` / ``foot_up`` markers) of a group fire once per step, from its leading
   member (the largest weight among members with footstep markers, the lowest leaf index on ties)
   while the members' summed weight

@@ -103,6 +103,36 @@ def _landings(marks: list, names: np.ndarray, bone: np.ndarray, down_id: int, ta
     return out
 
 
+def _lift_pair(template: Any, lf: int, o: int) -> tuple[int, bool] | None:
+    """(pair index, leader first) when leaves ``lf`` and ``o`` are neighbours in the floor lift's
+    member order (its planting table has their pair), else None."""
+    members = [int(x) for x in template.lift.leaves]
+    if lf not in members or o not in members:
+        return None
+    i, j = members.index(lf), members.index(o)
+    return (min(i, j), i < j) if abs(i - j) == 1 else None
+
+
+def _plant_velocity(lift: Any, pair: tuple[int, bool], u: float, ph: np.ndarray, rate: float) -> np.ndarray:
+    """(S, 2) ground velocity of the planting offsets (:mod:`loci_ecs.animtree.lift`) at partner
+    fraction ``u`` and phases ``ph``, at ``rate`` segments / s."""
+    i, first = pair
+    share = u if first else 1.0 - u  # the second member's share, as the lift table is indexed
+    table = lift.plant[i]  # (U, S + 1, 2)
+    x = share * (table.shape[0] - 1)
+    k = min(int(x), table.shape[0] - 2)
+    rows = table[k] + (x - k) * (table[k + 1] - table[k])
+    ns = rows.shape[0] - 1
+    d = np.gradient(rows[:ns], axis=0, edge_order=1)
+    d[0] = 0.5 * (rows[1] - rows[ns - 1])  # wraps
+    d[-1] = 0.5 * (rows[0] - rows[ns - 2])
+    at = np.mod(ph, lift.period) / lift.period * ns
+    i0 = np.minimum(np.floor(at).astype(np.int64), ns - 1)
+    f = (at - i0)[:, None]
+    v = (1.0 - f) * d[i0] + f * d[(i0 + 1) % ns]
+    return v * (ns / lift.period) * rate  # per sample -> per segment -> per second
+
+
 def build_step_shifts(template: Any, table: Any, bones: np.ndarray) -> np.ndarray:
     """(n_leaves, n_rows, n_leaves, STEP_WEIGHTS) float64 step shifts (module docstring); zeros
     where a template has no sync group. ``table`` : the bank's MarkerTable; ``bones`` : (n_markers,)
@@ -168,8 +198,10 @@ def build_step_shifts(template: Any, table: Any, bones: np.ndarray) -> np.ndarra
                 qa, pa = _sample(lib, cl, ta)
                 qb, pb = _sample(lib, co, tb)
                 qb = np.where(np.sum(qa * qb, axis=-1, keepdims=True) < 0.0, -qb, qb)
-                va = _at(_heading_velocity(lib, cl), lib, cl, ta)
-                vb = _at(_heading_velocity(lib, co), lib, co, tb)
+                # per second of each clip, times its clip seconds per segment (the warp's slope)
+                va = _at(_heading_velocity(lib, cl), lib, cl, ta) * np.gradient(ta, period / n_s)[:, None]
+                vb = _at(_heading_velocity(lib, co), lib, co, tb) * np.gradient(tb, period / n_s)[:, None]
+                pair = _lift_pair(template, lf, o) if lifted else None
                 for ku, u in enumerate(us):
                     q = (1.0 - u) * qa + u * qb
                     q /= np.linalg.norm(q, axis=-1, keepdims=True)
@@ -179,9 +211,11 @@ def build_step_shifts(template: Any, table: Any, bones: np.ndarray) -> np.ndarra
                         p[..., 1] += np.maximum(0.0, (floor[None] - p[..., 1]).max(axis=1))[:, None]
                     rate = (1.0 - u) * kl / dl + u * ko / float(template.leaf_duration[o])  # segments / s
                     dp = (np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0)) * (rate * n_s / (2.0 * period))
-                    vr = (1.0 - u) * va + u * vb  # blended root velocity and yaw rate, as root motion
+                    vr = ((1.0 - u) * va + u * vb) * rate  # blended root velocity and yaw rate, as root motion
                     spin = vr[:, 2, None, None] * np.stack([p[..., 2], -p[..., 0]], axis=-1)  # yaw x offset
                     vel = dp[..., [0, 2]] + vr[:, None, :2] + spin
+                    if pair is not None:  # the blend stage's planting offsets move the whole pose
+                        vel += _plant_velocity(template.lift, pair, u, ph, rate)[:, None, :]
                     # each joint's floor: its lowest height within FLOOR_WINDOW s, as the detector's
                     half = max(1, int(round(0.5 * FLOOR_WINDOW * rate * n_s / period)))
                     low = minimum_filter1d(p[..., 1], size=min(2 * half + 1, n_s), axis=0, mode="wrap")

@@ -369,13 +369,14 @@ def _weights_rows(rows, m, state, program, sequences, scratch):
 
 @njit(cache=True, error_model="numpy")
 def floor_lift_rows(n, weight, sync_phase, lift, out_root):
-    """Raise ``out_root[:n, 1]`` by the root sync group's floor lift (``loci_ecs.animtree.lift``).
+    """Raise ``out_root[:n, 1]`` by the root sync group's floor lift and move its x, z by the
+    planting offsets (``loci_ecs.animtree.lift``).
 
     weight : (cap, L) f32 leaf weights; sync_phase : (cap, n_sync) f64; lift : LiftTables;
     out_root : (>= n, 3) f32. The pair is the neighbouring members with the largest summed weight,
-    ``u`` the second's share; the table is read bilinearly in (u, phase mod period).
+    ``u`` the second's share; the tables are read bilinearly in (u, phase mod period).
     """
-    leaves, table, period, g = lift.leaves, lift.table, lift.period, lift.group
+    leaves, table, period, g, plant = lift.leaves, lift.table, lift.period, lift.group, lift.plant
     npair = table.shape[0]
     nu = table.shape[1]
     ns = table.shape[2] - 1
@@ -395,3 +396,7 @@ def floor_lift_rows(n, weight, sync_phase, lift, out_root):
         lo = table[i, k, s] + fs * (table[i, k, s + 1] - table[i, k, s])
         hi = table[i, k + 1, s] + fs * (table[i, k + 1, s + 1] - table[i, k + 1, s])
         out_root[a, 1] += lo + fu * (hi - lo)
+        for c in range(2):
+            lo = plant[i, k, s, c] + fs * (plant[i, k, s + 1, c] - plant[i, k, s, c])
+            hi = plant[i, k + 1, s, c] + fs * (plant[i, k + 1, s + 1, c] - plant[i, k + 1, s, c])
+            out_root[a, 2 * c] += lo + fu * (hi - lo)

@@ -136,3 +136,4 @@ class LiftTables(NamedTuple):
     leaves: np.ndarray        # (M,) i32 member leaves in blend order
     period: float             # phase period of the blended pose (segments)
     table: np.ndarray         # (M - 1, U, S + 1) f64 root lift per pair, blend weight and phase (last = first)
+    plant: np.ndarray         # (M - 1, U, S + 1, 2) f64 root x, z offsets that keep the touching feet planted
