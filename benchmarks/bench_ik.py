@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"IK: {n} actors, 31 joints, two-leg planting + look-at, terrain {args.terrain}, 1 thread")
     print(f"  solve_ik          median {ik:.3f} ms/frame  ({ik * 1e6 / n:.0f} ns/actor)")
     print(f"  local-to-model    median {l2m:.3f} ms/frame  (same bank, for scale)")
-    print(f"  locked feet {int(state.locked.sum())} / {2 * n}, mean pelvis drop {float(state.drop.mean()) * 100:.1f} cm")
+    print(f"  locked feet {int((state.locked == 1).sum())} / {2 * n} (let go {int((state.locked == 2).sum())}), mean pelvis drop {float(state.drop.mean()) * 100:.1f} cm")
     return 0
 
 
