@@ -18,7 +18,10 @@ Rules (frame-rate independent, exactly once per crossing):
   from the group's *leading* leaf (the largest weight among the members whose clips have footstep
   markers, so an unmarked idle does not silence a walk; the lowest leaf index on ties) and only
   while the group's summed leaf weight is at least ``threshold``, so a blend of synced cycles
-  reports one footstep per step, not one per leaf. The leader's crossings are reported (its leaf
+  reports one footstep per step, not one per leaf. Of an actor's groups with footstep markers
+  only the loudest (largest summed weight, the lowest group on ties) fires footsteps: a group of
+  turn clips blended beside a locomotion group runs on its own clock, and both stepping would
+  report two footsteps per step while the actor turns. The leader's crossings are reported (its leaf
   and unwrapped time). A leader's footstep marker is moved to where the *blended* foot lands or
   lifts (:mod:`loci_ecs.animtree.steps`): a walk lifts its foot after the other foot lands, a run
   before, so their blend lifts it in between. The shift is ``shift[l, j, o, u]`` seconds of the
@@ -189,13 +192,30 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
         for j in range(m_start[leaf_clip[l]], m_start[leaf_clip[l] + 1]):
             if m_step[j]:
                 stepper[l] = True
+    n_groups = 0
+    for l in range(n_leaves):
+        n_groups = max(n_groups, leaf_sync[l] + 1)
+    g_total = np.zeros(max(n_groups, 1))
+    g_steps = np.zeros(max(n_groups, 1), np.bool_)
     for r in range(n):
+        # the loudest group with footstep markers is the actor's one source of group footsteps
+        # (a turn group blended beside a locomotion group must not step on its own clock too)
+        g_total[:] = 0.0
+        g_steps[:] = False
+        for l in range(n_leaves):
+            if leaf_sync[l] >= 0:
+                g_total[leaf_sync[l]] += weight[r, l]
+                g_steps[leaf_sync[l]] |= stepper[l]
+        loud = -1
+        for g in range(n_groups):
+            if g_steps[g] and (loud < 0 or g_total[g] > g_total[loud]):
+                loud = g
         for l in range(n_leaves):
             own = weight[r, l] >= threshold  # the per-leaf rule
             steps = own  # footstep markers: the group's leader, while the group is loud enough
             g = leaf_sync[l]
             if g >= 0:
-                lead = stepper[l]
+                lead = stepper[l] and g == loud
                 tot = 0.0
                 for o in range(n_leaves):
                     if leaf_sync[o] == g:

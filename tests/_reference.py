@@ -7,11 +7,27 @@ import math
 import numpy as np
 
 
+def _loudest_group(r, weight, leaf_clip, leaf_sync, marker_clip, marker_step):
+    """The sync group with footstep markers of largest summed weight in row r (lowest on ties)."""
+    best, best_w = -1, -1.0
+    for g in sorted({int(x) for x in leaf_sync if x >= 0}):
+        mates = [o for o in range(len(leaf_clip)) if leaf_sync[o] == g]
+        if marker_step is None or not any(marker_step[m] for o in mates for m in np.nonzero(marker_clip == leaf_clip[o])[0]):
+            continue
+        w = 0.0
+        for o in mates:
+            w += float(weight[r, o])
+        if best < 0 or w > best_w:
+            best, best_w = g, w
+    return best
+
+
 def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, thr, leaf_sync=None,
           marker_step=None, marker_shift=None):
     """Every marker occurrence in each leaf's window. With ``leaf_sync``/``marker_step``: footstep
     markers of a synced leaf fire only from its group's heaviest leaf with footstep markers (lowest
-    index on ties) while the group's summed weight reaches ``thr`` (loci_ecs.events docstring). ``marker_shift``
+    index on ties) while the group's summed weight reaches ``thr`` and it is the row's loudest group
+    with footstep markers (loci_ecs.events docstring). ``marker_shift``
     (n_leaves, n_markers, n_leaves, U), library marker order: the leader's footstep moves by the
     table at its heaviest weighed partner's fraction ``w_o / (w_l + w_o)``, linear in between."""
     out = []
@@ -25,6 +41,7 @@ def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, w
                           and any(marker_step[m] for m in np.nonzero(marker_clip == leaf_clip[o])[0])]
                 best = max(marked, key=lambda o: (float(weight[r, o]), -o)) if marked else -1
                 steps = best == l and sum(float(weight[r, o]) for o in mates) >= thr
+                steps = steps and _loudest_group(r, weight, leaf_clip, leaf_sync, marker_clip, marker_step) == leaf_sync[l]
             a, b = prev[r, l], cur[r, l]
             if a == b:
                 continue

@@ -81,6 +81,28 @@ def test_a_synced_blend_fires_one_footstep_per_step():
     assert counts[False] > 1.6 * counts[True]  # both leaves step without the group
 
 
+def test_a_turning_crowd_actor_steps_from_one_group():
+    """The crowd's tree blends a locomotion group beside a group of turn clips, each on its own
+    clock; only the louder one fires footsteps, so turning does not double the steps."""
+    from loci_ecs.demos.crowd import crowd_tree
+
+    def steps(turn):
+        sim = Simulation()
+        e = sim.spawn_actor(SKEL, crowd_tree(), clips=CLIPS)
+        sim.set_param(e, "turn", turn)
+        n = {"down": 0}
+        sim.on_event("foot_down", lambda batch, n=n: n.__setitem__("down", n["down"] + len(batch)))
+        for _ in range(600):
+            sim.step(1 / 60)
+        sim.close()
+        return n["down"]
+
+    straight, left = steps((1.0, 0.0, 0.0)), steps((0.0, 1.0, 0.0))
+    assert straight > 10 and left > 10
+    for turn in ((0.6, 0.4, 0.0), (0.4, 0.0, 0.6), (0.5, 0.25, 0.25)):
+        assert steps(turn) <= 1.15 * max(straight, left), turn  # both groups stepping: about 2x
+
+
 def test_contact_helper_finds_the_walks_stances():
     """The metric itself: a walk alone is planted about its duty factor (0.6), skating under 1 mm."""
     rec = play(Tree(Clip("walk")))
