@@ -165,8 +165,8 @@ def test_accad_walk_run_blends(bvh_dir):
         assert below_floor_mm(rec, floor) <= 5.0
         assert event_agreement(rec) >= 0.9, u
         assert vertical_pops(rec).max() <= 1.5 * own
-        # measured 1.29 / 1.55 / 1.64 (the run alone slides 1.29); 3.39 / 3.21 / 2.85 unplanted
-        assert skate_stats(rec)[0] <= 1.7, u
+        # measured 1.11 / 1.34 / 1.54 (the run alone slides 1.29); 3.39 / 3.21 / 2.85 unplanted
+        assert skate_stats(rec)[0] <= (1.5 if u < 0.7 else 1.6), u
     free, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), sync=False)))
     assert below_floor_mm(free, floor) > 20.0 and event_agreement(free) < 0.8  # negative control
 
@@ -186,7 +186,7 @@ def test_planting_offsets_are_what_keeps_the_accad_blend_planted(bvh_dir, monkey
     planted = skate_stats(_accad(bvh_dir, tree)[0])[0]
     monkeypatch.setattr(lift, "_plant", lambda p, *a: np.zeros((p.shape[0], 2)))
     sliding = skate_stats(_accad(bvh_dir, tree)[0])[0]
-    assert planted <= 1.7 and sliding > 2.5, (planted, sliding)
+    assert planted <= 1.5 and sliding > 2.5, (planted, sliding)
 
 
 def test_step_table_gives_either_leader_the_same_blended_steps():

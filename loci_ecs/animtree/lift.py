@@ -23,8 +23,9 @@ the blend stage. A weight's row is kept only where it lowers the tabulated slide
 over the first and last ``PLANT_TAPER`` of the weight, so a member alone (``u`` = 0 or 1) keeps
 its own motion (zeros) and a small weight change near it moves the body little. Measured
 (10 s, 60 Hz, the issue's contact rule): ACCAD walk/run blends at 25/50/75% run 3.39/3.21/2.85
--> 1.29/1.55/1.64 mm per contact frame; the procedural pair from 1.8 to 3.4 m/s 1.0-1.25 ->
-0.5-0.7 mm. Offsets stay under 45 mm at 1.7 m.
+-> 1.11/1.34/1.54 mm per contact frame (1.3-1.6 from 10% to 90%; the run alone slides 1.29);
+the procedural pair from 1.8 to 3.4 m/s 1.0-1.25 -> 0.5-0.7 mm, 1.05 / 1.42 at 1.5 / 1.6 m/s.
+Offsets stay under 45 mm at 1.7 m.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from loci_ecs.kernels.tables import LiftTables
 __all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "PLANT_HEIGHT", "PLANT_SPEED", "build_lift"]
 
 LIFT_WEIGHTS = 41  # blend weights per pair (u = 0, 0.025, ..., 1)
-LIFT_SAMPLES = 48  # phases per segment
+LIFT_SAMPLES = 96  # phases per segment (48 left 0.2 mm more slide on the ACCAD blends)
 PLANT_HEIGHT = 0.012  # of the standing height: a foot joint this close to its floor may touch
 PLANT_SPEED = 0.5 / 1.7  # standing heights per second (0.5 m/s at 1.7 m): faster is a step, not a slide
 PLANT_TAPER = 0.2  # the offsets fade in over this much of the weight from each member alone
