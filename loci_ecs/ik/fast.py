@@ -35,7 +35,7 @@ from numba import njit
 from loci_ecs.ik import _lane as V
 from loci_ecs.ik._vec import _J, _JI, add, cross, dot, qconj, qmul, qrot, scale, sub
 from loci_ecs.ik.footplant import foot_tangents, let_go, plant_foot, settle_drop
-from loci_ecs.ik.solver import _chain, _fk
+from loci_ecs.ik.solver import _fk, solve_reach
 
 __all__ = ["LANES", "ik_kernel"]
 
@@ -498,18 +498,4 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                             lr[a, j, q] = aim_j[kk, q, l]
         if n_reach > 0:
             for l in range(m):
-                a = lo + l
-                active = False
-                for r_ in range(n_reach):
-                    if inputs.reach_weight[a, r_] > 0.0:
-                        active = True
-                if active:
-                    _fk(rig, pose, a, wr, wp, k_all)
-                    for r_ in range(n_reach):
-                        rw = float(inputs.reach_weight[a, r_])
-                        if rw > 0.0:
-                            tg = (float(inputs.reach_target[a, r_, 0]), float(inputs.reach_target[a, r_, 1]),
-                                  float(inputs.reach_target[a, r_, 2]))
-                            pl = (float(inputs.reach_pole[a, r_, 0]), float(inputs.reach_pole[a, r_, 1]),
-                                  float(inputs.reach_pole[a, r_, 2]))
-                            _chain(rig, pose, a, wr, wp, nf + r_, tg, pl, min(rw, 1.0), (0.0, 0.0, 0.0, 1.0), False)
+                solve_reach(rig, pose, inputs, lo + l, wr, wp)

@@ -274,20 +274,30 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                       (rig.aim_eye[0], rig.aim_eye[1], rig.aim_eye[2]), rig.aim_limit, tg, min(lw, 1.0),
                       pose.local_rot, a, rig.aim_joints)
         if n_reach > 0:
-            active = False
-            for r_ in range(n_reach):
-                if inputs.reach_weight[a, r_] > 0.0:
-                    active = True
-            if active:
-                _fk(rig, pose, a, wr, wp, k)
-                for r_ in range(n_reach):
-                    rw = float(inputs.reach_weight[a, r_])
-                    if rw > 0.0:
-                        tg = (float(inputs.reach_target[a, r_, 0]), float(inputs.reach_target[a, r_, 1]),
-                              float(inputs.reach_target[a, r_, 2]))
-                        pl = (float(inputs.reach_pole[a, r_, 0]), float(inputs.reach_pole[a, r_, 1]),
-                              float(inputs.reach_pole[a, r_, 2]))
-                        _chain(rig, pose, a, wr, wp, nf + r_, tg, pl, min(rw, 1.0), (0.0, 0.0, 0.0, 1.0), False)
+            solve_reach(rig, pose, inputs, a, wr, wp)
+
+
+@njit(**_J)
+def solve_reach(rig, pose, inputs, a, wr, wp):
+    """Actor ``a``'s reach chains (arms) on its final legs and spine: FK of every scratch joint
+    into ``wr`` / ``wp``, then a two-bone solve per chain with a positive weight (both kernels)."""
+    nf = rig.n_feet
+    n_reach = rig.chains.shape[0] - nf
+    active = False
+    for r_ in range(n_reach):
+        if inputs.reach_weight[a, r_] > 0.0:
+            active = True
+    if not active:
+        return
+    _fk(rig, pose, a, wr, wp, rig.fk_joints.shape[0])
+    for r_ in range(n_reach):
+        rw = float(inputs.reach_weight[a, r_])
+        if rw > 0.0:
+            tg = (float(inputs.reach_target[a, r_, 0]), float(inputs.reach_target[a, r_, 1]),
+                  float(inputs.reach_target[a, r_, 2]))
+            pl = (float(inputs.reach_pole[a, r_, 0]), float(inputs.reach_pole[a, r_, 1]),
+                  float(inputs.reach_pole[a, r_, 2]))
+            _chain(rig, pose, a, wr, wp, nf + r_, tg, pl, min(rw, 1.0), (0.0, 0.0, 0.0, 1.0), False)
 
 
 @njit(**_J)
