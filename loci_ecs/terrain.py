@@ -172,6 +172,15 @@ class Terrain:
         return self.query(points)[1]
 
 
+def _no_grid() -> np.ndarray:
+    """The (1, 1) heights of a terrain without a grid, read-only like a heightfield's: every table
+    then has one numba type, so a kernel compiles once for all terrains (a writable array is
+    another type: each IK kernel compiled twice, about 5 minutes of a cold test run)."""
+    h = np.zeros((1, 1))
+    h.setflags(write=False)
+    return h
+
+
 def _params(*values: float) -> np.ndarray:
     p = np.zeros(6)
     p[: len(values)] = values
@@ -186,7 +195,7 @@ class FlatTerrain(Terrain):
         if not math.isfinite(h):
             raise LociValueError(f"Expected a finite `height`, got {height!r}.")
         self.height_value = h
-        self.table = TerrainTable(KIND_FLAT, np.zeros((1, 1)), np.zeros(2), _params(h))
+        self.table = TerrainTable(KIND_FLAT, _no_grid(), np.zeros(2), _params(h))
 
     def __repr__(self) -> str:
         return f"FlatTerrain(height={self.height_value})"
@@ -279,7 +288,7 @@ class Stairs(Terrain):
         self.step_height, self.step_depth, self.direction, self.base = sh, sd, yaw, b
         self.n_steps = None if n_steps is None else int(n_steps)
         self.origin = org.copy()
-        self.table = TerrainTable(KIND_STAIRS, np.zeros((1, 1)), self.origin,
+        self.table = TerrainTable(KIND_STAIRS, _no_grid(), self.origin,
                                   _params(sh, sd, math.sin(yaw), math.cos(yaw),
                                           -1.0 if n_steps is None else float(n_steps), b))
 
