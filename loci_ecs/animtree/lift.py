@@ -74,6 +74,45 @@ def _synced(phase: np.ndarray, knots: np.ndarray) -> np.ndarray:
     return cyc * (knots[-1] - knots[0]) + knots[i] + (u - i) * (knots[i + 1] - knots[i])
 
 
+def _heading_velocity(lib: Any, c: int) -> np.ndarray:
+    """(F, 3) root ground velocity (x, z; clip units / s) in the heading frame and yaw rate (rad / s)
+    per frame of clip ``c``."""
+    o, n = int(lib.offset[c]), int(lib.n_frames[c])
+    xz = np.asarray(lib.root_xz[o:o + n], dtype=np.float64)
+    yaw = np.asarray(lib.root_yaw[o:o + n], dtype=np.float64)
+    ft = float(lib.frame_time[c])
+    v = np.gradient(xz, ft, axis=0) if n > 1 else np.zeros((n, 2))
+    w = np.gradient(yaw, ft) if n > 1 else np.zeros(n)
+    # heading frame: undo the yaw about +Y (x' = cos x - sin z, z' = sin x + cos z for -yaw)
+    cs, sn = np.cos(yaw), np.sin(yaw)
+    return np.stack([cs * v[:, 0] - sn * v[:, 1], sn * v[:, 0] + cs * v[:, 1], w], axis=1)
+
+
+def _at(track: np.ndarray, lib: Any, c: int, t: np.ndarray) -> np.ndarray:
+    f = np.mod(t, float(lib.duration[c])) / float(lib.frame_time[c])
+    i0 = np.clip(np.floor(f).astype(np.int64), 0, track.shape[0] - 1)
+    i1 = np.minimum(i0 + 1, track.shape[0] - 1)
+    u = np.clip(f - i0, 0.0, 1.0)[:, None]
+    return (1.0 - u) * track[i0] + u * track[i1]
+
+
+def _member_velocity(lib: Any, c: int, t: np.ndarray, step: float) -> np.ndarray:
+    """(S, 3) root ground velocity (heading frame) and yaw rate of clip ``c`` played at its synced
+    times ``t`` (S,), per segment of the group phase (``step`` segments between samples): per
+    second of the clip times its seconds per segment (the phase warp's slope)."""
+    return _at(_heading_velocity(lib, c), lib, c, t) * np.gradient(t, step)[:, None]
+
+
+def _ground_velocity(p: np.ndarray, root_vel: np.ndarray, rate: float, step: float) -> np.ndarray:
+    """(S, J, 2) ground velocity of in-place joints ``p`` (S, J, 3) sampled every ``step``
+    segments over a period, played at ``rate`` segments / s under the blended root velocity and
+    yaw rate ``root_vel`` (S, 3; per second): their velocity along the phase, the root's and the
+    turn about the root (the step table and the planting table both measure feet this way)."""
+    dp = (np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0)) * (rate / (2.0 * step))
+    spin = root_vel[:, 2, None, None] * np.stack([p[..., 2], -p[..., 0]], axis=-1)  # yaw x offset
+    return dp[..., [0, 2]] + root_vel[:, None, :2] + spin
+
+
 def build_lift(template: Any) -> LiftTables | None:
     """The lift table of ``template``'s root sync group, or None when it has none (module docstring)."""
     from loci_ecs.contacts import find_feet
@@ -103,7 +142,6 @@ def build_lift(template: Any) -> LiftTables | None:
         _, pos = local_to_model(skel, lib.rotations[sl].astype(np.float64), None,
                                 lib.root_positions[sl].astype(np.float64))
         floor = np.minimum(floor, pos[:, joints, 1].min(axis=0))
-    from loci_ecs.animtree.steps import _at, _heading_velocity
     from loci_ecs.contacts import skeleton_size
 
     size = skeleton_size(skel)
@@ -118,10 +156,8 @@ def build_lift(template: Any) -> LiftTables | None:
         qa, pa = _sample(lib, ca, ta)
         qb, pb = _sample(lib, cb, tb)
         qb = np.where(np.sum(qa * qb, axis=-1, keepdims=True) < 0.0, -qb, qb)
-        # each member's root velocity per second of its clip, times its clip seconds per segment
-        # (the phase warp's slope): per segment, times the blended rate below is per second
-        va = _at(_heading_velocity(lib, ca), lib, ca, ta) * np.gradient(ta, period / n_s)[:, None]
-        vb = _at(_heading_velocity(lib, cb), lib, cb, tb) * np.gradient(tb, period / n_s)[:, None]
+        va = _member_velocity(lib, ca, ta, period / n_s)  # per segment: times the rate below, per second
+        vb = _member_velocity(lib, cb, tb, period / n_s)
         for k, u in enumerate(us):
             q = (1.0 - u) * qa + u * qb
             q /= np.linalg.norm(q, axis=-1, keepdims=True)
@@ -149,9 +185,7 @@ def _plant(p: np.ndarray, root_vel: np.ndarray, floor: np.ndarray, size: float, 
     touching feet's mean slide (module docstring, Planting).
     """
     dt = step / rate  # seconds per sample
-    dp = (np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0)) / (2.0 * dt)
-    spin = root_vel[:, 2, None, None] * np.stack([p[..., 2], -p[..., 0]], axis=-1)  # yaw x offset
-    vel = dp[..., [0, 2]] + root_vel[:, None, :2] + spin  # (S, J, 2) ground velocity
+    vel = _ground_velocity(p, root_vel, rate, step)  # (S, J, 2)
     low = p[..., 1] - floor[None] <= PLANT_HEIGHT * size
     fix = np.zeros((p.shape[0], 2))
     for _ in range(PLANT_PASSES):  # a planted foot is slower: it touches on more samples; solve again
@@ -168,5 +202,4 @@ def _plant(p: np.ndarray, root_vel: np.ndarray, floor: np.ndarray, size: float, 
     off -= off.mean(axis=0)
     before = np.linalg.norm(vel[touch], axis=-1).mean() if touch.any() else 0.0
     after = np.linalg.norm((vel + fix[:, None, :])[touch], axis=-1).mean() if touch.any() else 0.0
-
     return off if after < before else np.zeros_like(off)

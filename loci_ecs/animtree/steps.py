@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from loci_ecs.animtree.lift import _sample, _synced
+from loci_ecs.animtree.lift import _ground_velocity, _member_velocity, _sample, _synced
 from scipy.ndimage import minimum_filter1d
 
 from loci_ecs.fk import local_to_model
@@ -53,28 +53,6 @@ STEP_WEIGHTS = 11  # partner fractions u = 0, 0.1, ..., 1
 STEP_SAMPLES = 48  # phases per segment
 FLOOR_WINDOW = 2.0  # seconds, as loci_ecs.contacts.foot_contacts
 MIN_CONTACT = 0.05  # seconds: shorter gaps and contacts are debounced away, as there
-
-
-def _heading_velocity(lib: Any, c: int) -> np.ndarray:
-    """(F, 3) root ground velocity (x, z; clip units / s) in the heading frame and yaw rate (rad / s)
-    per frame of clip ``c``."""
-    o, n = int(lib.offset[c]), int(lib.n_frames[c])
-    xz = np.asarray(lib.root_xz[o:o + n], dtype=np.float64)
-    yaw = np.asarray(lib.root_yaw[o:o + n], dtype=np.float64)
-    ft = float(lib.frame_time[c])
-    v = np.gradient(xz, ft, axis=0) if n > 1 else np.zeros((n, 2))
-    w = np.gradient(yaw, ft) if n > 1 else np.zeros(n)
-    # heading frame: undo the yaw about +Y (x' = cos x - sin z, z' = sin x + cos z for -yaw)
-    cs, sn = np.cos(yaw), np.sin(yaw)
-    return np.stack([cs * v[:, 0] - sn * v[:, 1], sn * v[:, 0] + cs * v[:, 1], w], axis=1)
-
-
-def _at(track: np.ndarray, lib: Any, c: int, t: np.ndarray) -> np.ndarray:
-    f = np.mod(t, float(lib.duration[c])) / float(lib.frame_time[c])
-    i0 = np.clip(np.floor(f).astype(np.int64), 0, track.shape[0] - 1)
-    i1 = np.minimum(i0 + 1, track.shape[0] - 1)
-    u = np.clip(f - i0, 0.0, 1.0)[:, None]
-    return (1.0 - u) * track[i0] + u * track[i1]
 
 
 def _phase(knots: np.ndarray, d: float, t: float) -> tuple[float, float]:
@@ -123,9 +101,7 @@ def _plant_velocity(lift: Any, pair: tuple[int, bool], u: float, ph: np.ndarray,
     k = min(int(x), table.shape[0] - 2)
     rows = table[k] + (x - k) * (table[k + 1] - table[k])
     ns = rows.shape[0] - 1
-    d = np.gradient(rows[:ns], axis=0, edge_order=1)
-    d[0] = 0.5 * (rows[1] - rows[ns - 1])  # wraps
-    d[-1] = 0.5 * (rows[0] - rows[ns - 2])
+    d = 0.5 * (np.roll(rows[:ns], -1, axis=0) - np.roll(rows[:ns], 1, axis=0))  # per sample, wrapping
     at = np.mod(ph, lift.period) / lift.period * ns
     i0 = np.minimum(np.floor(at).astype(np.int64), ns - 1)
     f = (at - i0)[:, None]
@@ -198,9 +174,8 @@ def build_step_shifts(template: Any, table: Any, bones: np.ndarray) -> np.ndarra
                 qa, pa = _sample(lib, cl, ta)
                 qb, pb = _sample(lib, co, tb)
                 qb = np.where(np.sum(qa * qb, axis=-1, keepdims=True) < 0.0, -qb, qb)
-                # per second of each clip, times its clip seconds per segment (the warp's slope)
-                va = _at(_heading_velocity(lib, cl), lib, cl, ta) * np.gradient(ta, period / n_s)[:, None]
-                vb = _at(_heading_velocity(lib, co), lib, co, tb) * np.gradient(tb, period / n_s)[:, None]
+                va = _member_velocity(lib, cl, ta, period / n_s)
+                vb = _member_velocity(lib, co, tb, period / n_s)
                 pair = _lift_pair(template, lf, o) if lifted else None
                 for ku, u in enumerate(us):
                     q = (1.0 - u) * qa + u * qb
@@ -210,10 +185,7 @@ def build_step_shifts(template: Any, table: Any, bones: np.ndarray) -> np.ndarra
                     if lifted:  # the blend stage's floor lift raises the whole pose (animtree.lift)
                         p[..., 1] += np.maximum(0.0, (floor[None] - p[..., 1]).max(axis=1))[:, None]
                     rate = (1.0 - u) * kl / dl + u * ko / float(template.leaf_duration[o])  # segments / s
-                    dp = (np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0)) * (rate * n_s / (2.0 * period))
-                    vr = ((1.0 - u) * va + u * vb) * rate  # blended root velocity and yaw rate, as root motion
-                    spin = vr[:, 2, None, None] * np.stack([p[..., 2], -p[..., 0]], axis=-1)  # yaw x offset
-                    vel = dp[..., [0, 2]] + vr[:, None, :2] + spin
+                    vel = _ground_velocity(p, ((1.0 - u) * va + u * vb) * rate, rate, period / n_s)
                     if pair is not None:  # the blend stage's planting offsets move the whole pose
                         vel += _plant_velocity(template.lift, pair, u, ph, rate)[:, None, :]
                     # each joint's floor: its lowest height within FLOOR_WINDOW s, as the detector's
