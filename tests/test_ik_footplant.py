@@ -29,13 +29,7 @@ CLIP = make_cycle("walk", SKEL, frame_rate=FPS)
 INFO = cycle_info("walk", SKEL, frame_rate=FPS)
 
 
-def _runs(terrain, speed_factor=1.0, frames=300):
-    rot, root, contact = cycle_frames(CLIP, INFO, frames, DT, speed_factor)
-    return (drive(SKEL, RIG, terrain, rot, root, contact, DT, ik=False),
-            drive(SKEL, RIG, terrain, rot, root, contact, DT, ik=True))
-
-
-def _runs_rig(rig, terrain, speed_factor=1.0, frames=300):
+def _runs(terrain, speed_factor=1.0, frames=300, rig=RIG):
     rot, root, contact = cycle_frames(CLIP, INFO, frames, DT, speed_factor)
     return (drive(SKEL, rig, terrain, rot, root, contact, DT, ik=False),
             drive(SKEL, rig, terrain, rot, root, contact, DT, ik=True))
@@ -44,7 +38,7 @@ def _runs_rig(rig, terrain, speed_factor=1.0, frames=300):
 def test_locked_feet_do_not_skate_on_flat_ground():
     # the root outruns the clip: the animated feet skate 0.2 m per contact, and holding them
     # needs the pelvis lower (the default rig lets go instead: the next test)
-    base, ik = _runs_rig(HOLD, FlatTerrain(), speed_factor=1.25)
+    base, ik = _runs(FlatTerrain(), speed_factor=1.25, rig=HOLD)
     for f in range(2):
         d0 = support_drift(base, RIG, FlatTerrain(), f)
         d1 = support_drift(ik, RIG, FlatTerrain(), f)
@@ -61,8 +55,8 @@ def test_locked_feet_do_not_skate_on_flat_ground():
 def test_a_trailing_lock_is_let_go_before_it_pulls_the_pelvis_down():
     # the same outrun with the default rig: a lock whose hold needs the pelvis more than
     # lock_drop (3 cm) below the animated foot's own need lets go for the rest of its contact
-    _base, hold = _runs_rig(HOLD, FlatTerrain(), speed_factor=1.25)
-    base, ik = _runs_rig(RIG, FlatTerrain(), speed_factor=1.25)
+    _base, hold = _runs(FlatTerrain(), speed_factor=1.25, rig=HOLD)
+    base, ik = _runs(FlatTerrain(), speed_factor=1.25)
     own = drive(SKEL, RIG, FlatTerrain(), *cycle_frames(CLIP, INFO, 300, DT, 1.25)[:2],
                 np.zeros((300, 2), bool), DT).drop  # no contacts: the animation's own need
     assert hold.drop.max() > 0.1  # holding costs a crouch (the check can fail)

@@ -35,7 +35,7 @@ from numba import njit
 from loci_ecs.ik import _lane as V
 from loci_ecs.ik._vec import _J, _JI, add, cross, dot, qconj, qmul, qrot, scale, sub
 from loci_ecs.ik.footplant import foot_tangents, let_go, plant_foot, settle_drop
-from loci_ecs.ik.solver import _fk, solve_reach
+from loci_ecs.ik.solver import _fk, kernel_settings, solve_reach
 
 __all__ = ["LANES", "ik_kernel"]
 
@@ -372,18 +372,9 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
             fk_offset[k, c] = rig.rest_offsets[j, c]
     plant_on = np.zeros(LANES, np.bool_)
     look_on = np.zeros(LANES, np.bool_)
-    st = rig.settings
     tan_limits = foot_tangents(rig.foot_limits)
-    unlock_time = max(st[0], 1e-6)
-    stretch = st[1]
-    hyst = st[2]
-    max_drop = st[3]
-    rise = max(st[4], 1e-6)
-    align = st[5]
-    drop_rate = st[6]
-    ahead = st[7]
-    swing_rate = st[8]
-    lock_drop = st[9]
+    unlock_time, stretch, hyst, max_drop, rise, align, drop_rate, ahead, swing_rate, lock_drop = \
+        kernel_settings(rig.settings)
     n_reach = rig.chains.shape[0] - nf
     axis_local = (rig.aim_axis[0], rig.aim_axis[1], rig.aim_axis[2])
     eye = (rig.aim_eye[0], rig.aim_eye[1], rig.aim_eye[2])

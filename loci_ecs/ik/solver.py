@@ -45,6 +45,13 @@ SETTINGS = ("unlock_time", "max_stretch", "hysteresis", "max_drop", "rise_time",
             "swing_ahead", "swing_rate", "lock_drop")
 
 
+@njit(**_JI)
+def kernel_settings(st):
+    """The rig's settings in :data:`SETTINGS` order, as the kernels use them (the unlock and rise
+    times at least 1 us: they divide)."""
+    return (max(st[0], 1e-6), st[1], st[2], st[3], max(st[4], 1e-6), st[5], st[6], st[7], st[8], st[9])
+
+
 class IKRig(NamedTuple):
     """Per-skeleton tables, built once by :func:`build_rig` (B bones, K scratch joints,
     C = F legs + R reach chains, M aim joints, P sole points).
@@ -86,7 +93,8 @@ class IKRig(NamedTuple):
 class IKState(NamedTuple):
     """Per-actor state carried between frames (n rows, F feet).
 
-    locked (n, F) uint8; lock (n, F, 3) f64 — world pivot the foot is held at; alpha (n, F) f32 —
+    locked (n, F) uint8 — 0 free, 1 locked, 2 let go until its contact ends
+    (:data:`loci_ecs.ik.footplant.LET_GO`); lock (n, F, 3) f64 — world pivot the foot is held at; alpha (n, F) f32 —
     lock blend (1 locked, falls to 0 after unlock); pivot (n, F) int32 — sole point held;
     drop (n,) f32 — current pelvis drop, metres; lift (n, F) f32 — each ankle's height over
     its animation last frame; prev (n, F, 3) f32 — last frame's animated ankle (world).
@@ -211,18 +219,9 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
     nf = rig.n_feet
     tgt = np.empty((max(nf, 1), 3))
     frot = np.empty((max(nf, 1), 4))
-    st = rig.settings
     tan_limits = foot_tangents(rig.foot_limits)
-    unlock_time = max(st[0], 1e-6)
-    stretch = st[1]
-    hyst = st[2]
-    max_drop = st[3]
-    rise = max(st[4], 1e-6)
-    align = st[5]
-    drop_rate = st[6]
-    ahead = st[7]
-    swing_rate = st[8]
-    lock_drop = st[9]
+    unlock_time, stretch, hyst, max_drop, rise, align, drop_rate, ahead, swing_rate, lock_drop = \
+        kernel_settings(rig.settings)
     n_reach = rig.chains.shape[0] - nf
     zero = (0.0, 0.0, 0.0)
     k_base = rig.n_fk_base
