@@ -196,18 +196,33 @@ def _unrolled(pos: np.ndarray, turn: np.ndarray, shift: np.ndarray) -> np.ndarra
     return np.concatenate([before, body, after, last])
 
 
-def foot_skate(skeleton: Skeleton, clip: SampledClip, floor_window: float = 2.0) -> float:
-    """Mean ground-plane travel per 60 Hz frame of planted foot joints (clip units; 0 when none)."""
+def _foot_joints(legs: list) -> list:
+    """The ankle and (where there is one) toe joint of each leg, in leg order."""
+    return [j for lg in legs for j in ((lg.ankle, lg.toe) if lg.toe >= 0 else (lg.ankle,))]
+
+
+def _planted_joints(skeleton: Skeleton, clip: SampledClip, floor_window: float,
+                    min_frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """World positions (F, J, 3) of the legs' ankle and toe joints as captured, and their low and
+    slow flags (:func:`_planted`); None without foot joints or with fewer than ``min_frames``."""
     from loci_ecs.contacts import skeleton_size
 
-    legs = _legs(skeleton)
-    joints = [j for lg in legs for j in ((lg.ankle, lg.toe) if lg.toe >= 0 else (lg.ankle,))]
-    if not joints or clip.n_frames < 3:
-        return 0.0
+    joints = _foot_joints(_legs(skeleton))
+    if not joints or clip.n_frames < min_frames:
+        return None
     _, pos = _world(skeleton, clip)
     p = pos[:, joints]
+    low, slow = _planted(p[..., [0, 2]], p[..., 1], float(clip.frame_time), skeleton_size(skeleton), floor_window)
+    return p, low, slow
+
+
+def foot_skate(skeleton: Skeleton, clip: SampledClip, floor_window: float = 2.0) -> float:
+    """Mean ground-plane travel per 60 Hz frame of planted foot joints (clip units; 0 when none)."""
+    got = _planted_joints(skeleton, clip, floor_window, 3)
+    if got is None:
+        return 0.0
+    p, low, slow = got
     ft = float(clip.frame_time)
-    low, slow = _planted(p[..., [0, 2]], p[..., 1], ft, skeleton_size(skeleton), floor_window)
     on = low & slow
     step = np.zeros(on.shape)
     step[1:] = np.linalg.norm(np.diff(p[..., [0, 2]], axis=0), axis=-1)
@@ -239,7 +254,7 @@ def clean_foot_skate(skeleton: Skeleton, clip: SampledClip, loop: bool = False, 
     size = skeleton_size(skeleton)
     wrot, wpos = _world(skeleton, clip)
     n = clip.n_frames
-    joints = [j for lg in legs for j in ((lg.ankle, lg.toe) if lg.toe >= 0 else (lg.ankle,))]
+    joints = _foot_joints(legs)
     p = wpos[:, joints]
     if loop:
         turn, shift = _period_transform(np.asarray(clip.rotations[:, 0], np.float64), wpos[:, 0])
@@ -298,18 +313,13 @@ def _pin_heights(y: np.ndarray, slow: np.ndarray, pins: list, lo: int) -> list:
 def floor_rise(skeleton: Skeleton, clip: SampledClip, floor_window: float = 2.0) -> float:
     """How far the planted feet rise over the clip (clip units; the fitted line of step 5, whatever
     its size), 0 when the pins do not span half the clip."""
-    from loci_ecs.contacts import skeleton_size
-
-    legs = _legs(skeleton)
-    joints = [j for lg in legs for j in ((lg.ankle, lg.toe) if lg.toe >= 0 else (lg.ankle,))]
-    if not joints or clip.n_frames < 4:
+    got = _planted_joints(skeleton, clip, floor_window, 4)
+    if got is None:
         return 0.0
-    _, pos = _world(skeleton, clip)
-    p = pos[:, joints]
+    p, low, slow = got
     ft = float(clip.frame_time)
-    low, slow = _planted(p[..., [0, 2]], p[..., 1], ft, skeleton_size(skeleton), floor_window)
     heights = []
-    for k in range(len(joints)):
+    for k in range(p.shape[1]):
         heights += _pin_heights(p[:, k, 1], slow[:, k], _pins(low[:, k], slow[:, k], int(round(PIN_EXTEND / ft))), 0)
     return _floor_slope(heights, clip.n_frames, 0.0) * (clip.n_frames - 1)
 
