@@ -99,10 +99,10 @@ def run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf
     return out
 
 
-@settings(max_examples=120, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([0.01, 0.3, 1.0, 5.0]))
-def test_grouped_footsteps_fire_from_the_leader_only_against_brute_force(seed, scale):
-    rng = np.random.default_rng(seed)
+def _grouped_case(rng, scale):
+    """A random library of 3 clips with 8 markers (60% footsteps), 5 leaves in up to two sync groups
+    and 6 rows of playhead windows and weights: (n_leaves, n_markers, duration, marker_clip,
+    marker_time, marker_step, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight)."""
     n_clips, m, n_leaves, n = 3, 8, 5, 6
     duration = rng.uniform(0.2, 2.0, n_clips)
     marker_clip = rng.integers(0, n_clips, m)
@@ -114,6 +114,15 @@ def test_grouped_footsteps_fire_from_the_leader_only_against_brute_force(seed, s
     prev = rng.normal(0, 3, (n, n_leaves))
     cur = prev + rng.normal(0, scale, (n, n_leaves))
     weight = rng.random((n, n_leaves)).astype(np.float32)
+    return n_leaves, m, duration, marker_clip, marker_time, marker_step, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight
+
+
+@settings(max_examples=120, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([0.01, 0.3, 1.0, 5.0]))
+def test_grouped_footsteps_fire_from_the_leader_only_against_brute_force(seed, scale):
+    rng = np.random.default_rng(seed)
+    (n_leaves, m, duration, marker_clip, marker_time, marker_step, leaf_clip, leaf_loop, leaf_sync, prev, cur,
+     weight) = _grouped_case(rng, scale)
     weight[0, :2] = 0.4  # a tie: the lower leaf leads
     got = run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur,
                       weight, 0.25)
@@ -135,17 +144,8 @@ def test_step_tables_move_the_leaders_footsteps_against_brute_force(seed, scale)
     table at its heaviest weighed partner's fraction; a member without a weighed partner and
     other markers do not move."""
     rng = np.random.default_rng(seed)
-    n_clips, m, n_leaves, n = 3, 8, 5, 6
-    duration = rng.uniform(0.2, 2.0, n_clips)
-    marker_clip = rng.integers(0, n_clips, m)
-    marker_time = rng.uniform(0, 1, m) * duration[marker_clip]
-    marker_step = rng.random(m) < 0.6
-    leaf_clip = rng.integers(0, n_clips, n_leaves).astype(np.int32)
-    leaf_loop = rng.random(n_leaves) < 0.8
-    leaf_sync = rng.integers(-1, 2, n_leaves).astype(np.int32)
-    prev = rng.normal(0, 3, (n, n_leaves))
-    cur = prev + rng.normal(0, scale, (n, n_leaves))
-    weight = rng.random((n, n_leaves)).astype(np.float32)
+    (n_leaves, m, duration, marker_clip, marker_time, marker_step, leaf_clip, leaf_loop, leaf_sync, prev, cur,
+     weight) = _grouped_case(rng, scale)
     weight[1, 1:] = 0.0  # a leader whose partners weigh nothing: no shift
     shift = rng.uniform(-0.5, 0.5, (n_leaves, m, n_leaves, 11)) * rng.uniform(0, 1)
     got = run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur,
