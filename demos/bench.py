@@ -72,7 +72,8 @@ def b1_clips(skeleton, six_channel: bool = False) -> dict:
     return out
 
 
-def build_b1(n_actors: int, seed: int = 0, six_channel: bool = False, sync: bool = False):
+def build_b1(n_actors: int, seed: int = 0, six_channel: bool = False, sync: bool = False,
+             adaptive_threads: bool = False):
     """A Simulation holding the B1 workload with ``n_actors`` actors (``six_channel``: every
     bone also plays a translation track, see :func:`b1_clips`).
 
@@ -90,7 +91,7 @@ def build_b1(n_actors: int, seed: int = 0, six_channel: bool = False, sync: bool
         Blend((Clip("walk", start="phase_walk"), Clip("run", start="phase_run")), weights="mix", sync=sync),
         params={"phase_walk": 0.0, "phase_run": 0.0, "mix": (0.5, 0.5)},
     )
-    sim = Simulation()
+    sim = Simulation(adaptive_threads=adaptive_threads)
     sim.add_clips(skel, clips)
     rng = np.random.default_rng(seed)
     duration = clips["walk"].duration
@@ -148,18 +149,20 @@ def _time_stages(sim, frames: int) -> dict[str, np.ndarray]:
 
 
 def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, ik: str | None = None,
-            channels: int = 3, sync: bool = False) -> dict:
+            channels: int = 3, sync: bool = False, adaptive: bool = False) -> dict:
     """B1 for ``n_actors`` on ``threads`` numba threads; ``ik`` ("flat" or "hills") adds the IK
     stage (B5: planting + look-at), timed on its own as ``stages_ms["ik"]``; ``channels`` 6 runs
     the 6-channel variant (every bone with a translation track, :func:`b1_clips`); ``sync=True``
-    syncs the blend (the cost of a sync group)."""
+    syncs the blend (the cost of a sync group); ``adaptive=True`` steps with
+    ``Simulation(adaptive_threads=True)`` (after enough warm-up frames for its first choice)."""
     from loci_ecs.threads import set_threads
 
     set_threads(threads)
-    sim, skel, steps = build_b1(n_actors, six_channel=channels == 6, sync=sync)
+    sim, skel, steps = build_b1(n_actors, six_channel=channels == 6, sync=sync, adaptive_threads=adaptive)
     ik_system = _attach_b5_ik(sim, ik) if ik else None
     dt = 1.0 / 60.0
-    for _ in range(warmup):
+    gov = sim.thread_governor
+    for _ in range(max(warmup, 3 * gov.probe) if gov is not None else warmup):
         sim.step(dt)
     stage_times = _time_stages(sim, frames)
     if ik_system is not None:
@@ -183,12 +186,33 @@ def measure(n_actors: int, frames: int, threads: int, warmup: int = 5, ik: str |
         "bytes_per_actor": bank.bytes_per_actor(),
         "footsteps": steps["n"],
         "ik": ik,
+        "adaptive": bool(adaptive),
+        "threads_chosen": gov.keep if gov is not None else None,
         "channels": channels,
         "translated_bones": int(bank.library.n_translated),
         "stages_ms": {slot: float(np.median(t) * 1e3) for slot, t in stage_times.items()},
     }
     sim.close()
     return result
+
+
+def measure_contended(n_actors: int, frames: int, threads: int) -> list[dict]:
+    """B1 while another process spins on one core: one thread, ``threads`` threads, and ``threads``
+    with the adaptive governor (:class:`~loci_ecs.threads.ThreadGovernor`); rows as :func:`measure`
+    with ``"contended": True``."""
+    import subprocess
+
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        rows = [measure(n_actors, frames, 1), measure(n_actors, frames, threads),
+                measure(n_actors, frames, threads, adaptive=True)]
+    finally:
+        hog.kill()
+        hog.wait()
+    for r in rows:
+        r["contended"] = True
+    return rows
 
 
 def build_steered(n_actors: int, seed: int = 0):
@@ -318,6 +342,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sync", action="store_true", help="also run each size with B1's blend synced (sync group cost)")
     p.add_argument("--ik", choices=("flat", "hills"), default=None,
                    help="also run each size with the IK stage (B5: two-leg planting + look-at) on this terrain")
+    p.add_argument("--contended", action="store_true",
+                   help="also run each size while another process spins on one core: one thread, all threads, "
+                        "and all threads with Simulation(adaptive_threads=True)")
     p.add_argument("--mm", action="store_true",
                    help="also run the motion-matching search row (1k and 10k actors at 10 Hz over 20k and 100k "
                         "frames, one core)")
@@ -345,6 +372,8 @@ def run(args: argparse.Namespace) -> int:
                 rows.append(measure(n, frames, th, ik=args.ik))
             if not args.no_steering:
                 steer_rows.append(measure_steering(n, frames, th))
+        if getattr(args, "contended", False) and max(threads) > 1:
+            rows += measure_contended(n, args.frames if n <= 20000 else max(10, args.frames // 4), max(threads))
     mm_rows = []
     if getattr(args, "mm", False):
         for size in MM_FRAMES:
@@ -356,11 +385,13 @@ def run(args: argparse.Namespace) -> int:
                           "steering": steer_rows, "matching": mm_rows}, indent=2))
         return 0
     print("B1 crowd frame (all five stages via Simulation.step; median over timed frames)")
-    print(f"{'actors':>8} {'threads':>7} {'ch':>3} {'ms/frame':>9} {'ns/joint':>9} {'fit 16.7ms':>11} {'B/actor':>8} "
-          f"{'IK':>6} {'sync':>5}")
+    print(f"{'actors':>8} {'threads':>7} {'ch':>3} {'ms/frame':>9} {'p90':>7} {'ns/joint':>9} {'fit 16.7ms':>11} "
+          f"{'B/actor':>8} {'IK':>6} {'sync':>5} {'busy core':>10}")
     for r in rows:
-        print(f"{r['actors']:>8} {r['threads']:>7} {r['channels']:>3} {r['median_ms']:>9.2f} {r['ns_per_joint']:>9.1f} "
-              f"{r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8} {r['ik'] or '-':>6} {'yes' if r['sync'] else '-':>5}")
+        th = f"auto {r['threads_chosen']}" if r.get("adaptive") else str(r["threads"])
+        print(f"{r['actors']:>8} {th:>7} {r['channels']:>3} {r['median_ms']:>9.2f} {r['p90_ms']:>7.2f} "
+              f"{r['ns_per_joint']:>9.1f} {r['actors_in_16_7ms']:>11} {r['bytes_per_actor']:>8} {r['ik'] or '-':>6} "
+              f"{'yes' if r['sync'] else '-':>5} {'yes' if r.get('contended') else '-':>10}")
     print("per stage, median ms:")
     slots = list(rows[0]["stages_ms"]) if rows else []
     if any(r["ik"] for r in rows):

@@ -35,10 +35,12 @@ import dataclasses
 import inspect
 import itertools
 import math
+from time import perf_counter
 import weakref
 from typing import Any, Callable, Mapping
 
 import esper
+import numba
 import numpy as np
 
 from loci_ecs.components import BONES, Actor, ActorBank, AnimTree, FieldSpec, Pose, Transform, Velocity
@@ -50,6 +52,7 @@ from loci_ecs.motion import ClipLibrary, SampledClip
 from loci_ecs.animtree.template import Template
 from loci_ecs.limits import HEADING_LIMIT, PARAM_LIMIT, WORLD_LIMIT, check_bounded, check_dt
 from loci_ecs.skeleton import Skeleton
+from loci_ecs.threads import ThreadGovernor
 from loci_ecs.systems.activity import ActivitySet
 from loci_ecs.systems.base import BankSystem
 from loci_ecs.systems.pipeline import STAGES, slot_priority, stage_priority
@@ -127,9 +130,15 @@ class Simulation:
 
     event_weight_threshold : float
         A leaf's markers fire only while its blend weight is at least this (default 0.25).
+    adaptive_threads : bool
+        Run each step on whichever of one numba thread and all of them was faster lately
+        (:class:`~loci_ecs.threads.ThreadGovernor`, ``sim.thread_governor``): on a machine where
+        another process takes a core, a parallel frame waits for its slowest worker. Off by default
+        (the thread count is then numba's, as :func:`~loci_ecs.threads.set_threads` set it).
     """
 
-    def __init__(self, name: str | None = None, *, event_weight_threshold: float = DEFAULT_WEIGHT_THRESHOLD):
+    def __init__(self, name: str | None = None, *, event_weight_threshold: float = DEFAULT_WEIGHT_THRESHOLD,
+                 adaptive_threads: bool = False):
         world_name = name or f"loci-sim-{next(_world_ids)}"
         if world_name in esper.list_worlds() and name is not None:
             raise LociValueError(f"An esper world named {name!r} already exists; pick another simulation name.")
@@ -141,6 +150,9 @@ class Simulation:
         if not (0.0 <= threshold <= 1.0):
             raise LociValueError(f"Expected event_weight_threshold within [0, 1], got {event_weight_threshold!r}.")
         self.event_weight_threshold = threshold
+        if not isinstance(adaptive_threads, (bool, np.bool_)):
+            raise LociValueError(f"Expected adaptive_threads to be True or False, got {adaptive_threads!r}.")
+        self.thread_governor = ThreadGovernor(numba.get_num_threads()) if adaptive_threads else None
         self.closed = False
         self.handler_errors: list[BaseException] = []  # errors raised by event handlers in the last step
         self._field_specs: dict[str, FieldSpec] = {}
@@ -662,8 +674,14 @@ class Simulation:
         self._check_open()
         dt = check_dt(dt)
         self.handler_errors = []
+        governor = self.thread_governor
+        if governor is not None:
+            governor.begin()
+            t0 = perf_counter()
         with self.world:
             esper.process(dt)
+        if governor is not None:
+            governor.end(perf_counter() - t0)
         self.time += dt
         self.frame += 1
         if self.handler_errors:

@@ -31,6 +31,20 @@ def test_bench_json_has_the_b1_fields(capsys):
     assert row["actors"] == 64 and 0 < row["bytes_per_actor"] < 2048
 
 
+def test_bench_contended_rows_run_beside_a_busy_core(capsys):
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba started with one thread")
+    assert main(["bench", "--actors", "64", "--frames", "3", "--threads", "1", "2", "--channels", "3",
+                 "--no-steering", "--contended", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["results"]
+    busy = [r for r in rows if r.get("contended")]
+    assert [(r["threads"] if not r["adaptive"] else "auto") for r in busy] == [1, 2, "auto"]
+    assert busy[2]["threads_chosen"] in (1, 2) and busy[0]["threads_chosen"] is None
+    assert all(r["median_ms"] > 0 for r in busy)
+
+
 def test_crowd_without_rendering_prints_a_summary(capsys):
     assert main(["crowd", "--actors", "20", "--seconds", "1", "--no-render"]) == 0
     out = capsys.readouterr().out
