@@ -118,7 +118,7 @@ class Crowd:
         flow = None
         if sc.flow is not None:
             flow = st.FlowField(sc.flow.origin * k, sc.flow.cell_size * k, sc.flow.direction)
-        self.sim = Simulation()
+        self.sim = Simulation(adaptive_threads=True)  # with --threads 2+: one thread while a core is taken
         # real takes do not loop cleanly: cross-fade their seams when packing (procedural cycles do loop)
         real = clips_dir is not None
         self.sim.add_clips(self.skeleton, self.clips, loop_seams=real, floor_contact=real, pin_feet=real)
