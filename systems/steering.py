@@ -54,7 +54,7 @@ import numpy as np
 from loci_ecs.errors import LociValueError
 from loci_ecs.steering import Agents, CrowdSteering, FlowField, Goals, build_obstacles
 from loci_ecs.steering.locomotion import (
-    ReconcileParams, follow_velocity, locomotion_table, measured_clip_motion, reconcile,
+    ReconcileParams, follow_velocity, locomotion_table, measured_clip_motion, reconcile, sync_rates,
 )
 from loci_ecs.systems.base import BankSystem
 from loci_ecs.threads import parallel_rows
@@ -277,7 +277,8 @@ class LocomotionSystem(BankSystem):
                         turns = None            # with no turns): the heading is turned directly instead
                 table = locomotion_table(bank.library, g.gait_clips, g.gait_levels, turns,
                                          turn_gain=g.turn_gain, max_turn_rate=g.max_turn_rate,
-                                         max_turn_weight=g.max_turn_weight, min_speed=g.min_speed)
+                                         max_turn_weight=g.max_turn_weight, min_speed=g.min_speed,
+                                         sync_rates=sync_rates(bank.template, g.gait_clips, turns))
             entry = (bank, table)
             self._tables[id(bank)] = entry
         return entry[1]

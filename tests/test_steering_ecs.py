@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from loci_ecs.demos.crowd import crowd_tree
+from loci_ecs.errors import LociValueError
 from loci_ecs.procedural import humanoid, locomotion_clips
 from loci_ecs.steering import circle
 from loci_ecs.systems.simulation import Simulation
@@ -196,3 +197,56 @@ def test_a_steady_frame_allocates_nothing_that_scales_with_the_actor_count(conte
     # a (n,) bool temporary would be 4000 bytes, an (n, 2) float64 one 64000
     assert with_steering - without < 3000, (without, with_steering)
     assert control - without > 3000, (without, control)
+
+
+def _steady_turn(content, table, speed, angle, seconds=4.0):
+    """Ask for ``speed`` m/s at ``angle`` rad off the heading every frame (a steady wanted turn of
+    ``gain x angle`` rad/s); returns (measured, wanted) yaw rate and (measured, wanted) speed."""
+    from loci_ecs.steering.locomotion import follow_velocity
+
+    skeleton, clips = content
+    sim = Simulation()
+    sim.add_clips(skeleton, clips)
+    sim.spawn_actor(skeleton, crowd_tree(), params={"speed": 1.0})
+    bank = sim.banks[0]
+    params = sim.params(bank)
+    vel = np.zeros((1, 2))
+    heads, pos = [], []
+    for k in range(int(seconds / DT)):
+        h = float(bank.heading[0])
+        vel[0] = speed * np.sin(h + angle), speed * np.cos(h + angle)
+        follow_velocity(vel, table, DT, 1, bank.heading[:1], params["speed"], params["turn"])
+        sim.step(DT)
+        heads.append(float(bank.heading[0]))
+        pos.append(bank.position[0, [0, 2]].copy())
+    sim.close()
+    half = len(heads) // 2  # the second half: the gait has settled
+    rate = (heads[-1] - heads[half]) / ((len(heads) - 1 - half) * DT)
+    path = np.linalg.norm(np.diff(np.array(pos[half:]), axis=0), axis=1).sum() / ((len(pos) - 1 - half) * DT)
+    wanted_rate = float(np.clip(table.control[0] * angle, -table.control[1], table.control[1]))
+    return rate, wanted_rate, path, speed * max(0.0, np.cos(angle))
+
+
+def test_the_locomotion_model_knows_the_sync_groups_playback_rates(content):
+    """The crowd's gait and turn clips share one sync group, so a walking turn blended with the idle
+    steps (and turns) at the group's rate, not its own. The table's sync rates make the turn and
+    the speed come out as asked; without them (every clip on its own clock) they do not."""
+    from loci_ecs.animtree import compile_tree
+    from loci_ecs.motion import ClipLibrary
+    from loci_ecs.steering.locomotion import locomotion_table, sync_rates
+
+    skeleton, clips = content
+    lib = ClipLibrary(skeleton, clips)
+    gaits, turns = ("idle", "walk", "run"), ("turn_left", "turn_right")
+    rates = sync_rates(compile_tree(crowd_tree(), lib), gaits, turns)
+    assert np.all(rates > 0) and rates[1] == rates[3] == rates[4]  # one group; the turns step as the walk
+    synced = locomotion_table(lib, gaits, (0.0, 1.0, 2.0), turns, sync_rates=rates)
+    plain = locomotion_table(lib, gaits, (0.0, 1.0, 2.0), turns)
+    # measured (yaw, speed error): synced 2 / 5%, 5 / 8%, 5 / 4%; plain 14 / 46%, 17 / 43%, 10 / 23%
+    for speed, angle in ((0.5, 0.3), (0.6, -0.25), (1.0, 0.4)):
+        rate, want, path, forward = _steady_turn(content, synced, speed, angle)
+        assert abs(rate - want) <= 0.08 * abs(want) and abs(path - forward) <= 0.1 * forward, (speed, angle)
+        rate, want, path, forward = _steady_turn(content, plain, speed, angle)
+        assert abs(path - forward) > 0.2 * forward, (speed, angle)  # negative control
+    with pytest.raises(LociValueError, match="sync_rates"):
+        locomotion_table(lib, gaits, (0.0, 1.0, 2.0), turns, sync_rates=(1.0, 2.0))

@@ -14,6 +14,12 @@ themselves (so any unit and any clip set work):
      (the closest velocity a character facing that way can walk at); the gait blend parameter is
      the piecewise-linear inverse of the gait clips' measured speeds, after taking out what the
      turn clips already contribute (velocity-based blending: speed = sum of weight x clip speed).
+   - clips that share a sync group (``LocomotionTable.sync_rate``) do not play at their own
+     rate: the group's phase runs at the members' weight-mean step rate ``f``, so member ``i``
+     plays at ``f / f_i`` of its own and moves and turns that much faster or slower (a walking
+     turn blended with an idle steps, and turns, more slowly). The kernel then solves for the
+     weights with each clip's speed and yaw rate scaled so, by a few fixed-point rounds from the
+     unsynced answer.
 
 2. :func:`reconcile`, after root motion. The steering's intended position runs ahead or behind
    the character by ``lag`` (per actor, (x, z)): each frame ``lag += (v_steer - v_root) dt``. A
@@ -35,7 +41,7 @@ from numba import njit
 
 from loci_ecs.errors import LociValueError
 
-__all__ = ["LocomotionTable", "ReconcileParams", "locomotion_table", "follow_velocity", "reconcile",
+__all__ = ["LocomotionTable", "ReconcileParams", "locomotion_table", "sync_rates", "follow_velocity", "reconcile",
            "measured_clip_motion"]
 
 
@@ -48,12 +54,16 @@ class LocomotionTable(NamedTuple):
         < 0, right speed m/s) of the turn clips; zeros when the tree has none.
     control : ndarray, shape (5,) — (turn_gain 1/s, max_turn_rate rad/s, max_turn_weight in
         [0, 1), min_speed m/s below which the heading is left alone, has_turn 0/1).
+    sync_rate : ndarray, shape (g + 2,) — step rate (sync segments per second, ``K / D``) of each
+        gait clip and of the (left, right) turn clips in the tree's sync group, 0 for a clip on
+        its own clock (spec.SYNC_DOC); all 0: the clips play at their own rates.
     """
 
     gait_speed: np.ndarray
     gait_level: np.ndarray
     turn: np.ndarray
     control: np.ndarray
+    sync_rate: np.ndarray
 
 
 class ReconcileParams(NamedTuple):
@@ -85,12 +95,14 @@ def measured_clip_motion(library, name: str) -> tuple[float, float]:
 def locomotion_table(library, gait_clips: Sequence[str], gait_levels: Sequence[float],
                      turn_clips: Sequence[str] | None = None, *, turn_gain: float = 3.0,
                      max_turn_rate: float = 3.0, max_turn_weight: float = 0.8,
-                     min_speed: float = 0.05) -> LocomotionTable:
+                     min_speed: float = 0.05, sync_rates: Sequence[float] | None = None) -> LocomotionTable:
     """Measure ``library``'s gait and turn clips into a :class:`LocomotionTable`.
 
     gait_clips, gait_levels : the gait blend space's clips (e.g. idle, walk, run) and the
         parameter value that selects each (its thresholds); their measured speeds must ascend.
     turn_clips : (left, right) clip names blended by the turn weights, or None.
+    sync_rates : (len(gait_clips) + 2,) step rates of the clips in the tree's sync group
+        (:func:`sync_rates` reads them from a template), or None: every clip on its own clock.
     """
     if len(gait_clips) != len(gait_levels) or len(gait_clips) < 1:
         raise LociValueError(f"Expected one gait level per gait clip, got {len(gait_clips)} clips and "
@@ -112,7 +124,38 @@ def locomotion_table(library, gait_clips: Sequence[str], gait_levels: Sequence[f
     if not (0.0 <= max_turn_weight < 1.0 and turn_gain > 0.0 and max_turn_rate > 0.0 and min_speed >= 0.0):
         raise LociValueError("Expected turn_gain > 0, max_turn_rate > 0, 0 <= max_turn_weight < 1, min_speed >= 0.")
     control = np.array([turn_gain, max_turn_rate, max_turn_weight, min_speed, 0.0 if turn_clips is None else 1.0])
-    return LocomotionTable(speeds, levels, turn, control)
+    rates = np.zeros(len(gait_clips) + 2)
+    if sync_rates is not None:
+        got = np.asarray(sync_rates, dtype=np.float64)
+        if got.shape != rates.shape or not np.all(np.isfinite(got)) or np.any(got < 0.0):
+            raise LociValueError(f"Expected sync_rates of shape {rates.shape} (one per gait clip, then left and right "
+                                 f"turn), finite and >= 0, got {np.round(got, 3).tolist()}.")
+        rates[:] = got
+        if turn_clips is None:
+            rates[-2:] = 0.0
+    return LocomotionTable(speeds, levels, turn, control, rates)
+
+
+def sync_rates(template, gait_clips: Sequence[str], turn_clips: Sequence[str] | None) -> np.ndarray:
+    """(len(gait_clips) + 2,) step rates ``K / D`` (segments per second, at speed 1) of the gait
+    clips and the (left, right) turn clips in the sync group of the first of them that has one in
+    ``template`` (spec.SYNC_DOC); 0 for clips outside that group, missing, or without turns."""
+    lib = template.library
+    names = list(gait_clips) + (list(turn_clips) if turn_clips is not None else [])
+    out = np.zeros(len(gait_clips) + 2)
+    group = -1
+    for k, name in enumerate(names):
+        if name not in lib.names:
+            continue
+        leaves = np.flatnonzero((template.leaf_clip == lib.clip_id(name)) & (template.leaf_sync >= 0))
+        if leaves.size == 0:
+            continue
+        lf = int(leaves[0])
+        g = int(template.leaf_sync[lf])
+        group = g if group < 0 else group
+        if g == group and template.leaf_duration[lf] > 0.0:
+            out[k] = (template.knot_count[lf] - 1) / template.leaf_duration[lf]
+    return out
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -154,6 +197,9 @@ def follow_velocity(velocity, table, dt, n, heading, gait, turn):
     sl = table.turn[1]
     wr = table.turn[2]
     sr = table.turn[3]
+    synced = False
+    for k in range(table.sync_rate.shape[0]):
+        synced = synced or table.sync_rate[k] > 0.0
     for i in range(n):
         vx = velocity[i, 0]
         vz = velocity[i, 1]
@@ -181,20 +227,92 @@ def follow_velocity(velocity, table, dt, n, heading, gait, turn):
                 x = 0.0
         loco = (forward - x * v_turn) / (1.0 - x)
         gait[i] = _gait_level(table, loco)
+        w_turn = wl if rate > 0.0 else wr
+        phi = 1.0  # the turn clip's playback rate against its own (sync groups)
+        if synced:
+            x, phi, gait[i] = _synced_weights(table, forward, rate, x, loco)
         if has_turn:
             turn[i, 0] = 1.0 - x
             if rate > 0.0:
                 turn[i, 1] = x
                 turn[i, 2] = 0.0
-                clip_rate = x * wl
             else:
                 turn[i, 1] = 0.0
                 turn[i, 2] = x
-                clip_rate = x * wr
+            clip_rate = x * w_turn * phi
         else:
             clip_rate = 0.0
         heading[i] = h + (rate - clip_rate) * dt
     return gait
+
+
+SYNC_ROUNDS = 4  # fixed-point rounds of :func:`_synced_weights` (the change per round shrinks ~10x)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cell(table, loco, f):
+    """(i, a): the gait segment and fraction whose blend moves at ``loco`` m/s when the group's
+    phase runs at ``f`` segments/s (each gait clip's speed scaled by its playback rate)."""
+    s, r = table.gait_speed, table.sync_rate
+    g = s.shape[0]
+    if g == 1:
+        return 0, 0.0
+    lo = s[0] * (f / r[0] if r[0] > 0.0 and f > 0.0 else 1.0)
+    if loco <= lo:
+        return 0, 0.0
+    for j in range(g - 1):
+        hi = s[j + 1] * (f / r[j + 1] if r[j + 1] > 0.0 and f > 0.0 else 1.0)
+        if loco <= hi and hi > lo:
+            return j, (loco - lo) / (hi - lo)
+        lo = hi
+    return g - 2, 1.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _group_rate(table, i, a, x, t):
+    """The group's phase rate (segments/s) with weight ``(1 - x)(1 - a)`` on gait ``i``, ``(1 - x) a``
+    on gait ``i + 1`` and ``x`` on turn clip ``t`` (their members' weight-mean rate, spec.SYNC_DOC)."""
+    r = table.sync_rate
+    g = table.gait_speed.shape[0]
+    ws = 0.0
+    fs = 0.0
+    for k in range(3):
+        idx = i if k == 0 else (i + 1 if k == 1 else t)
+        w = (1.0 - x) * (1.0 - a) if k == 0 else ((1.0 - x) * a if k == 1 else x)
+        if k == 1 and i + 1 >= g:
+            continue
+        if r[idx] > 0.0 and w > 0.0:
+            ws += w
+            fs += w * r[idx]
+    return fs / ws if ws > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _synced_weights(table, forward, rate, x, loco):
+    """(turn weight, the turn clip's playback rate, gait parameter) when the clips share a sync
+    group (module docstring, 1): from the unsynced weights, each round scales every clip's speed
+    and yaw rate by its playback rate ``f / f_i`` at the current weights and solves again."""
+    g = table.gait_speed.shape[0]
+    r = table.sync_rate
+    t = g if rate > 0.0 else g + 1
+    w_turn = table.turn[0] if rate > 0.0 else table.turn[2]
+    v_turn = table.turn[1] if rate > 0.0 else table.turn[3]
+    max_w = table.control[2]
+    i, a = _cell(table, loco, 0.0)
+    phi = 1.0
+    for _ in range(SYNC_ROUNDS):
+        f = _group_rate(table, i, a, x, t)
+        phi = f / r[t] if r[t] > 0.0 and f > 0.0 else 1.0
+        if x > 0.0:  # as the unsynced rule, with the turn clip's yaw rate and speed at its playback rate
+            x = min(rate / (w_turn * phi), max_w)
+            x = min(x, forward / (v_turn * phi)) if v_turn > 0.0 else 0.0
+        loco = (forward - x * v_turn * phi) / (1.0 - x)
+        i, a = _cell(table, loco, f)
+    f = _group_rate(table, i, a, x, t)
+    phi = f / r[t] if r[t] > 0.0 and f > 0.0 else 1.0
+    lv = table.gait_level
+    level = lv[0] if g == 1 else lv[i] + a * (lv[i + 1] - lv[i])
+    return x, phi, level
 
 
 @njit(cache=True, error_model="numpy")
