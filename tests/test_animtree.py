@@ -153,27 +153,53 @@ class RefTree:
         self.leaves = []  # paths in post-order
         self.seqs = []  # paths in pre-order
         self.syncs = []  # paths of blends that drive a sync group, post-order
-        self.members = {}  # sync blend path -> [(child index, knots)]
+        self.members = {}  # sync blend path -> [((child index, index in a joined blend or None), knots)]
         self.member_of = {}  # leaf path -> (sync blend path, knots)
-        self._collect(tree.root, "r", False)
+        self._collect(tree.root, "r", False, False)
         self.info = {}
 
-    def _collect(self, node, path, in_seq):
+    @staticmethod
+    def _synced(node):
+        return isinstance(node, (Blend, BlendSpace1D)) and node.sync
+
+    def _own(self, node, in_seq):
+        return [i for i, ch in enumerate(node.children) if isinstance(ch, Clip) and ch.loop and not in_seq
+                and self.lib.duration[self.lib.clip_id(ch.clip)] > 0]
+
+    def _sync_group(self, path, node, mem):
+        """A sync group at ``path`` of members ``mem`` ((i, j): child i, or child j of joined child i)."""
+        self.syncs.append(path)
+        clip = lambda i, j: (node.children[i] if j is None else node.children[i].children[j]).clip  # noqa: E731
+        knots = self.ref_knots([clip(i, j) for i, j in mem])
+        self.members[path] = list(zip(mem, knots))
+        for (i, j), k in zip(mem, knots):
+            self.member_of[f"{path}/{i}" + ("" if j is None else f"/{j}")] = (path, k)
+
+    def _collect(self, node, path, in_seq, joining):
+        """Post-order; ``joining``: this synced blend's members join its parent's group (SYNC_DOC)."""
         if isinstance(node, Sequence):
             self.seqs.append(path)
-        for i, ch in enumerate(self._kids(node)):
-            self._collect(ch, f"{path}/{i}", in_seq or isinstance(node, Sequence))
+        kids = self._kids(node)
+        for i, ch in enumerate(kids):
+            self._collect(ch, f"{path}/{i}", in_seq or isinstance(node, Sequence),
+                          self._synced(node) and not joining and self._synced(ch))
         if isinstance(node, Clip):
             self.leaves.append(path)
-        if isinstance(node, (Blend, BlendSpace1D)) and node.sync:
-            mem = [i for i, ch in enumerate(node.children) if isinstance(ch, Clip) and ch.loop and not in_seq
-                   and self.lib.duration[self.lib.clip_id(ch.clip)] > 0]
+        if self._synced(node) and not joining:
+            own = set(self._own(node, in_seq))
+            mem = []
+            for i, ch in enumerate(node.children):
+                if i in own:
+                    mem.append((i, None))
+                elif self._synced(ch):
+                    mem += [(i, j) for j in self._own(ch, in_seq)]
             if len(mem) >= 2:
-                self.syncs.append(path)
-                knots = self.ref_knots([node.children[i].clip for i in mem])
-                self.members[path] = list(zip(mem, knots))
-                for i, k in zip(mem, knots):
-                    self.member_of[f"{path}/{i}"] = (path, k)
+                self._sync_group(path, node, mem)
+            else:  # a joined blend with a group's worth of members of its own keeps its group
+                for i, ch in enumerate(node.children):
+                    sub = self._own(ch, in_seq) if self._synced(ch) else []
+                    if len(sub) >= 2:
+                        self._sync_group(f"{path}/{i}", ch, [(j, None) for j in sub])
 
     def ref_knots(self, clips):
         """Sync points per member, straight from the spec's rule (spec.SYNC_DOC)."""
@@ -269,9 +295,11 @@ class RefTree:
         if path in self.members:  # sync group: weight-mean frequency of the members
             cw = self.child_weights(node, path, P, tau)
             mem = self.members[path]
-            fr = [self.num(node.children[i].speed, P) * (len(k) - 1)
-                  / self.lib.duration[self.lib.clip_id(node.children[i].clip)] for i, k in mem]
-            ws = [cw[i] for i, _ in mem]
+            clip = lambda i, j: node.children[i] if j is None else node.children[i].children[j]  # noqa: E731
+            fr = [self.num(clip(i, j).speed, P) * (len(k) - 1) / self.lib.duration[self.lib.clip_id(clip(i, j).clip)]
+                  for (i, j), k in mem]
+            ws = [cw[i] * (1.0 if j is None else self.child_weights(node.children[i], f"{path}/{i}", P, tau)[j])
+                  for (i, j), _ in mem]
             f = sum(w * x for w, x in zip(ws, fr)) / sum(ws) if sum(ws) > 1e-12 else sum(fr) / len(fr)
             tau[path + "#phase"] = tau.get(path + "#phase", 0.0) + dt * rate * f
         if isinstance(node, Clip):
@@ -836,6 +864,40 @@ def test_restarting_a_synced_leaf_restarts_its_group():
     np.testing.assert_allclose(state.sync_phase[:, 0], [state.sync_phase[0, 0], 0.0])
     np.testing.assert_allclose(state.time[1], [0.3, 0.5, 0.4])
     assert np.array_equal(state.prev_time[1, :2], state.time[1, :2])
+
+
+def test_a_synced_child_blend_joins_its_parents_group():
+    """The crowd's shape: a synced blend of (a synced blend space, more clips) is ONE group whose
+    phase rate weighs the space's members by their weight in it times the space's own."""
+    space = BlendSpace1D("x", (Clip("walk"), Clip("run", speed=1.3)), (0.0, 1.0))
+    tree = Tree(Blend((space, Clip("wave")), "w"), {"x": 0.25, "w": (0.6, 0.4)})
+    tpl = compile_tree(tree, LIB)
+    assert tpl.n_sync == 1 and list(tpl.leaf_sync) == [0, 0, 0]
+    assert [list(map(int, g)) for g in tpl.sync_leaves] == [[0, 1, 2]]  # in the children's order
+    state = tpl.new_state(1)
+    d_walk, d_run, d_wave = (float(LIB.duration[c]) for c in range(3))
+    k = (tpl.knot_count[:3] - 1).astype(float)
+    f = 0.6 * 0.75 * k[0] / d_walk + 0.6 * 0.25 * 1.3 * k[1] / d_run + 0.4 * k[2] / d_wave
+    phase0 = float(state.sync_phase[0, 0])
+    tpl.advance(state, 1, 0.1)
+    np.testing.assert_allclose(state.sync_phase[0, 0], phase0 + 0.1 * f, rtol=1e-6)  # float32 params
+    flat = 0.75 * k[0] / d_walk + 0.25 * 1.3 * k[1] / d_run  # what the space alone would step at
+    assert abs(f - flat) > 0.05 * flat
+    # sync=False on the child: its clips keep their own clocks, and the parent has too few members
+    alone = compile_tree(Tree(Blend((BlendSpace1D("x", space.children, (0.0, 1.0), sync=False), Clip("wave")), "w"),
+                              {"x": 0.25, "w": (0.6, 0.4)}), LIB)
+    assert alone.n_sync == 0
+    # one level: a synced blend under a joined one keeps a group of its own
+    deep = Tree(Blend((Blend((Blend((Clip("walk"), Clip("run")), (1, 1)), Clip("wave")), (1, 1)), Clip("run")),
+                      (1, 1)))
+    dt = compile_tree(deep, LIB)
+    assert dt.n_sync == 2 and list(dt.leaf_sync) == [0, 0, 1, 1]
+    # a joined blend is kept as a group of its own when its parent has nothing else to share with
+    solo = compile_tree(Tree(Blend((space, Clip("wave", loop=False)), "w"), {"x": 0.25, "w": (0.6, 0.4)}), LIB)
+    assert solo.n_sync == 1 and list(solo.leaf_sync) == [0, 0, -1]
+    for seed in range(3):
+        check_against_reference(tree, {"x": (-0.5, 1.5, 1), "w": (0.0, 1.0, 2)}, 40, 5, seed)
+        check_against_reference(deep, {}, 20, 4, seed)
 
 
 def test_a_group_starts_at_its_first_members_start_offset():

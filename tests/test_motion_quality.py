@@ -81,9 +81,37 @@ def test_a_synced_blend_fires_one_footstep_per_step():
     assert counts[False] > 1.6 * counts[True]  # both leaves step without the group
 
 
+def test_a_turning_crowd_actor_between_walk_and_run_keeps_its_feet_planted():
+    """The crowd's tree is a synced blend of (the gait blend space, turn_left, turn_right): the
+    space joins the turn clips' group (spec.SYNC_DOC), so all five clips share one phase. While
+    it turns between walk and run, each on its own clock, the feet slid 3.3-3.6 mm per contact
+    frame, touched on 10% of frames and the footsteps agreed with them on 35-61%."""
+    from loci_ecs.animtree import Blend
+    from loci_ecs.demos.crowd import crowd_tree
+
+    def run(tree, turn):
+        sim = Simulation()
+        e = sim.spawn_actor(SKEL, tree, clips=CLIPS)
+        sim.set_param(e, "turn", turn)
+        sim.set_param(e, "speed", 1.5)
+        rec = record(sim, e, SKEL, 10.0)
+        sim.close()
+        return skate_stats(rec), event_agreement(rec)
+
+    tree = crowd_tree()
+    assert len(tree.root.children) == 3 and tree.root.sync and tree.root.children[0].sync
+    for turn in ((0.6, 0.4, 0.0), (0.5, 0.25, 0.25), (0.3, 0.0, 0.7)):
+        (skate, _, frac), agree = run(tree, turn)  # measured 1.04-1.24 mm, 41-47%, 0.76-0.99
+        assert skate <= 1.5 and frac >= 0.35 and agree >= 0.7, turn
+    apart = Tree(Blend(tree.root.children, "turn", sync=False), tree.params)  # turn clips on their own clocks
+    (skate, _, frac), agree = run(apart, (0.5, 0.25, 0.25))
+    assert skate > 2.5 and frac < 0.2  # negative control
+
+
 def test_a_turning_crowd_actor_steps_from_one_group():
-    """The crowd's tree blends a locomotion group beside a group of turn clips, each on its own
-    clock; only the louder one fires footsteps, so turning does not double the steps."""
+    """Turning does not double the steps: the crowd's locomotion and turn clips are one sync group
+    (and were two before the gait space joined the turn clips' group: then only the louder one
+    fired footsteps)."""
     from loci_ecs.demos.crowd import crowd_tree
 
     def steps(turn):

@@ -161,6 +161,8 @@ class _Node:
     encl_seq: int = -1
     encl_stage: int = 0
     sync: int = -1
+    sync_in: int = -1  # a synced blend merged into its parent's group: that group (spec.SYNC_DOC)
+    members: tuple = ()  # such a blend's own member leaves, before its parent takes them
 
 
 class Compiler:
@@ -200,6 +202,7 @@ class Compiler:
         self.seqs: list[dict] = []
         self.adds: list[dict] = []
         self.syncs: list[dict] = []  # node, leaves, knots (one list per member)
+        self._joining: set[str] = set()  # paths of synced blends that join their parent's group
         self.n_slots = 0
 
     # -- numbers ----------------------------------------------------------------------------
@@ -344,6 +347,12 @@ class Compiler:
         self.term_masked.append(masked)
         return len(self.terms) - 1
 
+    def _sync_group(self, members: list[int], node: int, lift: bool) -> int:
+        """A new sync group of leaves ``members`` driven by blend node ``node``; returns its index."""
+        knots = sync_knots(self.lib, [self.leaves[lf][1] for lf in members])
+        self.syncs.append({"node": node, "leaves": members, "knots": knots, "lift": lift})
+        return len(self.syncs) - 1
+
     def visit(self, node: Any, path: str, group: int, masked: bool, encl_seq: int, encl_stage: int,
               seq_loops: bool, delta: bool) -> int:
         with _locate(node, path):
@@ -402,21 +411,37 @@ class Compiler:
             sync = getattr(node, "sync", True)
             if not isinstance(sync, (bool, np.bool_)):
                 raise TreeError(f"{where}: sync must be True or False, got {sync!r}.")
+            lift = getattr(node, "floor_lift", False)
+            if not isinstance(lift, (bool, np.bool_)):
+                raise TreeError(f"{where}: floor_lift must be True or False, got {lift!r}.")
+            joining = path in self._joining
+            if sync and not joining:  # synced blend children join this group (one level: spec.SYNC_DOC)
+                self._joining.update(f"{path}.children[{i}]" for i, ch in enumerate(children)
+                                     if isinstance(ch, (Blend, BlendSpace1D)) and getattr(ch, "sync", True) is True)
             kids = [self.visit(ch, f"{path}.children[{i}]", group, masked, encl_seq, encl_stage, seq_loops, delta)
                     for i, ch in enumerate(children)]
             sg = -1
+            own: list[int] = []
+            nested: list[int] = []  # kids that are synced blends joining this group
             if sync:
-                members = [self.nodes[k].leaf for k in kids if self.nodes[k].kind == KIND_CLIP
-                           and self.nodes[k].encl_seq < 0 and self.leaves[self.nodes[k].leaf][2]
-                           and float(self.lib.duration[self.leaves[self.nodes[k].leaf][1]]) > 0.0]
-                if len(members) >= 2:
-                    sg = len(self.syncs)
-                    knots = sync_knots(self.lib, [self.leaves[lf][1] for lf in members])
-                    lift = getattr(node, "floor_lift", False)
-                    if not isinstance(lift, (bool, np.bool_)):
-                        raise TreeError(f"{where}: floor_lift must be True or False, got {lift!r}.")
-                    self.syncs.append({"node": len(self.nodes), "leaves": members, "knots": knots,
-                                       "lift": bool(lift) and len(members) == len(children)})
+                own = [self.nodes[k].leaf for k in kids if self.nodes[k].kind == KIND_CLIP
+                       and self.nodes[k].encl_seq < 0 and self.leaves[self.nodes[k].leaf][2]
+                       and float(self.lib.duration[self.leaves[self.nodes[k].leaf][1]]) > 0.0]
+                nested = [k for k in kids if self.nodes[k].members]
+            members = [lf for k in kids for lf in ((self.nodes[k].leaf,) if self.nodes[k].leaf in own
+                                                   else self.nodes[k].members if k in nested else ())]
+            if sync and joining:
+                idx = self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, **ctx))
+                self.nodes[idx].members = tuple(members)
+                return idx
+            if len(members) >= 2:
+                sg = self._sync_group(members, len(self.nodes), bool(lift) and len(own) == len(children))
+                for k in nested:
+                    self.nodes[k].sync_in = sg
+            else:  # too few to share a phase: a joining child with a group of its own keeps it
+                for k in nested:
+                    if len(self.nodes[k].members) >= 2:
+                        self.nodes[k].sync = self._sync_group(list(self.nodes[k].members), k, False)
             return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, sync=sg, **ctx))
         if isinstance(node, Mask):
             if (node.bone_weights is None) == (node.subtree is None):

@@ -20,9 +20,12 @@ SYNC_MARKERS = ("foot_down", "foot_up")
 SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=True)``, the default).
 
 * Members: the *direct* children of the blend that are looping :class:`Clip` nodes outside any
-  sequence, with a clip longer than 0 s. A group needs at least two members; other children
-  (non-looping clips, nested blends, sequences, ...) keep their own clocks. A nested blend with
-  ``sync=True`` forms its own group.
+  sequence, with a clip longer than 0 s, and the members of its direct children that are synced
+  blends (``Blend`` / ``BlendSpace1D`` with ``sync=True``): those *join* the group, so
+  ``Blend((BlendSpace1D("speed", (idle, walk, run)), turn_left, turn_right), "turn")`` steps all
+  five clips on one phase. Joining goes one level deep: a synced blend below a joined one forms
+  its own group. A group needs at least two members; other children (non-looping clips,
+  ``sync=False`` blends, sequences, TimeScales, ...) keep their own clocks.
 * Sync points: the ``foot_down`` / ``foot_up`` markers (:data:`SYNC_MARKERS`) of each member
   clip, authored or detected, as a cyclic sequence of (name, bone) in time order. Each member's
   sequence is rotated to start at the first marked member's first point. When all marked
@@ -35,7 +38,8 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
 * One phase ``psi`` (segments, unwrapped) per group and actor. Each step
   ``psi += dt * r * sum_i w_i * speed_i * K_i / D_i``: ``r`` is the product of the TimeScales above
   the blend, ``w_i`` the members' blend weights renormalised over the members (equal when they
-  all vanish), ``D_i`` the clip durations. The blended step rate is the weight-average of the
+  all vanish; a joined blend's member weighs its weight in that blend times the blend's own),
+  ``D_i`` the clip durations. The blended step rate is the weight-average of the
   members' step rates, so the blended cycle length follows the weights.
 * Member i's playhead: ``floor(psi / K_i) * D_i + warp_i(psi mod K_i)``, ``warp_i`` piecewise
   linear through ``(j, s_ij)`` and ``(K_i, s_i0 + D_i)``: equal segments of all members are the

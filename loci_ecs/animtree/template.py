@@ -178,6 +178,7 @@ class Template:
         # sync groups (spec.SYNC_DOC)
         self.n_sync = len(c.syncs)
         self.node_sync = np.array([n.sync for n in nodes], dtype=i32)
+        self.node_sync_in = np.array([n.sync_in for n in nodes], dtype=i32)
         self.leaf_sync = np.full(self.n_leaves, -1, dtype=i32)
         self.leaf_duration = np.ascontiguousarray(library.duration[self.leaf_clip], dtype=np.float64) \
             if self.n_leaves else np.zeros(0)
@@ -203,7 +204,7 @@ class Template:
         self._gw = np.zeros(self.n_nodes)
         self._rate = np.zeros(self.n_nodes)
         self._fb = np.zeros((max(self.n_slots, 1), b))
-        self._kbuf = np.zeros(self.max_children)
+        self._kbuf = np.zeros(2 * self.max_children)
         self._wsum = np.zeros(padded_bones(b))
         self._acc = np.zeros((5, padded_bones(b)))  # component-major as ClipTables.rotations_soa, + a row of flags
         self.n_translated = int(lib.n_translated)
@@ -216,7 +217,8 @@ class Template:
             self.node_scol, self.node_sconst, self.node_vstart, self.values, self.node_leaf, self.node_term,
             self.node_slot, self.node_mask, self.node_seq, self.node_add, self.node_group, self.node_encl_seq,
             self.node_encl_stage, self.term_mslot, self.masks, self.add_base_group, self.add_delta_group,
-            self.node_sync, self.leaf_sync, self.leaf_duration, self.knot_start, self.knot_count, self.knots)
+            self.node_sync, self.leaf_sync, self.leaf_duration, self.knot_start, self.knot_count, self.knots,
+            self.node_sync_in)
         self.sequences = SequenceTables(self.seq_loop, self.seq_period, self.seq_total, self.seq_stage_off,
                                         self.seq_n_stages, self.stage_start, self.stage_len, self.stage_overlap)
         self.scratch = WeightScratch(self._rate, self._wg, self._gw, self._fb, self._kbuf)

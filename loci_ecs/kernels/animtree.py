@@ -166,6 +166,7 @@ def _advance_rows(rows, m, dt, state, program, sequences, scratch):
     seq_loop, seq_period, seq_total = sequences.loop, sequences.period, sequences.total
     seq_stage_off, stage_start, stage_len = sequences.stage_off, sequences.stage_start, sequences.stage_len
     node_sync, leaf_sync, leaf_duration = program.sync, program.leaf_sync, program.leaf_duration
+    sync_in = program.sync_in
     knot_start, knot_count, knots, vstart, values = program.knot_start, program.knot_count, program.knots, \
         program.vstart, program.values
     sync_phase = state.sync_phase
@@ -226,6 +227,21 @@ def _advance_rows(rows, m, dt, state, program, sequences, scratch):
                             fsum += kbuf[c] * fr
                             nmem += 1
                             usum += fr
+                        elif sync_in[ch] == sg:  # a synced blend that joined: its members at their weight in it
+                            ccs = child_start[ch]
+                            ccc = child_count[ch]
+                            sub = kbuf[cc:]
+                            _blend_weights(params, a, kind[ch], pcol[ch], pconst[ch], vstart[ch], ccc, values, sub)
+                            for c2 in range(ccc):
+                                ch2 = children[ccs + c2]
+                                lf2 = node_leaf[ch2]
+                                if lf2 >= 0 and leaf_sync[lf2] == sg:
+                                    fr = _value(params, a, pcol[ch2], pconst[ch2]) * (knot_count[lf2] - 1) \
+                                        / leaf_duration[lf2]
+                                    wsum += kbuf[c] * sub[c2]
+                                    fsum += kbuf[c] * sub[c2] * fr
+                                    nmem += 1
+                                    usum += fr
                     f = fsum / wsum if wsum > 1e-12 else usum / nmem
                     sync_phase[a, sg] = sync_phase[a, sg] + dt * r * f
                 for c in range(cc):

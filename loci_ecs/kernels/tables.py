@@ -53,6 +53,7 @@ class ProgramTables(NamedTuple):
     knot_start: np.ndarray    # (L,) i32 first index into ``knots`` of a synced leaf's phase warp
     knot_count: np.ndarray    # (L,) i32 K + 1 knots (times at phases 0, 1/K, ..., 1), 0 when not synced
     knots: np.ndarray         # (KT,) f64 clip-local times of the warps' knots
+    sync_in: np.ndarray       # (N,) i32 group a synced blend joined (its parent's), -1 else (SYNC_DOC)
 
 
 class SequenceTables(NamedTuple):
@@ -91,7 +92,7 @@ class WeightScratch(NamedTuple):
     wg: np.ndarray            # (N,) f64
     gw: np.ndarray            # (N,) f64
     fb: np.ndarray            # (max(n_slots, 1), B) f64
-    kbuf: np.ndarray          # (max children,) f64
+    kbuf: np.ndarray          # (2 x max children,) f64 (a group's weights, then a joined blend's)
 
 
 class ClipTables(NamedTuple):
