@@ -58,6 +58,33 @@ def _blend_weights(params, a, k, pc, pk, v0, cc, values, kbuf):
         kbuf[i + 1] = u
 
 
+@njit(cache=True, error_model="numpy")
+def _joined_members(params, a, node, sg, scale, program, sub):
+    """(weight sum, weighted rate sum, count, rate sum) of the group ``sg`` members under the joined
+    blend ``node`` of row ``a``, weighted by their weight in it times ``scale`` (its own weight);
+    ``sub`` : scratch for its child weights. A function of its own, not inlined: the advance loop
+    stays as small as it was for trees without joined blends (inlined, it measured 10% slower)."""
+    cs = program.child_start[node]
+    cc = program.child_count[node]
+    _blend_weights(params, a, program.kind[node], program.pcol[node], program.pconst[node], program.vstart[node], cc,
+                   program.values, sub)
+    wsum = 0.0
+    fsum = 0.0
+    nmem = 0
+    usum = 0.0
+    for c in range(cc):
+        ch = program.children[cs + c]
+        lf = program.leaf[ch]
+        if lf >= 0 and program.leaf_sync[lf] == sg:
+            fr = _value(params, a, program.pcol[ch], program.pconst[ch]) * (program.knot_count[lf] - 1) \
+                / program.leaf_duration[lf]
+            wsum += scale * sub[c]
+            fsum += scale * sub[c] * fr
+            nmem += 1
+            usum += fr
+    return wsum, fsum, nmem, usum
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def synced_time(phase, knots, start, count):
     """Unwrapped playhead of a synced leaf at group phase ``phase`` (segments):
@@ -228,20 +255,11 @@ def _advance_rows(rows, m, dt, state, program, sequences, scratch):
                             nmem += 1
                             usum += fr
                         elif sync_in[ch] == sg:  # a synced blend that joined: its members at their weight in it
-                            ccs = child_start[ch]
-                            ccc = child_count[ch]
-                            sub = kbuf[cc:]
-                            _blend_weights(params, a, kind[ch], pcol[ch], pconst[ch], vstart[ch], ccc, values, sub)
-                            for c2 in range(ccc):
-                                ch2 = children[ccs + c2]
-                                lf2 = node_leaf[ch2]
-                                if lf2 >= 0 and leaf_sync[lf2] == sg:
-                                    fr = _value(params, a, pcol[ch2], pconst[ch2]) * (knot_count[lf2] - 1) \
-                                        / leaf_duration[lf2]
-                                    wsum += kbuf[c] * sub[c2]
-                                    fsum += kbuf[c] * sub[c2] * fr
-                                    nmem += 1
-                                    usum += fr
+                            w2, f2, n2, u2 = _joined_members(params, a, ch, sg, kbuf[c], program, kbuf[cc:])
+                            wsum += w2
+                            fsum += f2
+                            nmem += n2
+                            usum += u2
                     f = fsum / wsum if wsum > 1e-12 else usum / nmem
                     sync_phase[a, sg] = sync_phase[a, sg] + dt * r * f
                 for c in range(cc):
