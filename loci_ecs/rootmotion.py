@@ -36,6 +36,8 @@ class RootTracks:
     frame_time, duration : ndarray, shape (n_clips,), float64
     root_xz : ndarray, shape (total_frames, 2), float64 — world x, z of the root
     root_yaw : ndarray, shape (total_frames,), float64 — unwrapped heading, radians
+    root_cs : ndarray, shape (total_frames, 2), float64 — cos and sin of ``root_yaw`` (the kernels
+        turn by the heading between two frames from these and a short polynomial: no trig per call)
     cycle : ndarray, shape (n_clips, 3), float64 — the delta of one whole cycle (0 -> duration)
     """
 
@@ -53,10 +55,11 @@ class RootTracks:
         total = int(self.root_yaw.shape[0])
         if self.root_xz.shape != (total, 2):
             raise LociValueError(f"Expected `root_xz` to have shape ({total}, 2), got {self.root_xz.shape}.")
+        self.root_cs = np.ascontiguousarray(np.stack([np.cos(self.root_yaw), np.sin(self.root_yaw)], axis=-1))
         self.cycle = np.zeros((c, 3))
         for k in range(c):
             self.cycle[k] = _segment(self.offset[k], self.n_frames[k], self.frame_time[k], self.root_xz,
-                                     self.root_yaw, 0.0, float(self.duration[k]))
+                                     self.root_yaw, self.root_cs, 0.0, float(self.duration[k]))
 
     @classmethod
     def from_library(cls, library) -> "RootTracks":
@@ -90,13 +93,41 @@ def _sample_track(off, nf, ft, xz, yaw, t):
     return x, z, y
 
 
+SMALL_TURN = 0.25  # rad: a heading step between two frames below this is turned by polynomial
+
+
 @njit(cache=True, inline="always")
-def _segment(off, nf, ft, xz, yaw, t0, t1):
+def _cos_sin_at(off, nf, ft, yaw, cs, t):
+    """(cos, sin) of the interpolated heading at clip-local time t (as :func:`_sample_track`): frame
+    j's tabled cos / sin turned by the fraction ``e`` of the step to frame j + 1, with Taylor
+    polynomials of cos e and sin e (error below 3e-11 for |e| <= SMALL_TURN; larger steps call
+    cos and sin)."""
+    if nf == 1:
+        return cs[off, 0], cs[off, 1]
+    u = t / ft
+    i = int(u)
+    if i > nf - 2:
+        i = nf - 2
+    j = off + i
+    e = (u - i) * (yaw[j + 1] - yaw[j])
+    if abs(e) > SMALL_TURN:
+        y = yaw[j] + e
+        return np.cos(y), np.sin(y)
+    e2 = e * e
+    ce = 1.0 - e2 * (0.5 - e2 * (1.0 / 24.0 - e2 * (1.0 / 720.0 - e2 * (1.0 / 40320.0))))
+    se = e * (1.0 - e2 * (1.0 / 6.0 - e2 * (1.0 / 120.0 - e2 * (1.0 / 5040.0))))
+    return cs[j, 0] * ce - cs[j, 1] * se, cs[j, 1] * ce + cs[j, 0] * se
+
+
+@njit(cache=True, inline="always")
+def _segment(off, nf, ft, xz, yaw, cs, t0, t1):
     """Delta (dx, dz, dyaw) from t0 to t1 inside one cycle (no wrap), in the frame at t0."""
     x0, z0, y0 = _sample_track(off, nf, ft, xz, yaw, t0)
     x1, z1, y1 = _sample_track(off, nf, ft, xz, yaw, t1)
-    dx, dz = rotate_xz(-y0, x1 - x0, z1 - z0)
-    return dx, dz, y1 - y0
+    c, s = _cos_sin_at(off, nf, ft, yaw, cs, t0)
+    dx = x1 - x0
+    dz = z1 - z0
+    return dx * c - dz * s, dx * s + dz * c, y1 - y0  # R(-y0) (dx, dz)
 
 
 @njit(cache=True, inline="always")
@@ -120,24 +151,24 @@ def _power(cx, cz, cy, k):
 
 
 @njit(cache=True, inline="always")
-def _forward_delta(off, nf, ft, dur, cx, cz, cy, xz, yaw, loop, t0, t1):
+def _forward_delta(off, nf, ft, dur, cx, cz, cy, xz, yaw, cs, loop, t0, t1):
     """Delta for a forward move t0 <= t1 (unwrapped times)."""
     if not loop or dur <= 0.0:
         a = min(max(t0, 0.0), dur)
         b = min(max(t1, 0.0), dur)
-        return _segment(off, nf, ft, xz, yaw, a, b)
+        return _segment(off, nf, ft, xz, yaw, cs, a, b)
     c0 = np.floor(t0 / dur)
     c1 = np.floor(t1 / dur)
     a = min(max(t0 - c0 * dur, 0.0), dur)
     b = min(max(t1 - c1 * dur, 0.0), dur)
     k = int(c1 - c0)
     if k == 0:
-        return _segment(off, nf, ft, xz, yaw, a, b)
-    rx, rz, ry = _segment(off, nf, ft, xz, yaw, a, dur)
+        return _segment(off, nf, ft, xz, yaw, cs, a, b)
+    rx, rz, ry = _segment(off, nf, ft, xz, yaw, cs, a, dur)
     if k > 1:
         px, pz, py = _power(cx, cz, cy, k - 1)
         rx, rz, ry = _compose(rx, rz, ry, px, pz, py)
-    bx, bz, by = _segment(off, nf, ft, xz, yaw, 0.0, b)
+    bx, bz, by = _segment(off, nf, ft, xz, yaw, cs, 0.0, b)
     return _compose(rx, rz, ry, bx, bz, by)
 
 
@@ -145,10 +176,11 @@ def _forward_delta(off, nf, ft, dur, cx, cz, cy, xz, yaw, loop, t0, t1):
 # made the serial kernel 3x slower (numba stopped optimising across the call).
 
 @njit(cache=True)
-def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw,
+def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw, root_cs,
                 leaf_clip, leaf_loop, leaf_moves, prev_time, time, weight, n, out):
     """Blended root deltas for rows [0, n).
 
+    offset .. root_cs : a :class:`RootTracks`' arrays
     leaf_clip : (n_leaves,) int32; leaf_loop : (n_leaves,) bool
     leaf_moves : (n_leaves,) bool — False for leaves that must not move the root (additive deltas:
         their pose is layered on top, their weight is not part of the sum-to-1 blend)
@@ -169,10 +201,10 @@ def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw
             t1 = time[r, l]
             if t1 >= t0:
                 dx, dz, dy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
-                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t0, t1)
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, root_cs, leaf_loop[l], t0, t1)
             else:
                 fx, fz, fy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
-                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t1, t0)
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, root_cs, leaf_loop[l], t1, t0)
                 # inverse of (f, fy): (-R(-fy) f, -fy)
                 ix, iz = rotate_xz(-fy, fx, fz)
                 dx, dz, dy = -ix, -iz, -fy
@@ -186,7 +218,7 @@ def root_deltas(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw
 
 
 @njit(cache=True, parallel=True)
-def root_deltas_parallel(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw,
+def root_deltas_parallel(offset, n_frames, frame_time, duration, cycle, root_xz, root_yaw, root_cs,
                          leaf_clip, leaf_loop, leaf_moves, prev_time, time, weight, n, out):
     """:func:`root_deltas` with rows spread over numba's threads (same arguments, same result)."""
     for r in prange(n):
@@ -202,10 +234,10 @@ def root_deltas_parallel(offset, n_frames, frame_time, duration, cycle, root_xz,
             t1 = time[r, l]
             if t1 >= t0:
                 dx, dz, dy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
-                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t0, t1)
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, root_cs, leaf_loop[l], t0, t1)
             else:
                 fx, fz, fy = _forward_delta(offset[c], n_frames[c], frame_time[c], duration[c], cycle[c, 0],
-                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, leaf_loop[l], t1, t0)
+                                            cycle[c, 1], cycle[c, 2], root_xz, root_yaw, root_cs, leaf_loop[l], t1, t0)
                 # inverse of (f, fy): (-R(-fy) f, -fy)
                 ix, iz = rotate_xz(-fy, fx, fz)
                 dx, dz, dy = -ix, -iz, -fy

@@ -48,7 +48,7 @@ class RootMotionSystem(BankSystem):
         t = bank.template
         s = bank.state
         kernel = root_deltas_parallel if parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS) else root_deltas
-        kernel(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
+        kernel(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw, tr.root_cs,
                t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
         integrate_root_motion(bank.root_delta, float(dt), bank.n, bank.position, bank.heading,
                               bank.linear_velocity, bank.yaw_rate)

@@ -99,7 +99,7 @@ def _root_delta(t0, t1, loop=True):
     yaw = np.linspace(0.0, 0.3, n)
     tr = RootTracks([0], [n], [1 / 30], [1.0], xz, yaw)
     out = np.zeros((1, 3))
-    root_deltas(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
+    root_deltas(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw, tr.root_cs,
                 np.array([0], np.int32), np.array([loop]), np.ones(1, np.bool_), np.array([[t0]]), np.array([[t1]]),
                 np.ones((1, 1), np.float32), 1, out)
     return out[0].copy()

@@ -48,7 +48,7 @@ def simulate(tracks, leaf_clip, leaf_loop, dts, weights=None, speed=1.0):
         prev[:] = time
         time += dt * speed
         root_deltas(tracks.offset, tracks.n_frames, tracks.frame_time, tracks.duration, tracks.cycle, tracks.root_xz,
-                    tracks.root_yaw, np.asarray(leaf_clip, np.int32), np.asarray(leaf_loop),
+                    tracks.root_yaw, tracks.root_cs, np.asarray(leaf_clip, np.int32), np.asarray(leaf_loop),
                     np.ones(len(leaf_clip), np.bool_), prev, time, w, 1, out)
         integrate_root_motion(out, dt, 1, pos, heading, lin, yr)
     return pos[0], heading[0]
@@ -125,8 +125,30 @@ def test_parallel_variant_matches_serial():
     prev = rng.uniform(-5, 5, (n, 2))
     cur = prev + rng.normal(0, 1.5, (n, 2))
     w = rng.dirichlet([1, 1], n).astype(np.float32)
-    args = (tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw,
+    args = (tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw, tr.root_cs,
             np.array([0, 1], np.int32), np.array([True, False]), np.ones(2, np.bool_), prev, cur, w, n)
     a = root_deltas(*args, np.zeros((n, 3)))
     b = root_deltas_parallel(*args, np.zeros((n, 3)))
     np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(turn=st.floats(-40.0, 40.0), t0=st.floats(0.0, 1.0), span=st.floats(0.0, 1.0))
+def test_the_tabled_heading_turn_matches_cos_and_sin(turn, t0, span):
+    """The kernels turn deltas by the heading from tabled cos / sin and a polynomial of the step
+    fraction (``_cos_sin_at``); heading steps from 0 to 1.3 rad per frame (over SMALL_TURN: the
+    cos / sin fallback) give what R(-yaw(t0)) computed with numpy's cos and sin gives."""
+    xz, yaw, dur = arc_clip(turn=turn)
+    tr = tracks_for((xz, yaw, dur))
+    a = t0 * dur
+    b = min(a + span * dur, dur)
+    out = np.zeros((1, 3))
+    root_deltas(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw, tr.root_cs,
+                np.array([0], np.int32), np.array([False]), np.ones(1, np.bool_), np.array([[a]]), np.array([[b]]),
+                np.ones((1, 1), np.float32), 1, out)
+    t = np.arange(len(yaw)) * tr.frame_time[0]
+    x0, z0, y0 = np.interp(a, t, xz[:, 0]), np.interp(a, t, xz[:, 1]), np.interp(a, t, yaw)
+    x1, z1, y1 = np.interp(b, t, xz[:, 0]), np.interp(b, t, xz[:, 1]), np.interp(b, t, yaw)
+    dx, dz = x1 - x0, z1 - z0
+    want = (dx * np.cos(y0) - dz * np.sin(y0), dx * np.sin(y0) + dz * np.cos(y0), y1 - y0)
+    np.testing.assert_allclose(out[0], want, rtol=0, atol=1e-10)
