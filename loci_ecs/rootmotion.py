@@ -25,7 +25,8 @@ from loci_ecs.errors import LociValueError
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["RootTracks", "root_deltas", "root_deltas_parallel", "integrate_root_motion", "rotate_xz"]
+__all__ = ["RootTracks", "root_deltas", "root_deltas_parallel", "integrate_root_motion", "integrate_root_motion_parallel",
+           "rotate_xz"]
 
 
 class RootTracks:
@@ -260,6 +261,21 @@ def integrate_root_motion(deltas, dt, n, position, heading, linear_velocity, yaw
     """
     inv_dt = 1.0 / dt if dt != 0.0 else 0.0
     for r in range(n):
+        wx, wz = rotate_xz(heading[r], deltas[r, 0], deltas[r, 1])
+        position[r, 0] += wx
+        position[r, 2] += wz
+        heading[r] += deltas[r, 2]
+        linear_velocity[r, 0] = wx * inv_dt
+        linear_velocity[r, 1] = 0.0
+        linear_velocity[r, 2] = wz * inv_dt
+        yaw_rate[r] = deltas[r, 2] * inv_dt
+
+
+@njit(cache=True, parallel=True)
+def integrate_root_motion_parallel(deltas, dt, n, position, heading, linear_velocity, yaw_rate):
+    """:func:`integrate_root_motion` with rows spread over numba's threads (same arguments, same result)."""
+    inv_dt = 1.0 / dt if dt != 0.0 else 0.0
+    for r in prange(n):
         wx, wz = rotate_xz(heading[r], deltas[r, 0], deltas[r, 1])
         position[r, 0] += wx
         position[r, 2] += wz

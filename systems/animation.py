@@ -15,7 +15,7 @@ from loci_ecs.kernels import (
     local_to_model_kernel, local_to_model_kernel_parallel, local_to_model_translated_kernel,
     local_to_model_translated_kernel_parallel,
 )
-from loci_ecs.rootmotion import integrate_root_motion, root_deltas, root_deltas_parallel
+from loci_ecs.rootmotion import integrate_root_motion, integrate_root_motion_parallel, root_deltas, root_deltas_parallel
 from loci_ecs.systems.base import BankSystem
 from loci_ecs.threads import LIGHT_PARALLEL_MIN_ROWS, parallel_rows
 
@@ -47,11 +47,12 @@ class RootMotionSystem(BankSystem):
         tr = bank.root_tracks
         t = bank.template
         s = bank.state
-        kernel = root_deltas_parallel if parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS) else root_deltas
+        par = parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS)
+        kernel = root_deltas_parallel if par else root_deltas
         kernel(tr.offset, tr.n_frames, tr.frame_time, tr.duration, tr.cycle, tr.root_xz, tr.root_yaw, tr.root_cs,
                t.leaf_clip, t.leaf_loop, bank.leaf_moves, s.prev_time, s.time, s.weight, bank.n, bank.root_delta)
-        integrate_root_motion(bank.root_delta, float(dt), bank.n, bank.position, bank.heading,
-                              bank.linear_velocity, bank.yaw_rate)
+        integrate = integrate_root_motion_parallel if par else integrate_root_motion
+        integrate(bank.root_delta, float(dt), bank.n, bank.position, bank.heading, bank.linear_velocity, bank.yaw_rate)
 
 
 class WorldPoseSystem(BankSystem):

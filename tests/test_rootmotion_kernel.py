@@ -130,6 +130,17 @@ def test_parallel_variant_matches_serial():
     a = root_deltas(*args, np.zeros((n, 3)))
     b = root_deltas_parallel(*args, np.zeros((n, 3)))
     np.testing.assert_array_equal(a, b)
+    from loci_ecs.rootmotion import integrate_root_motion_parallel
+
+    outs = []
+    for kernel in (integrate_root_motion, integrate_root_motion_parallel):
+        rng = np.random.default_rng(6)  # the same start for both
+        pos, head = rng.normal(size=(n, 3)), rng.uniform(-3, 3, n)
+        lin, yr = np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
+        kernel(a, 1 / 60, n, pos, head, lin, yr)
+        outs.append((pos, head, lin, yr))
+    for x, y in zip(*outs):
+        np.testing.assert_array_equal(x, y)
 
 
 @settings(max_examples=60, deadline=None)
