@@ -161,7 +161,7 @@ class _Node:
     encl_seq: int = -1
     encl_stage: int = 0
     sync: int = -1
-    sync_in: int = -1  # a synced blend merged into its parent's group: that group (spec.SYNC_DOC)
+    sync_in: int = -1  # a synced blend that joined its parent's group: that group (spec.SYNC_DOC)
     members: tuple = ()  # such a blend's own member leaves, before its parent takes them
 
 
@@ -421,25 +421,29 @@ class Compiler:
             kids = [self.visit(ch, f"{path}.children[{i}]", group, masked, encl_seq, encl_stage, seq_loops, delta)
                     for i, ch in enumerate(children)]
             sg = -1
-            own: list[int] = []
-            nested: list[int] = []  # kids that are synced blends joining this group
+            own: list[int] = []     # member leaves that are this blend's own clip children
+            joined: list[int] = []  # child nodes that are synced blends joining this group
+            members: list[int] = []  # own and joined members, in the children's order
             if sync:
                 own = [self.nodes[k].leaf for k in kids if self.nodes[k].kind == KIND_CLIP
                        and self.nodes[k].encl_seq < 0 and self.leaves[self.nodes[k].leaf][2]
                        and float(self.lib.duration[self.leaves[self.nodes[k].leaf][1]]) > 0.0]
-                nested = [k for k in kids if self.nodes[k].members]
-            members = [lf for k in kids for lf in ((self.nodes[k].leaf,) if self.nodes[k].leaf in own
-                                                   else self.nodes[k].members if k in nested else ())]
-            if sync and joining:
+                joined = [k for k in kids if self.nodes[k].members]
+                for k in kids:
+                    if self.nodes[k].leaf in own:
+                        members.append(self.nodes[k].leaf)
+                    elif k in joined:
+                        members.extend(self.nodes[k].members)
+            if sync and joining:  # the parent forms the group (or gives this blend its own, below)
                 idx = self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, **ctx))
                 self.nodes[idx].members = tuple(members)
                 return idx
             if len(members) >= 2:
                 sg = self._sync_group(members, len(self.nodes), bool(lift) and len(own) == len(children))
-                for k in nested:
+                for k in joined:
                     self.nodes[k].sync_in = sg
-            else:  # too few to share a phase: a joining child with a group of its own keeps it
-                for k in nested:
+            else:  # too few to share a phase: a joining child with a group's worth of its own keeps it
+                for k in joined:
                     if len(self.nodes[k].members) >= 2:
                         self.nodes[k].sync = self._sync_group(list(self.nodes[k].members), k, False)
             return self._add_node(_Node(kind, kids, pcol, pconst, vstart=vstart, slot=slot, sync=sg, **ctx))
