@@ -251,6 +251,19 @@ def root_deltas_parallel(offset, n_frames, frame_time, duration, cycle, root_xz,
     return out
 
 
+@njit(cache=True, inline="always")
+def _integrate_row(r, deltas, inv_dt, position, heading, linear_velocity, yaw_rate):
+    """Row ``r`` of :func:`integrate_root_motion` (inlined at numba IR level into both kernels)."""
+    wx, wz = rotate_xz(heading[r], deltas[r, 0], deltas[r, 1])
+    position[r, 0] += wx
+    position[r, 2] += wz
+    heading[r] += deltas[r, 2]
+    linear_velocity[r, 0] = wx * inv_dt
+    linear_velocity[r, 1] = 0.0
+    linear_velocity[r, 2] = wz * inv_dt
+    yaw_rate[r] = deltas[r, 2] * inv_dt
+
+
 @njit(cache=True)
 def integrate_root_motion(deltas, dt, n, position, heading, linear_velocity, yaw_rate):
     """Apply blended deltas to world transforms for rows [0, n), and store velocities.
@@ -261,14 +274,7 @@ def integrate_root_motion(deltas, dt, n, position, heading, linear_velocity, yaw
     """
     inv_dt = 1.0 / dt if dt != 0.0 else 0.0
     for r in range(n):
-        wx, wz = rotate_xz(heading[r], deltas[r, 0], deltas[r, 1])
-        position[r, 0] += wx
-        position[r, 2] += wz
-        heading[r] += deltas[r, 2]
-        linear_velocity[r, 0] = wx * inv_dt
-        linear_velocity[r, 1] = 0.0
-        linear_velocity[r, 2] = wz * inv_dt
-        yaw_rate[r] = deltas[r, 2] * inv_dt
+        _integrate_row(r, deltas, inv_dt, position, heading, linear_velocity, yaw_rate)
 
 
 @njit(cache=True, parallel=True)
@@ -276,11 +282,4 @@ def integrate_root_motion_parallel(deltas, dt, n, position, heading, linear_velo
     """:func:`integrate_root_motion` with rows spread over numba's threads (same arguments, same result)."""
     inv_dt = 1.0 / dt if dt != 0.0 else 0.0
     for r in prange(n):
-        wx, wz = rotate_xz(heading[r], deltas[r, 0], deltas[r, 1])
-        position[r, 0] += wx
-        position[r, 2] += wz
-        heading[r] += deltas[r, 2]
-        linear_velocity[r, 0] = wx * inv_dt
-        linear_velocity[r, 1] = 0.0
-        linear_velocity[r, 2] = wz * inv_dt
-        yaw_rate[r] = deltas[r, 2] * inv_dt
+        _integrate_row(r, deltas, inv_dt, position, heading, linear_velocity, yaw_rate)
