@@ -19,9 +19,9 @@ Rules (frame-rate independent, exactly once per crossing):
   markers, so an unmarked idle does not silence a walk; the lowest leaf index on ties) and only
   while the group's summed leaf weight is at least ``threshold``, so a blend of synced cycles
   reports one footstep per step, not one per leaf. Of an actor's groups with footstep markers
-  only the loudest (largest summed weight, the lowest group on ties) fires footsteps: a group of
-  turn clips blended beside a locomotion group runs on its own clock, and both stepping would
-  report two footsteps per step while the actor turns. The leader's crossings are reported (its leaf
+  only the loudest (largest summed weight, the lowest group on ties) fires footsteps: two groups
+  blended side by side (say a locomotion group and turn clips under a ``sync=False`` blend) run
+  on their own clocks, and both stepping would report two footsteps per step. The leader's crossings are reported (its leaf
   and unwrapped time). A leader's footstep marker is moved to where the *blended* foot lands or
   lifts (:mod:`loci_ecs.animtree.steps`): a walk lifts its foot after the other foot lands, a run
   before, so their blend lifts it in between. The shift is ``shift[l, j, o, u]`` seconds of the
@@ -199,7 +199,7 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
     g_steps = np.zeros(max(n_groups, 1), np.bool_)
     for r in range(n):
         # the loudest group with footstep markers is the actor's one source of group footsteps
-        # (a turn group blended beside a locomotion group must not step on its own clock too)
+        # (a second group blended beside it, on its own clock, must not step too)
         g_total[:] = 0.0
         g_steps[:] = False
         for l in range(n_leaves):
@@ -216,13 +216,11 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
             g = leaf_sync[l]
             if g >= 0:
                 lead = stepper[l] and g == loud
-                tot = 0.0
                 for o in range(n_leaves):
-                    if leaf_sync[o] == g:
-                        tot += weight[r, o]
-                        if stepper[o] and (weight[r, o] > weight[r, l] or (weight[r, o] == weight[r, l] and o < l)):
-                            lead = False
-                steps = lead and tot >= threshold
+                    if leaf_sync[o] == g and stepper[o] and \
+                            (weight[r, o] > weight[r, l] or (weight[r, o] == weight[r, l] and o < l)):
+                        lead = False
+                steps = lead and g_total[g] >= threshold
             if not (own or steps):
                 continue
             a = prev_time[r, l]

@@ -64,8 +64,9 @@ SYNC_DOC = """Sync groups (``Blend(..., sync=True)`` / ``BlendSpace1D(..., sync=
   reaches the event threshold, moved to where the *blended* foot lands and lifts: a table of the
   blended pose's contacts per partner weight, built at compile time
   (:mod:`loci_ecs.animtree.steps`). Of an actor's groups with footstep markers only the loudest
-  (largest summed weight) steps: the crowd's turn clips form a group beside the locomotion group,
-  on its own clock. Other markers keep the per-leaf rule (see :mod:`loci_ecs.events`).
+  (largest summed weight) steps: two groups side by side (under a ``sync=False`` blend, or below
+  a joined blend) run on their own clocks. Other markers keep the per-leaf rule (see
+  :mod:`loci_ecs.events`).
 """
 
 Number = Union[float, str]  # a constant, or the name of a per-actor parameter
