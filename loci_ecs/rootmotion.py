@@ -102,7 +102,9 @@ def _cos_sin_at(off, nf, ft, yaw, cs, t):
     """(cos, sin) of the interpolated heading at clip-local time t (as :func:`_sample_track`): frame
     j's tabled cos / sin turned by the fraction ``e`` of the step to frame j + 1, with Taylor
     polynomials of cos e and sin e (error below 3e-11 for |e| <= SMALL_TURN; larger steps call
-    cos and sin)."""
+    cos and sin). It repeats :func:`_sample_track`'s frame lookup on purpose: one shared lookup
+    for both (a cell helper returning ``(j, a)``) measured root_deltas 0.53 -> 0.83 ms at 10,000
+    B1 actors."""
     if nf == 1:
         return cs[off, 0], cs[off, 1]
     u = t / ft
