@@ -226,11 +226,12 @@ def follow_velocity(velocity, table, dt, n, heading, gait, turn):
             else:
                 x = 0.0
         loco = (forward - x * v_turn) / (1.0 - x)
-        gait[i] = _gait_level(table, loco)
         w_turn = wl if rate > 0.0 else wr
         phi = 1.0  # the turn clip's playback rate against its own (sync groups)
         if synced:
             x, phi, gait[i] = _synced_weights(table, forward, rate, x, loco)
+        else:
+            gait[i] = _gait_level(table, loco)
         if has_turn:
             turn[i, 0] = 1.0 - x
             if rate > 0.0:
@@ -250,6 +251,13 @@ SYNC_ROUNDS = 4  # fixed-point rounds of :func:`_synced_weights` (the change per
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _playback(r_i, f):
+    """A clip's playback rate against its own when its group's phase runs at ``f`` segments/s
+    and its own step rate is ``r_i`` (1 for a clip on its own clock, ``r_i`` = 0)."""
+    return f / r_i if r_i > 0.0 and f > 0.0 else 1.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _cell(table, loco, f):
     """(i, a): the gait segment and fraction whose blend moves at ``loco`` m/s when the group's
     phase runs at ``f`` segments/s (each gait clip's speed scaled by its playback rate)."""
@@ -257,11 +265,11 @@ def _cell(table, loco, f):
     g = s.shape[0]
     if g == 1:
         return 0, 0.0
-    lo = s[0] * (f / r[0] if r[0] > 0.0 and f > 0.0 else 1.0)
+    lo = s[0] * _playback(r[0], f)
     if loco <= lo:
         return 0, 0.0
     for j in range(g - 1):
-        hi = s[j + 1] * (f / r[j + 1] if r[j + 1] > 0.0 and f > 0.0 else 1.0)
+        hi = s[j + 1] * _playback(r[j + 1], f)
         if loco <= hi and hi > lo:
             return j, (loco - lo) / (hi - lo)
         lo = hi
@@ -271,17 +279,13 @@ def _cell(table, loco, f):
 @njit(cache=True, error_model="numpy", inline="always")
 def _group_rate(table, i, a, x, t):
     """The group's phase rate (segments/s) with weight ``(1 - x)(1 - a)`` on gait ``i``, ``(1 - x) a``
-    on gait ``i + 1`` and ``x`` on turn clip ``t`` (their members' weight-mean rate, spec.SYNC_DOC)."""
+    on gait ``i + 1`` and ``x`` on turn clip ``t`` (their members' weight-mean rate, spec.SYNC_DOC;
+    a weight of 0 is skipped, so gait ``i + 1`` is read only when there is one)."""
     r = table.sync_rate
-    g = table.gait_speed.shape[0]
     ws = 0.0
     fs = 0.0
-    for k in range(3):
-        idx = i if k == 0 else (i + 1 if k == 1 else t)
-        w = (1.0 - x) * (1.0 - a) if k == 0 else ((1.0 - x) * a if k == 1 else x)
-        if k == 1 and i + 1 >= g:
-            continue
-        if r[idx] > 0.0 and w > 0.0:
+    for idx, w in ((i, (1.0 - x) * (1.0 - a)), (i + 1, (1.0 - x) * a), (t, x)):
+        if w > 0.0 and r[idx] > 0.0:
             ws += w
             fs += w * r[idx]
     return fs / ws if ws > 0.0 else 0.0
@@ -299,17 +303,15 @@ def _synced_weights(table, forward, rate, x, loco):
     v_turn = table.turn[1] if rate > 0.0 else table.turn[3]
     max_w = table.control[2]
     i, a = _cell(table, loco, 0.0)
-    phi = 1.0
     for _ in range(SYNC_ROUNDS):
         f = _group_rate(table, i, a, x, t)
-        phi = f / r[t] if r[t] > 0.0 and f > 0.0 else 1.0
+        phi = _playback(r[t], f)
         if x > 0.0:  # as the unsynced rule, with the turn clip's yaw rate and speed at its playback rate
             x = min(rate / (w_turn * phi), max_w)
             x = min(x, forward / (v_turn * phi)) if v_turn > 0.0 else 0.0
         loco = (forward - x * v_turn * phi) / (1.0 - x)
         i, a = _cell(table, loco, f)
-    f = _group_rate(table, i, a, x, t)
-    phi = f / r[t] if r[t] > 0.0 and f > 0.0 else 1.0
+    phi = _playback(r[t], _group_rate(table, i, a, x, t))
     lv = table.gait_level
     level = lv[0] if g == 1 else lv[i] + a * (lv[i + 1] - lv[i])
     return x, phi, level
