@@ -131,10 +131,11 @@ class Simulation:
     event_weight_threshold : float
         A leaf's markers fire only while its blend weight is at least this (default 0.25).
     adaptive_threads : bool
-        Run each step on whichever of one numba thread and all of them was faster lately
-        (:class:`~loci_ecs.threads.ThreadGovernor`, ``sim.thread_governor``): on a machine where
-        another process takes a core, a parallel frame waits for its slowest worker. Off by default
-        (the thread count is then numba's, as :func:`~loci_ecs.threads.set_threads` set it).
+        Run each step on whichever of one numba thread and the count in force when the simulation
+        is made was faster lately (:class:`~loci_ecs.threads.ThreadGovernor`,
+        ``sim.thread_governor``): on a machine where another process takes a core, a parallel frame
+        waits for its slowest worker. The caller's thread count is put back after each step. Off by
+        default (the thread count is then numba's, as :func:`~loci_ecs.threads.set_threads` set it).
     """
 
     def __init__(self, name: str | None = None, *, event_weight_threshold: float = DEFAULT_WEIGHT_THRESHOLD,
@@ -676,12 +677,16 @@ class Simulation:
         self.handler_errors = []
         governor = self.thread_governor
         if governor is not None:
+            outside = numba.get_num_threads()  # the caller's count, put back after the frame
             governor.begin()
             t0 = perf_counter()
-        with self.world:
-            esper.process(dt)
-        if governor is not None:
-            governor.end(perf_counter() - t0)
+        try:
+            with self.world:
+                esper.process(dt)
+        finally:
+            if governor is not None:
+                governor.end(perf_counter() - t0)
+                numba.set_num_threads(outside)
         self.time += dt
         self.frame += 1
         if self.handler_errors:

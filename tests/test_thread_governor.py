@@ -109,6 +109,9 @@ def test_adaptive_simulation_gives_the_same_poses_as_a_fixed_one():
     a, b = fixed.banks[0], auto.banks[0]
     assert np.array_equal(a.model_rotations[:a.n], b.model_rotations[:b.n])
     assert np.array_equal(a.model_positions[:a.n], b.model_positions[:b.n])
+    gov.keep = gov.current = 1  # the governor runs the next frame on one thread ...
+    auto.step(1 / 60)
+    assert numba.get_num_threads() == 2  # ... and the caller's count is back after it
     fixed.close()
     auto.close()
 
