@@ -52,9 +52,11 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def _matching_cases(n: int, rounds: int) -> None:
-    """Motion matching's frame: one clip's sampling (``sample_frames``) against sampling with the
-    offsets applied in the same pass (``sample_inertialized``) while every actor's offsets decay and
-    once they settled, and against the two-pass form (``sample_frames`` then ``inertialize_update``).
+    """Motion matching's frame: one clip's sampling (``sample_frames`` of the pose, as a frame
+    samples it; with the bones' rates too, as a switch's destination is sampled) against sampling
+    with the offsets applied in the same pass (``sample_inertialized``) while every actor's offsets
+    decay and once they settled, and against the two-pass form (``sample_frames`` then
+    ``inertialize_update``).
     The offsets are those of a real jump: every actor switches from the pose it shows at one random
     frame to another random frame (``inertialize_transition``) and plays 2 frames; that spring state
     is put back before each timed frame (outside the timing). Procedural database, every actor at its
@@ -91,7 +93,8 @@ def _matching_cases(n: int, rounds: int) -> None:
         st.decay[:] = 0.0
 
     cases = {
-        "one clip's sampling": (None, lambda: sample_frames(pb, head, rows, n, play)),
+        "one clip's sampling": (None, lambda: sample_frames(pb, head, rows, n, play, False)),
+        "one clip's sampling + its rates": (None, lambda: sample_frames(pb, head, rows, n, play)),
         "sampling + offsets decaying": (decaying, lambda: sample_inertialized(pb, head, rows, n, st, halflife, dt,
                                                                               shown, work)),
         "sampling + offsets settled": (settled, lambda: sample_inertialized(pb, head, rows, n, st, halflife, dt,

@@ -51,7 +51,7 @@ from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, Pose
 from loci_ecs.matching.player import (DEFAULT_SYNC, ActorState, SyncParams, _dest_heads, _jump, _world_root_velocity,
                                       advance_playheads, mark_jumps, playhead_crossings, sample_frames,
                                       select_searchers, sync_character)
-from loci_ecs.matching.sampling import sample_inertialized
+from loci_ecs.matching.sampling import sample_inertialized, shown_rates
 from loci_ecs.matching.search import search_frames, switch_needed
 from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
                                           QueryTables, TrajectoryState, build_queries, trajectory_update)
@@ -206,6 +206,7 @@ class MatchingSystem(BankSystem):
             switch_needed(db.playback, st.frame, s["best_frame"], rows, k, s["switch"])
             _dest_heads(s["best_frame"], rows, k, s["dest_head"])
             sample_frames(db.playback, s["dest_head"], rows, k, dest)
+            shown_rates(db.playback, st.playhead, offsets, rows, k, s["switch"], shown)
             inertialize_transition(offsets, shown, dest, rows, k, s["switch"])
             mark_jumps(s["switch"], rows, k, n, v("mm_window_jump"))
             self.n_switched = _jump(st, s["best_frame"], s["switch"], rows, k, self.search_interval, s["dest_head"])

@@ -62,6 +62,32 @@ def test_batched_equals_alone(db):
         np.testing.assert_array_equal(many.state.root_xz[a], one.state.root_xz[0])
 
 
+def test_switches_read_the_rates_the_shown_pose_has_then(db):
+    """The per-frame sampling leaves the shown pose's rates alone and a switch fills them first
+    (``shown_rates``): a player doing so plays bit for bit as one whose rates are filled after every
+    frame, through switches that land while earlier offsets still decay."""
+    from loci_ecs.matching import shown_rates
+
+    rng = np.random.default_rng(8)
+    n = 8
+    lazy, eager = MatchingPlayer(db, n), MatchingPlayer(db, n)
+    switched = 0
+    every = np.ones(n, bool)
+    for f in range(150):
+        if f % 9 == 0:   # sharp changes, faster than the offsets settle
+            vel = rng.uniform(-3, 3, (n, 2))
+            yaw = rng.uniform(-np.pi, np.pi, n)
+            for p in (lazy, eager):
+                p.desired_velocity[:] = vel
+                p.desired_yaw[:] = yaw
+        lazy.step(1 / 60)
+        eager.step(1 / 60)
+        shown_rates(db.playback, eager.state.playhead, eager.offsets, eager._all, n, every, eager.shown)
+        switched += lazy.n_switched
+        np.testing.assert_array_equal(lazy.local_rotations, eager.local_rotations)
+    assert switched > 3 * n and np.abs(lazy.offsets.rot_offset_vel).max() > 0.5
+
+
 def test_tag_mask_keeps_actor_in_tagged_frames(db):
     p = MatchingPlayer(db, 1)
     p.tag_mask[:] = db.tag_mask("idle")

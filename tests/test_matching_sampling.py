@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from loci_ecs.matching import build_database, inertial_state, inertialize_transition, inertialize_update, pose_buffers
 from loci_ecs.matching.inertialize import SETTLED
-from loci_ecs.matching.sampling import sample_frames, sample_inertialized
+from loci_ecs.matching.sampling import sample_frames, sample_inertialized, shown_rates
 from loci_ecs.procedural import humanoid, locomotion_clips
 
 DT = 1.0 / 60.0
@@ -156,7 +156,10 @@ def test_sample_inertialized_matches_the_reference_through_a_decay(db, kind):
         heads = np.minimum(heads, nf - 1)
         x, v = _spring(x, v, halflife[:, None, None], step)
         rx, rv = _spring(rx, rv, halflife[:, None], step)
+        shown.angular_velocity[:] = np.nan
         sample_inertialized(pb, heads, rows, n, st, halflife, step, shown, work)
+        assert np.isnan(shown.angular_velocity).all()   # the per-frame pass leaves the rates alone
+        shown_rates(pb, heads, st, rows, n, np.ones(n, bool), shown)   # what a switch reads
         sample_frames(pb, heads, rows, n, play)
         inertialize_update(st2, halflife, step, play, two)
         for a in range(n):
@@ -199,6 +202,7 @@ def test_offsets_settle_to_exactly_the_sampling_and_a_subset_of_rows(db):
         sample_inertialized(pb, heads, rows, n, st, halflife, DT, shown, work)
     assert not st.decay.any()
     sample_frames(pb, heads, rows, n, play)
+    shown_rates(pb, heads, st, rows, n, np.ones(n, bool), shown)
     for f in play._fields:
         np.testing.assert_array_equal(getattr(shown, f), getattr(play, f))
     assert SETTLED < 1e-6
@@ -227,3 +231,36 @@ def test_a_half_turn_offset_stays_finite_and_starts_at_the_source(db):
         sample_inertialized(pb, heads, rows, n, st, np.full(1, 0.1), DT, shown, work)
         assert np.all(np.isfinite(shown.rotations))
     assert _angle_deg(shown.rotations[0], dst.rotations[0]).max() < 1e-3
+
+
+def test_shown_rates_fills_only_the_switching_rows_with_the_frames_and_offsets_rates(db):
+    """The rates a switch reads: the frame's plus the offsets' (float32, as the decay kernel computes
+    them), for the switching rows with a playhead only; every other row keeps what it held."""
+    pb = db.playback
+    rng = np.random.default_rng(4)
+    n, b = 12, db.n_bones
+    nf = pb.rotations.shape[0]
+    rows = np.arange(n, dtype=np.int64)
+    src, dst = pose_buffers(n, b), pose_buffers(n, b)
+    heads = rng.uniform(0, nf - 1, n)
+    sample_frames(pb, rng.uniform(0, nf - 1, n), rows, n, src)
+    sample_frames(pb, heads, rows, n, dst)
+    st = inertial_state(n, b)
+    inertialize_transition(st, src, dst, rows, n, np.ones(n, bool))
+    shown, work = pose_buffers(n, b), np.zeros(n, np.int64)
+    for _ in range(3):
+        sample_inertialized(pb, heads, rows, n, st, np.full(n, 0.1), DT, shown, work)
+    switch = rng.random(n) < 0.5
+    switch[[0, 1]] = True, False
+    heads[0] = -1.0   # no destination: left as it is
+    shown.angular_velocity[:] = 7.0
+    shown_rates(pb, heads, st, rows, n, switch, shown)
+    for a in range(n):
+        if not switch[a] or heads[a] < 0:
+            assert np.all(shown.angular_velocity[a] == 7.0), a
+            continue
+        i = int(np.floor(heads[a]))
+        m10, m11 = np.float32(st.decay[a, 2]), np.float32(st.decay[a, 3])
+        want = pb.angular_velocity[i] + (m10 * st.rot_offset[a].T + m11 * st.rot_offset_vel[a].T)
+        np.testing.assert_allclose(shown.angular_velocity[a], want, rtol=1e-6, atol=1e-6)
+        assert np.abs(shown.angular_velocity[a] - pb.angular_velocity[i]).max() > 1e-3   # the offsets' share is there

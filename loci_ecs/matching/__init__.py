@@ -20,7 +20,7 @@ from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, Pose
                                            inertialize_transition, inertialize_update, pose_buffers)
 from loci_ecs.matching.player import (DEFAULT_SYNC, MatchingPlayer, SyncParams, sample_frames, sync_character,
                                       sync_params)
-from loci_ecs.matching.sampling import sample_inertialized
+from loci_ecs.matching.sampling import sample_inertialized, shown_rates
 from loci_ecs.matching.search import brute_force_search, search_frames, switch_needed
 from loci_ecs.matching.trajectory import (HORIZON_SECONDS, QueryTables, TrajectoryState, build_queries,
                                           predict_trajectory, trajectory_state, trajectory_update)
@@ -30,6 +30,6 @@ __all__ = [
     "MatchingPlayer", "N_FEATURES", "PlaybackTables", "PoseBuffers", "QueryTables", "SearchTables",
     "TrajectoryState", "brute_force_search", "build_database", "build_queries", "clip_features", "clip_loops",
     "expected_hash", "group_slices", "horizon_frames", "inertial_state", "inertialize_transition",
-    "inertialize_update", "pose_buffers", "predict_trajectory", "sample_frames", "sample_inertialized", "search_frames", "search_tables",
+    "inertialize_update", "pose_buffers", "predict_trajectory", "sample_frames", "sample_inertialized", "search_frames", "search_tables", "shown_rates",
     "switch_needed", "trajectory_state", "trajectory_update",
 ]

@@ -50,7 +50,9 @@ class PoseBuffers(NamedTuple):
     """A pose and its rates for N actors (B bones).
 
     rotations : (N, B, 4) float32 — local rotations (x, y, z, w), root heading removed
-    angular_velocity : (N, B, 3) float32 — rad/s, ``q' = exp(w dt) q``
+    angular_velocity : (N, B, 3) float32 — rad/s, ``q' = exp(w dt) q`` (of a shown pose: filled
+        for the rows about to switch, by :func:`~loci_ecs.matching.sampling.shown_rates`; the
+        per-frame sampling leaves it as it is)
     root : (N, 4) float32 — root height, root vx, vz (heading frame, units/s), yaw rate (rad/s)
     root_rate : (N, 4) float32 — time derivative of ``root`` (height velocity; the rest are kept 0)
     """

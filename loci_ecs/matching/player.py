@@ -36,7 +36,7 @@ from loci_ecs.events import MAX_DROPPED, _last_le, _last_lt
 from loci_ecs.kernels.events import _add_dropped
 from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
 from loci_ecs.matching.inertialize import DEFAULT_HALFLIFE, inertial_state, inertialize_transition, pose_buffers
-from loci_ecs.matching.sampling import sample_frames, sample_inertialized
+from loci_ecs.matching.sampling import sample_frames, sample_inertialized, shown_rates
 from loci_ecs.matching.search import search_frames, switch_needed
 from loci_ecs.matching.trajectory import (DEFAULT_POSITION_HALFLIFE, DEFAULT_ROTATION_HALFLIFE, HORIZON_SECONDS,
                                           QueryTables, build_queries, trajectory_state, trajectory_update,
@@ -471,6 +471,7 @@ class MatchingPlayer:
             switch_needed(db.playback, st.frame, self.best_frame, rows, k, self._switch)
             _dest_heads(self.best_frame, rows, k, self._dest_head)
             sample_frames(db.playback, self._dest_head, rows, k, self._dest)
+            shown_rates(db.playback, st.playhead, self.offsets, rows, k, self._switch, self.shown)
             inertialize_transition(self.offsets, self.shown, self._dest, rows, k, self._switch)
             self.n_switched = _jump(st, self.best_frame, self._switch, rows, k, self.search_interval,
                                     self._dest_head)

@@ -5,8 +5,15 @@
 applies the actor's decaying offsets (:mod:`loci_ecs.matching.inertialize`) in the same per-bone
 loop, straight into the shown pose: the offset rotation ``(x / 2, 1)`` multiplies the unnormalised
 nlerp and one normalisation serves both. An actor whose offsets decay costs one sampling plus, per
-bone, six loads and six multiply-adds for the offset, twelve for the product and the rates' add; an
-actor without offsets runs :func:`sample_frames` itself (the rows are split first).
+bone, six loads and six multiply-adds for the offset and twelve for the product; an actor without
+offsets runs the plain sampling itself (the rows are split first).
+
+Rates on demand. The shown pose's angular velocity is only read at a switch (the new offsets' rates,
+:func:`~loci_ecs.matching.inertialize.inertialize_transition`), so the per-frame kernels do not
+write it: :func:`shown_rates` fills it for the rows about to switch, from the same playheads and
+spring state the last :func:`sample_inertialized` used (the values it used to write every frame,
+bit for bit). Writing it every frame was 3 of every 10 loads and stores of the frame: 1.58 -> 1.43
+ms for a clip's sampling and 2.59 -> 2.00 ms while offsets decay (10,000 actors x 31 bones).
 
 Why the loops look as they do (each measured, 10,000 actors x 31 bones): the per-bone maths runs in
 float32 (the pose's precision) with fast-math flags (``1 / sqrt`` becomes one ``rsqrt`` step);
@@ -17,7 +24,7 @@ components-then-bones (an index ``3 b`` next to ``4 b`` in one loop also keeps i
 array is taken out of its named tuple before the row loop, and the root channels are written in the
 loop, not by a helper taking arrays (an attribute read, a slice or a helper's array argument in the
 loop costs reference-count calls: 40% and 20% of the sampling). LLVM then runs 8 bones per AVX2
-instruction (31 bones: three vector steps and seven scalar ones); the rates are a loop of their own.
+instruction (31 bones: three vector steps and seven scalar ones).
 Measured with ``benchmarks/bench_inertial.py --only-matching``.
 """
 
@@ -29,7 +36,7 @@ from numba import njit
 from loci_ecs.kernels.spring import spring_coefficients
 from loci_ecs.matching.inertialize import step_decay
 
-__all__ = ["sample_frames", "sample_inertialized"]
+__all__ = ["sample_frames", "sample_inertialized", "shown_rates"]
 
 _FAST = {"contract", "afn", "arcp", "reassoc", "nsz"}  # no nnan / ninf: a NaN pose stays NaN
 _ONE = np.float32(1.0)
@@ -71,11 +78,13 @@ def _nlerp_bones(rot, i, j, u0, u1, o_rot, a, nb):
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def sample_frames(playback, playhead, rows, n_rows, out):
+def sample_frames(playback, playhead, rows, n_rows, out, rates=True):
     """Database pose at ``playhead[rows[:n_rows]]`` into ``out`` (PoseBuffers, same rows).
 
     playback : PlaybackTables ; playhead : (N,) float64 packed frame positions (a negative one: no
     destination, the row is left as it is) ; rows : (K,) int ; out : PoseBuffers, C-contiguous
+    rates : also write ``out.angular_velocity`` (the frame's; False: left as it is, see
+    :func:`shown_rates`). The root channels and their rates are always written.
     """
     nf, nb = playback.rotations.shape[0], playback.rotations.shape[1]
     na = out.rotations.shape[0]
@@ -93,8 +102,9 @@ def sample_frames(playback, playhead, rows, n_rows, out):
             continue
         i, j, u, c = _frame_pair(frame_clip, clip_offset, clip_n, p)
         _nlerp_bones(rot, i, j, np.float32(1.0 - u), np.float32(u), o_rot, a, nb)
-        for m in range(3 * nb):
-            o_w[a, m] = av[i, m]
+        if rates:
+            for m in range(3 * nb):
+                o_w[a, m] = av[i, m]
         # the root channels written out here: the same lines as an inline helper taking the arrays
         # measured 20% of the sampling (reference counts on its array arguments)
         rate = 0.0
@@ -116,13 +126,12 @@ def sample_frames(playback, playhead, rows, n_rows, out):
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def _offset_rows(playback, playhead, rows, n_rows, state, out):
     """Sampling with the offsets of spring matrices already stepped, for rows that all have offsets
-    and a playhead (no branch on either in this loop: a per-row branch here measured 1.5x slower)."""
+    and a playhead (no branch on either in this loop: a per-row branch here measured 1.5x slower).
+    The rotations and root channels; the bones' rates are :func:`shown_rates`'."""
     nf, nb = playback.rotations.shape[0], playback.rotations.shape[1]
     na, ns = out.rotations.shape[0], state.rot_offset.shape[0]
     rot = playback.rotations.reshape(nf, 4 * nb)
-    av = playback.angular_velocity.reshape(nf, 3 * nb)
     o_rot = out.rotations.reshape(na, 4 * nb)
-    o_w = out.angular_velocity.reshape(na, 3 * nb)
     g = state.rot_offset.reshape(ns, 3 * nb)     # per row: x, y, z runs of nb
     gv = state.rot_offset_vel.reshape(ns, 3 * nb)
     frame_clip, clip_offset, clip_n = playback.frame_clip, playback.clip_offset, playback.clip_n_frames
@@ -157,13 +166,6 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
             o_rot[a, i0 + 1] = qy * inv
             o_rot[a, i0 + 2] = qz * inv
             o_rot[a, i0 + 3] = qw * inv
-        rx = np.float32(dec[a, 2])
-        rv = np.float32(dec[a, 3])
-        for b in range(nb):
-            k0 = 3 * b
-            o_w[a, k0] = av[i, k0] + (rx * g[a, b] + rv * gv[a, b])
-            o_w[a, k0 + 1] = av[i, k0 + 1] + (rx * g[a, nb + b] + rv * gv[a, nb + b])
-            o_w[a, k0 + 2] = av[i, k0 + 2] + (rx * g[a, 2 * nb + b] + rv * gv[a, 2 * nb + b])
         # the root channels with their offsets, written once each (a loop over the four channels
         # adding to what a root helper wrote measured 0.5 ms of 3.4)
         m00, m01, m10, m11 = dec[a, 0], dec[a, 1], dec[a, 2], dec[a, 3]
@@ -187,11 +189,12 @@ def _offset_rows(playback, playhead, rows, n_rows, state, out):
 
 @njit(cache=True)
 def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, out, work):
-    """:func:`sample_frames` with each actor's offsets decayed by ``dt`` and applied (one pass).
+    """:func:`sample_frames` (no rates) with each actor's offsets decayed by ``dt`` and applied (one pass).
 
     playback : PlaybackTables ; playhead : (N,) float64 ; rows : (K,) int
     state : InertialState (spring matrices advance: :func:`~loci_ecs.matching.inertialize.step_decay`)
-    halflife : (N,) float -- s, per actor ; out : PoseBuffers -- what each actor shows (written)
+    halflife : (N,) float -- s, per actor ; out : PoseBuffers -- what each actor shows (its rotations
+    and root channels written; its ``angular_velocity`` is filled at a switch by :func:`shown_rates`)
     work : (>= K,) int64 -- scratch (the rows with offsets, then those without); returns ``out``
 
     Same maths as ``sample_frames`` then ``inertialize_update`` (within float32 rounding). The rows
@@ -225,5 +228,37 @@ def sample_inertialized(playback, playhead, rows, n_rows, state, halflife, dt, o
         lo += 1
         hi -= 1
     _offset_rows(playback, playhead, work, n_on, state, out)
-    sample_frames(playback, playhead, work[n_off:n_rows], n_rows - n_off, out)
+    sample_frames(playback, playhead, work[n_off:n_rows], n_rows - n_off, out, False)
+    return out
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def shown_rates(playback, playhead, state, rows, n_rows, switch, out):
+    """The angular velocity of the pose each actor in ``rows[:n_rows]`` whose ``switch`` is set shows
+    into ``out.angular_velocity``: its frame's rates plus its offsets' rates, at the playheads and
+    spring state of the last :func:`sample_inertialized` (call it before the switch changes either).
+
+    playback : PlaybackTables ; playhead : (N,) float64 ; state : InertialState ; rows : (K,) int ;
+    switch : (N,) bool ; out : PoseBuffers (only ``angular_velocity`` is written). A row with a
+    negative playhead is left as it is. Returns ``out``.
+    """
+    nf, nb = playback.rotations.shape[0], playback.rotations.shape[1]
+    na, ns = out.rotations.shape[0], state.rot_offset.shape[0]
+    av = playback.angular_velocity.reshape(nf, 3 * nb)
+    o_w = out.angular_velocity.reshape(na, 3 * nb)
+    g = state.rot_offset.reshape(ns, 3 * nb)
+    gv = state.rot_offset_vel.reshape(ns, 3 * nb)
+    dec = state.decay
+    for r_i in range(n_rows):
+        a = rows[r_i]
+        if not switch[a] or playhead[a] < 0.0:
+            continue
+        i = int(np.floor(playhead[a]))
+        rx = np.float32(dec[a, 2])
+        rv = np.float32(dec[a, 3])
+        for b in range(nb):
+            k0 = 3 * b
+            o_w[a, k0] = av[i, k0] + (rx * g[a, b] + rv * gv[a, b])
+            o_w[a, k0 + 1] = av[i, k0 + 1] + (rx * g[a, nb + b] + rv * gv[a, nb + b])
+            o_w[a, k0 + 2] = av[i, k0 + 2] + (rx * g[a, 2 * nb + b] + rv * gv[a, 2 * nb + b])
     return out
