@@ -25,8 +25,10 @@ Rules (frame-rate independent, exactly once per crossing):
   and unwrapped time). A leader's footstep marker is moved to where the *blended* foot lands or
   lifts (:mod:`loci_ecs.animtree.steps`): a walk lifts its foot after the other foot lands, a run
   before, so their blend lifts it in between. The shift is ``shift[l, j, o, u]`` seconds of the
-  leader's clip, ``o`` its heaviest partner in the group and ``u = w_o / (w_l + w_o)``, linear
-  between the table's fractions; 0 for a member alone. At ``u = 1/2`` either leader's table points
+  leader's clip at the fraction ``u = W / (w_l + W)`` of its weighed partners' summed weight ``W``
+  (linear between the table's fractions), averaged over those partners ``o`` by their shares
+  ``w_o / W`` (one partner: its pair's table; a walk, a run and a turn clip in play: both pairs'
+  tables, so the run's earlier lift-off counts too); 0 for a member alone. At ``u = 1/2`` either leader's table points
   at the same blended step, so a change of leader there neither repeats nor skips it. A marker
   whose weights change fires when the playhead passes its current time (a shift that moves back
   over the playhead in one step is not repeated; one that moves forward past it is not skipped).
@@ -178,6 +180,18 @@ def find_crossings_grouped(m_start, m_time, m_id, m_step, m_shift, duration, lea
 
 
 @njit(cache=True, error_model="numpy")
+def _partners_shift(m_shift, weight, leaf_sync, r, l, g, j, wo, k0, f):
+    """Leader ``l``'s shift of marker ``j`` with several weighed partners in group ``g`` (summed
+    weight ``wo``, table fraction ``k0 + f``): each partner's pair table, by its share of ``wo``.
+    (Not inlined: in the row loop it made the events stage of trees without sync groups 7% slower.)"""
+    t = 0.0
+    for q in range(leaf_sync.shape[0]):
+        if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
+            t += np.float64(weight[r, q]) / wo * ((1.0 - f) * m_shift[l, j, q, k0] + f * m_shift[l, j, q, k0 + 1])
+    return t
+
+
+@njit(cache=True, error_model="numpy")
 def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
                weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     cap = out_row.shape[0]
@@ -229,16 +243,20 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
                 continue  # non-finite playheads are rejected at the boundary; here they fire nothing
             c = leaf_clip[l]
             d = duration[c]
-            # the leader's heaviest weighed partner and its fraction: where the blended foot steps
+            # the leader's weighed partners (o: the last one), their summed weight and its
+            # fraction: where the blended foot steps
             o = -1
+            n_p = 0
+            wo = 0.0
             k0 = 0
             f = 0.0
             if steps and g >= 0 and tabled:
                 for q in range(n_leaves):
-                    if q != l and leaf_sync[q] == g and weight[r, q] > 0.0 and (o < 0 or weight[r, q] > weight[r, o]):
+                    if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
                         o = q
+                        n_p += 1
+                        wo += np.float64(weight[r, q])
                 if o >= 0:
-                    wo = np.float64(weight[r, o])
                     x = min(max(wo / (wo + np.float64(weight[r, l])), 0.0), 1.0) * (m_shift.shape[3] - 1)
                     k0 = min(int(x), m_shift.shape[3] - 2)
                     f = x - k0
@@ -247,7 +265,10 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
                     continue
                 t = m_time[j]
                 if m_step[j] and o >= 0:  # moved by the step table (module docstring)
-                    t += (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
+                    if n_p == 1:
+                        t += (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
+                    else:
+                        t += _partners_shift(m_shift, weight, leaf_sync, r, l, g, j, wo, k0, f)
                 if leaf_loop[l] and d > 0.0:
                     t = t - np.floor(t / d) * d
                     if t >= d:

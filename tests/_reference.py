@@ -28,8 +28,9 @@ def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, w
     markers of a synced leaf fire only from its group's heaviest leaf with footstep markers (lowest
     index on ties) while the group's summed weight reaches ``thr`` and it is the row's loudest group
     with footstep markers (loci_ecs.events docstring). ``marker_shift``
-    (n_leaves, n_markers, n_leaves, U), library marker order: the leader's footstep moves by the
-    table at its heaviest weighed partner's fraction ``w_o / (w_l + w_o)``, linear in between."""
+    (n_leaves, n_markers, n_leaves, U), library marker order: the leader's footstep moves by its
+    weighed partners' tables at their summed fraction ``W / (w_l + W)``, linear in between, each
+    partner's weighed by its share ``w_o / W`` of the partners' weight ``W``."""
     out = []
     for r in range(prev.shape[0]):
         for l in range(len(leaf_clip)):
@@ -56,10 +57,12 @@ def brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, w
                     mates = [o for o in range(len(leaf_clip)) if o != l and leaf_sync[o] == leaf_sync[l]
                              and weight[r, o] > 0]
                     if mates:
-                        o = max(mates, key=lambda q: (float(weight[r, q]), -q))
-                        u = float(weight[r, o]) / (float(weight[r, o]) + float(weight[r, l]))
-                        table = marker_shift[l, m, o]
-                        t += float(np.interp(u, np.linspace(0.0, 1.0, table.size), table))
+                        w_o = sum(float(weight[r, o]) for o in mates)
+                        u = w_o / (w_o + float(weight[r, l]))
+                        for o in mates:
+                            table = marker_shift[l, m, o]
+                            t += float(weight[r, o]) / w_o * float(np.interp(u, np.linspace(0.0, 1.0, table.size),
+                                                                             table))
                 if leaf_loop[l]:
                     t = t - math.floor(t / d) * d
                     if t >= d:

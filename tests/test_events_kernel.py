@@ -141,7 +141,7 @@ def test_grouped_footsteps_fire_from_the_leader_only_against_brute_force(seed, s
 @given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([0.01, 0.3, 1.0, 5.0]))
 def test_step_tables_move_the_leaders_footsteps_against_brute_force(seed, scale):
     """The sync-group step table (loci_ecs.animtree.steps): a leader's footstep marker moves by the
-    table at its heaviest weighed partner's fraction; a member without a weighed partner and
+    tables of its weighed partners at their summed fraction, weight-averaged; a member without a weighed partner and
     other markers do not move."""
     rng = np.random.default_rng(seed)
     (n_leaves, m, duration, marker_clip, marker_time, marker_step, leaf_clip, leaf_loop, leaf_sync, prev, cur,

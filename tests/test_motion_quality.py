@@ -101,8 +101,9 @@ def test_a_turning_crowd_actor_between_walk_and_run_keeps_its_feet_planted():
     tree = crowd_tree()
     assert len(tree.root.children) == 3 and tree.root.sync and tree.root.children[0].sync
     for turn in ((0.6, 0.4, 0.0), (0.5, 0.25, 0.25), (0.3, 0.0, 0.7)):
-        (skate, _, frac), agree = run(tree, turn)  # measured 1.04-1.24 mm, 41-47%, 0.76-0.99
-        assert skate <= 1.5 and frac >= 0.35 and agree >= 0.7, turn
+        # measured 1.04-1.24 mm, 41-47%, 0.86-0.91 (0.76-0.99 with the heaviest partner's table only)
+        (skate, _, frac), agree = run(tree, turn)
+        assert skate <= 1.5 and frac >= 0.35 and agree >= 0.8, turn
     apart = Tree(Blend(tree.root.children, "turn", sync=False), tree.params)  # turn clips on their own clocks
     (skate, _, frac), agree = run(apart, (0.5, 0.25, 0.25))
     assert skate > 2.5 and frac < 0.2  # negative control

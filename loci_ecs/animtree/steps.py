@@ -32,7 +32,8 @@ segment):
 
 The table is ``shift[l, j, o, k]`` (seconds), ``j`` the row of the bank's
 :class:`~loci_ecs.events.MarkerTable`. The event kernel moves a leader's footstep marker by the
-value at its heaviest partner's fraction, linearly interpolated in ``u`` (``loci_ecs.events``).
+values at its weighed partners' summed fraction, linearly interpolated in ``u`` and averaged over
+the partners by weight (``loci_ecs.events``): the pairs stand in for a blend of three or more.
 """
 
 from __future__ import annotations
