@@ -28,7 +28,11 @@ Rules (frame-rate independent, exactly once per crossing):
   leader's clip at the fraction ``u = W / (w_l + W)`` of its weighed partners' summed weight ``W``
   (linear between the table's fractions), averaged over those partners ``o`` by their shares
   ``w_o / W`` (one partner: its pair's table; a walk, a run and a turn clip in play: both pairs'
-  tables, so the run's earlier lift-off counts too); 0 for a member alone. At ``u = 1/2`` either leader's table points
+  tables, so the run's earlier lift-off counts too); 0 for a member alone. A marker the table moves is passed when the playhead passes it *as it
+  moves*: the window runs from where the marker was against the playhead at the last call (the
+  shift at the weights then, ``AnimState.prev_weight``) to where it is now, so a weight change
+  that moves a footstep back over the playhead neither skips it nor fires it twice (the walk
+  slowing into an idle skipped foot-downs this way). At ``u = 1/2`` either leader's table points
   at the same blended step, so a change of leader there neither repeats nor skips it. A marker
   whose weights change fires when the playhead passes its current time (a shift that moves back
   over the playhead in one step is not repeated; one that moves forward past it is not skipped).
@@ -162,21 +166,47 @@ def find_crossings(m_start, m_time, m_id, duration, leaf_clip, leaf_loop, prev_t
     """
     return _crossings(m_start, m_time, m_id, np.zeros(m_time.shape[0], np.bool_), np.zeros((1, 1, 1, 2)), duration,
                       leaf_clip, leaf_loop, np.full(leaf_clip.shape[0], -1, np.int32), prev_time, time, weight,
-                      threshold, n, out_row, out_leaf, out_marker, out_time)
+                      None, threshold, n, out_row, out_leaf, out_marker, out_time)
 
 
 @njit(cache=True, error_model="numpy")
 def find_crossings_grouped(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync,
-                           prev_time, time, weight, threshold, n, out_row, out_leaf, out_marker, out_time):
+                           prev_time, time, weight, prev_weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     """:func:`find_crossings` with the sync-group rule for footstep markers (module docstring).
 
     m_step : (n_markers,) bool, ``MarkerTable.step``; m_shift : (n_leaves, n_markers, n_leaves, U) float64,
     :func:`loci_ecs.animtree.steps.build_step_shifts` (:func:`no_shifts`, or any other shape: no step
     moves); leaf_sync : (n_leaves,) int32 sync group of each leaf, -1 for none
-    (``Template.leaf_sync``). Other arguments and the result as :func:`find_crossings`.
+    (``Template.leaf_sync``); prev_weight : (cap, n_leaves) float32, the weights at the last call
+    (``AnimState.prev_weight``; a row of NaN: none, as ``weight``), so a footstep the table moves
+    while the weights change is passed exactly once (module docstring). Other arguments and the
+    result as :func:`find_crossings`.
     """
     return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
-                      time, weight, threshold, n, out_row, out_leaf, out_marker, out_time)
+                      time, weight, prev_weight, threshold, n, out_row, out_leaf, out_marker, out_time)
+
+
+@njit(cache=True, error_model="numpy")
+def _partners(weight, leaf_sync, r, l, g, n_u):
+    """Leader ``l``'s weighed partners in group ``g`` at ``weight[r]``: (the last one or -1, their
+    count, their summed weight, the table fraction's index and remainder over ``n_u`` fractions).
+    (Not inlined, and called only when the weights changed: its loop in the row loop made the
+    events stage of trees without sync groups 10% slower.)"""
+    o = -1
+    n_p = 0
+    wo = 0.0
+    k0 = 0
+    f = 0.0
+    for q in range(leaf_sync.shape[0]):
+        if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
+            o = q
+            n_p += 1
+            wo += np.float64(weight[r, q])
+    if o >= 0:
+        x = min(max(wo / (wo + np.float64(weight[r, l])), 0.0), 1.0) * (n_u - 1)
+        k0 = min(int(x), n_u - 2)
+        f = x - k0
+    return o, n_p, wo, k0, f
 
 
 @njit(cache=True, error_model="numpy")
@@ -193,7 +223,7 @@ def _partners_shift(m_shift, weight, leaf_sync, r, l, g, j, wo, k0, f):
 
 @njit(cache=True, error_model="numpy")
 def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
-               weight, threshold, n, out_row, out_leaf, out_marker, out_time):
+               weight, prev_weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     cap = out_row.shape[0]
     found = 0
     dropped = 0
@@ -244,12 +274,17 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
             c = leaf_clip[l]
             d = duration[c]
             # the leader's weighed partners (o: the last one), their summed weight and its
-            # fraction: where the blended foot steps
+            # fraction, now and at the last call (_p): where the blended foot steps, and stepped
             o = -1
             n_p = 0
             wo = 0.0
             k0 = 0
             f = 0.0
+            o_p = -1
+            n_pp = 0
+            wo_p = 0.0
+            k0_p = 0
+            f_p = 0.0
             if steps and g >= 0 and tabled:
                 for q in range(n_leaves):
                     if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
@@ -260,24 +295,45 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
                     x = min(max(wo / (wo + np.float64(weight[r, l])), 0.0), 1.0) * (m_shift.shape[3] - 1)
                     k0 = min(int(x), m_shift.shape[3] - 2)
                     f = x - k0
+                o_p = o
+                n_pp = -1  # the weights did not change (or no earlier call): the shift did not move
+                if prev_weight is not None:  # (None: the per-leaf kernel, compiled without this)
+                    same = prev_weight[r, l] == weight[r, l]
+                    if same:
+                        for q in range(n_leaves):
+                            if q != l and leaf_sync[q] == g and prev_weight[r, q] != weight[r, q]:
+                                same = False
+                    if not (same or np.isnan(prev_weight[r, l])):  # NaN: a row the last call did not see
+                        o_p, n_pp, wo_p, k0_p, f_p = _partners(prev_weight, leaf_sync, r, l, g, m_shift.shape[3])
             for j in range(m_start[c], m_start[c + 1]):
                 if not (steps if m_step[j] else own):
                     continue
                 t = m_time[j]
-                if m_step[j] and o >= 0:  # moved by the step table (module docstring)
+                a_j = a  # the window's start, where the marker was against the playhead last call
+                if m_step[j] and (o >= 0 or o_p >= 0):  # moved by the step table (module docstring)
+                    s_now = 0.0
                     if n_p == 1:
-                        t += (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
-                    else:
-                        t += _partners_shift(m_shift, weight, leaf_sync, r, l, g, j, wo, k0, f)
+                        s_now = (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
+                    elif n_p > 1:
+                        s_now = _partners_shift(m_shift, weight, leaf_sync, r, l, g, j, wo, k0, f)
+                    t += s_now
+                    if prev_weight is not None:
+                        if n_pp >= 0:  # the weights changed since the last call: the marker moved
+                            s_then = 0.0
+                            if n_pp == 1:
+                                s_then = (1.0 - f_p) * m_shift[l, j, o_p, k0_p] + f_p * m_shift[l, j, o_p, k0_p + 1]
+                            elif n_pp > 1:
+                                s_then = _partners_shift(m_shift, prev_weight, leaf_sync, r, l, g, j, wo_p, k0_p, f_p)
+                            a_j = a + (s_now - s_then)
                 if leaf_loop[l] and d > 0.0:
                     t = t - np.floor(t / d) * d
                     if t >= d:
                         t = 0.0
-                    if b > a:
-                        cnt, k = _count_forward(t, d, a, b)
+                    if b > a:  # (a window a_j >= b, a marker moving ahead of the playhead, counts <= 0)
+                        cnt, k = _count_forward(t, d, a_j, b)
                         step = 1.0
                     else:
-                        cnt, k = _count_reverse(t, d, b, a)
+                        cnt, k = _count_reverse(t, d, b, a_j)
                         step = -1.0
                     if not cnt > 0.0:  # also NaN (an overflowed estimate): nothing to report
                         continue
@@ -295,7 +351,7 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
                             out_time[found] = t + (k + step * q) * d
                         found += 1
                 else:
-                    ca = min(max(a, 0.0), d)
+                    ca = min(max(a_j, 0.0), d)
                     cb = min(max(b, 0.0), d)
                     hit = (ca < t <= cb) if b > a else (cb <= t < ca)
                     if hit:

@@ -106,16 +106,18 @@ class AnimEventSystem(BankSystem):
         if parallel_rows(bank.n, LIGHT_PARALLEL_MIN_ROWS):  # both rules (leaf_sync all -1: the per-leaf one)
             kernel = find_crossings_parallel
             args = (m.start, m.time, m.marker_id, m.step, bank.step_shifts, m.duration, t.leaf_clip, t.leaf_loop,
-                    t.leaf_sync, s.prev_time, s.time, s.weight, threshold, bank.n)
+                    t.leaf_sync, s.prev_time, s.time, s.weight, s.prev_weight if t.n_sync else None, threshold, bank.n)
         elif t.n_sync:  # the sync-group footstep rule
             kernel = find_crossings_grouped
             args = (m.start, m.time, m.marker_id, m.step, bank.step_shifts, m.duration, t.leaf_clip, t.leaf_loop,
-                    t.leaf_sync, s.prev_time, s.time, s.weight, threshold, bank.n)
+                    t.leaf_sync, s.prev_time, s.time, s.weight, s.prev_weight, threshold, bank.n)
         else:  # no sync group: every marker by the per-leaf rule (the same result, without the group checks)
             kernel = find_crossings
             args = (m.start, m.time, m.marker_id, m.duration, t.leaf_clip, t.leaf_loop, s.prev_time, s.time, s.weight,
                     threshold, bank.n)
         found = self._fill(lambda: kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time))
+        if t.n_sync:  # the weights this call saw: where the step table had moved each footstep
+            np.copyto(s.prev_weight[:bank.n], s.weight[:bank.n])
         if kernel is find_crossings_parallel and 4 * found > self.out_row.size:
             self._grow_to = max(self._grow_to, 8 * found)  # slack for the per-chunk shares (after this bank)
         return found

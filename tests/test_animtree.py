@@ -772,11 +772,11 @@ def test_state_rows_copy_reset_grow():
     snapshot = {k: getattr(state, k)[1].copy() for k in state._ROW_FIELDS}
     state.copy_row(1, 0)
     for k, v in snapshot.items():
-        assert np.array_equal(getattr(state, k)[0], v), k
+        assert np.array_equal(getattr(state, k)[0], v, equal_nan=True), k
     state.grow(5)
     assert state.capacity == 5 and state.time.shape == (5, 2)
     for k, v in snapshot.items():
-        assert np.array_equal(getattr(state, k)[1], v), k
+        assert np.array_equal(getattr(state, k)[1], v, equal_nan=True), k
     np.testing.assert_allclose(state.time[2:, 0], 0.25)
     state.reset_rows([1])
     np.testing.assert_allclose(state.params[1], [0.3, 0.7, 0.25], rtol=1e-6)

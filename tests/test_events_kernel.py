@@ -80,16 +80,19 @@ def test_absurd_dt_is_capped_and_reported():
 
 
 def run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight,
-                thr, cap=4, shift=None):
-    """The grouped kernel; ``shift`` as brute's ``marker_shift`` (library order; None: no step table)."""
+                thr, cap=4, shift=None, prev_weight=None):
+    """The grouped kernel; ``shift`` as brute's ``marker_shift`` (library order; None: no step table);
+    ``prev_weight`` the weights at the last call (None: rows it has not seen, NaN)."""
     table = MarkerTable(len(duration), marker_clip, marker_time, duration, marker_step)
     rows = no_shifts() if shift is None else np.ascontiguousarray(shift[:, table.marker_id])
+    if prev_weight is None:
+        prev_weight = np.full(weight.shape, np.nan, np.float32)
     out = []
     while True:
         bufs = [np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap)]
         found, dropped = find_crossings_grouped(table.start, table.time, table.marker_id, table.step, rows,
                                                 table.duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight,
-                                                thr, prev.shape[0], *bufs)
+                                                prev_weight, thr, prev.shape[0], *bufs)
         if found <= cap:
             break
         cap = found
@@ -148,12 +151,41 @@ def test_step_tables_move_the_leaders_footsteps_against_brute_force(seed, scale)
      weight) = _grouped_case(rng, scale)
     weight[1, 1:] = 0.0  # a leader whose partners weigh nothing: no shift
     shift = rng.uniform(-0.5, 0.5, (n_leaves, m, n_leaves, 11)) * rng.uniform(0, 1)
-    got = run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev, cur,
-                      weight, 0.25, shift=shift)
-    want = brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, 0.25, leaf_sync,
-                 marker_step, shift)
-    assert [g[:3] for g in got] == [w[:3] for w in want]
-    np.testing.assert_allclose([g[3] for g in got], [w[3] for w in want], atol=1e-9)
+    # the weights at the last call: the same, unseen (NaN), or changed (the footsteps move meanwhile)
+    before = np.where(rng.random((weight.shape[0], 1)) < 0.5, weight,
+                      (weight + rng.normal(0, 0.2, weight.shape)).clip(0, 1)).astype(np.float32)
+    before[2] = np.nan
+    before[3, 1:] = 0.0  # partners that weighed nothing: the marker was where the clip has it
+    for prev_w in (None, before):
+        got = run_grouped(marker_clip, marker_time, marker_step, duration, leaf_clip, leaf_loop, leaf_sync, prev,
+                          cur, weight, 0.25, shift=shift, prev_weight=prev_w)
+        want = brute(marker_clip, marker_time, duration, leaf_clip, leaf_loop, prev, cur, weight, 0.25, leaf_sync,
+                     marker_step, shift, prev_w)
+        assert [g[:3] for g in got] == [w[:3] for w in want]
+        np.testing.assert_allclose([g[3] for g in got], [w[3] for w in want], atol=1e-9)
+
+
+def test_a_footstep_that_moves_while_the_weights_change_fires_exactly_once():
+    """A leader's footstep the step table moves back over the playhead as the partner's weight
+    changes is still passed once (the window starts where the marker was at the last call's
+    weights); without the last weights (the old rule: only where it is now) it was skipped."""
+    mc, mt, ms = np.array([0, 1]), np.array([0.5, 0.5]), np.array([True, True])
+    args = (mc, mt, ms, np.array([1.0, 1.0]), np.array([0, 1], np.int32), np.array([True, True]),
+            np.array([0, 0], np.int32))
+    shift = np.zeros((2, 2, 2, 2))
+    shift[0, 0, 1] = (0.0, -0.3)  # leader 0's footstep: 0.5 with its partner silent, 0.2 with it all in
+    prev, cur = np.full((1, 2), 0.40), np.full((1, 2), 0.42)
+    was, now = np.array([[0.9, 0.1]], np.float32), np.array([[0.6, 0.4]], np.float32)
+    # the footstep moved from 0.5 - 0.3 * 0.1 = 0.47 (ahead) to 0.5 - 0.3 * 0.4 = 0.38 (behind the
+    # last playhead) while the playhead went 0.40 -> 0.42
+    got = run_grouped(*args, prev, cur, now, 0.25, shift=shift, prev_weight=was)
+    assert [(g[1], g[2]) for g in got] == [(0, 0)]
+    np.testing.assert_allclose(got[0][3], 0.38, atol=1e-6)
+    assert run_grouped(*args, prev, cur, now, 0.25, shift=shift, prev_weight=now) == []  # the old rule: skipped
+    # and the next call (the marker ahead of nothing now) does not fire it again
+    assert run_grouped(*args, cur, cur + 0.02, now, 0.25, shift=shift, prev_weight=now) == []
+    # a marker that runs ahead of the playhead is not passed: 0.38 -> 0.47 while the playhead goes 0.40 -> 0.44
+    assert run_grouped(*args, prev, np.full((1, 2), 0.44), was, 0.25, shift=shift, prev_weight=now) == []
 
 
 def test_a_synced_pair_reports_one_footstep_and_both_other_markers():
@@ -198,6 +230,8 @@ def test_parallel_crossings_equal_the_serial_kernel_in_order_and_fall_back_when_
     cur = prev + rng.uniform(0, 0.05, (n + 5, n_leaves))
     cur[7, 0] = prev[7, 0] + 1e9 * duration[leaf_clip[0]]  # an absurd step: capped, dropped counted
     weight = rng.random((n + 5, n_leaves)).astype(np.float32)
+    last_w = (weight + rng.normal(0, 0.1, weight.shape)).clip(0, 1).astype(np.float32)  # the last call's
+    last_w[::7] = np.nan
     shifts = rng.uniform(-0.2, 0.2, (n_leaves, m, n_leaves, 5))  # step tables move the leaders' footsteps
     before = set_threads(2)
     try:
@@ -208,8 +242,8 @@ def test_parallel_crossings_equal_the_serial_kernel_in_order_and_fall_back_when_
                     bufs = [np.full(cap, -7, np.int64), np.full(cap, -7, np.int64), np.full(cap, -7, np.int64),
                             np.full(cap, np.nan)]
                     found, dropped = kernel(table.start, table.time, table.marker_id, table.step, shifts,
-                                            table.duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight, 0.25,
-                                            n, *bufs)
+                                            table.duration, leaf_clip, leaf_loop, leaf_sync, prev, cur, weight,
+                                            last_w if (leaf_sync >= 0).any() else None, 0.25, n, *bufs)
                     k = min(found, cap)
                     outs.append((found, dropped, [b[:k].tolist() for b in bufs]))
                 assert outs[0][0] > 10_000 and outs[0][1] > 0

@@ -268,3 +268,62 @@ def test_an_unmarked_idle_leading_the_group_does_not_silence_the_walks_steps():
     tree = Tree(BlendSpace1D("v", (Clip("idle"), Clip("walk"), Clip("run")), (0.0, 1.4, 3.5)), {"v": 0.3})
     rec = play(tree, seconds=6.0)
     assert event_agreement(rec) >= 0.85
+
+
+def _slowing_walker(monkeypatch=None, old_rule=False):
+    """A crowd actor whose gait swings between idle and walk (0.6 +- 0.2 at 0.2 Hz, 10 s): every
+    foot's events in order, and the recording. ``old_rule``: the event stage forgets the weights of
+    its last call (each footstep taken only where the step table puts it now)."""
+    from loci_ecs.demos.crowd import crowd_tree
+    from loci_ecs.systems.events import AnimEventSystem
+
+    if old_rule:
+        detect = AnimEventSystem._detect
+
+        def forgetful(self, bank):
+            np.copyto(bank.state.prev_weight, bank.state.weight)
+            return detect(self, bank)
+
+        monkeypatch.setattr(AnimEventSystem, "_detect", forgetful)
+    from _quality import Recording
+    from loci_ecs.contacts import find_feet, skeleton_size
+
+    sim = Simulation()
+    e = sim.spawn_actor(SKEL, crowd_tree(), clips=CLIPS)
+    feet = find_feet(SKEL)
+    order = {f.bone: [] for f in feet}
+
+    def log(kind):
+        def handler(batch):
+            for ev in batch.for_entity(e):
+                if ev.bone in order:
+                    order[ev.bone].append(kind)
+        return handler
+
+    for kind in ("foot_down", "foot_up"):
+        sim.on_event(kind, log(kind))
+    dt, n = 1.0 / 60.0, 600
+    pos = np.empty((n, SKEL.n_bones, 3))
+    down = {f.bone: np.zeros(n, bool) for f in feet}
+    for i in range(n):
+        sim.set_param(e, "speed", 0.6 + 0.2 * np.sin(2 * np.pi * 0.2 * i * dt))
+        sim.step(dt)
+        pos[i] = sim.pose(e).model_positions
+        for b in down:
+            down[b][i] = bool(order[b]) and order[b][-1] == "foot_down"
+    sim.close()
+    return order, Recording(pos, dt, skeleton_size(SKEL), feet, down)
+
+
+def test_footsteps_of_a_changing_gait_fire_once_each(monkeypatch):
+    """While the weights change the step table moves each footstep; the event stage passes a
+    footstep where it was against the playhead at its last call and where it is now (loci_ecs.events),
+    so a walker slowing into an idle and back neither skips nor repeats one. With the old rule (only
+    where it is now) a foot_down was skipped and the events agreed with the contacts on 0.87."""
+    order, rec = _slowing_walker()
+    for bone, kinds in order.items():
+        assert len(kinds) >= 10 and all(a != b for a, b in zip(kinds, kinds[1:])), (bone, kinds)
+    assert event_agreement(rec) >= 0.92  # measured 0.946
+    old, old_rec = _slowing_walker(monkeypatch, old_rule=True)
+    assert any(a == b for kinds in old.values() for a, b in zip(kinds, kinds[1:]))  # negative control
+    assert event_agreement(old_rec) < 0.9

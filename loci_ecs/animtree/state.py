@@ -27,6 +27,8 @@ class AnimState:
     params (cap, n_param_values) f32 — initialised to the defaults; see ``template.param_slice``
     time, prev_time (cap, n_leaves) f64 — unwrapped clip-local playheads, before/after the last advance
     weight (cap, n_leaves) f32 — global scalar leaf weights after the last update (module docstring)
+    prev_weight (cap, n_leaves) f32 — the weights the anim-event stage saw at its last call (NaN: a
+    row it has not seen; the sync-group footstep rule, :mod:`loci_ecs.events`)
     seq_time (cap, n_seqs) f64 — sequence clocks
     sync_phase (cap, n_sync) f64 — unwrapped phase (segments) of each sync group (``spec.SYNC_DOC``); a
     synced leaf's ``time`` is derived from it on every advance
@@ -40,7 +42,7 @@ class AnimState:
     dt — the step of the last :meth:`Template.advance` (the inertial stage changes decay by it)
     """
 
-    _ROW_FIELDS = ("params", "time", "prev_time", "weight", "seq_time", "term_w", "term_on", "term_bw",
+    _ROW_FIELDS = ("params", "time", "prev_time", "weight", "prev_weight", "seq_time", "term_w", "term_on", "term_bw",
                    "group_on", "add_alpha", "sync_phase") + tuple("stage_" + f for f in StageInertiaState._fields)
 
     def __init__(self, template: "Template", capacity: int):
@@ -59,6 +61,7 @@ class AnimState:
         shapes = {
             "params": ((t.n_param_values,), np.float32), "time": ((t.n_leaves,), np.float64),
             "prev_time": ((t.n_leaves,), np.float64), "weight": ((t.n_leaves,), np.float32),
+            "prev_weight": ((t.n_leaves,), np.float32),
             "seq_time": ((t.n_seqs,), np.float64), "term_w": ((t.n_terms,), np.float64),
             "term_on": ((t.n_terms,), np.uint8), "term_bw": ((t.n_masked_terms, b), np.float64),
             "group_on": ((t.n_groups,), np.uint8), "add_alpha": ((t.n_adds,), np.float64),
@@ -114,6 +117,7 @@ class AnimState:
         """Rows back to the start: default params, playheads at their start offsets, clocks at 0."""
         r = self._rows_arg(rows)
         self.params[r] = self.template.param_defaults
+        self.prev_weight[r] = np.nan  # the event stage has not seen the row yet
         self.stage_phase[r] = 0  # a new actor has shown nothing yet: no change to hide, no history
         self.stage_hist_n[r] = 0
         self.restart_rows(r)

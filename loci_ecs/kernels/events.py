@@ -26,11 +26,24 @@ def _add_dropped(total, extra):
     return MAX_DROPPED if total >= MAX_DROPPED - extra else total + extra
 
 
+@njit(cache=True, error_model="numpy")
+def _chunk(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time, weight,
+           prev_weight, threshold, lo, hi, out_row, out_leaf, out_marker, out_time):
+    """Rows [lo, hi) into the given buffers (``prev_weight`` None: the per-leaf rule's compilation)."""
+    if prev_weight is None:
+        return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync,
+                          prev_time[lo:hi], time[lo:hi], weight[lo:hi], None, threshold, hi - lo, out_row, out_leaf,
+                          out_marker, out_time)
+    return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync,
+                      prev_time[lo:hi], time[lo:hi], weight[lo:hi], prev_weight[lo:hi], threshold, hi - lo, out_row,
+                      out_leaf, out_marker, out_time)
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def find_crossings_parallel(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
-                            weight, threshold, n, out_row, out_leaf, out_marker, out_time):
+                            weight, prev_weight, threshold, n, out_row, out_leaf, out_marker, out_time):
     """:func:`loci_ecs.events.find_crossings_grouped` over numba's threads (same arguments, same result;
-    with ``leaf_sync`` all -1 it is also :func:`loci_ecs.events.find_crossings`)."""
+    with ``leaf_sync`` all -1 and ``prev_weight`` None it is also :func:`loci_ecs.events.find_crossings`)."""
     chunks = min(EVENT_CHUNKS, max(n, 1))
     share = out_row.shape[0] // chunks
     found = np.zeros(chunks, np.int64)
@@ -39,14 +52,14 @@ def find_crossings_parallel(m_start, m_time, m_id, m_step, m_shift, duration, le
         lo = c * n // chunks
         hi = (c + 1) * n // chunks
         o = c * share
-        f, d = _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time[lo:hi],
-                          time[lo:hi], weight[lo:hi], threshold, hi - lo, out_row[o:o + share],
-                          out_leaf[o:o + share], out_marker[o:o + share], out_time[o:o + share])
+        f, d = _chunk(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
+                      time, weight, prev_weight, threshold, lo, hi, out_row[o:o + share], out_leaf[o:o + share],
+                      out_marker[o:o + share], out_time[o:o + share])
         found[c] = f
         dropped[c] = d
     if found.max() > share:  # a share overflowed: the serial kernel, into the full buffers
         return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time, time,
-                          weight, threshold, n, out_row, out_leaf, out_marker, out_time)
+                          weight, prev_weight, threshold, n, out_row, out_leaf, out_marker, out_time)
     total = 0
     lost = 0
     for c in range(chunks):
