@@ -77,8 +77,10 @@ def test_three_channel_skeletons_pay_nothing():
     sim, skel, _ = build_b1(8)
     bank = sim.banks[0]
     assert bank.library.n_translated == 0 and bank.local_translations is None
-    # the only growth is the blend's sync-group phase (one float64 per group), not translations
-    assert bank.bytes_per_actor() == B1_BYTES_PER_ACTOR + 8 * bank.template.n_sync
+    # the only growth is the blend's sync-group state (a float64 phase per group, the event stage's
+    # last weights), not translations
+    t = bank.template
+    assert bank.bytes_per_actor() == B1_BYTES_PER_ACTOR + (8 * t.n_sync + 4 * t.n_leaves if t.n_sync else 0)
 
 
 def test_channels_that_repeat_the_offsets_get_no_track(bvh_dir):

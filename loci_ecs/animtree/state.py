@@ -28,7 +28,8 @@ class AnimState:
     time, prev_time (cap, n_leaves) f64 — unwrapped clip-local playheads, before/after the last advance
     weight (cap, n_leaves) f32 — global scalar leaf weights after the last update (module docstring)
     prev_weight (cap, n_leaves) f32 — the weights the anim-event stage saw at its last call (NaN: a
-    row it has not seen; the sync-group footstep rule, :mod:`loci_ecs.events`)
+    row it has not seen; the sync-group footstep rule, :mod:`loci_ecs.events`; (cap, 0) for a
+    template without sync groups)
     seq_time (cap, n_seqs) f64 — sequence clocks
     sync_phase (cap, n_sync) f64 — unwrapped phase (segments) of each sync group (``spec.SYNC_DOC``); a
     synced leaf's ``time`` is derived from it on every advance
@@ -61,7 +62,7 @@ class AnimState:
         shapes = {
             "params": ((t.n_param_values,), np.float32), "time": ((t.n_leaves,), np.float64),
             "prev_time": ((t.n_leaves,), np.float64), "weight": ((t.n_leaves,), np.float32),
-            "prev_weight": ((t.n_leaves,), np.float32),
+            "prev_weight": ((t.n_leaves if t.n_sync else 0,), np.float32),  # only the group rule reads it
             "seq_time": ((t.n_seqs,), np.float64), "term_w": ((t.n_terms,), np.float64),
             "term_on": ((t.n_terms,), np.uint8), "term_bw": ((t.n_masked_terms, b), np.float64),
             "group_on": ((t.n_groups,), np.uint8), "add_alpha": ((t.n_adds,), np.float64),
