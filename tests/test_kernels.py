@@ -81,7 +81,7 @@ def test_local_to_model_kernel_matches_scipy_per_actor():
     rng = np.random.default_rng(4)
     parents = np.array([-1, 0, 1, 2, 1, 4, 0], dtype=np.int32)
     b = parents.size
-    n = 50
+    n = 51  # odd: the last actor runs alone (the kernel pairs actors)
     offsets = rng.normal(size=(b, 3)).astype(np.float32)
     local = unit(rng, (n, b)).astype(np.float32)
     root = rng.normal(size=(n, 3)).astype(np.float32)
@@ -115,6 +115,32 @@ def test_local_to_model_kernel_matches_scipy_per_actor():
                           np.array([np.pi / 2], np.float32), np.zeros((1, 1, 4), np.float32), p)
     np.testing.assert_allclose(p[0, 0], [1, 0, 0], atol=1e-6)
     del z
+
+
+def test_translated_local_to_model_equals_the_plain_kernel_with_each_actors_offsets():
+    """The translated kernel (actors paired like the plain one, an odd last actor alone) against
+    the scipy-checked plain kernel run per actor, with that actor's translations as its offsets."""
+    from loci_ecs.kernels import local_to_model_translated_kernel
+
+    rng = np.random.default_rng(5)
+    parents = np.array([-1, 0, 1, 2, 1, 4, 0], dtype=np.int32)
+    b, n = parents.size, 7
+    offsets = rng.normal(size=(b, 3)).astype(np.float32)
+    slot = np.array([-1, 0, -1, 1, -1, -1, 2], np.int32)  # bones 1, 3 and 6 have translation tracks
+    trans = rng.normal(size=(n, 3, 3)).astype(np.float32)
+    local = unit(rng, (n, b)).astype(np.float32)
+    root = rng.normal(size=(n, 3)).astype(np.float32)
+    wpos = rng.normal(size=(n, 3)).astype(np.float32)
+    wyaw = rng.uniform(-4, 4, n).astype(np.float32)
+    mrot, mpos = np.zeros((n, b, 4), np.float32), np.zeros((n, b, 3), np.float32)
+    local_to_model_translated_kernel(parents, offsets, slot, trans, local, root, wpos, wyaw, mrot, mpos)
+    for a in range(n):
+        own = offsets.copy()
+        own[slot >= 0] = trans[a, slot[slot >= 0]]
+        r1, p1 = np.zeros((1, b, 4), np.float32), np.zeros((1, b, 3), np.float32)
+        local_to_model_kernel(parents, own, local[a:a + 1], root[a:a + 1], wpos[a:a + 1], wyaw[a:a + 1], r1, p1)
+        np.testing.assert_array_equal(mrot[a], r1[0])
+        np.testing.assert_array_equal(mpos[a], p1[0])
 
 
 def test_additive_combine_matches_scipy():
