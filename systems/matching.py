@@ -28,7 +28,10 @@ its crossings (:meth:`MatchingSystem.find_crossings`, the contract's hook for po
 play clips). Each step's window runs from where the last one ended, or from the destination of
 this step's jump (a marker on the landing frame included), to the new playhead
 (:func:`~loci_ecs.matching.player.playhead_crossings`): every marker the playhead passes fires
-once, none fires twice across a jump, and the clip a jump leaves fires nothing more. A batch's
+once, none fires twice across a jump, and the clip a jump leaves fires nothing more. Footsteps
+alternate per foot (:func:`alternate_footsteps`, ``mm_step_state``): a jump back to just before
+a foot_down the foot already made (searches every 0.1 s while turning do this) replays the
+marker, and a foot_down of a foot that is down, or a foot_up of one that is up, is dropped. A batch's
 ``time`` is the marker's clip-local time. (The ``mm_foot_down`` / ``mm_foot_up`` events of the
 database's contact flags are gone: one footstep vocabulary serves both kinds of actor.)
 
@@ -63,7 +66,18 @@ __all__ = ["attach_motion_matching", "MatchingSystem", "INPUT_FIELDS"]
 INPUT_FIELDS = ("desired_velocity", "desired_yaw", "halflife", "tag_mask")
 
 
-def _fields(n_bones: int) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
+def _footstep_slots(library) -> tuple[np.ndarray, np.ndarray, int]:
+    """Per library marker: its footstep kind (1 foot_down, 2 foot_up, 0 another marker) and the slot
+    of its bone among the bones that carry footsteps (-1: none); and the number of slots."""
+    names = np.asarray(library.marker_names + [""], dtype=object)[np.asarray(library.marker_name_id, np.int64)]
+    kind = np.where(names == "foot_down", 1, np.where(names == "foot_up", 2, 0)).astype(np.int8)
+    bones = np.asarray(library.marker_bone, np.int64)
+    feet = np.unique(bones[(kind > 0) & (bones >= 0)])
+    slot = np.where((kind > 0) & (bones >= 0), np.searchsorted(feet, bones), -1).astype(np.int64)
+    return kind, slot, int(feet.size)
+
+
+def _fields(n_bones: int, n_feet: int = 1) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
     b = n_bones
     return {
         "desired_velocity": ((2,), np.float64, 0.0), "desired_yaw": ((), np.float64, 0.0),
@@ -83,6 +97,7 @@ def _fields(n_bones: int) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
         "mm_root_offset": ((4,), np.float32, 0.0), "mm_root_offset_vel": ((4,), np.float32, 0.0),
         "mm_decay": ((4,), np.float64, 0.0), "mm_extent": ((2,), np.float32, 0.0),
         "mm_window_from": ((), np.float64, 0.0), "mm_window_jump": ((), np.bool_, False),
+        "mm_step_state": ((max(n_feet, 1),), np.int8, 0),  # each foot's last footstep (1 down, 2 up, 0 none)
     }
 
 
@@ -120,6 +135,7 @@ class MatchingSystem(BankSystem):
         lib = template.library   # markers are the library's; each database clip maps to its clip by name
         self.clip_map = np.array([lib.clip_id(name) if name in lib else -1 for name in database.clip_names],
                                  dtype=np.int64)
+        self.step_kind, self.step_slot, _ = _footstep_slots(lib)
 
     # -- spawning --------------------------------------------------------------------------------
     def spawn(self, count: int, *, positions=None, headings=None, fields: Mapping[str, Any] | None = None,
@@ -164,7 +180,7 @@ class MatchingSystem(BankSystem):
         f["mm_timer"][rows] = 0.0
         for name in ("mm_traj_velocity", "mm_traj_acceleration", "mm_traj_yaw_rate", "mm_last_velocity",
                      "mm_rot_offset", "mm_rot_offset_vel", "mm_root_offset", "mm_root_offset_vel", "mm_decay",
-                     "mm_extent"):
+                     "mm_extent", "mm_step_state"):
             f[name][rows] = 0
         f["mm_force"][rows] = True
         f["mm_window_from"][rows] = self.start_frame   # nothing played yet: the first window opens here
@@ -247,7 +263,33 @@ class MatchingSystem(BankSystem):
         if found <= out_row.shape[0]:
             np.copyto(v("mm_window_from"), v("mm_playhead"))
             v("mm_window_jump")[:] = False
+            found = alternate_footsteps(out_row, out_marker, out_time, found, self.step_kind, self.step_slot,
+                                        v("mm_step_state"))
         return found, dropped
+
+
+@njit(cache=True)
+def alternate_footsteps(out_row, out_marker, out_time, found, kind, slot, state):
+    """Drop, in place, the footsteps of ``found`` crossings that repeat their foot's last one (a
+    jump back in a clip replays a foot_down while that foot is still down); returns the count left.
+
+    out_row, out_marker, out_time : the crossings (row, library marker, time), in order per row ;
+    kind, slot : (M,) per library marker, :func:`_footstep_slots` ; state : (n, S) int8, each
+    foot's last footstep (updated). Other markers are kept as they are."""
+    k = 0
+    for i in range(found):
+        m = out_marker[i]
+        s = slot[m]
+        if s >= 0:
+            r = out_row[i]
+            if state[r, s] == kind[m]:
+                continue
+            state[r, s] = kind[m]
+        out_row[k] = out_row[i]
+        out_marker[k] = out_marker[i]
+        out_time[k] = out_time[i]
+        k += 1
+    return k
 
 
 @njit(cache=True)
@@ -276,7 +318,7 @@ def attach_motion_matching(sim: Any, database: MatchingDatabase, skeleton: Skele
                              f"({skeleton.n_bones} vs {database.n_bones} bones).")
     first = next(iter(clips))
     template = sim.template(skeleton, Tree(Clip(first)), clips)
-    for name, (shape, dtype, default) in _fields(database.n_bones).items():
+    for name, (shape, dtype, default) in _fields(database.n_bones, _footstep_slots(template.library)[2]).items():
         sim.add_field(name, shape, dtype, default, templates=(template,))   # tree actors carry none of it
     system = MatchingSystem(database, skeleton, template, **options)
     sim.add_system(system, before="blend")

@@ -41,8 +41,9 @@ def _advance(db, p, dt):
 
 def _expected(db, lib, p_before, p_after, dt):
     """Brute force: (marker id, ...) one actor's playhead passed in one step, from its packed playhead
-    before and after. A step that is not the plain continuation began with a jump to an integer
-    frame, found by undoing the advance; the window is then closed at that frame."""
+    before and after, in the clip's marker order. A step that is not the plain continuation began
+    with a jump to an integer frame, found by undoing the advance; the window is then closed at
+    that frame."""
     cont = _advance(db, p_before, dt)
     start, closed = p_before, False
     if abs(cont - p_after) > 1e-9:
@@ -67,7 +68,8 @@ def _expected(db, lib, p_before, p_after, dt):
         t1 += round((t0 + dt - t1) / period) * period
     lc = lib.clip_id(db.clip_names[c])
     out = []
-    for mid in np.flatnonzero(np.asarray(lib.marker_clip) == lc):
+    mids = np.flatnonzero(np.asarray(lib.marker_clip) == lc)
+    for mid in mids[np.argsort(np.asarray(lib.marker_time)[mids], kind="stable")]:
         t = float(lib.marker_time[mid])
         if db.clip_loop[c]:
             t %= period
@@ -78,7 +80,20 @@ def _expected(db, lib, p_before, p_after, dt):
             inside = (t0 <= x if closed else t0 < x) and x <= t1
             if inside:
                 out.append(int(mid))
-    return sorted(out)
+    return out
+
+
+def _alternating(lib, state, e, mids):
+    """``mids`` without the footsteps that repeat their foot's last one (``state[(e, bone)]``, updated)."""
+    out = []
+    for mid in mids:
+        name, bone = lib.marker_names[int(lib.marker_name_id[mid])], int(lib.marker_bone[mid])
+        if name in ("foot_down", "foot_up") and bone >= 0:
+            if state.get((e, bone)) == name:
+                continue
+            state[(e, bone)] = name
+        out.append(mid)
+    return out
 
 
 def test_mm_events_match_a_brute_force_walk_over_the_markers(content):
@@ -104,6 +119,8 @@ def test_mm_events_match_a_brute_force_walk_over_the_markers(content):
     sim.on_event("anim_event", record)
     speeds = [0.0, 1.4, 3.5, 2.0]
     jumps = 0
+    feet: dict = {}   # each actor's feet's last footsteps: they alternate (systems/matching.py)
+    replayed = 0
     for i in range(steps):
         if i % 40 == 0:   # new goals: searches, jumps between clips and within them
             for e in ids:
@@ -121,9 +138,12 @@ def test_mm_events_match_a_brute_force_walk_over_the_markers(content):
             p_after = float(sim.field(e, "mm_playhead"))
             if i == 0:
                 before[e] = float(mm.start_frame)   # the spawn step starts at the start frame
-            want = _expected(db, lib, before[e], p_after, dt)
-            assert sorted(got.get(e, [])) == want, (i, e, before[e], p_after, dt)
+            passed = _expected(db, lib, before[e], p_after, dt)
+            want = _alternating(lib, feet, e, passed)
+            replayed += len(passed) - len(want)
+            assert sorted(got.get(e, [])) == sorted(want), (i, e, before[e], p_after, dt)
     assert jumps >= 10           # motion matching jumped, so windows across jumps were checked
+    assert replayed > 0          # and some jumps replayed a footstep the foot had made
     names = {f[0] for f in fields_seen}
     assert {"foot_down", "foot_up", "clap"} <= names
     assert all(f[1:] == (True, np.dtype(np.int64), np.dtype(np.int64), np.dtype(np.float64)) for f in fields_seen)
@@ -179,3 +199,38 @@ def test_nothing_fires_twice_when_the_stage_runs_without_a_step(content):
         total += found
         assert mm.find_crossings(bank, *buf)[0] == 0
     assert total > 4
+
+
+def test_footsteps_alternate_per_foot_through_the_jumps_of_a_turning_walk(content):
+    """Searches every 0.1 s while turning jump back to just before a foot_down the foot made; the
+    stage drops such a repeat (systems/matching.py), so each foot's footsteps alternate. Without
+    the filter many footsteps of this walk repeated their foot's last one."""
+
+    def run(filtered=True):
+        skeleton, clips, db = content
+        sim = Simulation()
+        mm = attach_motion_matching(sim, db, skeleton, clips)
+        e = int(mm.spawn(1)[0])
+        if not filtered:
+            mm.step_slot = np.full_like(mm.step_slot, -1)   # no marker is a footstep to the filter
+        log = []
+        for kind in ("foot_down", "foot_up"):
+            sim.on_event(kind, lambda batch, kind=kind: log.extend((kind, ev.bone) for ev in batch.for_entity(e)))
+        yaw = 0.0
+        for f in range(60 * 20):
+            t = f / 60
+            yaw += 1.5 / 60 * ((t % 8 < 3) - (4 < t % 8 < 5))
+            speed = 3.5 if 10 < t < 14 else 1.4
+            sim.field(e, "desired_velocity")[:] = (speed * np.sin(yaw), speed * np.cos(yaw))
+            sim.field(e, "desired_yaw")[...] = yaw
+            sim.step(1 / 60)
+        last, repeats = {}, 0
+        for kind, bone in log:
+            repeats += last.get(bone) == kind
+            last[bone] = kind
+        return len(log), repeats
+
+    n, repeats = run()
+    assert n >= 40 and repeats == 0
+    n_raw, repeats_raw = run(filtered=False)
+    assert repeats_raw > 10   # negative control: the replays are real
