@@ -40,7 +40,7 @@ import numpy as np
 
 from loci_ecs.errors import LociKeyError, LociLookupError, LociValueError
 from loci_ecs.animtree.steps import build_step_shifts
-from loci_ecs.events import MarkerTable, no_shifts
+from loci_ecs.events import MarkerTable, footstep_slots, no_shifts
 from loci_ecs.animtree.compiler import ROLE_BLEND_WEIGHTS
 from loci_ecs.limits import PARAM_LIMIT, check_blend_weights, check_bounded
 from loci_ecs.rootmotion import RootTracks
@@ -197,6 +197,9 @@ class ActorBank:
         # where a sync group's blended feet step, per leader, marker row, partner (loci_ecs.animtree.steps)
         self.step_shifts = build_step_shifts(template, self.markers, self.library.marker_bone) if template.n_sync \
             else no_shifts()
+        # each library marker's footstep kind and foot slot, and the leaves whose footsteps alternate
+        self.footstep_kind, self.footstep_slot, _ = footstep_slots(self.library)
+        self.footstep_synced = np.ascontiguousarray(np.asarray(template.leaf_sync) >= 0)
         self.activities = None  # an ActivitySet once Simulation.spawn_script fills this bank
         self.pose_source: Any = None  # the system that makes this bank's pose instead of its tree (module docstring)
         self.params = ParamViews(self)

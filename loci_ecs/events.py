@@ -38,6 +38,15 @@ Rules (frame-rate independent, exactly once per crossing):
   over the playhead in one step is not repeated; one that moves forward past it is not skipped).
   Other markers keep the per-leaf rule.
 
+Footsteps alternate: a foot's ``foot_down`` and ``foot_up`` take turns. The rules above can pass
+a foot's footstep twice in a row when the clock does not run straight: a motion-matching jump back
+to just before a ``foot_down`` the foot made replays it, and in a sync group a change of leader or
+a step-table shift that runs ahead of the playhead and back can pass one again. So the footsteps
+of the members of sync groups (and all a motion-matching actor's) go through
+:func:`alternate_footsteps`, which drops one that repeats its foot's last (a per-actor state of
+one byte per foot, ``AnimState.step_state`` / the ``mm_step_state`` field). Other markers, and
+footsteps of leaves outside groups (the per-leaf rule), are not touched.
+
 Bounded work for any input: occurrences are counted in closed form (a floor/ceil of the window over
 the duration plus at most ``_FIX_STEPS`` rounding corrections), never by stepping k, so the cost per
 marker does not depend on ``dt`` or speed. Counts are exact while the playhead is within 2**52
@@ -53,7 +62,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["DEFAULT_WEIGHT_THRESHOLD", "MAX_CROSSINGS_PER_LEAF", "MAX_DROPPED", "STEP_MARKERS", "MarkerTable",
-           "find_crossings", "find_crossings_grouped", "no_shifts"]
+           "find_crossings", "find_crossings_grouped", "no_shifts", "footstep_slots", "alternate_footsteps"]
 
 STEP_MARKERS = ("foot_down", "foot_up")
 
@@ -96,6 +105,75 @@ class MarkerTable:
         names = np.array([n in STEP_MARKERS for n in library.marker_names] + [False], dtype=bool)
         ids = np.asarray(library.marker_name_id, dtype=np.int64)
         return cls(len(library.duration), library.marker_clip, library.marker_time, library.duration, names[ids], ids)
+
+
+def footstep_slots(library) -> tuple[np.ndarray, np.ndarray, int]:
+    """Per library marker: its footstep kind (1 ``foot_down``, 2 ``foot_up``, 0 another marker) and
+    the slot of its bone among the bones that carry footsteps (-1: none); and the number of slots
+    (the width of a per-actor footstep state, :func:`alternate_footsteps`)."""
+    names = np.asarray(list(library.marker_names) + [""], dtype=object)[np.asarray(library.marker_name_id, np.int64)]
+    kind = np.where(names == "foot_down", 1, np.where(names == "foot_up", 2, 0)).astype(np.int8)
+    bones = np.asarray(library.marker_bone, np.int64)
+    feet = np.unique(bones[(kind > 0) & (bones >= 0)])
+    slot = np.where((kind > 0) & (bones >= 0), np.searchsorted(feet, bones), -1).astype(np.int64)
+    return kind, slot, int(feet.size)
+
+
+@njit(cache=True)
+def alternate_footsteps(out_row, out_leaf, out_marker, out_time, found, synced, kind, slot, state):
+    """Drop, in place, the footsteps among ``found`` crossings that repeat their foot's last one;
+    returns the count left (module docstring, "Footsteps alternate").
+
+    out_row, out_leaf, out_marker, out_time : the crossings (row, leaf or None, library marker,
+    time), each row's together ; synced : (n_leaves,) bool, the leaves whose footsteps alternate
+    (the members of sync groups; None: every crossing's) ; kind, slot : (M,) per library marker,
+    :func:`footstep_slots` ; state : (n, S) int8, each foot's last footstep (updated). A row's
+    footsteps are taken in the order of their times (a step over several cycles passes a foot's
+    down, up, down, ...; the kernels list them marker by marker). Other markers, and footsteps of
+    other leaves, are kept as they are.
+    """
+    lo = 0
+    while lo < found:
+        r = out_row[lo]
+        hi = lo
+        while hi < found and out_row[hi] == r:
+            hi += 1
+        last_t = -np.inf
+        last_i = -1
+        while True:  # the row's next footstep in time (ties: in list order); a repeat is marked -1 - m
+            nxt = -1
+            for i in range(lo, hi):
+                m = out_marker[i]
+                if m < 0 or slot[m] < 0:
+                    continue
+                if synced is not None:
+                    if not synced[out_leaf[i]]:
+                        continue
+                t = out_time[i]
+                later = t > last_t or (t == last_t and i > last_i)
+                if later and (nxt < 0 or t < out_time[nxt] or (t == out_time[nxt] and i < nxt)):
+                    nxt = i
+            if nxt < 0:
+                break
+            m = out_marker[nxt]
+            if state[r, slot[m]] == kind[m]:
+                out_marker[nxt] = -1 - m
+            else:
+                state[r, slot[m]] = kind[m]
+            last_t = out_time[nxt]
+            last_i = nxt
+        lo = hi
+    k = 0
+    for i in range(found):
+        if out_marker[i] < 0:
+            continue
+        out_row[k] = out_row[i]
+        if out_leaf is not None:
+            out_leaf[k] = out_leaf[i]
+        out_marker[k] = out_marker[i]
+        out_time[k] = out_time[i]
+        k += 1
+    return k
 
 
 def no_shifts() -> np.ndarray:

@@ -22,7 +22,7 @@ from typing import Any, Iterator
 import esper
 import numpy as np
 
-from loci_ecs.events import find_crossings, find_crossings_grouped
+from loci_ecs.events import alternate_footsteps, find_crossings, find_crossings_grouped
 from loci_ecs.kernels.events import find_crossings_parallel
 from loci_ecs.systems.base import BankSystem
 from loci_ecs.threads import LIGHT_PARALLEL_MIN_ROWS, parallel_rows
@@ -116,10 +116,13 @@ class AnimEventSystem(BankSystem):
             args = (m.start, m.time, m.marker_id, m.duration, t.leaf_clip, t.leaf_loop, s.prev_time, s.time, s.weight,
                     threshold, bank.n)
         found = self._fill(lambda: kernel(*args, self.out_row, self.out_leaf, self.out_marker, self.out_time))
-        if t.n_sync:  # the weights this call saw: where the step table had moved each footstep
-            np.copyto(s.prev_weight[:bank.n], s.weight[:bank.n])
         if kernel is find_crossings_parallel and 4 * found > self.out_row.size:
             self._grow_to = max(self._grow_to, 8 * found)  # slack for the per-chunk shares (after this bank)
+        if t.n_sync:  # the weights this call saw (where the step table had moved each footstep), and
+            # each foot's footsteps in turn (loci_ecs.events, "Footsteps alternate")
+            np.copyto(s.prev_weight[:bank.n], s.weight[:bank.n])
+            found = alternate_footsteps(self.out_row, self.out_leaf, self.out_marker, self.out_time, found,
+                                        bank.footstep_synced, bank.footstep_kind, bank.footstep_slot, s.step_state)
         return found
 
     def _fill(self, call) -> int:

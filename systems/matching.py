@@ -29,7 +29,7 @@ play clips). Each step's window runs from where the last one ended, or from the 
 this step's jump (a marker on the landing frame included), to the new playhead
 (:func:`~loci_ecs.matching.player.playhead_crossings`): every marker the playhead passes fires
 once, none fires twice across a jump, and the clip a jump leaves fires nothing more. Footsteps
-alternate per foot (:func:`alternate_footsteps`, ``mm_step_state``): a jump back to just before
+alternate per foot (:func:`loci_ecs.events.alternate_footsteps`, ``mm_step_state``): a jump back to just before
 a foot_down the foot already made (searches every 0.1 s while turning do this) replays the
 marker, and a foot_down of a foot that is down, or a foot_up of one that is up, is dropped. A batch's
 ``time`` is the marker's clip-local time. (The ``mm_foot_down`` / ``mm_foot_up`` events of the
@@ -48,6 +48,7 @@ from numba import njit
 
 from loci_ecs.animtree import Clip, Tree
 from loci_ecs.errors import LociValueError
+from loci_ecs.events import alternate_footsteps, footstep_slots
 from loci_ecs.matching.database import ALL_TAGS, MatchingDatabase
 from loci_ecs.matching.inertialize import (DEFAULT_HALFLIFE, InertialState, PoseBuffers, inertialize_transition,
                                            pose_buffers)
@@ -64,17 +65,6 @@ from loci_ecs.systems.base import BankSystem
 __all__ = ["attach_motion_matching", "MatchingSystem", "INPUT_FIELDS"]
 
 INPUT_FIELDS = ("desired_velocity", "desired_yaw", "halflife", "tag_mask")
-
-
-def _footstep_slots(library) -> tuple[np.ndarray, np.ndarray, int]:
-    """Per library marker: its footstep kind (1 foot_down, 2 foot_up, 0 another marker) and the slot
-    of its bone among the bones that carry footsteps (-1: none); and the number of slots."""
-    names = np.asarray(library.marker_names + [""], dtype=object)[np.asarray(library.marker_name_id, np.int64)]
-    kind = np.where(names == "foot_down", 1, np.where(names == "foot_up", 2, 0)).astype(np.int8)
-    bones = np.asarray(library.marker_bone, np.int64)
-    feet = np.unique(bones[(kind > 0) & (bones >= 0)])
-    slot = np.where((kind > 0) & (bones >= 0), np.searchsorted(feet, bones), -1).astype(np.int64)
-    return kind, slot, int(feet.size)
 
 
 def _fields(n_bones: int, n_feet: int = 1) -> dict[str, tuple[tuple[int, ...], Any, Any]]:
@@ -135,7 +125,7 @@ class MatchingSystem(BankSystem):
         lib = template.library   # markers are the library's; each database clip maps to its clip by name
         self.clip_map = np.array([lib.clip_id(name) if name in lib else -1 for name in database.clip_names],
                                  dtype=np.int64)
-        self.step_kind, self.step_slot, _ = _footstep_slots(lib)
+        self.step_kind, self.step_slot, _ = footstep_slots(lib)
 
     # -- spawning --------------------------------------------------------------------------------
     def spawn(self, count: int, *, positions=None, headings=None, fields: Mapping[str, Any] | None = None,
@@ -263,33 +253,9 @@ class MatchingSystem(BankSystem):
         if found <= out_row.shape[0]:
             np.copyto(v("mm_window_from"), v("mm_playhead"))
             v("mm_window_jump")[:] = False
-            found = alternate_footsteps(out_row, out_marker, out_time, found, self.step_kind, self.step_slot,
-                                        v("mm_step_state"))
+            found = alternate_footsteps(out_row, None, out_marker, out_time, found, None, self.step_kind,
+                                        self.step_slot, v("mm_step_state"))
         return found, dropped
-
-
-@njit(cache=True)
-def alternate_footsteps(out_row, out_marker, out_time, found, kind, slot, state):
-    """Drop, in place, the footsteps of ``found`` crossings that repeat their foot's last one (a
-    jump back in a clip replays a foot_down while that foot is still down); returns the count left.
-
-    out_row, out_marker, out_time : the crossings (row, library marker, time), in order per row ;
-    kind, slot : (M,) per library marker, :func:`_footstep_slots` ; state : (n, S) int8, each
-    foot's last footstep (updated). Other markers are kept as they are."""
-    k = 0
-    for i in range(found):
-        m = out_marker[i]
-        s = slot[m]
-        if s >= 0:
-            r = out_row[i]
-            if state[r, s] == kind[m]:
-                continue
-            state[r, s] = kind[m]
-        out_row[k] = out_row[i]
-        out_marker[k] = out_marker[i]
-        out_time[k] = out_time[i]
-        k += 1
-    return k
 
 
 @njit(cache=True)
@@ -318,7 +284,7 @@ def attach_motion_matching(sim: Any, database: MatchingDatabase, skeleton: Skele
                              f"({skeleton.n_bones} vs {database.n_bones} bones).")
     first = next(iter(clips))
     template = sim.template(skeleton, Tree(Clip(first)), clips)
-    for name, (shape, dtype, default) in _fields(database.n_bones, _footstep_slots(template.library)[2]).items():
+    for name, (shape, dtype, default) in _fields(database.n_bones, footstep_slots(template.library)[2]).items():
         sim.add_field(name, shape, dtype, default, templates=(template,))   # tree actors carry none of it
     system = MatchingSystem(database, skeleton, template, **options)
     sim.add_system(system, before="blend")

@@ -250,3 +250,29 @@ def test_parallel_crossings_equal_the_serial_kernel_in_order_and_fall_back_when_
                 assert outs[0] == outs[1], (cap, leaf_sync)
     finally:
         set_threads(before)
+
+
+def test_footsteps_alternate_per_foot_in_time_order():
+    """alternate_footsteps: a footstep that repeats its foot's last is dropped, the row's footsteps
+    taken in time order (a step over cycles lists them marker by marker), only for the synced
+    leaves; other markers and other rows' states untouched; None leaves: every crossing's."""
+    from loci_ecs.events import alternate_footsteps
+
+    # library markers: 0 foot_down L, 1 foot_up L, 2 foot_down R, 3 clap
+    kind = np.array([1, 2, 1, 0], np.int8)
+    slot = np.array([0, 0, 1, -1], np.int64)
+    synced = np.array([True, False])
+    rows = np.array([0, 0, 0, 0, 0, 1, 1, 1], np.int64)
+    leaf = np.array([0, 0, 0, 0, 0, 0, 1, 1], np.int64)
+    mark = np.array([0, 0, 1, 1, 3, 0, 0, 0], np.int64)
+    time = np.array([0.1, 1.1, 0.6, 1.6, 0.2, 0.5, 0.5, 0.7])  # row 0: L down, up, down, up over two cycles
+    state = np.zeros((2, 2), np.int8)
+    state[1, 0] = 1  # row 1's left foot is down already
+    k = alternate_footsteps(rows, leaf, mark, time, 8, synced, kind, slot, state)
+    got = list(zip(rows[:k].tolist(), leaf[:k].tolist(), mark[:k].tolist(), time[:k].tolist()))
+    assert got == [(0, 0, 0, 0.1), (0, 0, 0, 1.1), (0, 0, 1, 0.6), (0, 0, 1, 1.6), (0, 0, 3, 0.2),
+                   (1, 1, 0, 0.5), (1, 1, 0, 0.7)]  # row 1's leaf-0 repeat dropped; its leaf 1 is not synced
+    assert state.tolist() == [[2, 0], [1, 0]]
+    again = alternate_footsteps(np.array([0, 0]), None, np.array([1, 2]), np.array([0.3, 0.3]), 2, None, kind,
+                                slot, state)
+    assert again == 1 and state.tolist() == [[2, 1], [1, 0]]  # row 0's left foot is up already; right goes down

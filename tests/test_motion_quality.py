@@ -325,5 +325,6 @@ def test_footsteps_of_a_changing_gait_fire_once_each(monkeypatch):
         assert len(kinds) >= 10 and all(a != b for a, b in zip(kinds, kinds[1:])), (bone, kinds)
     assert event_agreement(rec) >= 0.92  # measured 0.946
     old, old_rec = _slowing_walker(monkeypatch, old_rule=True)
-    assert any(a == b for kinds in old.values() for a, b in zip(kinds, kinds[1:]))  # negative control
+    downs = sum(k.count("foot_down") for k in order.values())
+    assert sum(k.count("foot_down") for k in old.values()) < downs  # negative control: steps were skipped
     assert event_agreement(old_rec) < 0.9

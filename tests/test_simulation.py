@@ -104,6 +104,7 @@ def test_events_fire_exactly_once_against_brute_force(content, seed):
 
     sim.on_event("anim_event", on_any)
     want: dict[tuple[int, int], int] = {}
+    feet: dict = {}  # each actor's feet's last group footstep: they alternate (loci_ecs.events)
     for _ in range(25):
         dt = float(rng.choice([0.0, 1e-4, 1 / 60, 0.2, dur * rng.uniform(1.0, 3.5)]))
         sim.step(dt)
@@ -115,9 +116,15 @@ def test_events_fire_exactly_once_against_brute_force(content, seed):
             if t.n_sync:  # the bank's step table is in marker-table row order; brute takes library order
                 shift = np.empty_like(bank.step_shifts)
                 shift[:, bank.markers.marker_id] = bank.step_shifts
-            for (_, _, m, _) in brute(np.asarray(lib.marker_clip), np.asarray(lib.marker_time), np.asarray(lib.duration),
-                                      np.asarray(t.leaf_clip), np.asarray(t.leaf_loop), prev[None], cur[None], w[None],
-                                      sim.event_weight_threshold, np.asarray(t.leaf_sync), step, shift):
+            passed = brute(np.asarray(lib.marker_clip), np.asarray(lib.marker_time), np.asarray(lib.duration),
+                           np.asarray(t.leaf_clip), np.asarray(t.leaf_loop), prev[None], cur[None], w[None],
+                           sim.event_weight_threshold, np.asarray(t.leaf_sync), step, shift)
+            for (_, l, m, x) in sorted(passed, key=lambda c: c[3]):  # in time: a group's footsteps alternate
+                name, bone = lib.marker_names[int(lib.marker_name_id[m])], int(lib.marker_bone[m])
+                if step[m] and bone >= 0 and t.leaf_sync[l] >= 0:
+                    if feet.get((e, bone)) == name:
+                        continue
+                    feet[(e, bone)] = name
                 want[(e, m)] = want.get((e, m), 0) + 1
         # random despawns and spawns between steps
         live = sim.entities()

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from loci_ecs.errors import LociValueError
+from loci_ecs.events import footstep_slots
 from loci_ecs.kernels.inertial import StageInertiaState
 from loci_ecs.kernels.tables import StateTables
 
@@ -30,6 +31,8 @@ class AnimState:
     prev_weight (cap, n_leaves) f32 — the weights the anim-event stage saw at its last call (NaN: a
     row it has not seen; the sync-group footstep rule, :mod:`loci_ecs.events`; (cap, 0) for a
     template without sync groups)
+    step_state (cap, S) i1 — each foot's last group footstep, 1 down, 2 up, 0 none (S: the bones with
+    footstep markers, :func:`loci_ecs.events.footstep_slots`; (cap, 0) without sync groups)
     seq_time (cap, n_seqs) f64 — sequence clocks
     sync_phase (cap, n_sync) f64 — unwrapped phase (segments) of each sync group (``spec.SYNC_DOC``); a
     synced leaf's ``time`` is derived from it on every advance
@@ -43,7 +46,7 @@ class AnimState:
     dt — the step of the last :meth:`Template.advance` (the inertial stage changes decay by it)
     """
 
-    _ROW_FIELDS = ("params", "time", "prev_time", "weight", "prev_weight", "seq_time", "term_w", "term_on", "term_bw",
+    _ROW_FIELDS = ("params", "time", "prev_time", "weight", "prev_weight", "step_state", "seq_time", "term_w", "term_on", "term_bw",
                    "group_on", "add_alpha", "sync_phase") + tuple("stage_" + f for f in StageInertiaState._fields)
 
     def __init__(self, template: "Template", capacity: int):
@@ -63,6 +66,7 @@ class AnimState:
             "params": ((t.n_param_values,), np.float32), "time": ((t.n_leaves,), np.float64),
             "prev_time": ((t.n_leaves,), np.float64), "weight": ((t.n_leaves,), np.float32),
             "prev_weight": ((t.n_leaves if t.n_sync else 0,), np.float32),  # only the group rule reads it
+            "step_state": ((max(footstep_slots(t.library)[2], 1) if t.n_sync else 0,), np.int8),
             "seq_time": ((t.n_seqs,), np.float64), "term_w": ((t.n_terms,), np.float64),
             "term_on": ((t.n_terms,), np.uint8), "term_bw": ((t.n_masked_terms, b), np.float64),
             "group_on": ((t.n_groups,), np.uint8), "add_alpha": ((t.n_adds,), np.float64),
@@ -119,6 +123,7 @@ class AnimState:
         r = self._rows_arg(rows)
         self.params[r] = self.template.param_defaults
         self.prev_weight[r] = np.nan  # the event stage has not seen the row yet
+        self.step_state[r] = 0  # no footstep yet
         self.stage_phase[r] = 0  # a new actor has shown nothing yet: no change to hide, no history
         self.stage_hist_n[r] = 0
         self.restart_rows(r)
