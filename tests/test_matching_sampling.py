@@ -178,18 +178,25 @@ def test_sample_inertialized_matches_the_reference_through_a_decay(db, kind):
         np.testing.assert_allclose(shown.angular_velocity, two.angular_velocity, atol=1e-4)
 
 
-def test_offsets_settle_to_exactly_the_sampling_and_a_subset_of_rows(db):
+def _switched(db, n, seed):
+    """``n`` actors that switched from the pose at one random frame to another: (playback, rows,
+    destination playheads, the source and destination PoseBuffers, the InertialState)."""
     pb = db.playback
-    rng = np.random.default_rng(3)
-    n, b = 10, db.n_bones
+    rng = np.random.default_rng(seed)
     nf = pb.rotations.shape[0]
     rows = np.arange(n, dtype=np.int64)
-    src, dst = pose_buffers(n, b), pose_buffers(n, b)
+    src, dst = pose_buffers(n, db.n_bones), pose_buffers(n, db.n_bones)
     heads = rng.uniform(0, nf - 1, n)
     sample_frames(pb, rng.uniform(0, nf - 1, n), rows, n, src)
     sample_frames(pb, heads, rows, n, dst)
-    st = inertial_state(n, b)
+    st = inertial_state(n, db.n_bones)
     inertialize_transition(st, src, dst, rows, n, np.ones(n, bool))
+    return pb, rows, heads, src, dst, st
+
+
+def test_offsets_settle_to_exactly_the_sampling_and_a_subset_of_rows(db):
+    n, b = 10, db.n_bones
+    pb, rows, heads, src, dst, st = _switched(db, n, 3)
     shown, play = pose_buffers(n, b), pose_buffers(n, b)
     work = np.zeros(n, np.int64)
     halflife = np.full(n, 0.1)
@@ -236,17 +243,9 @@ def test_a_half_turn_offset_stays_finite_and_starts_at_the_source(db):
 def test_shown_rates_fills_only_the_switching_rows_with_the_frames_and_offsets_rates(db):
     """The rates a switch reads: the frame's plus the offsets' (float32, as the decay kernel computes
     them), for the switching rows with a playhead only; every other row keeps what it held."""
-    pb = db.playback
-    rng = np.random.default_rng(4)
     n, b = 12, db.n_bones
-    nf = pb.rotations.shape[0]
-    rows = np.arange(n, dtype=np.int64)
-    src, dst = pose_buffers(n, b), pose_buffers(n, b)
-    heads = rng.uniform(0, nf - 1, n)
-    sample_frames(pb, rng.uniform(0, nf - 1, n), rows, n, src)
-    sample_frames(pb, heads, rows, n, dst)
-    st = inertial_state(n, b)
-    inertialize_transition(st, src, dst, rows, n, np.ones(n, bool))
+    pb, rows, heads, src, dst, st = _switched(db, n, 4)
+    rng = np.random.default_rng(4)
     shown, work = pose_buffers(n, b), np.zeros(n, np.int64)
     for _ in range(3):
         sample_inertialized(pb, heads, rows, n, st, np.full(n, 0.1), DT, shown, work)
