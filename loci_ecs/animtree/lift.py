@@ -19,13 +19,17 @@ rate, plus the blended root velocity and yaw rate). Where foot joints touch (wit
 model-space root is moved against their mean velocity; the offset is integrated over the
 period, its drift over the period spread evenly (the blend still travels at its blended root
 speed) and its mean removed: ``plant[pair, u, phase] = (dx, dz)``, added to the root's x, z by
-the blend stage. A weight's row is kept only where it lowers the tabulated slide; rows fade in
-over the first and last ``PLANT_TAPER`` of the weight, so a member alone (``u`` = 0 or 1) keeps
-its own motion (zeros) and a small weight change near it moves the body little. Measured
-(10 s, 60 Hz, the issue's contact rule): ACCAD walk/run blends at 25/50/75% run 3.39/3.21/2.85
--> 1.11/1.34/1.54 mm per contact frame (1.3-1.6 from 10% to 90%; the run alone slides 1.29);
-the procedural pair from 1.8 to 3.4 m/s 1.0-1.25 -> 0.5-0.7 mm, 1.05 / 1.42 at 1.5 / 1.6 m/s.
-Offsets stay under 45 mm at 1.7 m.
+the blend stage. A weight's row is kept only where it lowers the tabulated slide. So that a
+member alone (``u`` = 0 or 1) keeps its own motion (zeros) and a small weight change near it
+moves the body little, a row is scaled down to the larger of two allowances: a ramp over the
+first and last ``PLANT_TAPER`` of the weight, or growth of its largest offset by at most
+``PLANT_SLOPE`` standing heights per unit of weight from either end (:func:`_taper`; 0.26, the
+ramp's steepest on the ACCAD takes). The second keeps the few-millimetre rows near a run whole,
+which the ramp alone cut to nothing. Measured (10 s, 60 Hz, the issue's contact rule), ACCAD
+walk/run blends at 25/50/75% run: 3.39/3.21/2.85 -> 1.11/1.34/1.54 mm per contact frame, and
+0.6-1.5 mm at 39 weights from 2.5% to 97.5% except 1.63 at 7.5% and 1.54 at 75% (the ramp
+alone: 9 of them over 1.5, up to 1.71; the run alone slides 1.29); the procedural pair from 1.8
+to 3.4 m/s 1.0-1.25 -> 0.5-0.7 mm, 1.05 / 1.44 at 1.5 / 1.6 m/s. Offsets stay under 45 mm at 1.7 m.
 """
 
 from __future__ import annotations
@@ -39,13 +43,14 @@ from loci_ecs.fk import local_to_model
 from loci_ecs.kernels.animtree import KIND_SCALE
 from loci_ecs.kernels.tables import LiftTables
 
-__all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "PLANT_HEIGHT", "PLANT_SPEED", "build_lift"]
+__all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "PLANT_HEIGHT", "PLANT_SPEED", "PLANT_TAPER", "PLANT_SLOPE", "build_lift"]
 
 LIFT_WEIGHTS = 41  # blend weights per pair (u = 0, 0.025, ..., 1)
 LIFT_SAMPLES = 96  # phases per segment (48 left 0.2 mm more slide on the ACCAD blends)
 PLANT_HEIGHT = 0.012  # of the standing height: a foot joint this close to its floor may touch
 PLANT_SPEED = 0.5 / 1.7  # standing heights per second (0.5 m/s at 1.7 m): faster is a step, not a slide
-PLANT_TAPER = 0.2  # the offsets fade in over this much of the weight from each member alone
+PLANT_TAPER = 0.2  # the offsets fade in over this much of the weight from each member alone ...
+PLANT_SLOPE = 0.26  # ... or grow at most this fast (standing heights per unit of weight), whichever is more
 PLANT_PASSES = 3  # solves, each with the feet that touch once the last one is applied
 
 
@@ -167,12 +172,26 @@ def build_lift(template: Any) -> LiftTables | None:
             if 0 < k < LIFT_WEIGHTS - 1:
                 rate = (1.0 - u) * ks[i] / float(lib.duration[ca]) + u * ks[i + 1] / float(lib.duration[cb])
                 p[..., 1] += table[i, k, :n_s, None]
-                taper = min(1.0, u / PLANT_TAPER, (1.0 - u) / PLANT_TAPER)  # no jump from a member alone
-                plant[i, k, :n_s] = taper * _plant(p, ((1.0 - u) * va + u * vb) * rate, floor, size, rate,
-                                                   period / n_s)
+                plant[i, k, :n_s] = _plant(p, ((1.0 - u) * va + u * vb) * rate, floor, size, rate, period / n_s)
+        ramp = np.minimum(1.0, np.minimum(us, 1.0 - us) / PLANT_TAPER)  # in over the first and last 20%
+        plant[i, :, :n_s] *= np.maximum(ramp, _taper(plant[i, :, :n_s], us, PLANT_SLOPE * size))[:, None, None]
         table[i, :, n_s] = table[i, :, 0]  # wraps
         plant[i, :, n_s] = plant[i, :, 0]
     return LiftTables(np.int32(g), np.ascontiguousarray(leaves, dtype=np.int32), float(period), table, plant)
+
+
+def _taper(rows: np.ndarray, us: np.ndarray, slope: float) -> np.ndarray:
+    """(U,) factors for the planting rows ``rows (U, S, 2)`` at weights ``us``: a row's largest offset
+    may exceed its neighbour's towards either member alone by at most ``slope`` times the weight
+    step, from 0 at ``u`` = 0 and 1 (module docstring, Planting)."""
+    size = np.linalg.norm(rows, axis=-1).max(axis=1)
+    up = np.zeros_like(size)  # from u = 0 upwards
+    down = np.zeros_like(size)  # from u = 1 downwards
+    for k in range(1, len(us) - 1):
+        up[k] = min(size[k], up[k - 1] + slope * (us[k] - us[k - 1]))
+    for k in range(len(us) - 2, 0, -1):
+        down[k] = min(size[k], down[k + 1] + slope * (us[k + 1] - us[k]))
+    return np.where(size > 0.0, np.minimum(up, down) / np.maximum(size, 1e-300), 0.0)
 
 
 def _plant(p: np.ndarray, root_vel: np.ndarray, floor: np.ndarray, size: float, rate: float,
