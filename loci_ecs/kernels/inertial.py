@@ -28,7 +28,7 @@ from numba import njit, prange
 
 from loci_ecs.events import _last_le
 from loci_ecs.kernels.spring import (LN2, MIN_HALFLIFE, apply_rotation_offset, decay_rotation_offset, decay_spring,
-                                     qmul, quat_exp_vec, quat_log_vec, store_rotation_offset)
+                                     qmul, quat_exp_vec_fast, quat_log_vec, store_rotation_offset)
 
 __all__ = ["SwitchState", "inertialize_blended", "StageInertiaTables", "StageInertiaState", "inertialize_stages",
            "inertialize_stages_parallel", "STAGE_GATE_WEIGHT", "STAGE_ARM_STEPS", "STAGE_DECAY_HALFLIVES"]
@@ -243,7 +243,7 @@ def _stage_switch(a, dt, h, st, out_rot, out_root):
             wx /= st.hist_dt[a]
             wy /= st.hist_dt[a]
             wz /= st.hist_dt[a]
-        ex, ey, ez, ew = quat_exp_vec(wx * dt, wy * dt, wz * dt)
+        ex, ey, ez, ew = quat_exp_vec_fast(wx * dt, wy * dt, wz * dt)
         px, py, pz, pw = qmul(ex, ey, ez, ew, s1[0], s1[1], s1[2], s1[3])
         q = out_rot[a, b]
         ox, oy, oz, ow = qmul(px, py, pz, pw, -q[0], -q[1], -q[2], q[3])
@@ -289,7 +289,7 @@ def _stage_rates(a, dt, st, out_rot, out_root):
         ax = st.gv[a, 0, b] - rx
         ay = st.gv[a, 1, b] - ry
         az = st.gv[a, 2, b] - rz
-        ex, ey, ez, ew = quat_exp_vec(ax * _GIBBS_EPS, ay * _GIBBS_EPS, az * _GIBBS_EPS)
+        ex, ey, ez, ew = quat_exp_vec_fast(ax * _GIBBS_EPS, ay * _GIBBS_EPS, az * _GIBBS_EPS)
         mx, my, mz, mw = qmul(ex, ey, ez, ew, ox, oy, oz, ow)
         if mw < 0.0:
             mx, my, mz, mw = -mx, -my, -mz, -mw
