@@ -28,15 +28,14 @@ Rules (frame-rate independent, exactly once per crossing):
   leader's clip at the fraction ``u = W / (w_l + W)`` of its weighed partners' summed weight ``W``
   (linear between the table's fractions), averaged over those partners ``o`` by their shares
   ``w_o / W`` (one partner: its pair's table; a walk, a run and a turn clip in play: both pairs'
-  tables, so the run's earlier lift-off counts too); 0 for a member alone. A marker the table moves is passed when the playhead passes it *as it
-  moves*: the window runs from where the marker was against the playhead at the last call (the
-  shift at the weights then, ``AnimState.prev_weight``) to where it is now, so a weight change
-  that moves a footstep back over the playhead neither skips it nor fires it twice (the walk
-  slowing into an idle skipped foot-downs this way). At ``u = 1/2`` either leader's table points
-  at the same blended step, so a change of leader there neither repeats nor skips it. A marker
-  whose weights change fires when the playhead passes its current time (a shift that moves back
-  over the playhead in one step is not repeated; one that moves forward past it is not skipped).
-  Other markers keep the per-leaf rule.
+  tables, so the run's earlier lift-off counts too); 0 for a member alone. At ``u = 1/2`` either
+  leader's table points at the same blended step, so a change of leader there neither repeats
+  nor skips it. A marker the table moves is passed when the playhead passes it *as it moves*:
+  the window runs from where the marker was against the playhead at the last call (its shift at
+  the weights then, ``AnimState.prev_weight``) to the playhead now, against where the marker is
+  now. A weight change that moves a footstep back over the playhead therefore does not skip it
+  (a walk slowing into an idle skipped foot-downs so), and one that moves it ahead faster than
+  the playhead plays does not pass it. Other markers keep the per-leaf rule.
 
 Footsteps alternate: a foot's ``foot_down`` and ``foot_up`` take turns. The rules above can pass
 a foot's footstep twice in a row when the clock does not run straight: a motion-matching jump back
@@ -256,9 +255,9 @@ def find_crossings_grouped(m_start, m_time, m_id, m_step, m_shift, duration, lea
     :func:`loci_ecs.animtree.steps.build_step_shifts` (:func:`no_shifts`, or any other shape: no step
     moves); leaf_sync : (n_leaves,) int32 sync group of each leaf, -1 for none
     (``Template.leaf_sync``); prev_weight : (cap, n_leaves) float32, the weights at the last call
-    (``AnimState.prev_weight``; a row of NaN: none, as ``weight``), so a footstep the table moves
-    while the weights change is passed exactly once (module docstring). Other arguments and the
-    result as :func:`find_crossings`.
+    (``AnimState.prev_weight``; a row of NaN: none, as ``weight``; None: not kept, each footstep is
+    taken where the table puts it now), so a footstep the table moves while the weights change is
+    passed once (module docstring). Other arguments and the result as :func:`find_crossings`.
     """
     return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
                       time, weight, prev_weight, threshold, n, out_row, out_leaf, out_marker, out_time)

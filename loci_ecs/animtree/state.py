@@ -46,8 +46,9 @@ class AnimState:
     dt — the step of the last :meth:`Template.advance` (the inertial stage changes decay by it)
     """
 
-    _ROW_FIELDS = ("params", "time", "prev_time", "weight", "prev_weight", "step_state", "seq_time", "term_w", "term_on", "term_bw",
-                   "group_on", "add_alpha", "sync_phase") + tuple("stage_" + f for f in StageInertiaState._fields)
+    _ROW_FIELDS = ("params", "time", "prev_time", "weight", "prev_weight", "step_state", "seq_time", "term_w",
+                   "term_on", "term_bw", "group_on", "add_alpha", "sync_phase") + tuple(
+        "stage_" + f for f in StageInertiaState._fields)
 
     def __init__(self, template: "Template", capacity: int):
         cap = int(capacity)
