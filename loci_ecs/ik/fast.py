@@ -35,7 +35,7 @@ from numba import njit
 from loci_ecs.ik import _lane as V
 from loci_ecs.ik._vec import _J, _JI, add, cross, dot, qconj, qmul, qrot, scale, sub
 from loci_ecs.ik.footplant import foot_tangents, let_go, plant_foot, settle_drop
-from loci_ecs.ik.solver import _fk, kernel_settings, solve_reach
+from loci_ecs.ik.solver import _fk, kernel_settings, reach_on, solve_reach
 
 __all__ = ["LANES", "ik_kernel"]
 
@@ -489,4 +489,5 @@ def ik_kernel(rig, terrain, pose, inputs, state, dt):
                             lr[a, j, q] = aim_j[kk, q, l]
         if n_reach > 0:
             for l in range(m):
-                solve_reach(rig, pose, inputs, lo + l, wr, wp)
+                if reach_on(inputs.reach_weight, lo + l):  # (a call per actor alone cost 0.75 ms at 10,000)
+                    solve_reach(rig, pose, inputs, lo + l, wr, wp)

@@ -272,21 +272,27 @@ def _rows(lo, hi, rig, terrain, pose, inputs, state, dt):
                       (rig.aim_axis[0], rig.aim_axis[1], rig.aim_axis[2]),
                       (rig.aim_eye[0], rig.aim_eye[1], rig.aim_eye[2]), rig.aim_limit, tg, min(lw, 1.0),
                       pose.local_rot, a, rig.aim_joints)
-        if n_reach > 0:
+        if n_reach > 0 and reach_on(inputs.reach_weight, a):
             solve_reach(rig, pose, inputs, a, wr, wp)
+
+
+@njit(**_JI)
+def reach_on(reach_weight, a):
+    """Whether actor ``a`` has a reach chain with a positive weight (``reach_weight (n, R)``)."""
+    for r_ in range(reach_weight.shape[1]):
+        if reach_weight[a, r_] > 0.0:
+            return True
+    return False
 
 
 @njit(**_J)
 def solve_reach(rig, pose, inputs, a, wr, wp):
     """Actor ``a``'s reach chains (arms) on its final legs and spine: FK of every scratch joint
-    into ``wr`` / ``wp``, then a two-bone solve per chain with a positive weight (both kernels)."""
+    into ``wr`` / ``wp``, then a two-bone solve per chain with a positive weight (both kernels;
+    callers test :func:`reach_on` first: the call alone costs about 75 ns an actor)."""
     nf = rig.n_feet
     n_reach = rig.chains.shape[0] - nf
-    active = False
-    for r_ in range(n_reach):
-        if inputs.reach_weight[a, r_] > 0.0:
-            active = True
-    if not active:
+    if not reach_on(inputs.reach_weight, a):
         return
     _fk(rig, pose, a, wr, wp, rig.fk_joints.shape[0])
     for r_ in range(n_reach):
