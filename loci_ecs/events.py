@@ -255,46 +255,55 @@ def find_crossings_grouped(m_start, m_time, m_id, m_step, m_shift, duration, lea
     :func:`loci_ecs.animtree.steps.build_step_shifts` (:func:`no_shifts`, or any other shape: no step
     moves); leaf_sync : (n_leaves,) int32 sync group of each leaf, -1 for none
     (``Template.leaf_sync``); prev_weight : (cap, n_leaves) float32, the weights at the last call
-    (``AnimState.prev_weight``; a row of NaN: none, as ``weight``; None: not kept, each footstep is
-    taken where the table puts it now), so a footstep the table moves while the weights change is
-    passed once (module docstring). Other arguments and the result as :func:`find_crossings`.
+    (``AnimState.prev_weight``; a row of NaN: none, as ``weight``), so a footstep the table moves
+    while the weights change is passed once (module docstring); None only for leaves without sync
+    groups (the per-leaf rule's compilation: no step table is read). Other arguments and the result
+    as :func:`find_crossings`.
     """
     return _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf_loop, leaf_sync, prev_time,
                       time, weight, prev_weight, threshold, n, out_row, out_leaf, out_marker, out_time)
 
 
-@njit(cache=True, error_model="numpy")
-def _partners(weight, leaf_sync, r, l, g, n_u):
-    """Leader ``l``'s weighed partners in group ``g`` at ``weight[r]``: (the last one or -1, their
-    count, their summed weight, the table fraction's index and remainder over ``n_u`` fractions).
-    (Not inlined, and called only when the weights changed: its loop in the row loop made the
-    events stage of trees without sync groups 10% slower.)"""
-    o = -1
+@njit(cache=True, error_model="numpy", inline="always")
+def _partners(weight, leaf_sync, r, l, g, n_u, out_leaf, out_share):
+    """Leader ``l``'s weighed partners in group ``g`` at ``weight[r]``: returns (their count, the
+    last of them, the index and remainder of their summed weight's fraction ``W / (w_l + W)`` over
+    the table's ``n_u`` fractions); with two or more, they and their shares of ``W`` go into
+    ``out_leaf`` / ``out_share``."""
     n_p = 0
     wo = 0.0
-    k0 = 0
-    f = 0.0
+    o = -1
     for q in range(leaf_sync.shape[0]):
         if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
             o = q
-            n_p += 1
             wo += np.float64(weight[r, q])
-    if o >= 0:
+            n_p += 1
+    k0 = 0
+    f = 0.0
+    if n_p:
         x = min(max(wo / (wo + np.float64(weight[r, l])), 0.0), 1.0) * (n_u - 1)
         k0 = min(int(x), n_u - 2)
         f = x - k0
-    return o, n_p, wo, k0, f
+    if n_p > 1:  # (one partner: its table alone, see _shift; no shares to store)
+        i = 0
+        for q in range(leaf_sync.shape[0]):
+            if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
+                out_leaf[i] = q
+                out_share[i] = np.float64(weight[r, q]) / wo
+                i += 1
+    return n_p, o, k0, f
 
 
-@njit(cache=True, error_model="numpy")
-def _partners_shift(m_shift, weight, leaf_sync, r, l, g, j, wo, k0, f):
-    """Leader ``l``'s shift of marker ``j`` with several weighed partners in group ``g`` (summed
-    weight ``wo``, table fraction ``k0 + f``): each partner's pair table, by its share of ``wo``.
-    (Not inlined: in the row loop it made the events stage of trees without sync groups 7% slower.)"""
+@njit(cache=True, error_model="numpy", inline="always")
+def _shift(m_shift, l, j, n_p, o, leaf, share, k0, f):
+    """Leader ``l``'s shift of marker ``j``: its ``n_p`` partners' pair tables at fraction ``k0 + f``,
+    by their shares (one partner ``o``: its table)."""
+    if n_p == 1:
+        return (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
     t = 0.0
-    for q in range(leaf_sync.shape[0]):
-        if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
-            t += np.float64(weight[r, q]) / wo * ((1.0 - f) * m_shift[l, j, q, k0] + f * m_shift[l, j, q, k0 + 1])
+    for i in range(n_p):
+        q = leaf[i]
+        t += share[i] * ((1.0 - f) * m_shift[l, j, q, k0] + f * m_shift[l, j, q, k0 + 1])
     return t
 
 
@@ -317,6 +326,10 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
     for l in range(n_leaves):
         n_groups = max(n_groups, leaf_sync[l] + 1)
     g_total = np.zeros(max(n_groups, 1))
+    p_leaf = np.zeros(max(n_leaves, 1), np.int64)  # a leader's partners and shares, now and last call
+    p_share = np.zeros(max(n_leaves, 1))
+    q_leaf = np.zeros(max(n_leaves, 1), np.int64)
+    q_share = np.zeros(max(n_leaves, 1))
     g_steps = np.zeros(max(n_groups, 1), np.bool_)
     for r in range(n):
         # the loudest group with footstep markers is the actor's one source of group footsteps
@@ -350,58 +363,40 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
                 continue  # non-finite playheads are rejected at the boundary; here they fire nothing
             c = leaf_clip[l]
             d = duration[c]
-            # the leader's weighed partners (o: the last one), their summed weight and its
-            # fraction, now and at the last call (_p): where the blended foot steps, and stepped
-            o = -1
+            # the leader's weighed partners and their shares, now (p_) and at the last call (q_),
+            # and the table fraction of their summed weight: where the blended foot steps, and
+            # stepped. All under `prev_weight is not None`: the per-leaf kernel (None) has no
+            # groups, and compiled without this code its loop is 8% faster.
             n_p = 0
-            wo = 0.0
+            o = -1
+            n_q = -1  # -1: the weights did not change (or no earlier call), the shift did not move
+            o_q = -1
             k0 = 0
             f = 0.0
-            o_p = -1
-            n_pp = 0
-            wo_p = 0.0
-            k0_p = 0
-            f_p = 0.0
-            if steps and g >= 0 and tabled:
-                for q in range(n_leaves):
-                    if q != l and leaf_sync[q] == g and weight[r, q] > 0.0:
-                        o = q
-                        n_p += 1
-                        wo += np.float64(weight[r, q])
-                if o >= 0:
-                    x = min(max(wo / (wo + np.float64(weight[r, l])), 0.0), 1.0) * (m_shift.shape[3] - 1)
-                    k0 = min(int(x), m_shift.shape[3] - 2)
-                    f = x - k0
-                o_p = o
-                n_pp = -1  # the weights did not change (or no earlier call): the shift did not move
-                if prev_weight is not None:  # (None: the per-leaf kernel, compiled without this)
+            k0_q = 0
+            f_q = 0.0
+            if prev_weight is not None:
+                if steps and g >= 0 and tabled:
+                    n_p, o, k0, f = _partners(weight, leaf_sync, r, l, g, m_shift.shape[3], p_leaf, p_share)
                     same = prev_weight[r, l] == weight[r, l]
                     if same:
                         for q in range(n_leaves):
                             if q != l and leaf_sync[q] == g and prev_weight[r, q] != weight[r, q]:
                                 same = False
                     if not (same or np.isnan(prev_weight[r, l])):  # NaN: a row the last call did not see
-                        o_p, n_pp, wo_p, k0_p, f_p = _partners(prev_weight, leaf_sync, r, l, g, m_shift.shape[3])
+                        n_q, o_q, k0_q, f_q = _partners(prev_weight, leaf_sync, r, l, g, m_shift.shape[3],
+                                                        q_leaf, q_share)
             for j in range(m_start[c], m_start[c + 1]):
                 if not (steps if m_step[j] else own):
                     continue
                 t = m_time[j]
                 a_j = a  # the window's start, where the marker was against the playhead last call
-                if m_step[j] and (o >= 0 or o_p >= 0):  # moved by the step table (module docstring)
-                    s_now = 0.0
-                    if n_p == 1:
-                        s_now = (1.0 - f) * m_shift[l, j, o, k0] + f * m_shift[l, j, o, k0 + 1]
-                    elif n_p > 1:
-                        s_now = _partners_shift(m_shift, weight, leaf_sync, r, l, g, j, wo, k0, f)
-                    t += s_now
-                    if prev_weight is not None:
-                        if n_pp >= 0:  # the weights changed since the last call: the marker moved
-                            s_then = 0.0
-                            if n_pp == 1:
-                                s_then = (1.0 - f_p) * m_shift[l, j, o_p, k0_p] + f_p * m_shift[l, j, o_p, k0_p + 1]
-                            elif n_pp > 1:
-                                s_then = _partners_shift(m_shift, prev_weight, leaf_sync, r, l, g, j, wo_p, k0_p, f_p)
-                            a_j = a + (s_now - s_then)
+                if prev_weight is not None:
+                    if m_step[j] and (n_p > 0 or n_q > 0):  # moved by the step table (module docstring)
+                        s_now = _shift(m_shift, l, j, n_p, o, p_leaf, p_share, k0, f)
+                        t += s_now
+                        if n_q >= 0:  # the weights changed since the last call: the marker moved
+                            a_j = a + (s_now - _shift(m_shift, l, j, n_q, o_q, q_leaf, q_share, k0_q, f_q))
                 if leaf_loop[l] and d > 0.0:
                     t = t - np.floor(t / d) * d
                     if t >= d:
