@@ -111,7 +111,8 @@ def footstep_slots(library) -> tuple[np.ndarray, np.ndarray, int]:
     the slot of its bone among the bones that carry footsteps (-1: none); and the number of slots
     (the width of a per-actor footstep state, :func:`alternate_footsteps`)."""
     names = np.asarray(list(library.marker_names) + [""], dtype=object)[np.asarray(library.marker_name_id, np.int64)]
-    kind = np.where(names == "foot_down", 1, np.where(names == "foot_up", 2, 0)).astype(np.int8)
+    down, up = STEP_MARKERS
+    kind = np.where(names == down, 1, np.where(names == up, 2, 0)).astype(np.int8)
     bones = np.asarray(library.marker_bone, np.int64)
     feet = np.unique(bones[(kind > 0) & (bones >= 0)])
     slot = np.where((kind > 0) & (bones >= 0), np.searchsorted(feet, bones), -1).astype(np.int64)
@@ -216,7 +217,7 @@ def _last_lt(t, d, x):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _count_forward(t, d, a, b):
-    """Number of k with a < t + k*d <= b, and the first such k (d > 0, a <= b)."""
+    """Number of k with a < t + k*d <= b, and the first such k (d > 0; a > b counts <= 0)."""
     k0 = _last_le(t, d, a)
     k1 = _last_le(t, d, b)
     return k1 - k0, k0 + 1.0
@@ -224,7 +225,7 @@ def _count_forward(t, d, a, b):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _count_reverse(t, d, b, a):
-    """Number of k with b <= t + k*d < a, and the largest such k (d > 0, b < a)."""
+    """Number of k with b <= t + k*d < a, and the largest such k (d > 0; a <= b counts <= 0)."""
     k1 = _last_lt(t, d, a)
     k0 = _last_lt(t, d, b) + 1.0
     return k1 - k0 + 1.0, k1
@@ -401,7 +402,7 @@ def _crossings(m_start, m_time, m_id, m_step, m_shift, duration, leaf_clip, leaf
                     t = t - np.floor(t / d) * d
                     if t >= d:
                         t = 0.0
-                    if b > a:  # (a window a_j >= b, a marker moving ahead of the playhead, counts <= 0)
+                    if b > a:  # (a_j >= b, a marker moving ahead of the playhead: counts <= 0, nothing)
                         cnt, k = _count_forward(t, d, a_j, b)
                         step = 1.0
                     else:

@@ -125,7 +125,6 @@ class MatchingSystem(BankSystem):
         lib = template.library   # markers are the library's; each database clip maps to its clip by name
         self.clip_map = np.array([lib.clip_id(name) if name in lib else -1 for name in database.clip_names],
                                  dtype=np.int64)
-        self.step_kind, self.step_slot, _ = footstep_slots(lib)
 
     # -- spawning --------------------------------------------------------------------------------
     def spawn(self, count: int, *, positions=None, headings=None, fields: Mapping[str, Any] | None = None,
@@ -253,8 +252,8 @@ class MatchingSystem(BankSystem):
         if found <= out_row.shape[0]:
             np.copyto(v("mm_window_from"), v("mm_playhead"))
             v("mm_window_jump")[:] = False
-            found = alternate_footsteps(out_row, None, out_marker, out_time, found, None, self.step_kind,
-                                        self.step_slot, v("mm_step_state"))
+            found = alternate_footsteps(out_row, None, out_marker, out_time, found, None, bank.footstep_kind,
+                                        bank.footstep_slot, v("mm_step_state"))
         return found, dropped
 
 

@@ -212,7 +212,7 @@ def test_footsteps_alternate_per_foot_through_the_jumps_of_a_turning_walk(conten
         mm = attach_motion_matching(sim, db, skeleton, clips)
         e = int(mm.spawn(1)[0])
         if not filtered:
-            mm.step_slot = np.full_like(mm.step_slot, -1)   # no marker is a footstep to the filter
+            sim.actor(e).bank.footstep_slot[:] = -1   # no marker is a footstep to the filter
         log = []
         for kind in ("foot_down", "foot_up"):
             sim.on_event(kind, lambda batch, kind=kind: log.extend((kind, ev.bone) for ev in batch.for_entity(e)))

@@ -288,12 +288,10 @@ def reach_on(reach_weight, a):
 @njit(**_J)
 def solve_reach(rig, pose, inputs, a, wr, wp):
     """Actor ``a``'s reach chains (arms) on its final legs and spine: FK of every scratch joint
-    into ``wr`` / ``wp``, then a two-bone solve per chain with a positive weight (both kernels;
-    callers test :func:`reach_on` first: the call alone costs about 75 ns an actor)."""
+    into ``wr`` / ``wp``, then a two-bone solve per chain with a positive weight (both kernels
+    call it only where :func:`reach_on`: the call alone costs about 75 ns an actor)."""
     nf = rig.n_feet
     n_reach = rig.chains.shape[0] - nf
-    if not reach_on(inputs.reach_weight, a):
-        return
     _fk(rig, pose, a, wr, wp, rig.fk_joints.shape[0])
     for r_ in range(n_reach):
         rw = float(inputs.reach_weight[a, r_])
