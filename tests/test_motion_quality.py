@@ -189,9 +189,9 @@ def test_accad_walk_run_blends(bvh_dir):
     floor = np.minimum(foot_floor(walk), foot_floor(run))
     assert list(tpl_of(bvh_dir).knot_count) == [11, 3]  # 5 left-right cycles of the walk, 1 of the (trimmed) run
     own = np.linalg.norm(np.diff(walk.pos[:200], axis=0), axis=-1).max()
-    # measured 1.48 / 1.11 / 1.34 / 1.54 / 1.35 / 1.38 (the run alone slides 1.29); 3.39 / 3.21 / 2.85
-    # unplanted at 25 / 50 / 75%
-    for u, most in ((0.05, 1.6), (0.25, 1.5), (0.5, 1.5), (0.75, 1.6), (0.9, 1.5), (0.95, 1.5)):
+    # measured 1.23 / 1.21 / 1.11 / 1.34 / 1.54 / 1.35 / 1.38 (the run alone slides 1.29); 3.39 / 3.21 /
+    # 2.85 unplanted at 25 / 50 / 75%
+    for u, most in ((0.05, 1.5), (0.07, 1.5), (0.25, 1.5), (0.5, 1.5), (0.75, 1.6), (0.9, 1.5), (0.95, 1.5)):
         rec, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (1 - u, u), floor_lift=True)))
         assert below_floor_mm(rec, floor) <= 5.0
         assert event_agreement(rec) >= 0.9, u
@@ -201,18 +201,20 @@ def test_accad_walk_run_blends(bvh_dir):
     assert below_floor_mm(free, floor) > 20.0 and event_agreement(free) < 0.8  # negative control
 
 
-def test_near_a_run_the_small_planting_rows_are_kept_whole(bvh_dir, monkeypatch):
+def test_next_to_a_member_alone_the_planting_rows_are_kept_whole(bvh_dir, monkeypatch):
     """The planting rows next to a member alone: the growth allowance (lift.PLANT_SLOPE) keeps the
-    ACCAD blend's few-millimetre rows near the run, where the 20% ramp alone cut them to a fraction
-    and a 90 / 95% run slid 1.56 / 1.60 mm per contact frame (now 1.35 / 1.38)."""
+    ACCAD blend's rows near the walk and the run, where the 20% ramp alone cut them to a fraction
+    and a 7 / 90 / 95% run slid 1.69 / 1.56 / 1.60 mm per contact frame (now 1.21 / 1.35 / 1.38;
+    at the old slope of 0.26, 1.61 at 7%)."""
     from loci_ecs.animtree import Blend, lift
 
     def skate(u):
         return skate_stats(_accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (1 - u, u), floor_lift=True)))[0])[0]
 
-    kept = [skate(u) for u in (0.9, 0.95)]
+    us = (0.07, 0.9, 0.95)
+    kept = [skate(u) for u in us]
     monkeypatch.setattr(lift, "PLANT_SLOPE", 0.0)  # the ramp alone (negative control)
-    ramped = [skate(u) for u in (0.9, 0.95)]
+    ramped = [skate(u) for u in us]
     assert max(kept) <= 1.45 and min(ramped) > 1.5, (kept, ramped)
 
 

@@ -23,13 +23,19 @@ the blend stage. A weight's row is kept only where it lowers the tabulated slide
 member alone (``u`` = 0 or 1) keeps its own motion (zeros) and a small weight change near it
 moves the body little, a row is scaled down to the larger of two allowances: a ramp over the
 first and last ``PLANT_TAPER`` of the weight, or growth of its largest offset by at most
-``PLANT_SLOPE`` standing heights per unit of weight from either end (:func:`_taper`; 0.26, the
-ramp's steepest on the ACCAD takes). The second keeps the few-millimetre rows near a run whole,
-which the ramp alone cut to nothing. Measured (10 s, 60 Hz, the issue's contact rule), ACCAD
-walk/run blends at 25/50/75% run: 3.39/3.21/2.85 -> 1.11/1.34/1.54 mm per contact frame, and
-0.6-1.5 mm at 39 weights from 2.5% to 97.5% except 1.63 at 7.5% and 1.54 at 75% (the ramp
-alone: 9 of them over 1.5, up to 1.71; the run alone slides 1.29); the procedural pair from 1.8
-to 3.4 m/s 1.0-1.25 -> 0.5-0.7 mm, 1.05 / 1.44 at 1.5 / 1.6 m/s. Offsets stay under 45 mm at 1.7 m.
+``PLANT_SLOPE`` standing heights per unit of weight from either end (:func:`_taper`; 0.5, about
+twice the ramp's steepest on the ACCAD takes). The second keeps the rows next to a member whole
+where the ramp alone cut them to a fraction: the few-millimetre rows near a run, and the 6-8 cm
+rows a walk needs from its first percent of run (its long stance collapses there). Measured (10 s,
+60 Hz, the issue's contact rule), ACCAD walk/run blends at 25/50/75% run: 3.39/3.21/2.85 ->
+1.11/1.34/1.54 mm per contact frame; at 99 weights from 1% to 99%, 0.56-1.49 mm except
+1.51-1.54 at 69, 73, 75 and 79% (slope 0.26: also 1.61 at 6-7%; the ramp alone: up to 1.71;
+the run alone slides 1.29, from its own foot roll); the procedural pair from 1.8 to 3.4 m/s
+1.0-1.25 -> 0.5-0.7 mm, 1.05 / 1.46 at 1.5 / 1.6 m/s. The cost of the steeper slope: rows next
+to the walk reach 64 mm at 1.7 m (7.5%; 57 mm at most from 20% on) and neighbouring rows (2.5%
+of weight) differ by up to 42 mm at one phase (25 at 0.26), so a weight that changes there moves
+the body more: an ACCAD weight swinging 0-20% at 0.2 Hz slid 1.44 mm per contact frame (1.36 at
+0.26), one swinging 0-10% 0.99 (1.13).
 """
 
 from __future__ import annotations
@@ -50,7 +56,7 @@ LIFT_SAMPLES = 96  # phases per segment (48 left 0.2 mm more slide on the ACCAD 
 PLANT_HEIGHT = 0.012  # of the standing height: a foot joint this close to its floor may touch
 PLANT_SPEED = 0.5 / 1.7  # standing heights per second (0.5 m/s at 1.7 m): faster is a step, not a slide
 PLANT_TAPER = 0.2  # the offsets fade in over this much of the weight from each member alone ...
-PLANT_SLOPE = 0.26  # ... or grow at most this fast (standing heights per unit of weight), whichever is more
+PLANT_SLOPE = 0.5  # ... or grow at most this fast (standing heights per unit of weight), whichever is more
 PLANT_PASSES = 3  # solves, each with the feet that touch once the last one is applied
 
 
