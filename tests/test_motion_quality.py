@@ -189,14 +189,14 @@ def test_accad_walk_run_blends(bvh_dir):
     floor = np.minimum(foot_floor(walk), foot_floor(run))
     assert list(tpl_of(bvh_dir).knot_count) == [11, 3]  # 5 left-right cycles of the walk, 1 of the (trimmed) run
     own = np.linalg.norm(np.diff(walk.pos[:200], axis=0), axis=-1).max()
-    # measured 1.23 / 1.21 / 1.11 / 1.34 / 1.54 / 1.35 / 1.38 (the run alone slides 1.29); 3.39 / 3.21 /
-    # 2.85 unplanted at 25 / 50 / 75%
-    for u, most in ((0.05, 1.5), (0.07, 1.5), (0.25, 1.5), (0.5, 1.5), (0.75, 1.6), (0.9, 1.5), (0.95, 1.5)):
+    # measured 1.23 / 1.25 / 0.76 / 1.11 / 1.21 / 1.24 / 1.33 / 1.30 / 1.30 / 1.38 (the run alone slides
+    # 1.29); 3.39 / 3.21 / 2.85 unplanted at 25 / 50 / 75%
+    for u in (0.05, 0.07, 0.09, 0.25, 0.5, 0.75, 0.79, 0.9, 0.95, 0.99):
         rec, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (1 - u, u), floor_lift=True)))
         assert below_floor_mm(rec, floor) <= 5.0
         assert event_agreement(rec) >= 0.9, u
         assert vertical_pops(rec).max() <= 1.5 * own
-        assert skate_stats(rec)[0] <= most, u
+        assert skate_stats(rec)[0] <= 1.5, u
     free, _, _ = _accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (0.5, 0.5), sync=False)))
     assert below_floor_mm(free, floor) > 20.0 and event_agreement(free) < 0.8  # negative control
 
@@ -204,7 +204,7 @@ def test_accad_walk_run_blends(bvh_dir):
 def test_next_to_a_member_alone_the_planting_rows_are_kept_whole(bvh_dir, monkeypatch):
     """The planting rows next to a member alone: the growth allowance (lift.PLANT_SLOPE) keeps the
     ACCAD blend's rows near the walk and the run, where the 20% ramp alone cut them to a fraction
-    and a 7 / 90 / 95% run slid 1.69 / 1.56 / 1.60 mm per contact frame (now 1.21 / 1.35 / 1.38;
+    and a 7 / 90 / 95% run slid 1.70 / 1.56 / 1.60 mm per contact frame (now 1.25 / 1.30 / 1.30;
     at the old slope of 0.26, 1.61 at 7%)."""
     from loci_ecs.animtree import Blend, lift
 
@@ -231,9 +231,27 @@ def test_planting_offsets_are_what_keeps_the_accad_blend_planted(bvh_dir, monkey
 
     assert 0.0 < np.abs(plant).max() < 0.04 * skeleton_size(tpl.skeleton)  # a few cm at most (45 mm at 1.7 m)
     planted = skate_stats(_accad(bvh_dir, tree)[0])[0]
-    monkeypatch.setattr(lift, "_plant", lambda p, *a: np.zeros((p.shape[0], 2)))
+    for solve in ("_plant", "_plant_frames"):
+        monkeypatch.setattr(lift, solve, lambda p, *a: np.zeros((p.shape[0], 2)))
     sliding = skate_stats(_accad(bvh_dir, tree)[0])[0]
     assert planted <= 1.5 and sliding > 2.5, (planted, sliding)
+
+
+def test_frame_rows_hold_a_landing_foot_over_its_frame(bvh_dir, monkeypatch):
+    """The frame rows (lift._plant_frames) hold each touching joint still over the 60 Hz frame that
+    ends at it, where the velocity rows (lift._plant) hold it from the sample it touches at: a foot
+    that lands mid-frame slid up to 1.54 mm per contact frame at 69-79% run with velocity rows alone
+    (measured 1.29 / 1.24 with the frame rows at 73 / 75%, 1.54 / 1.54 without)."""
+    from loci_ecs.animtree import Blend, lift
+
+    def skate(u):
+        return skate_stats(_accad(bvh_dir, Tree(Blend((Clip("walk"), Clip("run")), (1 - u, u), floor_lift=True)))[0])
+
+    framed = [skate(u) for u in (0.73, 0.75)]
+    monkeypatch.setattr(lift, "_plant_frames", lift._plant)  # the velocity rows everywhere (negative control)
+    velocity = [skate(u) for u in (0.73, 0.75)]
+    assert max(f[0] for f in framed) <= 1.4 and min(v[0] for v in velocity) > 1.5, (framed, velocity)
+    assert all(f[1] < v[1] for f, v in zip(framed, velocity))  # and the worst frames (p95) slide less
 
 
 def test_step_table_gives_either_leader_the_same_blended_steps():

@@ -26,16 +26,31 @@ first and last ``PLANT_TAPER`` of the weight, or growth of its largest offset by
 ``PLANT_SLOPE`` standing heights per unit of weight from either end (:func:`_taper`; 0.5, about
 twice the ramp's steepest on the ACCAD takes). The second keeps the rows next to a member whole
 where the ramp alone cut them to a fraction: the few-millimetre rows near a run, and the 6-8 cm
-rows a walk needs from its first percent of run (its long stance collapses there). Measured (10 s,
-60 Hz, the issue's contact rule), ACCAD walk/run blends at 25/50/75% run: 3.39/3.21/2.85 ->
-1.11/1.34/1.54 mm per contact frame; at 99 weights from 1% to 99%, 0.56-1.49 mm except
-1.51-1.54 at 69, 73, 75 and 79% (slope 0.26: also 1.61 at 6-7%; the ramp alone: up to 1.71;
-the run alone slides 1.29, from its own foot roll); the procedural pair from 1.8 to 3.4 m/s
-1.0-1.25 -> 0.5-0.7 mm, 1.05 / 1.46 at 1.5 / 1.6 m/s. The cost of the steeper slope: rows next
-to the walk reach 64 mm at 1.7 m (7.5%; 57 mm at most from 20% on) and neighbouring rows (2.5%
-of weight) differ by up to 42 mm at one phase (25 at 0.26), so a weight that changes there moves
-the body more: an ACCAD weight swinging 0-20% at 0.2 Hz slid 1.44 mm per contact frame (1.36 at
-0.26), one swinging 0-10% 0.99 (1.13).
+rows a walk needs from its first percent of run (its long stance collapses there).
+
+**Frames.** The rows above hold a touching joint still from the sample where it touches; played
+at 60 Hz, a foot that lands during a frame has travelled in the air for part of it, and the
+frame's travel is what the eye and the issue's contact rule see. A second row per weight
+(:func:`_plant_frames`) is solved against that: least squares over the period, each touching
+joint's travel over the ``PLANT_FRAME`` that ends at a sample cancelled by the offsets' change
+over it, with a small smoothness term (``PLANT_SMOOTH``) that spreads the rest evenly where no
+foot touches. Its rows near a walk are larger (11 cm at 7.5% run) and the allowance above cuts
+them, and a cut frame row slides more than a cut velocity row, so a weight takes its frame row
+only where the allowance keeps that row whole (from about 10% run on ACCAD, and up to 97.5%).
+
+Measured (10 s, 60 Hz, the issue's contact rule), ACCAD walk/run blends at 25/50/75% run:
+3.39/3.21/2.85 -> 1.11/1.21/1.24 mm per contact frame; at 99 weights from 1% to 99% run,
+0.65-1.43 mm, the worst frames (p95) at most 6.3 mm, footstep agreement at least 0.905 (the
+velocity rows alone: 0.56-1.54, four weights over 1.5 at 69-79%; the allowance at 0.26: also
+1.61 at 6-7%; the run alone slides 1.29, from its own foot roll: its ankle is held and its toe
+swings through the heel rise). The procedural pair from 1.8 to 3.4 m/s: 1.0-1.25 -> 0.45-0.53
+mm, 1.05 / 1.43 at 1.5 / 1.6 m/s. ``LIFT_WEIGHTS`` 81: with 41 (and the frame rows), a weight between the last row
+and a member alone (99% run) took a fraction of a row and slid 1.6 mm. Rows reach 68 mm at 1.7 m
+(62 from 20% to 80%) and neighbouring rows (1.25% of weight) differ by up to 32 mm at one phase,
+so a weight that changes moves the body with them: ACCAD weights swinging at 0.2 Hz over 0-20 /
+0-10 / 30-70 / 45-55 / 80-100% slid 1.44 / 1.09 / 1.82 / 1.21 / 1.46 mm per contact frame (the
+velocity rows alone: 1.44 / 0.99 / 1.77 / 1.33 / 1.48). The table costs about 0.9 s to build for
+the ACCAD pair (0.2 s with velocity rows only), once per template.
 """
 
 from __future__ import annotations
@@ -49,14 +64,17 @@ from loci_ecs.fk import local_to_model
 from loci_ecs.kernels.animtree import KIND_SCALE
 from loci_ecs.kernels.tables import LiftTables
 
-__all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "PLANT_HEIGHT", "PLANT_SPEED", "PLANT_TAPER", "PLANT_SLOPE", "build_lift"]
+__all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "PLANT_HEIGHT", "PLANT_SPEED", "PLANT_TAPER", "PLANT_SLOPE", "PLANT_FRAME",
+           "build_lift"]
 
-LIFT_WEIGHTS = 41  # blend weights per pair (u = 0, 0.025, ..., 1)
+LIFT_WEIGHTS = 81  # blend weights per pair (u = 0, 0.0125, ..., 1; 41 left 1.6 mm of slide at 99% run)
 LIFT_SAMPLES = 96  # phases per segment (48 left 0.2 mm more slide on the ACCAD blends)
 PLANT_HEIGHT = 0.012  # of the standing height: a foot joint this close to its floor may touch
 PLANT_SPEED = 0.5 / 1.7  # standing heights per second (0.5 m/s at 1.7 m): faster is a step, not a slide
 PLANT_TAPER = 0.2  # the offsets fade in over this much of the weight from each member alone ...
 PLANT_SLOPE = 0.5  # ... or grow at most this fast (standing heights per unit of weight), whichever is more
+PLANT_FRAME = 1.0 / 60.0  # seconds: the frame whose travel the frame rows hold still (the default step)
+PLANT_SMOOTH = 0.01  # weight of the frame rows' smoothness term (their offsets' change per sample)
 PLANT_PASSES = 3  # solves, each with the feet that touch once the last one is applied
 
 
@@ -169,6 +187,7 @@ def build_lift(template: Any) -> LiftTables | None:
         qb = np.where(np.sum(qa * qb, axis=-1, keepdims=True) < 0.0, -qb, qb)
         va = _member_velocity(lib, ca, ta, period / n_s)  # per segment: times the rate below, per second
         vb = _member_velocity(lib, cb, tb, period / n_s)
+        framed = np.zeros((LIFT_WEIGHTS, n_s, 2))  # the rows solved against each frame's travel
         for k, u in enumerate(us):
             q = (1.0 - u) * qa + u * qb
             q /= np.linalg.norm(q, axis=-1, keepdims=True)
@@ -178,9 +197,13 @@ def build_lift(template: Any) -> LiftTables | None:
             if 0 < k < LIFT_WEIGHTS - 1:
                 rate = (1.0 - u) * ks[i] / float(lib.duration[ca]) + u * ks[i + 1] / float(lib.duration[cb])
                 p[..., 1] += table[i, k, :n_s, None]
-                plant[i, k, :n_s] = _plant(p, ((1.0 - u) * va + u * vb) * rate, floor, size, rate, period / n_s)
+                vel = ((1.0 - u) * va + u * vb) * rate
+                plant[i, k, :n_s] = _plant(p, vel, floor, size, rate, period / n_s)
+                framed[k] = _plant_frames(p, vel, floor, size, rate, period / n_s)
         ramp = np.minimum(1.0, np.minimum(us, 1.0 - us) / PLANT_TAPER)  # in over the first and last 20%
         plant[i, :, :n_s] *= np.maximum(ramp, _taper(plant[i, :, :n_s], us, PLANT_SLOPE * size))[:, None, None]
+        whole = np.maximum(ramp, _taper(framed, us, PLANT_SLOPE * size)) >= 1.0
+        plant[i, whole, :n_s] = framed[whole]  # a frame row where the allowance keeps it whole
         table[i, :, n_s] = table[i, :, 0]  # wraps
         plant[i, :, n_s] = plant[i, :, 0]
     return LiftTables(np.int32(g), np.ascontiguousarray(leaves, dtype=np.int32), float(period), table, plant)
@@ -227,4 +250,49 @@ def _plant(p: np.ndarray, root_vel: np.ndarray, floor: np.ndarray, size: float, 
     off -= off.mean(axis=0)
     before = np.linalg.norm(vel[touch], axis=-1).mean() if touch.any() else 0.0
     after = np.linalg.norm((vel + fix[:, None, :])[touch], axis=-1).mean() if touch.any() else 0.0
+    return off if after < before else np.zeros_like(off)
+
+
+def _plant_frames(p: np.ndarray, root_vel: np.ndarray, floor: np.ndarray, size: float, rate: float,
+                  step: float) -> np.ndarray:
+    """(S, 2) model-space root offsets that hold the touching feet still over each frame (module
+    docstring, Frames): the :func:`_plant` inputs; zeros when they would not lower the mean
+    travel per frame of the joints that touch.
+
+    Least squares, periodic: for every sample ``s`` and joint that touches at the end of the frame
+    that ends there (low, and slower over that frame than ``PLANT_SPEED``), ``off[s] - off[s - n]``
+    cancels the joint's travel over the frame (``n`` samples); plus ``PLANT_SMOOTH`` times the
+    squared change of ``off`` per sample, which spreads the rest evenly where no foot touches.
+    """
+    from scipy.sparse import csc_matrix, diags, identity
+    from scipy.sparse.linalg import splu
+
+    dt = step / rate  # seconds per sample
+    m = p.shape[0]
+    n = max(1, int(round(PLANT_FRAME / dt)))
+    d = _ground_velocity(p, root_vel, rate, step) * dt  # (S, J, 2) travel per sample
+    travel = sum(np.roll(d, k, axis=0) for k in range(n))  # over the frame that ends at each sample
+    low = p[..., 1] - floor[None] <= PLANT_HEIGHT * size
+    idx = np.arange(m)
+
+    def back(k):  # off[s] - off[s - k] as an (S, S) matrix
+        return csc_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[idx, idx], np.r_[idx, (idx - k) % m])), shape=(m, m))
+
+    d1, dn = back(1), back(n)
+    smooth = PLANT_SMOOTH * (d1.T @ d1) + 1e-9 * identity(m)  # (the tiny ridge fixes the free constant)
+
+    def touching(off):
+        dist = np.linalg.norm(travel + (off - np.roll(off, n, axis=0))[:, None, :], axis=-1)
+        on = low & (dist < PLANT_SPEED * size * n * dt)
+        return on, (float(dist[on].mean()) if on.any() else 0.0)
+
+    off = np.zeros((m, 2))
+    touch, before = touching(off)
+    after = before
+    for _ in range(PLANT_PASSES):  # a held foot is slower: it touches on more frames; solve again
+        lu = splu((dn.T @ diags(touch.sum(axis=1).astype(np.float64)) @ dn + smooth).tocsc())
+        rhs = dn.T @ -(travel * touch[..., None]).sum(axis=1)
+        off = np.column_stack([lu.solve(rhs[:, 0]), lu.solve(rhs[:, 1])])
+        touch, after = touching(off)
+    off -= off.mean(axis=0)
     return off if after < before else np.zeros_like(off)
