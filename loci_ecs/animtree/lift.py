@@ -42,15 +42,19 @@ Measured (10 s, 60 Hz, the issue's contact rule), ACCAD walk/run blends at 25/50
 3.39/3.21/2.85 -> 1.11/1.21/1.24 mm per contact frame; at 99 weights from 1% to 99% run,
 0.65-1.43 mm, the worst frames (p95) at most 6.3 mm, footstep agreement at least 0.905 (the
 velocity rows alone: 0.56-1.54, four weights over 1.5 at 69-79%; the allowance at 0.26: also
-1.61 at 6-7%; the run alone slides 1.29, from its own foot roll: its ankle is held and its toe
-swings through the heel rise). The procedural pair from 1.8 to 3.4 m/s: 1.0-1.25 -> 0.45-0.53
-mm, 1.05 / 1.43 at 1.5 / 1.6 m/s. ``LIFT_WEIGHTS`` 81: with 41 (and the frame rows), a weight between the last row
-and a member alone (99% run) took a fraction of a row and slid 1.6 mm. Rows reach 68 mm at 1.7 m
-(62 from 20% to 80%) and neighbouring rows (1.25% of weight) differ by up to 32 mm at one phase,
-so a weight that changes moves the body with them: ACCAD weights swinging at 0.2 Hz over 0-20 /
-0-10 / 30-70 / 45-55 / 80-100% slid 1.44 / 1.09 / 1.82 / 1.21 / 1.46 mm per contact frame (the
-velocity rows alone: 1.44 / 0.99 / 1.77 / 1.33 / 1.48). The table costs about 0.9 s to build for
-the ACCAD pair (0.2 s with velocity rows only), once per template.
+1.61 at 6-7%). The procedural pair from 1.41 to 3.5 m/s: 0.44-1.49 mm except up to 1.56 from
+about 1.57 to 1.59 m/s (its rows up to 8.75% are zeros, no offset lowering their slide, and a weight
+between two of them gets none; with 41 weights it got part of the 10% row there and slid 1.42,
+but 1.52 at 1.64 m/s, and a 99% ACCAD run slid 1.60). Above 99% run the ACCAD blend slides up to
+1.70 mm (1.68 before the frame rows): its cycle is no longer a whole number of frames, and the
+run alone, whose 120 Hz take 60 Hz samples at the same frames every cycle, slides 1.29 at that
+phase and 1.31 / 1.42 / 1.49 / 1.64 when sampled 1/480 ... 1/120 s later (its own foot roll: the
+ankle is held and the toe swings through the heel rise). Rows reach 68 mm at 1.7 m (62 from 20%
+to 80%) and neighbouring rows (1.25% of weight) differ by up to 32 mm at one phase, so a weight
+that changes moves the body with them: ACCAD weights swinging at 0.2 Hz over 0-20 / 0-10 / 30-70 /
+45-55 / 80-100% slid 1.44 / 1.09 / 1.82 / 1.21 / 1.46 mm per contact frame (the velocity rows
+alone: 1.44 / 0.99 / 1.77 / 1.33 / 1.48). The table costs about 0.9 s to build for the ACCAD pair
+(0.2 s with velocity rows only), once per template.
 """
 
 from __future__ import annotations
@@ -67,7 +71,7 @@ from loci_ecs.kernels.tables import LiftTables
 __all__ = ["LIFT_WEIGHTS", "LIFT_SAMPLES", "PLANT_HEIGHT", "PLANT_SPEED", "PLANT_TAPER", "PLANT_SLOPE", "PLANT_FRAME",
            "build_lift"]
 
-LIFT_WEIGHTS = 81  # blend weights per pair (u = 0, 0.0125, ..., 1; 41 left 1.6 mm of slide at 99% run)
+LIFT_WEIGHTS = 81  # blend weights per pair (u = 0, 0.0125, ..., 1; see the module docstring, Measured)
 LIFT_SAMPLES = 96  # phases per segment (48 left 0.2 mm more slide on the ACCAD blends)
 PLANT_HEIGHT = 0.012  # of the standing height: a foot joint this close to its floor may touch
 PLANT_SPEED = 0.5 / 1.7  # standing heights per second (0.5 m/s at 1.7 m): faster is a step, not a slide
