@@ -229,12 +229,31 @@ def test_planting_offsets_are_what_keeps_the_accad_blend_planted(bvh_dir, monkey
     assert np.allclose(plant[:, :, 0], plant[:, :, -1])  # wraps
     from loci_ecs.contacts import skeleton_size
 
-    assert 0.0 < np.abs(plant).max() < 0.04 * skeleton_size(tpl.skeleton)  # a few cm at most (45 mm at 1.7 m)
+    assert 0.0 < np.abs(plant).max() < 0.04 * skeleton_size(tpl.skeleton)  # a few cm at most (68 mm at 1.7 m)
     planted = skate_stats(_accad(bvh_dir, tree)[0])[0]
     for solve in ("_plant", "_plant_frames"):
         monkeypatch.setattr(lift, solve, lambda p, *a: np.zeros((p.shape[0], 2)))
     sliding = skate_stats(_accad(bvh_dir, tree)[0])[0]
     assert planted <= 1.5 and sliding > 2.5, (planted, sliding)
+
+
+def test_a_zero_frame_row_leaves_the_velocity_row(monkeypatch):
+    """Where the frame solve finds nothing to lower (a zero row), the weight keeps its velocity row:
+    with the frame solve zeroed the table is the velocity rows' table, not zeros."""
+    from loci_ecs.animtree import compile_tree, lift
+    from loci_ecs.motion import ClipLibrary
+
+    lib = ClipLibrary(SKEL, CLIPS)
+
+    def plant():
+        return compile_tree(gait(2.0, floor_lift=True), lib).lift.plant
+
+    monkeypatch.setattr(lift, "_plant_frames", lift._plant)
+    velocity = plant()
+    monkeypatch.setattr(lift, "_plant_frames", lambda p, *a: np.zeros((p.shape[0], 2)))
+    zeroed = plant()
+    assert np.abs(velocity).max() > 0.0
+    assert np.array_equal(zeroed, velocity)
 
 
 def test_frame_rows_hold_a_landing_foot_over_its_frame(bvh_dir, monkeypatch):

@@ -36,7 +36,8 @@ joint's travel over the ``PLANT_FRAME`` that ends at a sample cancelled by the o
 over it, with a small smoothness term (``PLANT_SMOOTH``) that spreads the rest evenly where no
 foot touches. Its rows near a walk are larger (11 cm at 7.5% run) and the allowance above cuts
 them, and a cut frame row slides more than a cut velocity row, so a weight takes its frame row
-only where the allowance keeps that row whole (from about 10% run on ACCAD, and up to 97.5%).
+only where the allowance keeps that row whole (from about 10% run on ACCAD, and up to 97.5%),
+and never a zero frame row (the frame solve found nothing to lower) over a velocity row.
 
 Measured (10 s, 60 Hz, the issue's contact rule), ACCAD walk/run blends at 25/50/75% run:
 3.39/3.21/2.85 -> 1.11/1.21/1.24 mm per contact frame; at 99 weights from 1% to 99% run,
@@ -206,8 +207,10 @@ def build_lift(template: Any) -> LiftTables | None:
                 framed[k] = _plant_frames(p, vel, floor, size, rate, period / n_s)
         ramp = np.minimum(1.0, np.minimum(us, 1.0 - us) / PLANT_TAPER)  # in over the first and last 20%
         plant[i, :, :n_s] *= np.maximum(ramp, _taper(plant[i, :, :n_s], us, PLANT_SLOPE * size))[:, None, None]
-        whole = np.maximum(ramp, _taper(framed, us, PLANT_SLOPE * size)) >= 1.0
-        plant[i, whole, :n_s] = framed[whole]  # a frame row where the allowance keeps it whole
+        # a frame row where the solve found one (a zero row: the velocity row stays) and the
+        # allowance keeps it whole
+        whole = (np.maximum(ramp, _taper(framed, us, PLANT_SLOPE * size)) >= 1.0) & framed.any(axis=(1, 2))
+        plant[i, whole, :n_s] = framed[whole]
         table[i, :, n_s] = table[i, :, 0]  # wraps
         plant[i, :, n_s] = plant[i, :, 0]
     return LiftTables(np.int32(g), np.ascontiguousarray(leaves, dtype=np.int32), float(period), table, plant)
